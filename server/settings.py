@@ -1,0 +1,123 @@
+"""Server settings: one pydantic-settings class, every field overridable by a ``SLAM_`` variable.
+
+Lists and maps accept JSON (``SLAM_VIEWER_TOKENS='["a","b"]'``) or a comma-separated string
+(``SLAM_VIEWER_TOKENS=a,b``; ``SLAM_ROBOT_TOKENS=robot-1=tok1,robot-2=tok2``).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+MIB = 1024 * 1024
+
+
+def _split_list(value: Any) -> Any:
+    if isinstance(value, str):
+        text = value.strip()
+        if text.startswith("["):
+            return json.loads(text)
+        return [item.strip() for item in text.split(",") if item.strip()]
+    return value
+
+
+def _split_map(value: Any) -> Any:
+    if isinstance(value, str):
+        text = value.strip()
+        if text.startswith("{"):
+            return json.loads(text)
+        pairs = [item.strip() for item in text.split(",") if item.strip()]
+        result = {}
+        for pair in pairs:
+            robot_id, sep, token = pair.partition("=")
+            if not sep or not robot_id.strip() or not token.strip():
+                raise ValueError("robot tokens must look like robot-id=token,robot-id=token")
+            result[robot_id.strip()] = token.strip()
+        return result
+    return value
+
+
+class Settings(BaseSettings):
+    """Everything the server reads from the environment (prefix ``SLAM_``), with defaults."""
+
+    model_config = SettingsConfigDict(env_prefix="SLAM_", extra="ignore")
+
+    host: str = Field("127.0.0.1", description="Bind address. Non-loopback requires tokens.")
+    port: int = Field(8000, ge=0, le=65535, description="HTTP port (0 = any free port).")
+    data_dir: Path = Field(Path("data"), description="Maps, jobs, checkpoints and the SQLite index.")
+    logs_dir: Path | None = Field(
+        None, description="Folder of replayable logs (default: <data_dir>/logs)."
+    )
+    viewer_tokens: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="Bearer tokens of role viewer (read and stream)."
+    )
+    operator_tokens: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="Bearer tokens of role operator (everything)."
+    )
+    robot_tokens: Annotated[dict[str, str], NoDecode] = Field(
+        default_factory=dict,
+        description="robot id -> token; a robot may only ingest into its own sessions.",
+    )
+    body_limit_bytes: int = Field(2 * MIB, ge=1024, description="Largest JSON request body.")
+    upload_limit_bytes: int = Field(
+        256 * MIB, ge=1024, description="Largest upload (log files, imported maps)."
+    )
+    queue_size: int = Field(
+        32, ge=1, le=100_000, description="Unprocessed scans a session queues before dropping."
+    )
+    max_sessions: int = Field(64, ge=1, description="Live sessions at most (jobs included).")
+    max_concurrent_jobs: int = Field(1, ge=1, description="Replay jobs that run at once.")
+    stream_map_hz: float = Field(2.0, gt=0, le=30, description="Map delta rate per viewer.")
+    stream_pose_hz: float = Field(20.0, gt=0, le=100, description="Pose rate per viewer.")
+    stream_scene_hz: float = Field(5.0, gt=0, le=30, description="Particles/trajectory rate.")
+    stream_status_hz: float = Field(1.0, gt=0, le=10, description="Status rate per viewer.")
+    stream_max_particles: int = Field(300, ge=0, description="Particles sent per scene message.")
+    stream_max_trajectory: int = Field(5000, ge=2, description="Trajectory points per scene.")
+    checkpoint_interval_s: float = Field(
+        60.0, ge=0, description="Seconds between session checkpoints (0 = never)."
+    )
+    default_particles: int | None = Field(
+        None, ge=1, description="Particle count for sessions that do not set one (None = engine)."
+    )
+    viser_enabled: bool = Field(True, description="Run the viser 3-D view beside the API.")
+    viser_port: int = Field(8081, ge=0, le=65535, description="Port of the viser 3-D view.")
+    warmup: bool = Field(True, description="Compile the numba kernels at startup (/readyz).")
+
+    @field_validator("viewer_tokens", "operator_tokens", mode="before")
+    @classmethod
+    def _parse_list(cls, value: Any) -> Any:
+        return _split_list(value)
+
+    @field_validator("robot_tokens", mode="before")
+    @classmethod
+    def _parse_map(cls, value: Any) -> Any:
+        return _split_map(value)
+
+    @property
+    def auth_required(self) -> bool:
+        return bool(self.viewer_tokens or self.operator_tokens or self.robot_tokens)
+
+    @property
+    def resolved_logs_dir(self) -> Path:
+        return (self.logs_dir or self.data_dir / "logs").resolve()
+
+    def is_loopback(self) -> bool:
+        if self.host in ("localhost", "localhost.localdomain"):
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:
+            return False
+
+    def check_safe_to_bind(self) -> None:
+        """Raise ``ValueError`` when binding a non-loopback address without any token."""
+        if not self.is_loopback() and not self.auth_required:
+            raise ValueError(
+                f"refusing to serve on {self.host} without tokens: set SLAM_OPERATOR_TOKENS "
+                "(and SLAM_VIEWER_TOKENS / SLAM_ROBOT_TOKENS), or bind 127.0.0.1"
+            )

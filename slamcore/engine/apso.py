@@ -1,0 +1,95 @@
+"""Adaptive particle swarm optimization of particle poses (improved Gmapping with EKF + APSO).
+
+Notes
+-----
+"Research on Improved 2D SLAM Algorithm based on Gmapping", eqs. (15)-(17):
+``v <- w v + c1 r1 (p_best - x) + c2 r2 (g_best - x)``, ``x <- x + v``, and the inertia
+``w_t = w_max - (w_max - w_min) t / T`` falls linearly over the ``T`` iterations. The fitness
+is the scan-match score of each pose against the particle's own map. Velocities are clamped
+per axis so that the swarm stays inside the proposal's support (a particle's map is only
+consistent with poses near the one it was built from).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ApsoSettings", "ApsoResult", "inertia_schedule", "apso_refine"]
+
+
+@dataclass(frozen=True)
+class ApsoSettings:
+    """APSO parameters. Lengths in m, angles in rad."""
+
+    iterations: int = 5
+    inertia_max: float = 0.9
+    inertia_min: float = 0.4
+    c1: float = 1.5
+    c2: float = 1.5
+    max_step_xy: float = 0.05
+    max_step_theta: float = 0.02
+    initial_spread_xy: float = 0.02
+    initial_spread_theta: float = 0.01
+
+
+@dataclass
+class ApsoResult:
+    poses: np.ndarray
+    fitness: np.ndarray
+    best_history: np.ndarray
+    inertia: np.ndarray
+
+
+def inertia_schedule(settings: ApsoSettings) -> np.ndarray:
+    """Inertia ``w_t`` for ``t = 0..T-1`` (eq. 17)."""
+    steps = np.arange(settings.iterations, dtype=np.float64)
+    span = settings.inertia_max - settings.inertia_min
+    return settings.inertia_max - span * steps / max(settings.iterations, 1)
+
+
+def apso_refine(
+    poses: np.ndarray,
+    fitness: Callable[[np.ndarray], np.ndarray],
+    rng: np.random.Generator,
+    settings: ApsoSettings | None = None,
+) -> ApsoResult:
+    """Move ``poses`` (N, 3) as a swarm to raise ``fitness`` (N,) -> (N,), higher is better.
+
+    Each particle ends at its personal best, so no particle's fitness can fall. The history of
+    the global best fitness is returned (non-decreasing by construction).
+    """
+    settings = settings or ApsoSettings()
+    x = np.array(poses, dtype=np.float64, copy=True)
+    n = x.shape[0]
+    limit = np.array([settings.max_step_xy, settings.max_step_xy, settings.max_step_theta])
+    spread = np.array(
+        [settings.initial_spread_xy, settings.initial_spread_xy, settings.initial_spread_theta]
+    )
+    velocity = rng.normal(0.0, 1.0, size=(n, 3)) * spread
+    personal_best = x.copy()
+    personal_fitness = np.asarray(fitness(x), dtype=np.float64)
+    best_index = int(np.argmax(personal_fitness))
+    history = [personal_fitness[best_index]]
+    inertia = inertia_schedule(settings)
+    for w in inertia:
+        r1 = rng.random((n, 3))
+        r2 = rng.random((n, 3))
+        global_best = personal_best[best_index]
+        velocity = (
+            w * velocity
+            + settings.c1 * r1 * (personal_best - x)
+            + settings.c2 * r2 * (global_best - x)
+        )
+        velocity = np.clip(velocity, -limit, limit)
+        x = x + velocity
+        x[:, 2] = (x[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
+        value = np.asarray(fitness(x), dtype=np.float64)
+        improved = value > personal_fitness
+        personal_best[improved] = x[improved]
+        personal_fitness[improved] = value[improved]
+        best_index = int(np.argmax(personal_fitness))
+        history.append(personal_fitness[best_index])
+    return ApsoResult(personal_best, personal_fitness, np.array(history), inertia)

@@ -1,0 +1,230 @@
+"""Configuration of the SLAM engine: one pydantic model, one section per part of the filter.
+
+Every field states its unit and its limits. The defaults are GMapping's (``slam_gmapping``), with
+the two update thresholds of issue 3 (``linear_update`` 0.5 m, ``angular_update`` 0.25 rad).
+Load a file with :meth:`EngineConfig.from_yaml`, override with :meth:`EngineConfig.model_validate`
+on a dict, and print the defaults with ``slam config --defaults``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field
+
+from slamcore.fusion.config import FusionConfig
+
+__all__ = [
+    "FilterConfig",
+    "MotionConfig",
+    "LaserConfig",
+    "MatcherConfig",
+    "ProposalConfig",
+    "MapConfig",
+    "TrackingConfig",
+    "EngineConfig",
+    "defaults_yaml",
+]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, populate_by_name=True)
+
+
+class FilterConfig(_Section):
+    """The particle filter: size, when a scan is processed, when to resample."""
+
+    particles: int = Field(30, ge=1, le=10000, description="number of particles")
+    linear_update: float = Field(
+        0.5, ge=0, description="process a scan after the robot travelled this far, m"
+    )
+    angular_update: float = Field(
+        0.25, ge=0, description="... or turned this much, rad (GMapping's ROS default is 0.5)"
+    )
+    temporal_update: float = Field(
+        -1.0, description="... or after this long without an update, s (<= 0 = off)"
+    )
+    resample_threshold: float = Field(
+        0.5, gt=0, le=1, description="resample when N_eff < threshold * N (Grisetti 2007, eq. 14)"
+    )
+    resampling: Literal["systematic"] = Field(
+        "systematic", description="resampling strategy (low-variance systematic)"
+    )
+    likelihood_gain: float = Field(
+        3.0,
+        gt=0,
+        description=(
+            "GMapping's ogain: particle weights use log-likelihood / likelihood_gain, which "
+            "smooths the weights (1 = plain Bayes)"
+        ),
+    )
+    huge_jump_translation: float = Field(
+        5.0, gt=0, description="an odometry step longer than this is a jump: not trusted, m"
+    )
+    huge_jump_rotation: float = Field(
+        2.0, gt=0, description="an odometry step turning more than this is a jump: not trusted, rad"
+    )
+
+
+class MotionConfig(_Section):
+    """Odometry motion model (Probabilistic Robotics 5.4) with GMapping's four noise gains.
+
+    Standard deviations grow linearly with the motion, as in GMapping's ``drawFromMotion``.
+    The names follow the ROS gmapping documentation (``s<error><source>``, r = translation,
+    t = rotation); the defaults reproduce what GMapping's code draws with its defaults.
+    """
+
+    srr: float = Field(0.1, ge=0, description="translation sigma per metre of translation, m/m")
+    srt: float = Field(0.1, ge=0, description="translation sigma per radian of rotation, m/rad")
+    str_: float = Field(
+        0.2, ge=0, alias="str", description="rotation sigma per metre of translation, rad/m"
+    )
+    stt: float = Field(0.2, ge=0, description="rotation sigma per radian of rotation, rad/rad")
+    min_sigma_translation: float = Field(
+        0.002, gt=0, description="floor of the translation sigma (zero motion), m"
+    )
+    min_sigma_rotation: float = Field(
+        0.001, gt=0, description="floor of the rotation sigma (zero motion), rad"
+    )
+
+
+class LaserConfig(_Section):
+    """Which laser returns the engine uses."""
+
+    max_range: float | None = Field(
+        None, gt=0, description="beams at or beyond this are 'no return', m (None = laser's)"
+    )
+    max_usable_range: float = Field(
+        80.0, gt=0, description="beams longer than this are not used for matching, m (maxUrange)"
+    )
+    max_clear_range: float = Field(
+        30.0, gt=0, description="free space is cleared along no-return beams up to this, m"
+    )
+    min_valid_beams: int = Field(
+        10, ge=1, description="a scan with fewer usable beams is not matched or integrated"
+    )
+
+
+class MatcherConfig(_Section):
+    """Scan matcher (GMapping names; the matcher itself lives in ``slamcore.engine.matcher``)."""
+
+    sigma: float = Field(0.05, gt=0, description="end point match sigma of the score, m")
+    kernel_size: int = Field(1, ge=0, le=5, description="search window for a hit, cells")
+    lstep: float = Field(0.05, gt=0, description="initial translation step of the search, m")
+    astep: float = Field(0.05, gt=0, description="initial rotation step of the search, rad")
+    iterations: int = Field(5, ge=1, description="step halvings of the search")
+    lsigma: float = Field(0.075, gt=0, description="beam likelihood sigma, m")
+    lskip: int = Field(0, ge=0, description="use every (lskip+1)-th beam for the likelihood")
+    min_score: float = Field(
+        0.0, ge=0, description="a match scoring below this falls back to the motion model"
+    )
+
+
+class ProposalConfig(_Section):
+    """Improved proposal (Grisetti 2007, eqs. 9-12): K samples around the scan-match mode."""
+
+    samples_per_axis: int = Field(
+        3, ge=1, le=9, description="odd grid size per axis; K = samples_per_axis**3"
+    )
+    xy_step: float = Field(0.01, gt=0, description="grid spacing in x and y (llsamplestep), m")
+    theta_step: float = Field(0.005, gt=0, description="grid spacing in heading, rad")
+    min_sigma_xy: float = Field(
+        0.003, gt=0, description="floor of the fitted proposal sigma in x and y, m"
+    )
+    min_sigma_theta: float = Field(
+        0.0015, gt=0, description="floor of the fitted proposal sigma in heading, rad"
+    )
+
+
+class MapConfig(_Section):
+    """Per-particle occupancy maps (log-odds, copy-on-write tiles)."""
+
+    resolution: float = Field(0.05, gt=0, description="cell edge (GMapping delta), m")
+    tile_size: int = Field(64, ge=8, le=1024, description="cells per tile side")
+    l_occ: float = Field(0.85, gt=0, description="log-odds added to a hit cell")
+    l_free: float = Field(-0.4, lt=0, description="log-odds added to a traversed cell")
+    l_min: float = Field(-2.0, lt=0, description="log-odds clamp, lower bound")
+    l_max: float = Field(3.5, gt=0, description="log-odds clamp, upper bound")
+
+
+class TrackingConfig(_Section):
+    """Pose tracking between filter updates against the best particle's map."""
+
+    enabled: bool = Field(True, description="scan-match every scan (False = odometry only)")
+    max_points: int = Field(
+        90, ge=3, description="beams used for tracking, evenly subsampled (speed), count"
+    )
+
+
+class EngineConfig(_Section):
+    """The whole engine configuration."""
+
+    filter: FilterConfig = Field(default_factory=FilterConfig)
+    motion: MotionConfig = Field(default_factory=MotionConfig)
+    laser: LaserConfig = Field(default_factory=LaserConfig)
+    matcher: MatcherConfig = Field(default_factory=MatcherConfig)
+    proposal: ProposalConfig = Field(default_factory=ProposalConfig)
+    map: MapConfig = Field(default_factory=MapConfig)
+    tracking: TrackingConfig = Field(default_factory=TrackingConfig)
+    fusion: FusionConfig = Field(default_factory=FusionConfig)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, overrides: dict[str, Any] | None = None) -> EngineConfig:
+        """Load a YAML file (sections as in ``slam config --defaults``), then apply overrides."""
+        data = yaml.safe_load(Path(path).read_text()) or {}
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: expected a mapping of sections, got {type(data).__name__}")
+        return cls.model_validate(merge(data, overrides or {}))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready dictionary (YAML keys, e.g. ``str`` not ``str_``)."""
+        return self.model_dump(mode="json", by_alias=True)
+
+    def with_overrides(self, overrides: dict[str, Any]) -> EngineConfig:
+        """A copy with nested ``{"section": {"field": value}}`` overrides applied and validated."""
+        return EngineConfig.model_validate(merge(self.to_dict(), overrides))
+
+
+def merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """Recursive dict merge: ``overrides`` wins, nested dicts are merged key by key."""
+    out = dict(base)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def defaults_yaml(config: EngineConfig | None = None) -> str:
+    """YAML of ``config`` (default: the defaults), every field preceded by its description."""
+    config = config or EngineConfig()
+    lines = ["# slamcore engine configuration (units: m, rad, s)"]
+    _emit(config, lines, indent=0)
+    return "\n".join(lines) + "\n"
+
+
+def _emit(model: BaseModel, lines: list[str], indent: int) -> None:
+    pad = "  " * indent
+    for name, info in type(model).model_fields.items():
+        key = info.alias or name
+        value = getattr(model, name)
+        if isinstance(value, BaseModel):
+            doc = (type(value).__doc__ or "").strip().splitlines()
+            if doc:
+                lines.append(f"{pad}# {doc[0]}")
+            lines.append(f"{pad}{key}:")
+            _emit(value, lines, indent + 1)
+            continue
+        if info.description:
+            lines.append(f"{pad}# {info.description}")
+        dumped = yaml.safe_dump({key: _plain(value)}, default_flow_style=True, width=1000)
+        lines.append(pad + dumped.strip().removeprefix("{").removesuffix("}"))
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return list(value)
+    return value

@@ -1,0 +1,251 @@
+"""Numba kernels of the simulator: exact grid ray casting, distance transform, geodesic BFS.
+
+All kernels take contiguous arrays; grids are indexed ``[row, col]`` with row 0 at the lowest y.
+
+Notes
+-----
+Ray casting is the voxel traversal of Amanatides & Woo (1987), "A fast voxel traversal algorithm
+for ray tracing": it visits every cell a ray crosses, in order, and the range is the exact
+distance to the boundary of the first occupied cell, not a sampled approximation.
+The distance transform is the exact squared Euclidean transform of Felzenszwalb & Huttenlocher
+(2012), "Distance transforms of sampled functions", applied to columns then rows.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_BIG = 1.0e20
+
+
+@njit(cache=True, nogil=True)
+def _cast_one(occupied, origin_x, origin_y, resolution, x0, y0, angle, range_max):
+    """Distance (m) from ``(x0, y0)`` along ``angle`` to the first occupied cell, or inf."""
+    height, width = occupied.shape
+    # Work in cell units: the grid spans [0, width) x [0, height).
+    px = (x0 - origin_x) / resolution
+    py = (y0 - origin_y) / resolution
+    dx = math.cos(angle)
+    dy = math.sin(angle)
+    t_max_cells = range_max / resolution
+    # Clip the ray to the grid's bounding box (slab method); outside the grid is free space.
+    t_enter = 0.0
+    t_exit = t_max_cells
+    if dx != 0.0:
+        ta = (0.0 - px) / dx
+        tb = (width - px) / dx
+        if ta > tb:
+            ta, tb = tb, ta
+        t_enter = max(t_enter, ta)
+        t_exit = min(t_exit, tb)
+    elif px < 0.0 or px >= width:
+        return math.inf
+    if dy != 0.0:
+        ta = (0.0 - py) / dy
+        tb = (height - py) / dy
+        if ta > tb:
+            ta, tb = tb, ta
+        t_enter = max(t_enter, ta)
+        t_exit = min(t_exit, tb)
+    elif py < 0.0 or py >= height:
+        return math.inf
+    if t_enter >= t_exit:
+        return math.inf
+    sx = px + t_enter * dx
+    sy = py + t_enter * dy
+    col = min(max(int(math.floor(sx)), 0), width - 1)
+    row = min(max(int(math.floor(sy)), 0), height - 1)
+    if dx > 0.0:
+        step_col = 1
+        t_next_x = t_enter + (col + 1.0 - sx) / dx
+        t_delta_x = 1.0 / dx
+    elif dx < 0.0:
+        step_col = -1
+        t_next_x = t_enter + (col - sx) / dx
+        t_delta_x = -1.0 / dx
+    else:
+        step_col = 0
+        t_next_x = _BIG
+        t_delta_x = _BIG
+    if dy > 0.0:
+        step_row = 1
+        t_next_y = t_enter + (row + 1.0 - sy) / dy
+        t_delta_y = 1.0 / dy
+    elif dy < 0.0:
+        step_row = -1
+        t_next_y = t_enter + (row - sy) / dy
+        t_delta_y = -1.0 / dy
+    else:
+        step_row = 0
+        t_next_y = _BIG
+        t_delta_y = _BIG
+    t = t_enter
+    while t <= t_exit:
+        if occupied[row, col]:
+            return t * resolution
+        if t_next_x < t_next_y:
+            t = t_next_x
+            t_next_x += t_delta_x
+            col += step_col
+            if col < 0 or col >= width:
+                return math.inf
+        else:
+            t = t_next_y
+            t_next_y += t_delta_y
+            row += step_row
+            if row < 0 or row >= height:
+                return math.inf
+    return math.inf
+
+
+@njit(cache=True, nogil=True)
+def cast_rays(occupied, origin_x, origin_y, resolution, xs, ys, angles, range_max, out):
+    """Cast ``n`` rays into a boolean grid; write each range (m) to ``out``.
+
+    Parameters
+    ----------
+    occupied : bool (H, W), True where a cell blocks the beam; row 0 is the lowest y.
+    origin_x, origin_y : world position (m) of the lower-left corner of cell (0, 0).
+    resolution : cell side (m).
+    xs, ys, angles : float64 (n,), ray origins (m) and directions (rad) in the world frame.
+    range_max : rays that hit nothing within this distance (m) give ``inf``.
+    out : float64 (n,), written in place. A ray starting inside an occupied cell gives 0.
+    """
+    for i in range(angles.shape[0]):
+        r = _cast_one(occupied, origin_x, origin_y, resolution, xs[i], ys[i], angles[i], range_max)
+        out[i] = r if r <= range_max else math.inf
+
+
+@njit(cache=True, nogil=True)
+def _edt_1d(f, out, v, z):
+    """Lower envelope of parabolas (Felzenszwalb & Huttenlocher 2012, algorithm 1)."""
+    n = f.shape[0]
+    k = 0
+    v[0] = 0
+    z[0] = -_BIG
+    z[1] = _BIG
+    for q in range(1, n):
+        s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
+        while s <= z[k]:
+            k -= 1
+            s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
+        k += 1
+        v[k] = q
+        z[k] = s
+        z[k + 1] = _BIG
+    k = 0
+    for q in range(n):
+        while z[k + 1] < q:
+            k += 1
+        out[q] = (q - v[k]) * (q - v[k]) + f[v[k]]
+
+
+@njit(cache=True, nogil=True)
+def squared_distance_transform(occupied):
+    """Squared Euclidean distance (in cells^2) from every cell centre to the nearest occupied one.
+
+    ``occupied`` is bool (H, W). A grid without occupied cells gives ~1e20 everywhere.
+    Returns float64 (H, W).
+    """
+    height, width = occupied.shape
+    n = max(height, width)
+    f = np.empty(n, dtype=np.float64)
+    line = np.empty(n, dtype=np.float64)
+    v = np.empty(n, dtype=np.int64)
+    z = np.empty(n + 1, dtype=np.float64)
+    out = np.empty((height, width), dtype=np.float64)
+    for c in range(width):
+        for r in range(height):
+            f[r] = 0.0 if occupied[r, c] else _BIG
+        _edt_1d(f[:height], line[:height], v, z)
+        for r in range(height):
+            out[r, c] = line[r]
+    for r in range(height):
+        for c in range(width):
+            f[c] = out[r, c]
+        _edt_1d(f[:width], line[:width], v, z)
+        for c in range(width):
+            out[r, c] = min(line[c], _BIG)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def geodesic_distance(passable, start_rows, start_cols):
+    """8-connected shortest-path length (cells) over ``passable`` from a set of start cells.
+
+    Diagonal steps cost sqrt(2). Unreachable or impassable cells get ``inf``. Uses Dijkstra
+    with a binary heap; ``passable`` is bool (H, W). Returns float64 (H, W).
+    """
+    height, width = passable.shape
+    dist = np.full((height, width), np.inf)
+    heap_d = np.empty(8 * height * width + 8, dtype=np.float64)
+    heap_i = np.empty(8 * height * width + 8, dtype=np.int64)
+    size = 0
+    for s in range(start_rows.shape[0]):
+        r, c = start_rows[s], start_cols[s]
+        if passable[r, c] and dist[r, c] > 0.0:
+            dist[r, c] = 0.0
+            heap_d[size] = 0.0
+            heap_i[size] = r * width + c
+            size += 1
+    # heapify
+    for i in range(size // 2 - 1, -1, -1):
+        _sift_down(heap_d, heap_i, size, i)
+    diagonal = math.sqrt(2.0)
+    while size > 0:
+        d = heap_d[0]
+        index = heap_i[0]
+        size -= 1
+        heap_d[0] = heap_d[size]
+        heap_i[0] = heap_i[size]
+        _sift_down(heap_d, heap_i, size, 0)
+        r = index // width
+        c = index - r * width
+        if d > dist[r, c]:
+            continue
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                if dr == 0 and dc == 0:
+                    continue
+                rr = r + dr
+                cc = c + dc
+                if rr < 0 or rr >= height or cc < 0 or cc >= width or not passable[rr, cc]:
+                    continue
+                nd = d + (diagonal if dr != 0 and dc != 0 else 1.0)
+                if nd < dist[rr, cc]:
+                    dist[rr, cc] = nd
+                    heap_d[size] = nd
+                    heap_i[size] = rr * width + cc
+                    size += 1
+                    _sift_up(heap_d, heap_i, size - 1)
+    return dist
+
+
+@njit(cache=True, nogil=True)
+def _sift_up(heap_d, heap_i, i):
+    while i > 0:
+        parent = (i - 1) // 2
+        if heap_d[parent] <= heap_d[i]:
+            break
+        heap_d[parent], heap_d[i] = heap_d[i], heap_d[parent]
+        heap_i[parent], heap_i[i] = heap_i[i], heap_i[parent]
+        i = parent
+
+
+@njit(cache=True, nogil=True)
+def _sift_down(heap_d, heap_i, size, i):
+    while True:
+        left = 2 * i + 1
+        smallest = i
+        if left < size and heap_d[left] < heap_d[smallest]:
+            smallest = left
+        if left + 1 < size and heap_d[left + 1] < heap_d[smallest]:
+            smallest = left + 1
+        if smallest == i:
+            break
+        heap_d[smallest], heap_d[i] = heap_d[i], heap_d[smallest]
+        heap_i[smallest], heap_i[i] = heap_i[i], heap_i[smallest]
+        i = smallest
