@@ -183,7 +183,8 @@ class LaserScan:
         if range_max <= range_min:
             raise SensorDataError("range_max", range_max, "must be greater than range_min")
         try:
-            values = np.asarray(ranges, dtype=np.float32)
+            # a copy: the scan is immutable and must not freeze or alias the caller's array
+            values = np.array(ranges, dtype=np.float32)
         except (TypeError, ValueError):
             raise SensorDataError("ranges", "...", "must be a list of numbers") from None
         if values.ndim != 1:

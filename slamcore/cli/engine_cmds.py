@@ -1,9 +1,163 @@
-"""Commands of this group are registered on the main ``slam`` app."""
+"""``slam replay`` (run the engine on a log) and ``slam config`` (engine configuration)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+from slamcore.cli.common import console, fail, friendly_errors, progress_bar
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to ``app``."""
+    app.command("replay")(replay)
+    app.command("config")(config)
+
+
+@friendly_errors
+def replay(
+    log: Annotated[Path, typer.Argument(help="CARMEN log to replay", exists=True, dir_okay=False)],
+    particles: Annotated[int | None, typer.Option(help="number of particles")] = None,
+    config_file: Annotated[
+        Path | None, typer.Option("--config", help="engine configuration YAML", exists=True)
+    ] = None,
+    out_map: Annotated[
+        Path | None, typer.Option(help="write the map: NAME.yaml + NAME.pgm + NAME.png")
+    ] = None,
+    out_traj: Annotated[
+        Path | None, typer.Option(help="write the best particle's trajectory (TUM)")
+    ] = None,
+    relations: Annotated[
+        Path | None, typer.Option(help="relations file to score against", exists=True)
+    ] = None,
+    offset: Annotated[float, typer.Option(help="seconds subtracted from relation stamps")] = 0.0,
+    tol: Annotated[float, typer.Option(help="relation stamp matching tolerance, s")] = 0.0,
+    gt: Annotated[
+        Path | None, typer.Option(help="ground-truth TUM trajectory for ATE", exists=True)
+    ] = None,
+    seed: Annotated[int, typer.Option(help="random seed of the filter")] = 0,
+    max_scans: Annotated[int | None, typer.Option(help="stop after this many scans")] = None,
+) -> None:
+    """Run the SLAM engine on a log (odometry fields only) and write map and trajectory."""
+    from slamcore.engine import EngineConfig, SlamEngine
+    from slamcore.engine.replay import replay_log
+
+    cfg = EngineConfig.from_yaml(config_file) if config_file else EngineConfig()
+    if particles is not None:
+        cfg = cfg.with_overrides({"filter": {"particles": particles}})
+    engine = SlamEngine(cfg, seed=seed)
+    total = _count_scans(log)
+    if max_scans is not None:
+        total = min(total, max_scans)
+    with progress_bar() as bar:
+        task = bar.add_task("replay", total=total, rate="")
+        state = {"n": 0}
+
+        def on_scan(scan, estimate) -> None:
+            state["n"] += 1
+            elapsed = bar.tasks[task].elapsed or 0.0
+            rate = f"{state['n'] / elapsed:6.1f} scans/s" if elapsed > 0 else ""
+            bar.update(task, advance=1, rate=rate)
+
+        stats = replay_log(engine, log, on_scan=on_scan, max_scans=max_scans)
+    if stats.scans == 0:
+        fail(f"{log}: no laser scans in the log")
+    trajectory = engine.trajectory()
+    _print_run(stats, engine)
+    if out_map is not None:
+        _write_map(engine.occupancy_grid(), out_map)
+    if out_traj is not None:
+        from slamcore.io.tum import write_tum
+
+        write_tum(out_traj, trajectory, comments=[f"slam replay {log.name} seed {seed}"])
+        console.print(f"trajectory: {out_traj} ({trajectory.shape[0]} poses)")
+    if relations is not None:
+        _print_relations(trajectory, relations, offset, tol)
+    if gt is not None:
+        _print_ate(trajectory, gt)
+
+
+def config(
+    defaults: Annotated[
+        bool, typer.Option("--defaults", help="print the default configuration")
+    ] = False,
+    file: Annotated[
+        Path | None, typer.Option("--file", help="print this file merged over the defaults")
+    ] = None,
+) -> None:
+    """Print the engine configuration as YAML (every field with its unit)."""
+    from slamcore.engine.config import EngineConfig, defaults_yaml
+
+    if not defaults and file is None:
+        fail("give --defaults or --file FILE")
+    cfg = EngineConfig.from_yaml(file) if file is not None else EngineConfig()
+    typer.echo(defaults_yaml(cfg), nl=False)
+
+
+def _count_scans(log: Path) -> int:
+    prefixes = ("FLASER", "RLASER", "RAWLASER", "ROBOTLASER")
+    with open(log, encoding="utf-8", errors="replace") as handle:
+        return sum(1 for line in handle if line.startswith(prefixes))
+
+
+def _print_run(stats, engine) -> None:
+    from rich.table import Table
+
+    table = Table(title="replay")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    rate = stats.scans / stats.wall_s if stats.wall_s > 0 else float("nan")
+    realtime = stats.log_duration_s / stats.wall_s if stats.wall_s > 0 else float("nan")
+    rows = [
+        ("particles", f"{engine.config.filter.particles}"),
+        ("scans / filter updates", f"{stats.scans} / {stats.updates}"),
+        ("resamplings", f"{engine.n_resamples}"),
+        ("wall time", f"{stats.wall_s:.2f} s"),
+        ("scans per second", f"{rate:.1f}"),
+        ("real-time factor", f"{realtime:.1f}x"),
+        ("update p50 / p99", f"{stats.percentile_ms('update', 50):.1f} / "
+         f"{stats.percentile_ms('update', 99):.1f} ms"),
+        ("tracking p50 / p99", f"{stats.percentile_ms('tracking', 50):.2f} / "
+         f"{stats.percentile_ms('tracking', 99):.2f} ms"),
+        ("map memory", f"{engine.maps.memory_bytes() / 2**20:.1f} MiB"),
+    ]  # fmt: skip
+    for name, value in rows:
+        table.add_row(name, value)
+    console.print(table)
+
+
+def _write_map(grid, out_map: Path) -> None:
+    from slamcore.grid.mapio import save_png, save_ros_map
+
+    yaml_path = out_map if out_map.suffix == ".yaml" else out_map.with_suffix(".yaml")
+    save_ros_map(grid, yaml_path)
+    save_png(grid, yaml_path.with_suffix(".png"))
+    console.print(f"map: {yaml_path} (+ .pgm, .png), {grid.width} x {grid.height} cells")
+
+
+def _print_relations(trajectory, relations: Path, offset: float, tol: float) -> None:
+    from rich.table import Table
+
+    from slamcore.eval.relations import score_relations
+
+    result = score_relations(trajectory, relations, offset=offset, tolerance=tol)
+    table = Table(title=f"relations ({result.n_matched} of {result.n_total} matched)")
+    for column in ("error", "mean", "std"):
+        table.add_column(column, justify="right")
+    table.add_row("translation [m]", f"{result.trans_mean:.4f}", f"{result.trans_std:.4f}")
+    table.add_row(
+        "translation^2 [m^2]", f"{result.trans_sq_mean:.5f}", f"{result.trans_sq_std:.5f}"
+    )
+    table.add_row("rotation [deg]", f"{result.rot_mean_deg:.3f}", f"{result.rot_std_deg:.3f}")
+    table.add_row("rotation^2 [deg^2]", f"{result.rot_sq_mean:.3f}", f"{result.rot_sq_std:.3f}")
+    console.print(table)
+
+
+def _print_ate(trajectory, gt: Path) -> None:
+    from slamcore.eval.ate import ate
+    from slamcore.io.tum import read_tum
+
+    result = ate(trajectory, read_tum(gt))
+    console.print(f"ATE: {result}")

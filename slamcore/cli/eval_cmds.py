@@ -1,9 +1,74 @@
-"""Commands of this group are registered on the main ``slam`` app."""
+"""``slam eval TRAJ (--relations R [--offset S --tol S] | --gt GT) [--align]``."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
+
+from slamcore.cli.common import console, fail, friendly_errors
+
+
+def evaluate(
+    trajectory: Path = typer.Argument(
+        ..., help="Estimated trajectory: a TUM file, or a CARMEN log (its scans' poses)."
+    ),
+    relations: Path | None = typer.Option(
+        None, "--relations", help="Relations file (Kuemmerle et al. 2009)."
+    ),
+    offset: float = typer.Option(
+        0.0, "--offset", help="Seconds subtracted from relation stamps (FR079: 1211.40)."
+    ),
+    tol: float = typer.Option(
+        0.0, "--tol", help="Match a relation end to the nearest pose within this many seconds."
+    ),
+    gt: Path | None = typer.Option(
+        None, "--gt", help="Ground-truth trajectory (TUM or CARMEN log) for ATE and RPE."
+    ),
+    align: bool = typer.Option(False, "--align", help="SE(2)-align the estimate before ATE."),
+    max_dt: float = typer.Option(
+        0.02, "--max-dt", help="Largest time difference [s] when associating poses with --gt."
+    ),
+    delta: int = typer.Option(1, "--delta", help="RPE pose spacing, in associated poses."),
+    pose: str = typer.Option(
+        "logged",
+        "--pose",
+        help="For a CARMEN log: 'logged' (FLASER x y theta) or 'odom' (odom_* fields).",
+    ),
+) -> None:
+    """Score a trajectory with the relations metric and/or ATE and RPE against ground truth."""
+    from slamcore.eval.ate import ate, rpe
+    from slamcore.eval.relations import score_relations
+    from slamcore.eval.report import relations_table, trajectory_table
+    from slamcore.io import load_trajectory
+
+    if relations is None and gt is None:
+        fail("give --relations R or --gt GT (or both)")
+    if pose not in ("logged", "odom"):
+        fail(f"--pose must be 'logged' or 'odom', not {pose!r}")
+    if tol < 0 or max_dt < 0:
+        fail("--tol and --max-dt must be >= 0")
+    estimate = load_trajectory(trajectory, pose)  # type: ignore[arg-type]
+    if estimate.shape[0] == 0:
+        fail(f"{trajectory}: no poses found")
+    console.print(f"{trajectory.name}: {estimate.shape[0]} poses", highlight=False)
+    if relations is not None:
+        result = score_relations(estimate, relations, offset=offset, tolerance=tol)
+        if result.n_matched == 0:
+            fail(
+                f"none of the {result.n_total} relations matched poses of {trajectory.name} "
+                f"(check --offset and --tol)"
+            )
+        console.print(relations_table(result))
+    if gt is not None:
+        reference = load_trajectory(gt, "logged")
+        stats = ate(estimate, reference, align=align, max_dt=max_dt)
+        if stats.n_matched == 0:
+            fail(f"no pose of {trajectory.name} is within {max_dt} s of a pose of {gt.name}")
+        console.print(trajectory_table(stats))
+        console.print(trajectory_table(rpe(estimate, reference, delta=delta, max_dt=max_dt)))
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to ``app``."""
+    """Add ``eval`` to ``app``."""
+    app.command("eval")(friendly_errors(evaluate))

@@ -1,9 +1,166 @@
-"""Commands of this group are registered on the main ``slam`` app."""
+"""``slam info LOG`` and ``slam perturb LOG --out LOG2 --seed S``."""
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 import typer
+
+from slamcore.cli.common import console, fail, friendly_errors, progress_bar
+
+
+def _join(values: set) -> str:
+    return ", ".join(f"{v:g}" for v in sorted(values))
+
+
+def info(
+    log: Path = typer.Argument(..., help="CARMEN log (.log, .clf, optionally .gz)."),
+    lenient: bool = typer.Option(False, help="Skip malformed lines (counted) instead of failing."),
+) -> None:
+    """Counts per message type, duration, beams, field of view and range of each laser."""
+    from slamcore.io.carmen import CarmenReader
+
+    reader = CarmenReader(log, lenient=lenient)
+    lasers: dict[str, dict] = {}
+    spans: dict[str, list[float]] = {}
+    size = None if log.name.endswith(".gz") else log.stat().st_size
+    with progress_bar(transient=True) as progress:
+        task = progress.add_task(f"reading {log.name}", total=size, rate="")
+        for record in reader:
+            _summarise(record, spans, lasers)
+            if record.line % 1000 == 0:
+                progress.update(task, completed=reader.bytes_read)
+    _print_info(log, reader, spans, lasers)
+
+
+def _summarise(record, spans: dict[str, list[float]], lasers: dict[str, dict]) -> None:
+    """Fold one record into the per-sensor time spans and laser summaries."""
+    message = record.message
+    # first record's stamp, latest stamp: GMapping logs hold ODOM lines stamped 0 out of order
+    span = spans.setdefault(record.sensor, [message.timestamp, message.timestamp])
+    span[1] = max(span[1], message.timestamp)
+    if record.kind != "laser":
+        return
+    laser = lasers.setdefault(
+        record.sensor,
+        {
+            "beams": set(),
+            "fov": set(),
+            "start": set(),
+            "range_max": set(),
+            "far": 0.0,
+            "no_return": 0,
+            "beams_total": 0,
+        },
+    )
+    laser["beams"].add(message.n_beams)
+    laser["fov"].add(round(math.degrees(message.angle_increment * (message.n_beams - 1)), 3))
+    laser["start"].add(round(math.degrees(message.angle_min), 3))
+    laser["range_max"].add(message.range_max)
+    valid = message.ranges[message.valid_mask()]
+    if valid.size:
+        laser["far"] = max(laser["far"], float(valid.max()))
+    laser["no_return"] += message.n_beams - int(valid.size)
+    laser["beams_total"] += message.n_beams
+
+
+def _print_info(log: Path, reader, spans: dict[str, list[float]], lasers: dict[str, dict]) -> None:
+    from rich.table import Table
+
+    messages = Table(title=f"{log.name}")
+    messages.add_column("message")
+    messages.add_column("count", justify="right")
+    messages.add_column("first \\[s]", justify="right")
+    messages.add_column("last \\[s]", justify="right")
+    messages.add_column("rate \\[Hz]", justify="right")
+    messages.add_column("out of order", justify="right")
+    for sensor, count in sorted(reader.counts.items()):
+        first, last = spans[sensor]
+        rate = (count - 1) / (last - first) if count > 1 and last > first else float("nan")
+        messages.add_row(
+            sensor,
+            str(count),
+            f"{first:.3f}",
+            f"{last:.3f}",
+            f"{rate:.2f}",
+            str(reader.out_of_order.get(sensor, 0)),
+        )
+    for name, count in sorted(reader.unknown.items()):
+        messages.add_row(f"{name} (not read)", str(count), "", "", "", "")
+    console.print(messages)
+
+    if lasers:
+        table = Table(title="Lasers")
+        for column in (
+            "sensor",
+            "beams",
+            "field of view \\[deg]",
+            "first beam \\[deg]",
+            "range max \\[m]",
+            "farthest return \\[m]",
+            "no return",
+        ):
+            table.add_column(column, justify="left" if column == "sensor" else "right")
+        for sensor, laser in sorted(lasers.items()):
+            share = 100.0 * laser["no_return"] / max(laser["beams_total"], 1)
+            table.add_row(
+                sensor,
+                _join(laser["beams"]),
+                _join(laser["fov"]),
+                _join(laser["start"]),
+                _join(laser["range_max"]),
+                f"{laser['far']:.2f}",
+                f"{laser['no_return']} ({share:.1f} %)",
+            )
+        console.print(table)
+
+    ordered = [span for span in spans.values() if span[1] >= span[0]]
+    duration = max(s[1] for s in ordered) - min(s[0] for s in ordered) if ordered else 0.0
+    console.print(
+        f"duration {duration:.1f} s, {reader.lines_read} lines, "
+        f"{reader.skipped} malformed lines skipped"
+    )
+    for warning in reader.warnings[:5]:
+        console.print(f"[yellow]warning:[/] {warning}", highlight=False)
+
+
+def perturb(
+    log: Path = typer.Argument(..., help="CARMEN log to read."),
+    out: Path = typer.Option(..., "--out", help="Where to write the perturbed log."),
+    seed: int = typer.Option(..., "--seed", help="Random seed (the same seed gives the same log)."),
+    scale_error: float = typer.Option(0.02, help="Distance scale error (fraction)."),
+    heading_bias: float = typer.Option(0.01, help="Heading drift [rad per metre], CCW positive."),
+    trans_noise: float = typer.Option(0.02, help="Translation noise [m per sqrt(m)]."),
+    rot_noise_per_m: float = typer.Option(0.005, help="Heading noise [rad per sqrt(m)]."),
+    rot_noise_per_rad: float = typer.Option(0.02, help="Heading noise [rad per sqrt(rad)]."),
+    lenient: bool = typer.Option(False, help="Drop malformed lines instead of failing."),
+) -> None:
+    """Add seeded odometry drift and noise to a log (ODOM lines and odom_* of scans)."""
+    from slamcore.io.perturb import OdometryDrift, perturb_log
+
+    model = OdometryDrift(
+        scale_error=scale_error,
+        heading_bias=heading_bias,
+        trans_noise=trans_noise,
+        rot_noise_per_m=rot_noise_per_m,
+        rot_noise_per_rad=rot_noise_per_rad,
+    )
+    if out.exists() and out.resolve() == log.resolve():
+        fail(f"{out}: the output must not overwrite the input log")
+    console.print(f"odometry model (seed {seed}):", highlight=False)
+    for text in model.describe():
+        console.print(f"  {text}", highlight=False)
+    summary = perturb_log(log, out, model, seed, lenient=lenient)
+    console.print(
+        f"wrote {out}: {summary.n_odometry_poses} odometry poses perturbed, final drift "
+        f"{summary.final_offset_m:.2f} m and {math.degrees(summary.final_heading_offset_rad):.1f}"
+        f" deg; {summary.skipped_lines} malformed lines dropped",
+        highlight=False,
+    )
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to ``app``."""
+    """Add ``info`` and ``perturb`` to ``app``."""
+    app.command("info")(friendly_errors(info))
+    app.command("perturb")(friendly_errors(perturb))

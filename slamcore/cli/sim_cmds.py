@@ -1,9 +1,107 @@
-"""Commands of this group are registered on the main ``slam`` app."""
+"""``slam sim WORLD``: simulate a drive and write a CARMEN log, ground truth and the true map."""
 
 from __future__ import annotations
 
+from enum import StrEnum
+from pathlib import Path
+
 import typer
+
+from slamcore.cli.common import console, friendly_errors, progress_bar
+
+
+class LidarChoice(StrEnum):
+    tim781 = "tim781"
+    rplidar_a1 = "rplidar_a1"
+    sick_lms = "sick_lms"
+
+
+class YawChoice(StrEnum):
+    none = "none"
+    integrated = "integrated"
+    absolute = "absolute"
+
+
+@friendly_errors
+def sim_command(
+    world: str = typer.Argument(
+        ..., help="Built-in world (hospital, corridor, loop, office) or a ROS map .yaml path."
+    ),
+    out: Path = typer.Option(Path("sim_out"), "--out", "-o", help="Output folder."),
+    duration: float | None = typer.Option(
+        None, "--duration", "-d", min=0.0, help="Simulated seconds [default: until the route ends]."
+    ),
+    lidar: LidarChoice = typer.Option(LidarChoice.tim781, "--lidar", help="LiDAR preset."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the world details and all noise."),
+    slip: bool = typer.Option(False, "--slip/--no-slip", help="Wheel-slip events (1 per min)."),
+    odom_rate: float = typer.Option(50.0, "--odom-rate", min=1.0, help="Odometry rate (Hz)."),
+    range_noise: float | None = typer.Option(
+        None, "--range-noise", min=0.0, help="LiDAR range noise std (m) [default: preset]."
+    ),
+    dropout: float | None = typer.Option(
+        None, "--dropout", min=0.0, max=1.0, help="LiDAR dropout probability [default: preset]."
+    ),
+    perfect_odometry: bool = typer.Option(
+        False, "--perfect-odometry", help="Odometry without systematic or random error."
+    ),
+    imu_yaw: YawChoice = typer.Option(YawChoice.none, "--imu-yaw", help="IMU yaw output."),
+    repeat: bool = typer.Option(False, "--repeat", help="Drive the route again until --duration."),
+    name: str | None = typer.Option(None, "--name", help="File name stem [default: world name]."),
+    png: bool = typer.Option(True, "--png/--no-png", help="Also write a PNG of world and route."),
+) -> None:
+    """Simulate a robot driving WORLD's route; write NAME.clf, NAME.tum, NAME_map.yaml/.pgm."""
+    import dataclasses
+
+    import numpy as np
+
+    from slamcore.sim import (
+        LIDAR_PRESETS,
+        ImuNoise,
+        OdometryNoise,
+        Simulator,
+        make_world,
+    )
+    from slamcore.sim.render import render_world
+
+    sim_world = make_world(world, seed=seed)
+    lidar_model = LIDAR_PRESETS[lidar.value]
+    if range_noise is not None:
+        lidar_model = lidar_model.with_(range_noise_std=range_noise, range_noise_fraction=0.0)
+    if dropout is not None:
+        lidar_model = lidar_model.with_(dropout_probability=dropout)
+    odometry = OdometryNoise.perfect() if perfect_odometry else OdometryNoise()
+    if slip:
+        odometry = dataclasses.replace(odometry, slip_rate_per_min=1.0)
+    sim = Simulator(
+        sim_world,
+        lidar=lidar_model,
+        odometry=odometry,
+        imu=ImuNoise(yaw=imu_yaw.value),
+        seed=seed,
+        odom_rate_hz=odom_rate,
+        repeat=repeat,
+    )
+    if repeat and duration is None:
+        raise ValueError("--repeat needs --duration")
+    bar = progress_bar()
+    task = bar.add_task("simulating", total=duration, rate="")
+    with bar:
+        paths = sim.write(
+            out,
+            duration_s=duration,
+            name=name,
+            progress=lambda t: bar.update(task, completed=t, rate=f"{t:.0f} s simulated"),
+        )
+        bar.update(task, completed=duration if duration is not None else None)
+    if png:
+        truth = np.loadtxt(paths["truth"], usecols=(1, 2), ndmin=2)
+        paths["png"] = render_world(sim_world, out / f"{name or sim_world.name}.png", truth)
+    for key, path in paths.items():
+        console.print(f"{key:>9}: {path}")
+    if sim.slip_events:
+        console.print(f"{len(sim.slip_events)} wheel-slip events (listed in {paths['meta'].name})")
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to ``app``."""
+    """Add ``slam sim`` to ``app``."""
+    app.command("sim")(sim_command)

@@ -49,8 +49,9 @@ class FilterConfig(_Section):
     resample_threshold: float = Field(
         0.5, gt=0, le=1, description="resample when N_eff < threshold * N (Grisetti 2007, eq. 14)"
     )
-    resampling: Literal["systematic"] = Field(
-        "systematic", description="resampling strategy (low-variance systematic)"
+    resampling: str = Field(
+        "systematic",
+        description="resampling strategy, a name in slamcore.engine.resampling.RESAMPLERS",
     )
     likelihood_gain: float = Field(
         3.0,
@@ -108,18 +109,45 @@ class LaserConfig(_Section):
 
 
 class MatcherConfig(_Section):
-    """Scan matcher (GMapping names; the matcher itself lives in ``slamcore.engine.matcher``)."""
+    """Scan matcher (:class:`slamcore.engine.matcher.ScanMatcher`), GMapping's names in brackets.
 
-    sigma: float = Field(0.05, gt=0, description="end point match sigma of the score, m")
-    kernel_size: int = Field(1, ge=0, le=5, description="search window for a hit, cells")
-    lstep: float = Field(0.05, gt=0, description="initial translation step of the search, m")
-    astep: float = Field(0.05, gt=0, description="initial rotation step of the search, rad")
-    iterations: int = Field(5, ge=1, description="step halvings of the search")
-    lsigma: float = Field(0.075, gt=0, description="beam likelihood sigma, m")
-    lskip: int = Field(0, ge=0, description="use every (lskip+1)-th beam for the likelihood")
-    min_score: float = Field(
-        0.0, ge=0, description="a match scoring below this falls back to the motion model"
+    The default is a coarse-to-fine Gauss-Newton match on the occupancy surface (Hector SLAM);
+    ``hill_climb`` is GMapping's search. Both score with the endpoint likelihood field.
+    """
+
+    method: Literal["gauss_newton", "hill_climb"] = Field(
+        "gauss_newton", description="matcher: gauss_newton (Hector-style) or hill_climb (GMapping)"
     )
+    levels: int = Field(
+        4, ge=1, le=4, description="Gauss-Newton pyramid levels (blocks 8..1 cells)"
+    )
+    max_iterations: int = Field(8, ge=1, description="Gauss-Newton iterations per level")
+    max_match_points: int = Field(
+        120, ge=0, description="end points used to optimize, evenly subsampled (0 = all)"
+    )
+    max_score_points: int = Field(
+        90, ge=0, description="end points used for score and likelihood (0 = all) [lskip]"
+    )
+    sigma: float = Field(0.05, gt=0, description="endpoint likelihood sigma, m [sigma, lsigma]")
+    kernel_size: int = Field(
+        1, ge=0, le=5, description="nearest-occupied search half window, cells [kernelSize]"
+    )
+    occupied_log_odds: float = Field(0.0, description="a cell is occupied above this log-odds")
+    min_score: float = Field(
+        0.2,
+        ge=0,
+        le=1,
+        description="mean endpoint likelihood below which a match fails [minimumScore]",
+    )
+    max_correction_translation: float = Field(
+        1.0, gt=0, description="a match moving farther than this from its start fails, m"
+    )
+    max_correction_rotation: float = Field(
+        0.5, gt=0, description="a match turning more than this from its start fails, rad"
+    )
+    lstep: float = Field(0.05, gt=0, description="hill climb: first translation step, m [lstep]")
+    astep: float = Field(0.05, gt=0, description="hill climb: first rotation step, rad [astep]")
+    iterations: int = Field(6, ge=1, description="hill climb: step halvings [iterations]")
 
 
 class ProposalConfig(_Section):
@@ -143,10 +171,12 @@ class MapConfig(_Section):
 
     resolution: float = Field(0.05, gt=0, description="cell edge (GMapping delta), m")
     tile_size: int = Field(64, ge=8, le=1024, description="cells per tile side")
-    l_occ: float = Field(0.85, gt=0, description="log-odds added to a hit cell")
-    l_free: float = Field(-0.4, lt=0, description="log-odds added to a traversed cell")
-    l_min: float = Field(-2.0, lt=0, description="log-odds clamp, lower bound")
-    l_max: float = Field(3.5, gt=0, description="log-odds clamp, upper bound")
+    l_occ: float = Field(2.1972246, gt=0, description="log-odds added to a hit cell (log(0.9/0.1))")
+    l_free: float = Field(
+        -0.8472979, lt=0, description="log-odds added to a traversed cell (log(0.3/0.7))"
+    )
+    l_min: float = Field(-5.0, lt=0, description="log-odds clamp, lower bound")
+    l_max: float = Field(5.0, gt=0, description="log-odds clamp, upper bound")
 
 
 class TrackingConfig(_Section):

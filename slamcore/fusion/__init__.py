@@ -14,7 +14,9 @@ from slamcore.types import LaserSpec
 __all__ = ["FusionConfig", "MotionFrontEnd", "RawOdometry", "make_frontend"]
 
 
-def make_frontend(config: FusionConfig | None = None, laser: LaserSpec | None = None) -> MotionFrontEnd:
+def make_frontend(
+    config: FusionConfig | None = None, laser: LaserSpec | None = None
+) -> MotionFrontEnd:
     """Build the motion front-end named by ``config.mode``.
 
     ``laser`` gives the LiDAR's mounting pose (used by ICP and slip detection); it may be None
@@ -22,7 +24,9 @@ def make_frontend(config: FusionConfig | None = None, laser: LaserSpec | None = 
     """
     config = config or FusionConfig()
     if config.mode == "raw":
-        return RawOdometry.from_config(config, laser)
+        from slamcore.fusion.raw import OdometryFrontEnd
+
+        return OdometryFrontEnd.from_config(config, laser)
     if config.mode == "ekf":
         from slamcore.fusion.ekf import EkfFrontEnd
 

@@ -36,6 +36,10 @@ class MotionFrontEnd(Protocol):
         """Current reliability of each source in [0, 1]."""
         ...
 
+    def diagnostics(self) -> dict[str, object]:
+        """JSON-ready state: slip flag, rejected-message counts, weights, extrinsics."""
+        ...
+
 
 class RawOdometry:
     """Wheel odometry only: poses interpolated in SE(2) between the two bracketing readings.
@@ -85,5 +89,12 @@ class RawOdometry:
         fraction = (timestamp - t0) / (t1 - t0) if t1 > t0 else 1.0
         return Pose2D.from_array(interpolate(self._poses[index - 1], self._poses[index], fraction))
 
+    @classmethod
+    def from_config(cls, config: object, laser: LaserSpec | None = None) -> RawOdometry:
+        return cls(max_extrapolation_s=config.time.max_extrapolation_s)
+
     def sensor_weights(self) -> dict[str, float]:
         return {"odometry": 1.0}
+
+    def diagnostics(self) -> dict[str, object]:
+        return {"mode": "raw", "slip": False}

@@ -139,8 +139,8 @@ class IcpConfig(_Section):
     final_correspondence_distance: float = Field(
         0.15, gt=0, description="outlier distance the gate shrinks to as ICP converges, m"
     )
-    translation_tolerance: float = Field(1e-4, gt=0, description="convergence on |dt|, m")
-    rotation_tolerance: float = Field(1e-4, gt=0, description="convergence on |dR| angle, rad")
+    translation_tolerance: float = Field(5e-4, gt=0, description="convergence on |dt|, m")
+    rotation_tolerance: float = Field(5e-4, gt=0, description="convergence on |dR| angle, rad")
     min_points: int = Field(20, ge=3, description="fewer matched points than this fails, count")
     voxel_size: float = Field(
         0.05, ge=0, description="downsampling voxel edge of the source scan, m (0 = off)"
@@ -178,7 +178,8 @@ class SlipConfig(_Section):
 class AdaptiveWeightsConfig(_Section):
     """Adaptive sensor weights from innovations (system paper, adaptive weighting).
 
-    Each source keeps a smoothed normalised innovation ``e``; its weight is
+    Each source keeps a smoothed innovation ``e`` normalised by its tolerance (odometry: the slip
+    thresholds; IMU: ``imu_rate_tolerance``; LiDAR: the valid-return share); its weight is
     ``1 / (1 + (e / innovation_scale)**2)`` clipped to ``[min_weight, 1]``.
     """
 
@@ -187,7 +188,10 @@ class AdaptiveWeightsConfig(_Section):
         1.0, gt=0, description="smoothing time constant of the innovation average, s"
     )
     innovation_scale: float = Field(
-        3.0, gt=0, description="normalised innovation (sigmas) at which a weight is 0.5"
+        1.0, gt=0, description="smoothed innovation (1 = at the source's tolerance) giving 0.5"
+    )
+    imu_rate_tolerance: float = Field(
+        0.15, gt=0, description="gyro vs odometry/ICP yaw-rate disagreement tolerance, rad/s"
     )
     min_weight: float = Field(0.05, ge=0, le=1, description="a weight never goes below this")
     lidar_min_valid_ratio: float = Field(
@@ -201,7 +205,9 @@ class AdaptiveWeightsConfig(_Section):
 class FusionConfig(_Section):
     """The fusion stage: which front-end and the parameters of all of them."""
 
-    mode: FusionMode = Field("raw", description="front-end: raw, ekf, heading_threshold, icp, icp_imu")
+    mode: FusionMode = Field(
+        "raw", description="front-end: raw, ekf, heading_threshold, icp, icp_imu"
+    )
     ekf: EkfConfig = Field(default_factory=EkfConfig)
     heading: HeadingThresholdConfig = Field(default_factory=HeadingThresholdConfig)
     time: TimeAlignmentConfig = Field(default_factory=TimeAlignmentConfig)

@@ -249,3 +249,34 @@ def _sift_down(heap_d, heap_i, size, i):
         heap_d[smallest], heap_d[i] = heap_d[i], heap_d[smallest]
         heap_i[smallest], heap_i[i] = heap_i[i], heap_i[smallest]
         i = smallest
+
+
+@njit(cache=True, nogil=True)
+def descend(field, row, col):
+    """Follow ``field`` (e.g. a geodesic distance) downhill over 8 neighbours to a zero.
+
+    Returns int64 (k, 2) ``(row, col)`` cells from the start to the first cell with value 0,
+    or up to where no neighbour is lower (then the last cell is not a zero).
+    """
+    height, width = field.shape
+    path = np.empty((height * width, 2), dtype=np.int64)
+    n = 0
+    r, c = row, col
+    while True:
+        path[n, 0] = r
+        path[n, 1] = c
+        n += 1
+        best = field[r, c]
+        if best <= 0.0 or n >= height * width:
+            break
+        best_r, best_c = r, c
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < height and 0 <= cc < width and field[rr, cc] < best:
+                    best = field[rr, cc]
+                    best_r, best_c = rr, cc
+        if best_r == r and best_c == c:
+            break
+        r, c = best_r, best_c
+    return path[:n].copy()

@@ -1,0 +1,163 @@
+"""``create_app()``: wires settings, stores, the session manager, routers and the dashboard."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from contextlib import asynccontextmanager
+from importlib import resources
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from server.auth import TokenAuth
+from server.errors import ServiceError
+from server.ingest_queue import QueueClosed
+from server.jobs import JobManager
+from server.limits import BodyLimitMiddleware
+from server.manager import SessionManager
+from server.maps import MapStore
+from server.metrics import Metrics
+from server.routes import jobs, live, maps, ops, sessions
+from server.settings import Settings
+from server.store import Store
+from server.warmup import warm_up
+from slamcore.types import SensorDataError
+
+log = logging.getLogger("slam.server")
+
+VERSION = "0.1.0"
+
+
+def web_root() -> Path:
+    """The dashboard's folder (the ``web`` package: index.html and assets/)."""
+    return Path(str(resources.files("web")))
+
+
+def _start_viewer(app: FastAPI, settings: Settings, manager: SessionManager):
+    if not settings.viser_enabled:
+        return None
+    try:
+        from server.viewer3d import Viewer3D
+    except ImportError as exc:
+        log.warning("3-D view unavailable: %s", exc)
+        return None
+    try:
+        viewer = Viewer3D(manager, host=settings.host, port=settings.viser_port)
+        viewer.start()
+    except Exception as exc:  # the API must come up even if the 3-D view cannot
+        log.warning("3-D view failed to start: %r", exc)
+        return None
+    host = "127.0.0.1" if settings.host in ("0.0.0.0", "::") else settings.host
+    app.state.viser_url = getattr(viewer, "url", None) or f"http://{host}:{settings.viser_port}"
+    return viewer
+
+
+def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
+    """Build the app. ``on_ready(app)`` runs in a thread once the JIT warm-up finished."""
+    settings = settings or Settings()
+    settings.check_safe_to_bind()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        data = Path(settings.data_dir)
+        data.mkdir(parents=True, exist_ok=True)
+        store = Store(data / "index.sqlite")
+        metrics = Metrics()
+        manager = SessionManager(settings, store, metrics)
+        metrics.watch_sessions(manager.list_sessions)
+        map_store = MapStore(data / "maps", store)
+        map_store.reconcile()
+        job_manager = JobManager(store, manager, map_store, data / "jobs", settings.max_concurrent_jobs)
+        job_manager.metrics = metrics
+        job_manager.reconcile()
+        app.state.store, app.state.metrics, app.state.manager = store, metrics, manager
+        app.state.maps, app.state.jobs = map_store, job_manager
+        app.state.viser_url = None
+        viewer = _start_viewer(app, settings, manager)
+
+        def warm() -> None:
+            try:
+                if settings.warmup:
+                    warm_up()
+            except Exception as exc:
+                app.state.warmup_error = repr(exc)
+                log.exception("JIT warm-up failed")
+            app.state.ready.set()
+            if on_ready is not None:
+                on_ready(app)
+
+        threading.Thread(target=warm, name="jit-warmup", daemon=True).start()
+        try:
+            yield
+        finally:
+            job_manager.shutdown()
+            manager.shutdown()
+            if viewer is not None:
+                try:
+                    viewer.stop()
+                except Exception as exc:
+                    log.warning("3-D view did not stop cleanly: %r", exc)
+            store.close()
+
+    app = FastAPI(
+        title="wardslam",
+        version=VERSION,
+        summary="SLAM server for indoor service robots: sessions, ingest, live maps, replay.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.auth = TokenAuth(settings)
+    app.state.ready = threading.Event()
+    app.state.warmup_error = None
+    app.state.viser_url = None
+    app.state.stream_clients = set()
+    app.add_middleware(
+        BodyLimitMiddleware,
+        limit=settings.body_limit_bytes,
+        upload_limit=settings.upload_limit_bytes,
+    )
+    _add_error_handlers(app)
+    for module in (sessions, live, maps, jobs, ops):
+        app.include_router(module.router)
+    _add_dashboard(app)
+    return app
+
+
+def _add_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(ServiceError)
+    async def service_error(request: Request, exc: ServiceError):
+        return JSONResponse({"detail": exc.message, "field": exc.field}, exc.status_code)
+
+    @app.exception_handler(SensorDataError)
+    async def sensor_error(request: Request, exc: SensorDataError):
+        return JSONResponse({"detail": exc.message, "field": exc.field}, 400)
+
+    @app.exception_handler(QueueClosed)
+    async def queue_closed(request: Request, exc: QueueClosed):
+        return JSONResponse({"detail": "session is stopping", "field": None}, 503)
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(request: Request, exc: RequestValidationError):
+        errors = [
+            {"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")}
+            for e in exc.errors()
+        ]
+        first = errors[0]["loc"] if errors else []
+        field = ".".join(str(part) for part in first[1:]) or None
+        return JSONResponse({"detail": errors, "field": field}, 422)
+
+
+def _add_dashboard(app: FastAPI) -> None:
+    root = web_root()
+    app.mount("/assets", StaticFiles(directory=root / "assets", check_dir=False), name="assets")
+
+    @app.get("/", include_in_schema=False)
+    async def index():
+        page = root / "index.html"
+        if not page.exists():
+            return JSONResponse({"detail": "dashboard not installed"}, 404)
+        return FileResponse(page, media_type="text/html")

@@ -1,0 +1,164 @@
+"""The server's only contact surface with :mod:`slamcore.engine`: build, export, convert.
+
+Everything the stream and the map store need from an engine goes through these functions, in the
+session's worker thread (the engine is single-threaded and not thread-safe).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from slamcore.types import LaserSpec, PoseEstimate, Pose2D
+
+__all__ = [
+    "MapSnapshot",
+    "Scene",
+    "build_config",
+    "build_engine",
+    "export_map",
+    "export_scene",
+    "laser_from_dict",
+    "laser_to_dict",
+    "pose_to_dict",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class MapSnapshot:
+    """An immutable copy of the best map in ROS int8 cells (row 0 = lowest y), shape (H, W)."""
+
+    seq: int
+    version: int
+    resolution: float
+    origin: tuple[float, float]
+    tile_size: int
+    cells: np.ndarray
+    created: float
+
+    @property
+    def width(self) -> int:
+        return int(self.cells.shape[1])
+
+    @property
+    def height(self) -> int:
+        return int(self.cells.shape[0])
+
+    @property
+    def geometry(self) -> tuple[float, float, float, int, int, int]:
+        return (self.resolution, *self.origin, self.width, self.height, self.tile_size)
+
+
+@dataclass(frozen=True, slots=True)
+class Scene:
+    """Particles (N, 3) and weights (N,), trajectory (n, 4) t x y theta, scan end points (m, 2)."""
+
+    seq: int
+    particle_poses: np.ndarray
+    particle_weights: np.ndarray
+    trajectory: np.ndarray
+    scan_world: np.ndarray
+
+
+def build_config(overrides: dict[str, Any], default_particles: int | None = None):
+    """Engine config from nested overrides; raises pydantic ``ValidationError`` on bad fields."""
+    from slamcore.engine import EngineConfig
+
+    config = EngineConfig()
+    if default_particles is not None and "particles" not in overrides.get("filter", {}):
+        config = config.with_overrides({"filter": {"particles": default_particles}})
+    return config.with_overrides(overrides) if overrides else config
+
+
+def build_engine(config, laser: LaserSpec | None, seed: int):
+    from slamcore.engine import SlamEngine
+
+    return SlamEngine(config, laser=laser, seed=seed)
+
+
+def laser_from_dict(data: dict[str, Any]) -> LaserSpec:
+    mount = data.get("mount") or {}
+    return LaserSpec(
+        n_beams=int(data["n_beams"]),
+        angle_min=float(data["angle_min"]),
+        angle_increment=float(data["angle_increment"]),
+        range_min=float(data.get("range_min", 0.0)),
+        range_max=float(data.get("range_max", 30.0)),
+        mount=Pose2D(
+            float(mount.get("x", 0.0)), float(mount.get("y", 0.0)), float(mount.get("theta", 0.0))
+        ),
+    )
+
+
+def laser_to_dict(laser: LaserSpec) -> dict[str, Any]:
+    return {
+        "n_beams": laser.n_beams,
+        "angle_min": laser.angle_min,
+        "angle_increment": laser.angle_increment,
+        "range_min": laser.range_min,
+        "range_max": laser.range_max,
+        "mount": {"x": laser.mount.x, "y": laser.mount.y, "theta": laser.mount.theta},
+    }
+
+
+def finite_or_none(value: Any) -> float | None:
+    """JSON cannot carry NaN or inf: map them to null."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    return number if math.isfinite(number) else None
+
+
+def pose_to_dict(estimate: PoseEstimate, latency_s: float | None = None) -> dict[str, Any]:
+    """JSON-safe pose message body (non-finite numbers become null)."""
+    covariance = np.asarray(estimate.covariance, dtype=np.float64).ravel()
+    return {
+        "timestamp": finite_or_none(estimate.timestamp),
+        "x": finite_or_none(estimate.x),
+        "y": finite_or_none(estimate.y),
+        "theta": finite_or_none(estimate.theta),
+        "covariance": [finite_or_none(v) for v in covariance[:9]],
+        "n_effective": finite_or_none(estimate.n_effective),
+        "updated": bool(estimate.updated),
+        "match_score": finite_or_none(estimate.match_score),
+        "elapsed_s": finite_or_none(estimate.elapsed_s),
+        "latency_s": finite_or_none(latency_s) if latency_s is not None else None,
+        "sensor_weights": {str(k): finite_or_none(v) for k, v in estimate.sensor_weights.items()},
+    }
+
+
+def export_map(engine, seq: int) -> MapSnapshot:
+    """Copy the engine's best map as ROS int8 cells."""
+    grid = engine.occupancy_grid()
+    cells = np.ascontiguousarray(grid.to_ros(), dtype=np.int8).copy()
+    cells.setflags(write=False)
+    return MapSnapshot(
+        seq=seq,
+        version=int(engine.map_version),
+        resolution=float(grid.resolution),
+        origin=(float(grid.origin[0]), float(grid.origin[1])),
+        tile_size=int(getattr(engine, "tile_size", 64)),
+        cells=cells,
+        created=time.time(),
+    )
+
+
+def export_scene(engine, seq: int, max_particles: int, max_trajectory: int) -> Scene:
+    """Copy particles, trajectory and the last scan (subsampled for the wire)."""
+    poses, weights = engine.particles()
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    weights = np.asarray(weights, dtype=np.float64).ravel()
+    if max_particles and poses.shape[0] > max_particles:
+        pick = np.argsort(weights)[::-1][:max_particles]
+        poses, weights = poses[pick], weights[pick]
+    trajectory = np.asarray(engine.trajectory(), dtype=np.float64).reshape(-1, 4)
+    if trajectory.shape[0] > max_trajectory:
+        index = np.unique(np.linspace(0, trajectory.shape[0] - 1, max_trajectory).astype(np.int64))
+        trajectory = trajectory[index]
+    scan = np.asarray(engine.last_scan_world(), dtype=np.float64).reshape(-1, 2)
+    return Scene(seq, poses.copy(), weights.copy(), trajectory.copy(), scan.copy())

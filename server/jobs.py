@@ -1,0 +1,302 @@
+"""Replay jobs: feed a CARMEN log through a live session at real time, a factor, or full speed.
+
+A job is a session (watchable on the stream) fed by a runner thread. Replays never drop scans:
+the runner waits for room in the session queue. Records are kept in SQLite; on restart a job that
+was running is marked ``interrupted``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from server.engine_io import finite_or_none
+from server.errors import BadInput, Conflict, NotFound
+from server.files import atomic_write_bytes
+from server.manager import SessionManager
+from server.maps import MapStore, _write_tum
+from server.store import Store
+
+log = logging.getLogger("slam.server")
+
+PERSIST_EVERY_S = 2.0
+FINAL_WAIT_S = 600.0
+FINISHED = ("done", "failed", "cancelled", "interrupted")
+
+
+class JobManager:
+    def __init__(
+        self, store: Store, sessions: SessionManager, maps: MapStore, root: Path, max_running: int
+    ) -> None:
+        self.store = store
+        self.sessions = sessions
+        self.maps = maps
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._slots = threading.Semaphore(max_running)
+        self._live: dict[str, dict[str, Any]] = {}
+        self._cancel: dict[str, threading.Event] = {}
+        self._threads: dict[str, threading.Thread] = {}
+        self._lock = threading.Lock()
+        self.metrics = None
+
+    def reconcile(self) -> None:
+        """After a restart, jobs that were queued or running cannot continue: mark them."""
+        for record in self.store.list_jobs():
+            if record["status"] not in FINISHED:
+                record["status"] = "interrupted"
+                record["error"] = "the server stopped while the job was running"
+                record["finished_at"] = record.get("finished_at") or time.time()
+                self.store.put_job(record)
+
+    def submit(
+        self,
+        log_path: Path,
+        log_name: str,
+        config: dict[str, Any],
+        speed: str | float,
+        seed: int = 0,
+        ground_truth: Path | None = None,
+        max_scans: int | None = None,
+        truth_options: dict[str, float] | None = None,
+    ) -> dict[str, Any]:
+        job_id = uuid.uuid4().hex[:12]
+        record = {
+            "id": job_id,
+            "status": "queued",
+            "log": log_name,
+            "speed": str(speed),
+            "created_at": time.time(),
+            "started_at": None,
+            "finished_at": None,
+            "progress": 0.0,
+            "scans_total": 0,
+            "scans_done": 0,
+            "scans_per_s": 0.0,
+            "eta_s": None,
+            "session_id": None,
+            "result": None,
+            "error": None,
+            "config": config,
+        }
+        self.store.put_job(record)
+        cancel = threading.Event()
+        with self._lock:
+            self._live[job_id] = record
+            self._cancel[job_id] = cancel
+        truth = (ground_truth, truth_options or {})
+        args = (record, log_path, config, speed, seed, truth, max_scans, cancel)
+        thread = threading.Thread(target=self._run, args=args, name=f"job-{job_id}", daemon=True)
+        self._threads[job_id] = thread
+        thread.start()
+        return dict(record)
+
+    def get(self, job_id: str) -> dict[str, Any]:
+        with self._lock:
+            live = self._live.get(job_id)
+            if live is not None:
+                return dict(live)
+        record = self.store.get_job(job_id)
+        if record is None:
+            raise NotFound(f"no job {job_id!r}", "job_id")
+        return record
+
+    def list(self) -> list[dict[str, Any]]:
+        records = self.store.list_jobs()
+        with self._lock:
+            return [dict(self._live.get(r["id"], r)) for r in records]
+
+    def cancel(self, job_id: str) -> dict[str, Any]:
+        record = self.get(job_id)
+        if record["status"] in FINISHED:
+            raise Conflict(f"job {job_id} is already {record['status']}", "job_id")
+        self._cancel[job_id].set()
+        return self.get(job_id)
+
+    def wait(self, job_id: str, timeout: float | None = None) -> None:
+        thread = self._threads.get(job_id)
+        if thread is not None:
+            thread.join(timeout)
+
+    def shutdown(self) -> None:
+        for event in list(self._cancel.values()):
+            event.set()
+        for thread in list(self._threads.values()):
+            thread.join(10)
+
+    # --- runner thread ------------------------------------------------------------------
+
+    def _update(self, record: dict[str, Any], persist: bool = False, **changes: Any) -> None:
+        with self._lock:
+            record.update(changes)
+        if persist:
+            self.store.put_job(dict(record))
+
+    def _run(self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel) -> None:
+        with self._slots:
+            try:
+                self._replay(record, log_path, config, speed, seed, ground_truth, max_scans, cancel)
+            except Exception as exc:
+                log.exception("job %s failed", record["id"])
+                self._update(
+                    record, persist=True, status="failed", error=str(exc) or repr(exc),
+                    finished_at=time.time(),
+                )  # fmt: skip
+            finally:
+                if self.metrics is not None:
+                    self.metrics.jobs.labels(record["status"]).inc()
+                with self._lock:
+                    self._live.pop(record["id"], None)
+
+    def _replay(self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel):
+        from slamcore.io.carmen import read_log
+
+        reader = read_log(log_path, lenient=True)
+        total = sum(1 for item in reader if item.kind == "laser")
+        if max_scans is not None:
+            total = min(total, max_scans)
+        if total == 0:
+            raise BadInput("the log has no laser scans", "log")
+        session = self.sessions.create(
+            robot_id=f"replay-{record['id']}", config=config, seed=seed, job_id=record["id"],
+            persist=False,
+        )  # fmt: skip
+        started = time.time()
+        self._update(
+            record, persist=True, status="running", started_at=started, scans_total=total,
+            session_id=session.id,
+        )  # fmt: skip
+        factor = None if speed == "max" else (1.0 if speed == "realtime" else float(speed))
+        try:
+            done = self._feed(record, reader, session, factor, total, started, cancel)
+            if cancel.is_set():
+                self._update(record, persist=True, status="cancelled", finished_at=time.time())
+                return
+            grid, trajectory = session.call(
+                lambda engine: (engine.occupancy_grid(), np.asarray(engine.trajectory()))
+            ).result(FINAL_WAIT_S)
+        finally:
+            self.sessions.remove(session.id)
+        result = self._results(record, grid, trajectory, ground_truth)
+        elapsed = max(time.time() - started, 1e-9)
+        self._update(
+            record, persist=True, status="done", progress=100.0, scans_done=done,
+            scans_per_s=done / elapsed, eta_s=0.0, finished_at=time.time(), result=result,
+        )  # fmt: skip
+
+    def _feed(self, record, reader, session, factor, total, started, cancel) -> int:
+        done = 0
+        first_stamp = None
+        wall_start = time.monotonic()
+        last_persist = 0.0
+        for item in reader:
+            if cancel.is_set() or done >= total:
+                break
+            message = item.message
+            if factor is not None:
+                if first_stamp is None:
+                    first_stamp = message.timestamp
+                due = wall_start + (message.timestamp - first_stamp) / factor
+                delay = due - time.monotonic()
+                if delay > 0:
+                    cancel.wait(delay)
+            if item.kind == "odom":
+                session.submit_odometry(message, block=True)
+            elif item.kind == "imu":
+                session.submit_imu(message, block=True)
+            elif item.kind == "laser":
+                session.submit_scan(_scan_fields(message), block=True)
+                done += 1
+            processed = session.stats()["scans_processed"]
+            now = time.monotonic()
+            elapsed = max(time.time() - started, 1e-9)
+            rate = processed / elapsed
+            eta = (total - processed) / rate if rate > 0 else None
+            persist = now - last_persist > PERSIST_EVERY_S
+            if persist:
+                last_persist = now
+            self._update(
+                record, persist=persist, scans_done=processed, progress=100.0 * processed / total,
+                scans_per_s=rate, eta_s=eta,
+            )  # fmt: skip
+        if not cancel.is_set():
+            session.call(lambda engine: None).result(FINAL_WAIT_S)
+        return session.stats()["scans_processed"]
+
+    def _results(self, record, grid, trajectory, ground_truth) -> dict[str, Any]:
+        folder = self.root / record["id"]
+        folder.mkdir(parents=True, exist_ok=True)
+        staged = folder / ".tmp-trajectory.tum"
+        _write_tum(staged, trajectory)
+        atomic_write_bytes(folder / "trajectory.tum", staged.read_bytes())
+        staged.unlink()
+        meta = self.maps.save_grid(
+            f"job-{record['id']}", grid, trajectory, source="job", source_session=record["session_id"]
+        )
+        metrics = None
+        truth_path, truth_options = ground_truth
+        if truth_path is not None:
+            try:
+                metrics = evaluate(trajectory, truth_path, **truth_options)
+            except Exception as exc:  # a bad ground-truth file must not lose the map
+                metrics = {"error": f"evaluation failed: {exc}"}
+        return {"map_id": meta["id"], "trajectory": f"/api/v1/jobs/{record['id']}/trajectory",
+                "metrics": metrics}  # fmt: skip
+
+    def trajectory_path(self, job_id: str) -> Path:
+        self.get(job_id)
+        path = self.root / job_id / "trajectory.tum"
+        if not path.exists():
+            raise NotFound(f"job {job_id} has no trajectory yet", "job_id")
+        return path
+
+
+def _scan_fields(scan) -> dict[str, Any]:
+    return {
+        "timestamp": scan.timestamp,
+        "ranges": scan.ranges,
+        "angle_min": scan.angle_min,
+        "angle_increment": scan.angle_increment,
+        "range_min": scan.range_min,
+        "range_max": scan.range_max,
+    }
+
+
+def evaluate(
+    trajectory: np.ndarray, ground_truth: Path, offset: float = 0.0, tolerance: float = 0.0
+) -> dict[str, Any]:
+    """Score a trajectory (n, 4) against a relations file (Kuemmerle 2009) or a TUM trajectory.
+
+    A ``.relations`` file gives the relations metric (``offset`` s subtracted from its stamps,
+    ends matched within ``tolerance`` s); anything else is read as TUM and gives the ATE.
+    """
+    from slamcore.eval import ate, score_relations
+    from slamcore.io.tum import read_tum
+
+    if ground_truth.suffix == ".relations":
+        result = score_relations(trajectory, ground_truth, offset=offset, tolerance=tolerance)
+        values = {
+            "metric": "relations",
+            "n_matched": result.n_matched,
+            "n_total": result.n_total,
+            "trans_mean_m": result.trans_mean,
+            "trans_std_m": result.trans_std,
+            "rot_mean_deg": result.rot_mean_deg,
+            "rot_std_deg": result.rot_std_deg,
+        }
+    else:
+        stats = ate(trajectory, read_tum(ground_truth))
+        values = {
+            "metric": "ate",
+            "n_matched": stats.n_matched,
+            "trans_rmse_m": stats.translation.rmse,
+            "trans_mean_m": stats.translation.mean,
+            "rot_rmse_deg": stats.rotation_deg.rmse,
+        }
+    return {key: finite_or_none(v) if isinstance(v, float) else v for key, v in values.items()}

@@ -1,0 +1,222 @@
+"""The session manager: creates, lists, checkpoints, resumes and stops robot sessions."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+from server import engine_io
+from server.errors import BadInput, NotFound, Unavailable
+from server.files import atomic_directory
+from server.session import Rates, Session
+from server.settings import Settings
+from server.store import Store
+from slamcore.types import LaserSpec
+
+log = logging.getLogger("slam.server")
+
+CHECKPOINT_FILE = "engine.npz"
+
+
+class SessionManager:
+    """All live sessions of one server.
+
+    Read API (thread-safe; used by the 3-D view and the stream):
+
+    - ``list_sessions() -> list[Session]``: live sessions, oldest first.
+    - ``get(session_id) -> Session`` (raises :class:`server.errors.NotFound`).
+    - ``session.id``, ``session.robot_id``, ``session.mode``, ``session.status``.
+    - ``session.view() -> SessionView``: a frozen snapshot with ``grid`` (OccupancyGrid or
+      None), ``estimate`` (PoseEstimate or None), ``trajectory`` (n, 4), ``particle_poses``
+      (N, 3), ``particle_weights`` (N,), ``scan_world`` (m, 2), ``map_version``. Calling it
+      marks the session as watched, so the worker keeps publishing snapshots.
+
+    Engine work happens only in each session's own worker thread.
+    """
+
+    def __init__(self, settings: Settings, store: Store, metrics: Any = None) -> None:
+        self.settings = settings
+        self.store = store
+        self.metrics = metrics
+        self._sessions: dict[str, Session] = {}
+        self._lock = threading.Lock()
+        self.checkpoint_root = Path(settings.data_dir) / "checkpoints"
+
+    # --- read API -----------------------------------------------------------------------
+
+    def list_sessions(self) -> list[Session]:
+        with self._lock:
+            return sorted(self._sessions.values(), key=lambda session: session.created_at)
+
+    def get(self, session_id: str) -> Session:
+        with self._lock:
+            session = self._sessions.get(session_id)
+        if session is None:
+            raise NotFound(f"no session {session_id!r}", "session_id")
+        return session
+
+    # --- lifecycle (blocking: call from a worker thread, not the event loop) -----------
+
+    def _rates(self) -> Rates:
+        s = self.settings
+        return Rates(
+            map_hz=s.stream_map_hz,
+            scene_hz=s.stream_scene_hz,
+            max_particles=s.stream_max_particles,
+            max_trajectory=s.stream_max_trajectory,
+            checkpoint_interval_s=s.checkpoint_interval_s,
+        )
+
+    def create(
+        self,
+        robot_id: str,
+        mode: str = "mapping",
+        config: dict[str, Any] | None = None,
+        laser: LaserSpec | None = None,
+        seed: int = 0,
+        job_id: str | None = None,
+        session_id: str | None = None,
+        engine: Any = None,
+        persist: bool = True,
+    ) -> Session:
+        """Build the engine (may compile kernels: seconds on a cold cache) and start a session.
+
+        Raises pydantic ``ValidationError`` for bad config overrides, :class:`BadInput` for a
+        mode the engine cannot run, :class:`Unavailable` when the session limit is reached.
+        """
+        config = dict(config or {})
+        if mode != "mapping" and engine is None:
+            raise BadInput(f"mode {mode!r} is not available in this engine yet", "mode")
+        with self._lock:
+            if len(self._sessions) >= self.settings.max_sessions:
+                raise Unavailable(f"session limit reached ({self.settings.max_sessions})")
+        if engine is None:
+            engine_config = engine_io.build_config(config, self.settings.default_particles)
+            engine = engine_io.build_engine(engine_config, laser, seed)
+        session = Session(
+            session_id=session_id or uuid.uuid4().hex[:12],
+            robot_id=robot_id,
+            mode=mode,
+            engine=engine,
+            laser=laser,
+            config_overrides=config,
+            queue_size=self.settings.queue_size,
+            rates=self._rates(),
+            metrics=self.metrics,
+            checkpoint=self._write_checkpoint if persist else None,
+            job_id=job_id,
+            seed=seed,
+        )
+        with self._lock:
+            if session.id in self._sessions:
+                raise BadInput(f"session {session.id} is already live", "session_id")
+            self._sessions[session.id] = session
+        if persist:
+            self.store.put_session(self._record(session))
+        session.start()
+        log.info("session %s started for robot %s (%s)", session.id, robot_id, mode)
+        return session
+
+    def remove(self, session_id: str, forget: bool = False) -> Session:
+        """Stop a session and drop it from the live list; ``forget`` deletes its checkpoint."""
+        session = self.get(session_id)
+        session.stop()
+        with self._lock:
+            self._sessions.pop(session_id, None)
+        if forget:
+            self.store.delete_session(session_id)
+            shutil.rmtree(self.checkpoint_root / session_id, ignore_errors=True)
+        return session
+
+    def shutdown(self) -> None:
+        for session in self.list_sessions():
+            if session.rates.checkpoint_interval_s > 0 and session.job_id is None:
+                try:
+                    session.call(lambda _engine, s=session: s.checkpoint_now()).result(10)
+                except Exception as exc:
+                    log.warning("final checkpoint of %s failed: %r", session.id, exc)
+            session.stop()
+        with self._lock:
+            self._sessions.clear()
+
+    # --- checkpoints --------------------------------------------------------------------
+
+    def _record(self, session: Session) -> dict[str, Any]:
+        return {
+            "id": session.id,
+            "robot_id": session.robot_id,
+            "mode": session.mode,
+            "created_at": session.created_at,
+            "config": session.config_overrides,
+            "laser": engine_io.laser_to_dict(session.laser) if session.laser else None,
+            "seed": session.seed,
+            "job_id": session.job_id,
+            "checkpoint_at": session.checkpoint_at,
+        }
+
+    def _write_checkpoint(self, session: Session) -> None:
+        """Worker thread: engine checkpoint into a fresh folder, then swap it in atomically."""
+        final = self.checkpoint_root / session.id
+        staged = self.checkpoint_root / f"{session.id}.new"
+        if staged.exists():
+            shutil.rmtree(staged)
+        with atomic_directory(staged) as folder:
+            session.engine.save_checkpoint(folder / CHECKPOINT_FILE)
+        old = self.checkpoint_root / f"{session.id}.old"
+        if final.exists():
+            final.rename(old)
+        staged.rename(final)
+        shutil.rmtree(old, ignore_errors=True)
+        record = self._record(session)
+        record["checkpoint_at"] = time.time()
+        self.store.put_session(record)
+
+    def checkpoints(self) -> list[dict[str, Any]]:
+        live = {session.id for session in self.list_sessions()}
+        records = []
+        for record in self.store.list_sessions():
+            if record.get("job_id"):
+                continue
+            record["live"] = record["id"] in live
+            records.append(record)
+        return records
+
+    def resume(self, session_id: str) -> Session:
+        """Restart a stored session from its last checkpoint, under the same id."""
+        record = self.store.get_session(session_id)
+        if record is None:
+            raise NotFound(f"no stored session {session_id!r}", "session_id")
+        with self._lock:
+            if session_id in self._sessions:
+                raise BadInput(f"session {session_id} is already live", "session_id")
+        path = self._find_checkpoint(session_id)
+        if path is None:
+            raise NotFound(f"session {session_id} has no checkpoint yet", "session_id")
+        from slamcore.engine import SlamEngine
+
+        engine = SlamEngine.load_checkpoint(path)
+        laser = engine_io.laser_from_dict(record["laser"]) if record.get("laser") else None
+        session = self.create(
+            robot_id=record["robot_id"],
+            mode=record["mode"],
+            config=record.get("config") or {},
+            laser=laser,
+            seed=int(record.get("seed", 0)),
+            session_id=session_id,
+            engine=engine,
+        )
+        session.created_at = float(record["created_at"])
+        session.checkpoint_at = record.get("checkpoint_at")
+        return session
+
+    def _find_checkpoint(self, session_id: str) -> Path | None:
+        for folder in (session_id, f"{session_id}.old"):
+            path = self.checkpoint_root / folder / CHECKPOINT_FILE
+            if path.exists():
+                return path
+        return None

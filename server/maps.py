@@ -1,0 +1,171 @@
+"""Saved maps: ROS YAML + PGM, a PNG preview and ``meta.json`` per map folder, indexed in SQLite.
+
+Layout: ``<data>/maps/<map_id>/{<name>.yaml, <name>.pgm, <name>.png, trajectory.tum, meta.json}``.
+Each folder is built under a temporary name and renamed into place (:func:`atomic_directory`), so
+an interrupted save leaves no half map; at startup, folders and index are reconciled.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from server.errors import BadInput, Conflict, NotFound
+from server.files import atomic_directory, check_name, remove_temporaries
+from server.store import Store
+
+log = logging.getLogger("slam.server")
+
+MAP_FILES = ("yaml", "pgm", "png")
+MEDIA_TYPES = {"yaml": "application/x-yaml", "pgm": "image/x-portable-graymap", "png": "image/png"}
+
+
+class MapStore:
+    def __init__(self, root: Path, store: Store) -> None:
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.store = store
+
+    def reconcile(self) -> None:
+        """Drop half-written folders, index complete folders, forget rows without files."""
+        removed = remove_temporaries(self.root)
+        if removed:
+            log.info("removed %d unfinished map writes", removed)
+        for folder in self.root.iterdir():
+            meta_path = folder / "meta.json"
+            if folder.is_dir() and meta_path.exists() and self.store.get_map(folder.name) is None:
+                meta = json.loads(meta_path.read_text())
+                self.store.put_map(meta["id"], meta["name"], meta)
+        for meta in self.store.list_maps():
+            if not (self.root / meta["id"] / "meta.json").exists():
+                self.store.delete_map(meta["id"])
+
+    def _new(self, name: str) -> str:
+        try:
+            check_name(name)
+        except ValueError as exc:
+            raise BadInput(str(exc), "name") from None
+        if self.store.map_name_taken(name):
+            raise Conflict(f"a map named {name!r} exists", "name")
+        return uuid.uuid4().hex[:12]
+
+    def save_grid(
+        self,
+        name: str,
+        grid: Any,
+        trajectory: np.ndarray | None,
+        source: str,
+        source_session: str | None = None,
+        extra: dict[str, Any] | None = None,
+    ) -> dict[str, Any]:
+        """Write a grid (and trajectory (n, 4) t x y theta) as a new map; return its metadata."""
+        from slamcore.grid import save_png, save_ros_map
+
+        map_id = self._new(name)
+        trajectory = np.zeros((0, 4)) if trajectory is None else np.asarray(trajectory)
+        meta = {
+            "id": map_id,
+            "name": name,
+            "source": source,
+            "source_session": source_session,
+            "created_at": time.time(),
+            "resolution": float(grid.resolution),
+            "width": int(grid.width),
+            "height": int(grid.height),
+            "origin": [float(grid.origin[0]), float(grid.origin[1]), 0.0],
+            "trajectory_points": int(trajectory.shape[0]),
+            **(extra or {}),
+        }
+        with atomic_directory(self.root / map_id) as folder:
+            save_ros_map(grid, folder / f"{name}.yaml")
+            save_png(grid, folder / f"{name}.png")
+            _write_tum(folder / "trajectory.tum", trajectory)
+            (folder / "meta.json").write_text(json.dumps(meta, indent=2))
+        self.store.put_map(map_id, name, meta)
+        return meta
+
+    def import_ros(self, name: str, yaml_bytes: bytes, image_bytes: bytes, image_name: str):
+        """Import a ROS map (YAML + PGM/PNG image); it is re-saved in the canonical format."""
+        from slamcore.grid import load_ros_map
+
+        self._new(name)
+        try:
+            description = yaml.safe_load(yaml_bytes.decode("utf-8"))
+        except (UnicodeDecodeError, yaml.YAMLError) as exc:
+            raise BadInput(f"map YAML does not parse: {exc}", "yaml_file") from None
+        if not isinstance(description, dict) or "resolution" not in description:
+            raise BadInput("map YAML must be a mapping with image, resolution, origin", "yaml_file")
+        suffix = Path(image_name or "map.pgm").suffix.lower()
+        if suffix not in (".pgm", ".png"):
+            raise BadInput("the image must be .pgm or .png", "image_file")
+        scratch = self.root / f".tmp-import-{uuid.uuid4().hex}"
+        scratch.mkdir()
+        try:
+            description["image"] = f"image{suffix}"
+            (scratch / f"image{suffix}").write_bytes(image_bytes)
+            (scratch / "map.yaml").write_text(yaml.safe_dump(description))
+            try:
+                grid = load_ros_map(scratch / "map.yaml")
+            except Exception as exc:
+                raise BadInput(f"cannot read the map: {exc}", "image_file") from None
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+        return self.save_grid(name, grid, None, source="import")
+
+    def get(self, map_id: str) -> dict[str, Any]:
+        meta = self.store.get_map(map_id)
+        if meta is None:
+            raise NotFound(f"no map {map_id!r}", "map_id")
+        return meta
+
+    def list(self) -> list[dict[str, Any]]:
+        return self.store.list_maps()
+
+    def file(self, map_id: str, kind: str) -> Path:
+        meta = self.get(map_id)
+        if kind not in MAP_FILES:
+            raise NotFound(f"no {kind} file", "kind")
+        path = self.root / meta["id"] / f"{meta['name']}.{kind}"
+        if not path.exists():
+            raise NotFound(f"map {map_id} has no {kind} file", "kind")
+        return path
+
+    def load_grid(self, map_id: str):
+        from slamcore.grid import load_ros_map
+
+        return load_ros_map(self.file(map_id, "yaml"))
+
+    def delete(self, map_id: str) -> None:
+        self.get(map_id)
+        self.store.delete_map(map_id)
+        shutil.rmtree(self.root / map_id, ignore_errors=True)
+
+
+def public_map(meta: dict[str, Any], prefix: str = "/api/v1/maps") -> dict[str, Any]:
+    files = {kind: f"{prefix}/{meta['id']}.{kind}" for kind in MAP_FILES}
+    return {
+        key: meta.get(key)
+        for key in (
+            "id", "name", "source_session", "source", "created_at", "resolution",
+            "width", "height", "origin", "trajectory_points",
+        )
+    } | {"files": files}  # fmt: skip
+
+
+def _write_tum(path: Path, trajectory: np.ndarray) -> None:
+    """TUM lines ``t x y z qx qy qz qw`` for a planar trajectory (n, 4) t x y theta."""
+    if trajectory.size == 0:
+        path.write_text("")
+        return
+    t, x, y, theta = (trajectory[:, i] for i in range(4))
+    zeros = np.zeros_like(t)
+    table = np.column_stack((t, x, y, zeros, zeros, zeros, np.sin(theta / 2), np.cos(theta / 2)))
+    np.savetxt(path, table, fmt="%.6f")

@@ -1,0 +1,1 @@
+"""One router per resource: sessions (with ingest and stream), maps, jobs, operations."""

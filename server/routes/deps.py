@@ -1,0 +1,69 @@
+"""FastAPI dependencies as ``Annotated`` aliases, and the helpers routes share."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import Depends, HTTPException, Request, status
+from pydantic import ValidationError
+
+from server.auth import Principal, principal_for_request, require_operator, require_viewer
+from server.jobs import JobManager
+from server.manager import SessionManager
+from server.maps import MapStore
+from server.session import Session
+from server.settings import Settings
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_manager(request: Request) -> SessionManager:
+    return request.app.state.manager
+
+
+def get_maps(request: Request) -> MapStore:
+    return request.app.state.maps
+
+
+def get_jobs(request: Request) -> JobManager:
+    return request.app.state.jobs
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+ManagerDep = Annotated[SessionManager, Depends(get_manager)]
+MapsDep = Annotated[MapStore, Depends(get_maps)]
+JobsDep = Annotated[JobManager, Depends(get_jobs)]
+AnyRole = Annotated[Principal, Depends(principal_for_request)]
+Viewer = Annotated[Principal, Depends(require_viewer)]
+Operator = Annotated[Principal, Depends(require_operator)]
+
+
+def session_for_read(manager: SessionManager, session_id: str, principal: Principal) -> Session:
+    session = manager.get(session_id)
+    if not principal.can_read_robot(session.robot_id):
+        raise HTTPException(status.HTTP_403_FORBIDDEN, "this token may not read this session")
+    return session
+
+
+def session_for_ingest(manager: SessionManager, session_id: str, principal: Principal) -> Session:
+    session = manager.get(session_id)
+    if not principal.can_ingest(session.robot_id):
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN, "this token may not send data to this session"
+        )
+    return session
+
+
+def config_error(exc: ValidationError, prefix: tuple[str, ...]) -> HTTPException:
+    """A pydantic error inside a nested field (e.g. engine config) as a 422 naming the field."""
+    detail: list[dict[str, Any]] = [
+        {
+            "loc": [*prefix, *[str(part) for part in error["loc"]]],
+            "msg": error["msg"],
+            "type": error["type"],
+        }
+        for error in exc.errors(include_url=False, include_input=False)
+    ]
+    return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=detail)

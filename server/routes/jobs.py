@@ -1,0 +1,112 @@
+"""Replay jobs: start from a log in the logs folder or an upload; progress; cancel; results."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import uuid
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
+from fastapi.responses import FileResponse
+from pydantic import ValidationError
+
+from server.errors import BadInput, NotFound, TooLarge
+from server.files import atomic_write_bytes, resolve_under
+from server.routes.deps import JobsDep, Operator, SettingsDep, Viewer, config_error
+from server.schemas import JobCreate, JobPublic, JobsPublic
+from slamcore.engine import EngineConfig
+
+router = APIRouter(prefix="/api/v1", tags=["jobs"])
+
+LOG_SUFFIXES = (".log", ".clf", ".carmen", ".gz", ".txt")
+
+
+def _check_config(config: dict) -> None:
+    try:
+        EngineConfig().with_overrides(config)
+    except ValidationError as exc:
+        raise config_error(exc, ("body", "config")) from None
+
+
+def _under_logs(settings, relative: str, field: str) -> Path:
+    try:
+        path = resolve_under(settings.resolved_logs_dir, relative)
+    except ValueError as exc:
+        raise BadInput(str(exc), field) from None
+    if not path.is_file():
+        raise NotFound(f"no log {relative!r} in the logs folder", field)
+    return path
+
+
+@router.post("/jobs", response_model=JobPublic, status_code=status.HTTP_201_CREATED)
+async def create_job(body: JobCreate, jobs: JobsDep, settings: SettingsDep, principal: Operator):
+    """Replay a log from the logs folder."""
+    _check_config(body.config)
+    log_path = _under_logs(settings, body.log, "log")
+    truth = _under_logs(settings, body.ground_truth, "ground_truth") if body.ground_truth else None
+    options = {"offset": body.relations_offset, "tolerance": body.relations_tolerance}
+    return jobs.submit(
+        log_path, body.log, body.config, body.speed, body.seed, truth, body.max_scans, options
+    )
+
+
+@router.post("/jobs/upload", response_model=JobPublic, status_code=status.HTTP_201_CREATED)
+async def upload_job(
+    jobs: JobsDep,
+    settings: SettingsDep,
+    principal: Operator,
+    file: Annotated[UploadFile, File(description="A CARMEN log (plain or gzip).")],
+    options: Annotated[
+        str, Form(description='JSON: {"config": {...}, "speed": "max", "max_scans": null}')
+    ] = "{}",
+):
+    """Replay an uploaded log."""
+    try:
+        fields = json.loads(options)
+        if not isinstance(fields, dict):
+            raise ValueError("options must be a JSON object")
+        body = JobCreate.model_validate({"log": "upload", **fields})
+    except ValueError as exc:
+        if isinstance(exc, ValidationError):
+            raise config_error(exc, ("body", "options")) from None
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"options: {exc}") from None
+    _check_config(body.config)
+    limit = settings.upload_limit_bytes
+    data = await file.read(limit + 1)
+    if len(data) > limit:
+        raise TooLarge(f"upload larger than {limit} bytes", "file")
+    if not data:
+        raise BadInput("the uploaded file is empty", "file")
+    name = Path(file.filename or "log").name
+    safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in name)[:64] or "log"
+    path = Path(settings.data_dir) / "uploads" / f"{uuid.uuid4().hex[:12]}-{safe}"
+    await asyncio.to_thread(atomic_write_bytes, path, data)
+    return jobs.submit(path, f"upload:{safe}", body.config, body.speed, body.seed, None,
+                       body.max_scans)  # fmt: skip
+
+
+@router.get("/jobs", response_model=JobsPublic)
+async def list_jobs(jobs: JobsDep, principal: Viewer):
+    """All jobs, newest first (history survives restarts)."""
+    return {"jobs": jobs.list()}
+
+
+@router.get("/jobs/{job_id}", response_model=JobPublic)
+async def get_job(job_id: str, jobs: JobsDep, principal: Viewer):
+    """Progress (%, scans/s, ETA) and results of one job."""
+    return jobs.get(job_id)
+
+
+@router.post("/jobs/{job_id}/cancel", response_model=JobPublic)
+async def cancel_job(job_id: str, jobs: JobsDep, principal: Operator):
+    """Ask a queued or running job to stop."""
+    return jobs.cancel(job_id)
+
+
+@router.get("/jobs/{job_id}/trajectory", response_class=FileResponse)
+async def get_job_trajectory(job_id: str, jobs: JobsDep, principal: Viewer):
+    """The job's estimated trajectory as a TUM file."""
+    path = jobs.trajectory_path(job_id)
+    return FileResponse(path, media_type="text/plain", filename=f"{job_id}.tum")

@@ -1,0 +1,179 @@
+"""WebSockets: robot ingest (``/ingest``) and the live viewer stream (``/stream``).
+
+Ingest protocol (JSON text frames, one message each):
+
+- robot -> server: ``{"type": "odometry" | "imu" | "scan", ...fields as in the REST bodies}``,
+  optionally with ``"id"`` (any JSON value), echoed in the answer.
+- server -> robot: for every scan ``{"type": "pose", "id": ..., ...pose}``, or
+  ``{"type": "dropped", "id": ...}`` when the session queue was full; for a bad message
+  ``{"type": "error", "status": 400 | 409 | 422, "field": ..., "message": ..., "id": ...}``.
+  Bad messages never close the connection.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+from typing import Any
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from pydantic import ValidationError
+
+from server import engine_io
+from server.auth import principal_for_websocket
+from server.errors import NotFound, ServiceError
+from server.routes.sessions import _imu, _odometry
+from server.schemas import ImuIn, OdometryIn, ScanIn
+from server.stream import StreamClient
+
+log = logging.getLogger("slam.server")
+
+router = APIRouter(prefix="/api/v1", tags=["live"])
+
+POLICY_VIOLATION = 1008
+SENDER_QUEUE = 4096
+
+
+async def _accept_session(websocket: WebSocket, session_id: str, ingest: bool):
+    principal = principal_for_websocket(websocket)
+    manager = websocket.app.state.manager
+    await websocket.accept()
+    try:
+        session = manager.get(session_id)
+    except NotFound as exc:
+        await websocket.close(code=4404, reason=exc.message[:120])
+        return None
+    allowed = (
+        principal is not None
+        and (principal.can_ingest(session.robot_id) if ingest
+             else principal.can_read_robot(session.robot_id))
+    )  # fmt: skip
+    if not allowed:
+        reason = "missing or unknown token" if principal is None else "not allowed"
+        await websocket.close(code=POLICY_VIOLATION, reason=reason)
+        return None
+    return session
+
+
+def _error(status: int, message: str, field: str | None, message_id: Any) -> dict[str, Any]:
+    return {"type": "error", "status": status, "field": field, "message": message, "id": message_id}
+
+
+def _validation_error(exc: ValidationError, message_id: Any) -> dict[str, Any]:
+    first = exc.errors(include_url=False, include_input=False)[0]
+    field = ".".join(str(part) for part in first["loc"]) or None
+    return _error(422, f"{field}: {first['msg']}", field, message_id)
+
+
+@router.websocket("/sessions/{session_id}/ingest")
+async def ingest_socket(websocket: WebSocket, session_id: str):
+    """Robot ingest: odometry, IMU and scans in; one pose (or error) out per scan."""
+    session = await _accept_session(websocket, session_id, ingest=True)
+    if session is None:
+        return
+    metrics = websocket.app.state.metrics
+    metrics.ingest_clients.inc()
+    outbox: asyncio.Queue[dict[str, Any]] = asyncio.Queue(SENDER_QUEUE)
+    pending: set[asyncio.Task] = set()
+
+    async def sender() -> None:
+        while True:
+            reply = await outbox.get()
+            await websocket.send_text(json.dumps(reply, allow_nan=False))
+
+    async def answer(future, message_id: Any) -> None:
+        try:
+            result = await asyncio.wrap_future(future)
+        except Exception as exc:
+            reply = _error(400, str(exc) or "scan failed", None, message_id)
+        else:
+            if result is None:
+                reply = {"type": "dropped", "id": message_id}
+            else:
+                reply = {"type": "pose", "id": message_id, **engine_io.pose_to_dict(*result)}
+        await outbox.put(reply)
+
+    send_task = asyncio.create_task(sender())
+    try:
+        while True:
+            text = await websocket.receive_text()
+            reply = _handle(session, text, answer, pending)
+            if reply is not None:
+                await outbox.put(reply)
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        metrics.ingest_clients.dec()
+        send_task.cancel()
+        for task in pending:
+            task.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await send_task
+
+
+def _handle(session, text: str, answer, pending: set) -> dict[str, Any] | None:
+    """Validate and queue one ingest message; return an immediate error reply, if any."""
+    try:
+        data = json.loads(text)
+    except (json.JSONDecodeError, RecursionError):
+        return _error(400, "message is not JSON", None, None)
+    if not isinstance(data, dict):
+        return _error(422, "message must be a JSON object with a type", "type", None)
+    message_id = data.pop("id", None)
+    kind = data.pop("type", None)
+    try:
+        if kind == "odometry":
+            session.submit_odometry(_odometry(OdometryIn.model_validate(data)))
+        elif kind == "imu":
+            session.submit_imu(_imu(ImuIn.model_validate(data)))
+        elif kind == "scan":
+            future = session.submit_scan(ScanIn.model_validate(data).model_dump())
+            task = asyncio.get_running_loop().create_task(answer(future, message_id))
+            pending.add(task)
+            task.add_done_callback(pending.discard)
+        else:
+            return _error(422, "type must be odometry, imu or scan", "type", message_id)
+    except ValidationError as exc:
+        return _validation_error(exc, message_id)
+    except ServiceError as exc:
+        return _error(exc.status_code, exc.message, exc.field, message_id)
+    except ValueError as exc:
+        return _error(400, str(exc), getattr(exc, "field", None), message_id)
+    return None
+
+
+@router.websocket("/sessions/{session_id}/stream")
+async def stream_socket(websocket: WebSocket, session_id: str):
+    """Live map (full, then tile deltas), pose, scene and status for viewers."""
+    session = await _accept_session(websocket, session_id, ingest=False)
+    if session is None:
+        return
+    app = websocket.app
+    client = StreamClient(websocket, session, app.state.settings, app.state.metrics)
+    app.state.metrics.stream_clients.inc()
+    app.state.stream_clients.add(client)
+    session.watch(+1)
+
+    async def drain() -> None:
+        # Viewers send nothing we need; reading notices when they leave.
+        while True:
+            await websocket.receive_text()
+
+    reader = asyncio.create_task(drain())
+    writer = asyncio.create_task(client.run())
+    try:
+        await asyncio.wait({reader, writer}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        session.watch(-1)
+        app.state.stream_clients.discard(client)
+        app.state.metrics.stream_clients.dec()
+        for task in (reader, writer):
+            task.cancel()
+        for task in (reader, writer):
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        if writer.done() and not writer.cancelled() and writer.exception() is None:
+            with contextlib.suppress(Exception):
+                await websocket.close()

@@ -1,0 +1,200 @@
+"""Sessions: create, list, inspect, stop, resume; latest pose; and the REST ingest endpoints."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query, status
+from pydantic import ValidationError
+
+from server import engine_io
+from server.errors import Conflict
+from server.ingest_queue import QueueClosed
+from server.routes.deps import (
+    AnyRole,
+    ManagerDep,
+    MapsDep,
+    Operator,
+    Viewer,
+    config_error,
+    session_for_ingest,
+    session_for_read,
+)
+from server.schemas import (
+    CheckpointsPublic,
+    ImuBody,
+    ImuIn,
+    IngestResult,
+    OdometryBody,
+    OdometryIn,
+    PosePublic,
+    ScanBody,
+    SessionCreate,
+    SessionPublic,
+    SessionsPublic,
+)
+from server.session import Session
+from slamcore.types import ImuSample, Odometry
+
+router = APIRouter(prefix="/api/v1", tags=["sessions"])
+
+WAIT_TIMEOUT_S = 30.0
+
+
+@router.post("/sessions", response_model=SessionPublic, status_code=status.HTTP_201_CREATED)
+async def create_session(body: SessionCreate, manager: ManagerDep, principal: AnyRole):
+    """Start a session (an engine) for a robot."""
+    if not (principal.can_operate() or principal.can_ingest(body.robot_id)):
+        raise HTTPException(status.HTTP_403_FORBIDDEN, "this token may not create this session")
+    laser = None
+    if body.laser is not None:
+        try:
+            laser = engine_io.laser_from_dict(body.laser.model_dump())
+        except ValueError as exc:
+            raise HTTPException(status.HTTP_400_BAD_REQUEST, f"laser: {exc}") from None
+    try:
+        session = await asyncio.to_thread(
+            manager.create, body.robot_id, body.mode, body.config, laser, body.seed
+        )
+    except ValidationError as exc:
+        raise config_error(exc, ("body", "config")) from None
+    return session.public()
+
+
+@router.get("/sessions", response_model=SessionsPublic)
+async def list_sessions(manager: ManagerDep, principal: AnyRole):
+    """Live sessions with their statistics."""
+    sessions = [
+        s.public() for s in manager.list_sessions() if principal.can_read_robot(s.robot_id)
+    ]
+    return {"sessions": sessions}
+
+
+@router.get("/sessions/{session_id}", response_model=SessionPublic)
+async def get_session(session_id: str, manager: ManagerDep, principal: AnyRole):
+    """Status and statistics of one session."""
+    return session_for_read(manager, session_id, principal).public()
+
+
+@router.delete("/sessions/{session_id}", response_model=SessionPublic)
+async def delete_session(
+    session_id: str,
+    manager: ManagerDep,
+    maps: MapsDep,
+    principal: Operator,
+    save_map_as: Annotated[
+        str | None, Query(max_length=64, description="Save the map under this name first.")
+    ] = None,
+):
+    """Stop a session, optionally saving its map first."""
+    session = manager.get(session_id)
+    if save_map_as is not None:
+        await save_session_map(session, maps, save_map_as)
+    public = session.public()
+    await asyncio.to_thread(manager.remove, session_id, True)
+    public["status"] = "stopped"
+    return public
+
+
+async def save_session_map(session: Session, maps, name: str) -> dict:
+    """Take the map and trajectory in the session's worker, write files in another thread."""
+    if maps.store.map_name_taken(name):
+        raise Conflict(f"a map named {name!r} exists", "name")
+
+    def grab(engine):
+        return engine.occupancy_grid(), engine.trajectory()
+
+    try:
+        grid, trajectory = await asyncio.wrap_future(session.call(grab))
+    except QueueClosed:
+        raise Conflict("session is stopping") from None
+    return await asyncio.to_thread(
+        maps.save_grid, name, grid, trajectory, "session", session.id
+    )
+
+
+@router.get("/sessions/{session_id}/pose", response_model=PosePublic | None)
+async def get_pose(session_id: str, manager: ManagerDep, principal: AnyRole):
+    """The latest pose of the session (null before the first scan)."""
+    return session_for_read(manager, session_id, principal).pose_dict()
+
+
+@router.get("/checkpoints", response_model=CheckpointsPublic)
+async def list_checkpoints(manager: ManagerDep, principal: Viewer):
+    """Stored sessions that a restarted server can resume."""
+    return {"checkpoints": await asyncio.to_thread(manager.checkpoints)}
+
+
+@router.post("/checkpoints/{session_id}/resume", response_model=SessionPublic)
+async def resume_session(session_id: str, manager: ManagerDep, principal: Operator):
+    """Resume a stored session from its last checkpoint, under the same id."""
+    session = await asyncio.to_thread(manager.resume, session_id)
+    return session.public()
+
+
+# --- REST ingest ---------------------------------------------------------------------------
+
+
+def _odometry(message: OdometryIn) -> Odometry:
+    return Odometry.create(**message.model_dump())
+
+
+def _imu(message: ImuIn) -> ImuSample:
+    return ImuSample.create(**message.model_dump())
+
+
+def _result(session: Session, accepted: int, poses=None) -> dict:
+    stats = session.stats()
+    return {
+        "accepted": accepted,
+        "dropped_total": stats["scans_dropped"],
+        "queue_depth": stats["queue_depth"],
+        "poses": poses,
+    }
+
+
+@router.post("/sessions/{session_id}/odometry", response_model=IngestResult)
+async def post_odometry(
+    session_id: str, body: OdometryBody, manager: ManagerDep, principal: AnyRole
+):
+    """Wheel odometry: one message or a list (time-ordered)."""
+    session = session_for_ingest(manager, session_id, principal)
+    messages = body if isinstance(body, list) else [body]
+    for message in messages:
+        session.submit_odometry(_odometry(message))
+    return _result(session, len(messages))
+
+
+@router.post("/sessions/{session_id}/imu", response_model=IngestResult)
+async def post_imu(session_id: str, body: ImuBody, manager: ManagerDep, principal: AnyRole):
+    """IMU samples: one message or a list (time-ordered)."""
+    session = session_for_ingest(manager, session_id, principal)
+    messages = body if isinstance(body, list) else [body]
+    for message in messages:
+        session.submit_imu(_imu(message))
+    return _result(session, len(messages))
+
+
+@router.post("/sessions/{session_id}/scans", response_model=IngestResult)
+async def post_scans(
+    session_id: str,
+    body: ScanBody,
+    manager: ManagerDep,
+    principal: AnyRole,
+    wait: Annotated[bool, Query(description="Wait for and return the pose of each scan.")] = False,
+):
+    """Laser scans: one or a list. With ``wait=true`` the poses they produced come back."""
+    session = session_for_ingest(manager, session_id, principal)
+    messages = body if isinstance(body, list) else [body]
+    futures = [session.submit_scan(message.model_dump()) for message in messages]
+    poses = None
+    if wait:
+        poses = []
+        for future in futures:
+            try:
+                result = await asyncio.wait_for(asyncio.wrap_future(future), WAIT_TIMEOUT_S)
+            except Exception:  # dropped, stopped, timed out, or the engine refused it
+                result = None
+            poses.append(None if result is None else engine_io.pose_to_dict(*result))
+    return _result(session, len(messages), poses)

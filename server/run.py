@@ -1,0 +1,78 @@
+"""Start uvicorn with the app; print the URL; optionally start the demo robot once ready."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+
+import uvicorn
+
+from server.app import create_app
+from server.settings import Settings
+
+log = logging.getLogger("slam.server")
+
+
+def _url(settings: Settings, port: int) -> str:
+    host = "127.0.0.1" if settings.host in ("0.0.0.0", "::") else settings.host
+    if ":" in host:
+        host = f"[{host}]"
+    return f"http://{host}:{port}/"
+
+
+def serve_forever(settings: Settings, demo: bool = False, log_level: str = "info") -> None:
+    """Run until interrupted. With ``demo`` a simulated robot streams through the public API."""
+    logging.basicConfig(
+        level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    if demo and settings.logs_dir is None:
+        from slamcore.datasets import datasets_dir
+
+        shared = datasets_dir()
+        if shared is not None:
+            settings = settings.model_copy(update={"logs_dir": shared})
+    server_box: dict[str, uvicorn.Server] = {}
+
+    def on_ready(app) -> None:
+        server = server_box["server"]
+        for _ in range(300):
+            if server.started:
+                break
+            time.sleep(0.1)
+        port = settings.port
+        if server.servers and server.servers[0].sockets:
+            port = server.servers[0].sockets[0].getsockname()[1]
+        print(f"SLAM server ready: dashboard at {_url(settings, port)}", flush=True)
+        if app.state.viser_url:
+            print(f"3-D view at {app.state.viser_url}", flush=True)
+        if demo:
+            from server.demo import DemoRobot
+
+            token = next(iter(settings.operator_tokens), None)
+            robot = DemoRobot(f"http://127.0.0.1:{port}", token=token)
+            app.state.demo = robot
+            robot.start()
+
+    if not settings.auth_required:
+        print(
+            f"NOTE: no tokens configured: the API is open to anyone who can reach "
+            f"{settings.host} (allowed on loopback only)",
+            file=sys.stderr,
+            flush=True,
+        )
+    app = create_app(settings, on_ready=on_ready)
+    config = uvicorn.Config(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level=log_level,
+        ws_max_size=settings.body_limit_bytes,
+        lifespan="on",
+    )
+    server = uvicorn.Server(config)
+    server_box["server"] = server
+    server.run()
+    demo_robot = getattr(app.state, "demo", None)
+    if demo_robot is not None:
+        demo_robot.stop()

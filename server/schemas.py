@@ -1,0 +1,273 @@
+"""Request and response bodies of the HTTP API (one naming family per resource)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+OptionalFinite = Annotated[float | None, Field(default=None, allow_inf_nan=False)]
+Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", max_length=64)]
+RobotId = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.:-]{0,63}$", max_length=64)]
+MAX_BEAMS = 16384
+MAX_BATCH = 2000
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# --- sensors -------------------------------------------------------------------------------
+
+
+class MountIn(Strict):
+    """Pose of the laser in the robot base frame (m, rad)."""
+
+    x: Finite = 0.0
+    y: Finite = 0.0
+    theta: Finite = 0.0
+
+
+class LaserSpecIn(Strict):
+    """Geometry of the session's 2-D laser (m, rad). Scans must match it."""
+
+    n_beams: int = Field(ge=1, le=MAX_BEAMS)
+    angle_min: Finite
+    angle_increment: Finite
+    range_min: Finite = Field(0.0, ge=0)
+    range_max: Finite = Field(30.0, gt=0)
+    mount: MountIn = Field(default_factory=MountIn)
+
+
+class OdometryIn(Strict):
+    """Wheel odometry: base pose in the odometry frame, optional speeds (m, rad, s)."""
+
+    timestamp: Finite
+    x: Finite
+    y: Finite
+    theta: Finite
+    v: OptionalFinite = None
+    omega: OptionalFinite = None
+
+
+class ImuIn(Strict):
+    """IMU sample: yaw rate (rad/s), optional accelerations (m/s^2) and absolute yaw (rad)."""
+
+    timestamp: Finite
+    gyro_z: Finite
+    accel_x: OptionalFinite = None
+    accel_y: OptionalFinite = None
+    yaw: OptionalFinite = None
+
+
+class ScanIn(Strict):
+    """One laser scan. Geometry defaults to the session's laser; null/NaN/inf = no return."""
+
+    timestamp: Finite
+    ranges: list[float | None] = Field(min_length=1, max_length=MAX_BEAMS)
+    angle_min: OptionalFinite = None
+    angle_increment: OptionalFinite = None
+    range_min: OptionalFinite = None
+    range_max: OptionalFinite = None
+    intensities: list[float | None] | None = Field(None, max_length=MAX_BEAMS)
+
+
+OdometryBody = OdometryIn | Annotated[list[OdometryIn], Field(min_length=1, max_length=MAX_BATCH)]
+ImuBody = ImuIn | Annotated[list[ImuIn], Field(min_length=1, max_length=MAX_BATCH)]
+ScanBody = ScanIn | Annotated[list[ScanIn], Field(min_length=1, max_length=MAX_BATCH)]
+
+
+class PosePublic(BaseModel):
+    """The pose a scan produced: map frame (m, rad), covariance row-major 3x3 over x, y, theta."""
+
+    timestamp: float
+    x: float
+    y: float
+    theta: float
+    covariance: list[float | None]
+    n_effective: float | None = None
+    updated: bool = False
+    match_score: float | None = None
+    elapsed_s: float | None = None
+    latency_s: float | None = Field(None, description="Receive-to-pose time of this scan (s).")
+    sensor_weights: dict[str, float | None] = Field(default_factory=dict)
+
+
+class IngestResult(BaseModel):
+    """What an ingest call did. ``poses`` is filled for scans sent with ``wait=true``."""
+
+    accepted: int
+    dropped_total: int
+    queue_depth: int
+    poses: list[PosePublic | None] | None = None
+
+
+# --- sessions ------------------------------------------------------------------------------
+
+
+class SessionCreate(Strict):
+    """Start a session for one robot."""
+
+    robot_id: RobotId
+    mode: Literal["mapping", "localization"] = "mapping"
+    config: dict[str, Any] = Field(
+        default_factory=dict, description="EngineConfig overrides (see `slam engine config`)."
+    )
+    laser: LaserSpecIn | None = Field(
+        None, description="Laser geometry; when absent the first scan defines it."
+    )
+    map_id: str | None = Field(None, description="Saved map to localize in (localization mode).")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+
+
+class StatsPublic(BaseModel):
+    scans_received: int = 0
+    scans_processed: int = 0
+    scans_dropped: int = 0
+    scans_rejected: int = 0
+    odometry_received: int = 0
+    imu_received: int = 0
+    engine_errors: int = 0
+    queue_depth: int = 0
+    processing_lag_s: float = Field(0.0, description="Age of the oldest unprocessed message (s).")
+    latency_p50_s: float | None = None
+    latency_p99_s: float | None = None
+    scans_per_s: float = 0.0
+
+
+class SessionPublic(BaseModel):
+    id: str
+    robot_id: str
+    mode: str
+    status: str
+    created_at: float
+    job_id: str | None = None
+    laser: LaserSpecIn | None = None
+    stats: StatsPublic
+    n_effective: float | None = None
+    pose: PosePublic | None = None
+    sensor_weights: dict[str, float | None] = Field(default_factory=dict)
+    map_version: int = 0
+    last_error: str | None = None
+    checkpoint_at: float | None = None
+
+
+class SessionsPublic(BaseModel):
+    sessions: list[SessionPublic]
+
+
+class CheckpointPublic(BaseModel):
+    id: str
+    robot_id: str
+    mode: str
+    created_at: float
+    checkpoint_at: float | None
+    live: bool
+
+
+class CheckpointsPublic(BaseModel):
+    checkpoints: list[CheckpointPublic]
+
+
+# --- maps ----------------------------------------------------------------------------------
+
+
+class MapCreate(Strict):
+    """Save a session's current best map under a name."""
+
+    session_id: str = Field(max_length=64)
+    name: Name
+
+
+class MapPublic(BaseModel):
+    id: str
+    name: str
+    source_session: str | None
+    source: str
+    created_at: float
+    resolution: float
+    width: int
+    height: int
+    origin: list[float]
+    trajectory_points: int
+    files: dict[str, str]
+
+
+class MapsPublic(BaseModel):
+    maps: list[MapPublic]
+
+
+# --- jobs ----------------------------------------------------------------------------------
+
+Speed = Literal["realtime", "max"] | Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)]
+
+
+class JobCreate(Strict):
+    """Replay a log from the data folder (path relative to the logs folder)."""
+
+    log: str = Field(max_length=512, description="Log path relative to the logs folder.")
+    ground_truth: str | None = Field(
+        None, max_length=512, description="Relations or TUM file relative to the logs folder."
+    )
+    relations_offset: Finite = Field(
+        0.0, description="Seconds subtracted from relation stamps (FR079: 1211.40)."
+    )
+    relations_tolerance: Finite = Field(
+        0.0, ge=0, le=10, description="Match relation ends to the nearest scan within this, s."
+    )
+    config: dict[str, Any] = Field(default_factory=dict, description="EngineConfig overrides.")
+    speed: Speed = Field("max", description='"realtime", "max", or a time factor like 5.')
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    max_scans: int | None = Field(None, ge=1, description="Stop after this many scans.")
+
+
+class JobResult(BaseModel):
+    map_id: str | None = None
+    trajectory: str | None = None
+    metrics: dict[str, Any] | None = None
+
+
+class JobPublic(BaseModel):
+    id: str
+    status: Literal["queued", "running", "done", "failed", "cancelled", "interrupted"]
+    log: str
+    speed: str
+    created_at: float
+    started_at: float | None = None
+    finished_at: float | None = None
+    progress: float = Field(0.0, description="Percent of scans replayed.")
+    scans_total: int = 0
+    scans_done: int = 0
+    scans_per_s: float = 0.0
+    eta_s: float | None = None
+    session_id: str | None = None
+    result: JobResult | None = None
+    error: str | None = None
+
+
+class JobsPublic(BaseModel):
+    jobs: list[JobPublic]
+
+
+# --- misc ----------------------------------------------------------------------------------
+
+
+class ConfigPublic(BaseModel):
+    auth_required: bool
+    viser_url: str | None
+    version: str
+
+
+class LogPublic(BaseModel):
+    name: str
+    size: int
+
+
+class LogsPublic(BaseModel):
+    logs: list[LogPublic]
+
+
+class Problem(BaseModel):
+    detail: str
+    field: str | None = None

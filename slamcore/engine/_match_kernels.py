@@ -1,0 +1,453 @@
+"""Numba kernels of the scan matcher (see :mod:`slamcore.engine.matcher`).
+
+All kernels read one particle's map straight from the copy-on-write tiles of
+:class:`slamcore.engine.tilemap.TiledMapSet` (``pool``, a particle's ``table``, the world cell
+``base_x``/``base_y`` of table cell (0, 0), ``tile_shift``): no per-particle likelihood field or
+distance transform is ever built. Poses are world poses of the laser (m, rad); ``points`` are
+float64 (m, 2) beam end points in the laser frame.
+
+Two map functions:
+
+- The *occupancy surface* of pyramid level ``level``: blocks of 2^level x 2^level cells
+  valued by their maximum log-odds ``l`` as ``l / (l + 0.5)`` (0 for free or unknown, -> 1 for certain walls),
+  bilinearly interpolated between block centres. It is continuous with a gradient, which
+  Gauss-Newton needs (Kohlbrecher et al. 2011, Hector SLAM, eqs. 4-13). The block maxima come
+  from the tiles' max-pyramid, so every level costs four lookups per point.
+- The *likelihood field*: per end point the distance to the nearest occupied cell centre
+  within ``window`` cells, scored ``exp(-d^2 / (2 sigma^2))`` (GMapping's endpoint model,
+  Grisetti et al. 2007, section IV; Thrun et al., Probabilistic Robotics, 6.4). Snaps to cell
+  centres (up to half a cell of bias), so it serves the hill climber, which GMapping built on
+  it; the default likelihood for weighting is the surface one (``MODEL_SURFACE``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# Occupancy of a cell from its log-odds l: 0 for l <= 0, l / (l + OCCUPANCY_HALF_LOG_ODDS)
+# above (0.5 at that value, 0.81 after one hit of log(9)): monotone like tanh(l / 2), which is
+# five times dearer. Pyramid level k starts at _PYRAMID_START[k] * (T / 8)^2 of a slot's row
+# (levels 1..3 hold (T/2)^2, (T/4)^2, (T/8)^2 entries: offsets 0, 16, 20 in units of (T/8)^2).
+OCCUPANCY_HALF_LOG_ODDS = 0.1
+_PYRAMID_START = (0, 0, 16, 20)
+
+
+@njit(cache=True, nogil=True)
+def log_odds_at(pool, table, base_x, base_y, tile_shift, ix, iy):
+    """Log-odds of world cell (ix, iy) in one particle's tiles; 0 (unknown) outside them."""
+    cx = ix - base_x
+    cy = iy - base_y
+    if cx < 0 or cy < 0:
+        return 0.0
+    tx = cx >> tile_shift
+    ty = cy >> tile_shift
+    if ty >= table.shape[0] or tx >= table.shape[1]:
+        return 0.0
+    slot = table[ty, tx]
+    if slot < 0:
+        return 0.0
+    mask = (1 << tile_shift) - 1
+    return pool[slot, cy & mask, cx & mask]
+
+
+@njit(cache=True, nogil=True)
+def block_occupancy(pool, pyramid, table, base_x, base_y, tile_shift, bx, by, level):
+    """Occupancy of block (bx, by) of 2^level x 2^level cells (max log-odds of the block).
+
+    Level 0 reads the cell itself, levels 1..3 the tile's max-pyramid (one lookup each).
+    """
+    cx = (bx << level) - base_x
+    cy = (by << level) - base_y
+    if cx < 0 or cy < 0:
+        return 0.0
+    tx = cx >> tile_shift
+    ty = cy >> tile_shift
+    if ty >= table.shape[0] or tx >= table.shape[1]:
+        return 0.0
+    slot = table[ty, tx]
+    if slot < 0:
+        return 0.0
+    mask = (1 << tile_shift) - 1
+    lx = cx & mask
+    ly = cy & mask
+    if level == 0:
+        value = pool[slot, ly, lx]
+    else:
+        shift = tile_shift - level
+        value = pyramid[slot, (_PYRAMID_START[level] << (2 * tile_shift - 6))
+                        + ((ly >> level) << shift) + (lx >> level)]  # fmt: skip
+    return _occupancy(value)
+
+
+@njit(cache=True, nogil=True)
+def _occupancy(log_odds):
+    if log_odds <= 0.0:
+        return 0.0
+    return log_odds / (log_odds + OCCUPANCY_HALF_LOG_ODDS)
+
+
+@njit(cache=True, nogil=True)
+def _block_quad(pool, pyramid, table, base_x, base_y, tile_shift, i0, j0, level):
+    """Occupancy of blocks (i0, j0), (i0 + 1, j0), (i0, j0 + 1), (i0 + 1, j0 + 1).
+
+    One tile lookup when all four lie in the same tile (the common case), else four.
+    """
+    cx = (i0 << level) - base_x
+    cy = (j0 << level) - base_y
+    far = (2 << level) - 1  # last fine cell of the second block
+    if (
+        cx >= 0
+        and cy >= 0
+        and (cx >> tile_shift) == ((cx + far) >> tile_shift)
+        and (cy >> tile_shift) == ((cy + far) >> tile_shift)
+    ):
+        tx = cx >> tile_shift
+        ty = cy >> tile_shift
+        if ty >= table.shape[0] or tx >= table.shape[1]:
+            return 0.0, 0.0, 0.0, 0.0
+        slot = table[ty, tx]
+        if slot < 0:
+            return 0.0, 0.0, 0.0, 0.0
+        mask = (1 << tile_shift) - 1
+        lx = cx & mask
+        ly = cy & mask
+        if level == 0:
+            return (
+                _occupancy(pool[slot, ly, lx]),
+                _occupancy(pool[slot, ly, lx + 1]),
+                _occupancy(pool[slot, ly + 1, lx]),
+                _occupancy(pool[slot, ly + 1, lx + 1]),
+            )
+        shift = tile_shift - level
+        row = (_PYRAMID_START[level] << (2 * tile_shift - 6)) + ((ly >> level) << shift)
+        col = lx >> level
+        below = row + (1 << shift)
+        return (
+            _occupancy(pyramid[slot, row + col]),
+            _occupancy(pyramid[slot, row + col + 1]),
+            _occupancy(pyramid[slot, below + col]),
+            _occupancy(pyramid[slot, below + col + 1]),
+        )
+    return (
+        block_occupancy(pool, pyramid, table, base_x, base_y, tile_shift, i0, j0, level),
+        block_occupancy(pool, pyramid, table, base_x, base_y, tile_shift, i0 + 1, j0, level),
+        block_occupancy(pool, pyramid, table, base_x, base_y, tile_shift, i0, j0 + 1, level),
+        block_occupancy(pool, pyramid, table, base_x, base_y, tile_shift, i0 + 1, j0 + 1, level),
+    )
+
+
+@njit(cache=True, nogil=True)
+def occupancy_surface(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level, wx,
+                      wy):  # fmt: skip
+    """Bilinear occupancy at world point (wx, wy) on pyramid ``level``, with gradient.
+
+    Returns ``(value, d value / dx, d value / dy)``; the gradient is per metre.
+    """
+    size = (1 << level) * resolution
+    u = wx / size - 0.5
+    v = wy / size - 0.5
+    i0 = int(math.floor(u))
+    j0 = int(math.floor(v))
+    fu = u - i0
+    fv = v - j0
+    m00, m10, m01, m11 = _block_quad(
+        pool, pyramid, table, base_x, base_y, tile_shift, i0, j0, level
+    )
+    value = (1.0 - fv) * ((1.0 - fu) * m00 + fu * m10) + fv * ((1.0 - fu) * m01 + fu * m11)
+    grad_x = ((1.0 - fv) * (m10 - m00) + fv * (m11 - m01)) / size
+    grad_y = ((1.0 - fu) * (m01 - m00) + fu * (m11 - m10)) / size
+    return value, grad_x, grad_y
+
+
+# Endpoint likelihood models.
+MODEL_SURFACE = 0  # d = (1 - M) * block size, M the occupancy surface: smooth, sub-cell
+MODEL_FIELD = 1  # d = distance to the nearest occupied cell centre within the window
+
+METHOD_GAUSS_NEWTON = 0
+METHOD_HILL_CLIMB = 1
+
+
+@njit(cache=True, nogil=True)
+def surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level, pose,
+                   points, hessian, gradient):  # fmt: skip
+    """Gauss-Newton normal equations of ``sum (1 - M(S_i(pose)))^2`` at ``pose``.
+
+    Fills ``hessian`` (3, 3) with ``sum a a^T`` and ``gradient`` (3,) with ``sum a (1 - M)``,
+    ``a = grad M . dS/dpose``; returns the cost. Hector SLAM (Kohlbrecher 2011), eqs. 7-13.
+    """
+    c = math.cos(pose[2])
+    s = math.sin(pose[2])
+    hessian[:, :] = 0.0
+    gradient[:] = 0.0
+    cost = 0.0
+    for k in range(points.shape[0]):
+        px = points[k, 0]
+        py = points[k, 1]
+        wx = pose[0] + c * px - s * py
+        wy = pose[1] + s * px + c * py
+        value, gx, gy = occupancy_surface(
+            pool, pyramid, table, base_x, base_y, tile_shift, resolution, level, wx, wy
+        )
+        residual = 1.0 - value
+        cost += residual * residual
+        gt = gx * (-s * px - c * py) + gy * (c * px - s * py)
+        gradient[0] += gx * residual
+        gradient[1] += gy * residual
+        gradient[2] += gt * residual
+        hessian[0, 0] += gx * gx
+        hessian[0, 1] += gx * gy
+        hessian[0, 2] += gx * gt
+        hessian[1, 1] += gy * gy
+        hessian[1, 2] += gy * gt
+        hessian[2, 2] += gt * gt
+    hessian[1, 0] = hessian[0, 1]
+    hessian[2, 0] = hessian[0, 2]
+    hessian[2, 1] = hessian[1, 2]
+    return cost
+
+
+@njit(cache=True, nogil=True)
+def surface_cost(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level, pose,
+                 points):  # fmt: skip
+    """``sum (1 - M(S_i(pose)))^2`` on pyramid ``level``."""
+    c = math.cos(pose[2])
+    s = math.sin(pose[2])
+    cost = 0.0
+    for k in range(points.shape[0]):
+        wx = pose[0] + c * points[k, 0] - s * points[k, 1]
+        wy = pose[1] + s * points[k, 0] + c * points[k, 1]
+        value, _, _ = occupancy_surface(
+            pool, pyramid, table, base_x, base_y, tile_shift, resolution, level, wx, wy
+        )
+        cost += (1.0 - value) * (1.0 - value)
+    return cost
+
+
+@njit(cache=True, nogil=True)
+def solve3(matrix, rhs, out):
+    """Solve the 3x3 system ``matrix @ out = rhs`` by Cramer's rule; False if singular."""
+    a, b, c = matrix[0, 0], matrix[0, 1], matrix[0, 2]
+    d, e, f = matrix[1, 0], matrix[1, 1], matrix[1, 2]
+    g, h, i = matrix[2, 0], matrix[2, 1], matrix[2, 2]
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    scale = abs(a) + abs(e) + abs(i)
+    if scale == 0.0 or abs(det) <= 1e-12 * scale * scale * scale:
+        return False
+    r0, r1, r2 = rhs[0], rhs[1], rhs[2]
+    out[0] = (r0 * (e * i - f * h) - b * (r1 * i - f * r2) + c * (r1 * h - e * r2)) / det
+    out[1] = (a * (r1 * i - f * r2) - r0 * (d * i - f * g) + c * (d * r2 - r1 * g)) / det
+    out[2] = (a * (e * r2 - r1 * h) - b * (d * r2 - r1 * g) + r0 * (d * h - e * g)) / det
+    return True
+
+
+@njit(cache=True, nogil=True)
+def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0,
+                       points, levels, max_iterations, out_pose, out_hessian):  # fmt: skip
+    """Coarse-to-fine Levenberg-Marquardt on the occupancy surface, one pass per ``levels``.
+
+    ``levels`` int64 (L,) pyramid levels, coarse first (e.g. [3, 2, 1, 0]). Writes the optimum
+    to ``out_pose`` (3,) and the finest level's ``sum a a^T`` there to ``out_hessian`` (3, 3);
+    returns the number of cost evaluations. A step is taken only when it lowers the cost of
+    its level; a level ends when the step is below 1 % of its block size (0.001 rad per
+    block cell in heading), after ``max_iterations`` steps or after three rejected steps.
+    """
+    pose = pose0.copy()
+    candidate = np.empty(3)
+    step = np.empty(3)
+    hessian = np.empty((3, 3))
+    gradient = np.empty(3)
+    trial_hessian = np.empty((3, 3))
+    trial_gradient = np.empty(3)
+    damped = np.empty((3, 3))
+    evaluations = 0
+    for index in range(levels.shape[0]):
+        level = levels[index]
+        block = 1 << level
+        damping = 1e-3
+        rejections = 0
+        cost = surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level,
+                              pose, points, hessian, gradient)  # fmt: skip
+        evaluations += 1
+        for _ in range(max_iterations):
+            damped[:, :] = hessian
+            for i in range(3):
+                damped[i, i] += damping * hessian[i, i] + 1e-9
+            if not solve3(damped, gradient, step):
+                break
+            # Converged: the step is far below the level's cell size.
+            if (
+                math.hypot(step[0], step[1]) < 0.01 * block * resolution
+                and abs(step[2]) < 0.001 * block
+            ):
+                break
+            candidate[0] = pose[0] + step[0]
+            candidate[1] = pose[1] + step[1]
+            candidate[2] = pose[2] + step[2]
+            trial_cost = surface_system(pool, pyramid, table, base_x, base_y, tile_shift,
+                                        resolution, level, candidate, points, trial_hessian,
+                                        trial_gradient)  # fmt: skip
+            evaluations += 1
+            if trial_cost < cost:
+                pose[:] = candidate
+                cost = trial_cost
+                hessian[:, :] = trial_hessian
+                gradient[:] = trial_gradient
+                damping = max(damping * 0.3, 1e-6)
+            else:
+                damping *= 10.0
+                rejections += 1
+                if rejections > 2:
+                    break
+    out_hessian[:, :] = hessian
+    pose[2] = (pose[2] + math.pi) % (2.0 * math.pi) - math.pi
+    out_pose[:] = pose
+    return evaluations
+
+
+@njit(cache=True, nogil=True)
+def nearest_occupied_d2(pool, table, base_x, base_y, tile_shift, resolution, wx, wy, window,
+                        occupied_log_odds):  # fmt: skip
+    """Squared distance (m^2) from (wx, wy) to the nearest occupied cell centre within
+    ``window`` cells (a (2 window + 1)^2 square around the point's cell); inf if none."""
+    ix = int(math.floor(wx / resolution))
+    iy = int(math.floor(wy / resolution))
+    best = np.inf
+    for dy in range(-window, window + 1):
+        for dx in range(-window, window + 1):
+            value = log_odds_at(pool, table, base_x, base_y, tile_shift, ix + dx, iy + dy)
+            if value > occupied_log_odds:
+                ex = (ix + dx + 0.5) * resolution - wx
+                ey = (iy + dy + 0.5) * resolution - wy
+                d2 = ex * ex + ey * ey
+                if d2 < best:
+                    best = d2
+    return best
+
+
+@njit(cache=True, nogil=True)
+def endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose, points,
+                   model, level, window, occupied_log_odds, sigma, max_distance):  # fmt: skip
+    """Endpoint-model terms of a pose: ``(sum of per-point scores, sum log-likelihood)``.
+
+    ``MODEL_SURFACE``: per point score ``M`` (occupancy surface of ``level`` at the end point)
+    and distance ``d = (1 - M) 2^level resolution``. ``MODEL_FIELD``: ``d`` the distance to the
+    nearest occupied cell centre within ``window`` and score ``exp(-d^2 / (2 sigma^2))``.
+    Both cap ``d`` at ``max_distance`` (m) and add ``-d^2 / (2 sigma^2)`` to the log-likelihood.
+    """
+    c = math.cos(pose[2])
+    s = math.sin(pose[2])
+    inv_two_var = 0.5 / (sigma * sigma)
+    cap = max_distance * max_distance
+    block_size = (1 << level) * resolution
+    score = 0.0
+    log_likelihood = 0.0
+    for k in range(points.shape[0]):
+        wx = pose[0] + c * points[k, 0] - s * points[k, 1]
+        wy = pose[1] + s * points[k, 0] + c * points[k, 1]
+        if model == MODEL_SURFACE:
+            value, _, _ = occupancy_surface(pool, pyramid, table, base_x, base_y, tile_shift,
+                                            resolution, level, wx, wy)  # fmt: skip
+            d = (1.0 - value) * block_size
+            d2 = min(d * d, cap)
+            score += value
+        else:
+            d2 = nearest_occupied_d2(pool, table, base_x, base_y, tile_shift, resolution, wx, wy,
+                                     window, occupied_log_odds)  # fmt: skip
+            d2 = min(d2, cap)
+            score += math.exp(-d2 * inv_two_var)
+        log_likelihood -= d2 * inv_two_var
+    return score, log_likelihood
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def log_likelihoods(pool, pyramid, table, base_x, base_y, tile_shift, resolution, poses, points,
+                    model, level, window, occupied_log_odds, sigma, max_distance):  # fmt: skip
+    """Float64 (K,) endpoint log-likelihood of each of ``poses`` (K, 3) against one map."""
+    out = np.empty(poses.shape[0])
+    for k in prange(poses.shape[0]):
+        _, out[k] = endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
+                                   poses[k], points, model, level, window, occupied_log_odds,
+                                   sigma, max_distance)  # fmt: skip
+    return out
+
+
+@njit(cache=True, nogil=True)
+def hill_climb_match(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, points,
+                     window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
+                     refinements, max_iterations, out_pose):  # fmt: skip
+    """GMapping's scan matcher: greedy moves of +-x, +-y, +-theta on the likelihood-field
+    score, halving the step when no move improves, ``refinements`` times.
+
+    Grisetti et al. 2007 (section IV) and ``ScanMatcher::optimize`` of OpenSLAM GMapping.
+    Returns the number of iterations; writes the optimum to ``out_pose``.
+    """
+    pose = pose0.copy()
+    candidate = np.empty(3)
+    best_move = np.empty(3)
+    best, _ = endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose,
+                             points, MODEL_FIELD, 0, window, occupied_log_odds, sigma,
+                             max_distance)  # fmt: skip
+    linear = linear_step
+    angular = angular_step
+    refinement = 0
+    iterations = 0
+    while refinement < refinements and iterations < max_iterations:
+        iterations += 1
+        move_score = -1.0
+        for move in range(6):
+            candidate[:] = pose
+            axis = move // 2
+            sign = 1.0 if move % 2 == 0 else -1.0
+            candidate[axis] += sign * (angular if axis == 2 else linear)
+            score, _ = endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift,
+                                      resolution, candidate, points, MODEL_FIELD, 0, window,
+                                      occupied_log_odds, sigma, max_distance)  # fmt: skip
+            if score > move_score:
+                move_score = score
+                best_move[:] = candidate
+        if move_score > best:
+            best = move_score
+            pose[:] = best_move
+        else:
+            refinement += 1
+            linear *= 0.5
+            angular *= 0.5
+    pose[2] = (pose[2] + math.pi) % (2.0 * math.pi) - math.pi
+    out_pose[:] = pose
+    return iterations
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def match_particles(pool, pyramid, tables, particles, base_x, base_y, tile_shift, resolution,
+                    poses0, match_points, score_points, method, levels, max_iterations, model,
+                    window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
+                    refinements, out_poses, out_hessians, out_scores,
+                    out_iterations):  # fmt: skip
+    """Match ``poses0[i]`` against the map of ``particles[i]`` for every i (prange).
+
+    ``method`` ``METHOD_GAUSS_NEWTON`` or ``METHOD_HILL_CLIMB``. The score is the mean
+    endpoint score (``model``) of ``score_points`` at the optimum, in [0, 1].
+    """
+    for i in prange(particles.shape[0]):
+        table = tables[particles[i]]
+        if method == METHOD_GAUSS_NEWTON:
+            out_iterations[i] = gauss_newton_match(
+                pool, pyramid, table, base_x, base_y, tile_shift, resolution, poses0[i],
+                match_points, levels, max_iterations, out_poses[i], out_hessians[i],
+            )  # fmt: skip
+        else:
+            out_iterations[i] = hill_climb_match(
+                pool, pyramid, table, base_x, base_y, tile_shift, resolution, poses0[i],
+                match_points, window, occupied_log_odds, sigma, max_distance, linear_step,
+                angular_step, refinements, max_iterations, out_poses[i],
+            )  # fmt: skip
+            gradient = np.empty(3)
+            surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 0,
+                           out_poses[i], match_points, out_hessians[i], gradient)  # fmt: skip
+        score, _ = endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
+                                  out_poses[i], score_points, model, 0, window,
+                                  occupied_log_odds, sigma, max_distance)  # fmt: skip
+        out_scores[i] = score / max(score_points.shape[0], 1)

@@ -1,0 +1,279 @@
+"""Scan-to-map matching of every particle against its own tiled map.
+
+Two matchers, selected by ``method``:
+
+- ``"gauss_newton"`` (default): coarse-to-fine Levenberg-Marquardt on a bilinearly
+  interpolated occupancy surface, computed on the fly from the tiles as a max-pyramid
+  (blocks of 8, 4, 2, 1 cells by default). Sub-cell accurate, and the coarse levels widen the
+  basin of convergence to a few decimetres. Kohlbrecher et al. (2011), Hector SLAM, eqs. 4-13.
+- ``"hill_climb"``: GMapping's greedy search on the likelihood-field score (steps along +-x,
+  +-y, +-theta, halved when nothing improves). Grisetti et al. (2007), section IV.
+
+Both report the same ``score``: the mean endpoint likelihood ``exp(-d^2 / (2 sigma^2))`` over
+the scoring points, ``d`` the distance to the nearest occupied cell within ``window`` cells, in
+[0, 1]. :meth:`ScanMatcher.log_likelihood` gives ``log p(z | x, m)`` of candidate poses with the
+same endpoint model, for the improved proposal (Grisetti et al. 2007, eqs. 9-12).
+
+Poses are world poses of the laser (m, rad); ``points`` are (m, 2) end points of valid beams in
+the laser frame (``LaserScan.points()``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from slamcore.engine import _match_kernels as kernels
+from slamcore.engine.tilemap import TiledMapSet
+
+__all__ = ["MatchResult", "MatchBatch", "ScanMatcher", "METHODS"]
+
+METHODS = ("gauss_newton", "hill_climb")
+LIKELIHOOD_MODELS = {"surface": kernels.MODEL_SURFACE, "field": kernels.MODEL_FIELD}
+
+
+@dataclass(frozen=True, slots=True)
+class MatchResult:
+    """Outcome of one scan match.
+
+    ``pose`` (3,) world laser pose (m, rad); ``score`` mean endpoint likelihood in [0, 1];
+    ``hessian`` (3, 3) Gauss-Newton ``J^T J`` of the occupancy surface at ``pose`` (1/m^2,
+    1/(m rad), 1/rad^2); ``covariance`` (3, 3) its Laplace approximation ``s^2 H^-1`` (a shape,
+    not a calibrated uncertainty); ``n_used`` points matched; ``ok`` False when there were
+    fewer than ``min_valid_beams`` points, the score is below ``min_score`` or the correction
+    exceeds ``max_correction``; ``iterations`` optimizer iterations.
+    """
+
+    pose: np.ndarray
+    score: float
+    hessian: np.ndarray
+    covariance: np.ndarray
+    n_used: int
+    ok: bool
+    iterations: int
+
+
+@dataclass(frozen=True, slots=True)
+class MatchBatch:
+    """Results of :meth:`ScanMatcher.match_all` as arrays; index it for a :class:`MatchResult`."""
+
+    poses: np.ndarray  # (N, 3)
+    scores: np.ndarray  # (N,)
+    hessians: np.ndarray  # (N, 3, 3)
+    covariances: np.ndarray  # (N, 3, 3)
+    n_used: int
+    ok: np.ndarray  # (N,) bool
+    iterations: np.ndarray  # (N,) int
+
+    def __len__(self) -> int:
+        return int(self.poses.shape[0])
+
+    def __getitem__(self, i: int) -> MatchResult:
+        return MatchResult(
+            self.poses[i].copy(), float(self.scores[i]), self.hessians[i].copy(),
+            self.covariances[i].copy(), self.n_used, bool(self.ok[i]), int(self.iterations[i]),
+        )  # fmt: skip
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+
+class ScanMatcher:
+    """Scan matcher over :class:`TiledMapSet` maps.
+
+    Parameters
+    ----------
+    method : ``"gauss_newton"`` or ``"hill_climb"``.
+    levels : Gauss-Newton pyramid levels; level k uses blocks of 2^k cells, coarse first.
+    max_iterations : Gauss-Newton iterations per level.
+    max_match_points : end points used to optimize (evenly subsampled; 0 = all).
+    max_score_points : end points used for the score and the log-likelihood (0 = all).
+    likelihood_sigma : std. dev. of the endpoint model (m).
+    likelihood_window : half size of the nearest-occupied search square (cells).
+    likelihood_max_distance : cap on the endpoint distance (m); also the value when no occupied
+        cell is within the window. Default ``(window + 1) * resolution``.
+    occupied_log_odds : a cell is occupied above this log-odds (0 = probability 0.5).
+    min_valid_beams : fewer points than this -> ``ok`` False, pose unchanged.
+    min_score : a match scoring below this is not ``ok``.
+    max_correction : (m, rad) a match moving farther than this from the start is not ``ok``.
+    hill_linear_step, hill_angular_step : first step of the hill climber (m, rad).
+    hill_refinements : step halvings of the hill climber; hill_max_iterations caps its moves.
+    """
+
+    def __init__(
+        self,
+        method: str = "gauss_newton",
+        levels: int = 4,
+        max_iterations: int = 8,
+        max_match_points: int = 120,
+        max_score_points: int = 90,
+        likelihood_model: str = "surface",
+        likelihood_sigma: float = 0.05,
+        likelihood_level: int = 0,
+        likelihood_window: int = 1,
+        likelihood_max_distance: float | None = None,
+        occupied_log_odds: float = 0.0,
+        min_valid_beams: int = 10,
+        min_score: float = 0.2,
+        max_correction: tuple[float, float] = (1.0, 0.5),
+        hill_linear_step: float = 0.05,
+        hill_angular_step: float = 0.05,
+        hill_refinements: int = 6,
+        hill_max_iterations: int = 100,
+    ) -> None:
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if levels < 1 or levels > 4:
+            raise ValueError("levels must be 1..4 (blocks of 1 to 8 cells)")
+        if likelihood_model not in LIKELIHOOD_MODELS:
+            raise ValueError(f"likelihood_model must be one of {tuple(LIKELIHOOD_MODELS)}")
+        if likelihood_sigma <= 0.0 or likelihood_window < 0:
+            raise ValueError("likelihood_sigma must be > 0 and likelihood_window >= 0")
+        if not 0 <= likelihood_level <= 3:
+            raise ValueError("likelihood_level must be 0..3")
+        self.method = method
+        self.levels = int(levels)
+        self.max_iterations = int(max_iterations)
+        self.max_match_points = int(max_match_points)
+        self.max_score_points = int(max_score_points)
+        self.likelihood_model = likelihood_model
+        self.likelihood_sigma = float(likelihood_sigma)
+        self.likelihood_level = int(likelihood_level)
+        self.likelihood_window = int(likelihood_window)
+        self.likelihood_max_distance = likelihood_max_distance
+        self.occupied_log_odds = float(occupied_log_odds)
+        self.min_valid_beams = int(min_valid_beams)
+        self.min_score = float(min_score)
+        self.max_correction = (float(max_correction[0]), float(max_correction[1]))
+        self.hill_linear_step = float(hill_linear_step)
+        self.hill_angular_step = float(hill_angular_step)
+        self.hill_refinements = int(hill_refinements)
+        self.hill_max_iterations = int(hill_max_iterations)
+        self._levels = np.arange(self.levels - 1, -1, -1, dtype=np.int64)
+        self._model = LIKELIHOOD_MODELS[likelihood_model]
+
+    # ------------------------------------------------------------------ public
+    def match(
+        self, maps: TiledMapSet, particle: int, initial_pose: np.ndarray, points: np.ndarray
+    ) -> MatchResult:
+        """Match ``points`` (m, 2, laser frame) against ``particle``'s map from ``initial_pose``."""
+        pose = np.asarray(initial_pose, dtype=np.float64).reshape(1, 3)
+        return self.match_all(maps, pose, points, particles=np.array([particle]))[0]
+
+    def match_all(
+        self,
+        maps: TiledMapSet,
+        initial_poses: np.ndarray,
+        points: np.ndarray,
+        particles: np.ndarray | None = None,
+    ) -> MatchBatch:
+        """Match ``initial_poses[i]`` against the map of particle ``particles[i]`` (default i).
+
+        One numba call for all particles (parallel over particles when numba has threads).
+        """
+        poses0 = np.ascontiguousarray(initial_poses, dtype=np.float64)
+        if poses0.ndim != 2 or poses0.shape[1] != 3:
+            raise ValueError(f"initial_poses must be (N, 3), got {poses0.shape}")
+        n = poses0.shape[0]
+        if particles is None:
+            particles = np.arange(n, dtype=np.int64)
+        particles = np.ascontiguousarray(particles, dtype=np.int64).ravel()
+        if particles.shape[0] != n:
+            raise ValueError("particles and initial_poses differ in length")
+        if n and (particles.min() < 0 or particles.max() >= maps.n_particles):
+            raise ValueError("particle index out of range")
+        valid = self._valid_points(points)
+        identity = np.broadcast_to(np.eye(3) * 1e6, (n, 3, 3)).copy()
+        if valid.shape[0] < max(self.min_valid_beams, 1) or n == 0:
+            return MatchBatch(
+                poses0.copy(), np.zeros(n), np.zeros((n, 3, 3)), identity, int(valid.shape[0]),
+                np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64),
+            )  # fmt: skip
+        match_points = _subsample(valid, self.max_match_points)
+        score_points = _subsample(valid, self.max_score_points)
+        pool, pyramid, tables, base_x, base_y, tile_shift = maps.kernel_view()
+        out_poses = np.empty((n, 3))
+        out_hessians = np.empty((n, 3, 3))
+        out_scores = np.empty(n)
+        out_iterations = np.empty(n, dtype=np.int64)
+        is_gn = self.method == "gauss_newton"
+        kernels.match_particles(
+            pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution,
+            poses0, match_points, score_points,
+            kernels.METHOD_GAUSS_NEWTON if is_gn else kernels.METHOD_HILL_CLIMB, self._levels,
+            self.max_iterations if is_gn else self.hill_max_iterations, self._model,
+            self.likelihood_window, self.occupied_log_odds, self.likelihood_sigma,
+            self._max_distance(maps), self.hill_linear_step, self.hill_angular_step,
+            self.hill_refinements, out_poses, out_hessians, out_scores, out_iterations,
+        )  # fmt: skip
+        covariances = _laplace_covariances(out_hessians, match_points.shape[0])
+        moved = out_poses - poses0
+        moved[:, 2] = (moved[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
+        within = (np.hypot(moved[:, 0], moved[:, 1]) <= self.max_correction[0]) & (
+            np.abs(moved[:, 2]) <= self.max_correction[1]
+        )
+        ok = within & (out_scores >= self.min_score)
+        return MatchBatch(
+            out_poses, out_scores, out_hessians, covariances, int(match_points.shape[0]), ok,
+            out_iterations,
+        )  # fmt: skip
+
+    def log_likelihood(
+        self, maps: TiledMapSet, particle: int, poses: np.ndarray, points: np.ndarray
+    ) -> np.ndarray:
+        """Float64 (K,) endpoint log-likelihood ``log p(z | x_k, m)`` of candidate laser poses.
+
+        Sum over up to ``max_score_points`` end points of ``-min(d, d_max)^2 / (2 sigma^2)``
+        (up to a constant). Grisetti et al. 2007, eqs. 9-12 use it to weigh the K samples
+        around the match. No valid points gives zeros (a flat likelihood).
+        """
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] != 3:
+            raise ValueError(f"poses must be (K, 3), got {poses.shape}")
+        if not 0 <= particle < maps.n_particles:
+            raise IndexError(f"particle {particle} out of range")
+        valid = self._valid_points(points)
+        if valid.shape[0] == 0:
+            return np.zeros(poses.shape[0])
+        score_points = _subsample(valid, self.max_score_points)
+        pool, pyramid, tables, base_x, base_y, tile_shift = maps.kernel_view()
+        return kernels.log_likelihoods(
+            pool, pyramid, tables[particle], base_x, base_y, tile_shift, maps.resolution, poses,
+            score_points, self._model, self.likelihood_level, self.likelihood_window, self.occupied_log_odds,
+            self.likelihood_sigma, self._max_distance(maps),
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ internals
+    def _max_distance(self, maps: TiledMapSet) -> float:
+        if self.likelihood_max_distance is not None:
+            return float(self.likelihood_max_distance)
+        if self.likelihood_model == "surface":
+            return (1 << self.likelihood_level) * maps.resolution
+        return (self.likelihood_window + 1) * maps.resolution
+
+    @staticmethod
+    def _valid_points(points: np.ndarray) -> np.ndarray:
+        points = np.asarray(points, dtype=np.float64)
+        if points.size == 0:
+            return np.zeros((0, 2))
+        if points.ndim != 2 or points.shape[1] != 2:
+            raise ValueError(f"points must be (m, 2), got {points.shape}")
+        finite = np.all(np.isfinite(points), axis=1)
+        return np.ascontiguousarray(points[finite])
+
+
+def _subsample(points: np.ndarray, limit: int) -> np.ndarray:
+    """At most ``limit`` points, evenly spread over the scan order (0 = all)."""
+    if limit <= 0 or points.shape[0] <= limit:
+        return points
+    index = np.linspace(0, points.shape[0] - 1, limit).round().astype(np.int64)
+    return np.ascontiguousarray(points[index])
+
+
+def _laplace_covariances(hessians: np.ndarray, n_points: int) -> np.ndarray:
+    """``s^2 (H + eps I)^-1`` per match, ``s^2`` a nominal per-point residual variance."""
+    residual_variance = 0.1  # (1 - M)^2 of a point on a well-observed wall, roughly
+    eps = 1e-6 * np.maximum(np.trace(hessians, axis1=1, axis2=2), 1.0)
+    regular = hessians + eps[:, None, None] * np.eye(3)
+    return residual_variance * np.linalg.inv(regular)

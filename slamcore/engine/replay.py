@@ -1,0 +1,95 @@
+"""Replay a CARMEN log through a :class:`SlamEngine` (used by ``slam replay`` and benchmarks).
+
+Only odometry is used as motion input: ODOM lines and the ``odom_x odom_y odom_theta`` fields of
+laser lines. The ``x y theta`` of a FLASER line (the pose the logging program believed, in the
+shared logs GMapping's corrected pose) is never read.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from slamcore.types import LaserScan, Odometry, PoseEstimate
+
+__all__ = ["ReplayStats", "replay_log", "log_records"]
+
+
+@dataclass
+class ReplayStats:
+    """What a replay measured: per-scan processing times (s) and counts."""
+
+    scans: int = 0
+    updates: int = 0
+    skipped_odometry: int = 0
+    wall_s: float = 0.0
+    update_times: list[float] = field(default_factory=list)
+    tracking_times: list[float] = field(default_factory=list)
+    first_scan_time: float | None = None
+    last_scan_time: float | None = None
+
+    @property
+    def log_duration_s(self) -> float:
+        if self.first_scan_time is None or self.last_scan_time is None:
+            return 0.0
+        return self.last_scan_time - self.first_scan_time
+
+    def percentile_ms(self, which: str, q: float) -> float:
+        values = self.update_times if which == "update" else self.tracking_times
+        return float(np.percentile(values, q) * 1e3) if values else float("nan")
+
+
+def log_records(path: str | Path) -> Iterator[tuple[str, object]]:
+    """``(kind, message)`` pairs of a CARMEN log in file order: odometry, imu, scan."""
+    from slamcore.io.carmen import read_log
+
+    for rec in read_log(path):
+        if rec.kind == "laser":
+            if rec.odom_pose is not None:
+                pose = rec.odom_pose
+                yield "odom", Odometry.create(rec.message.timestamp, pose.x, pose.y, pose.theta)
+            yield "scan", rec.message
+        elif rec.kind in ("odom", "imu"):
+            yield rec.kind, rec.message
+
+
+def replay_log(
+    engine,
+    path: str | Path,
+    on_scan: Callable[[LaserScan, PoseEstimate], None] | None = None,
+    max_scans: int | None = None,
+) -> ReplayStats:
+    """Feed the log at ``path`` to ``engine``; odometry that goes backwards is skipped."""
+    stats = ReplayStats()
+    last_odom_time = -np.inf
+    started = time.perf_counter()
+    for kind, message in log_records(path):
+        if kind == "odom":
+            if message.timestamp < last_odom_time:
+                stats.skipped_odometry += 1
+                continue
+            last_odom_time = message.timestamp
+            engine.add_odometry(message)
+        elif kind == "imu":
+            engine.add_imu(message)
+        else:
+            estimate = engine.add_scan(message)
+            stats.scans += 1
+            if stats.first_scan_time is None:
+                stats.first_scan_time = message.timestamp
+            stats.last_scan_time = message.timestamp
+            if estimate.updated:
+                stats.updates += 1
+                stats.update_times.append(estimate.elapsed_s)
+            else:
+                stats.tracking_times.append(estimate.elapsed_s)
+            if on_scan is not None:
+                on_scan(message, estimate)
+            if max_scans is not None and stats.scans >= max_scans:
+                break
+    stats.wall_s = time.perf_counter() - started
+    return stats

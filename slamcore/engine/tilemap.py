@@ -1,0 +1,372 @@
+"""Particle maps as copy-on-write tiles shared between particles.
+
+Every particle of the RBPF owns an occupancy grid, but after resampling most of the children's
+maps are identical to their parents'. GMapping shares unchanged map regions between particles
+through reference-counted patches; this module does the same with fixed square tiles:
+
+- a pool ``(capacity, T, T)`` float32 of log-odds tiles with a reference count per slot,
+- per particle a tile table ``(N, nty, ntx)`` int32 of pool slots (-1 = tile never observed),
+- resampling copies only the tables (``N x tiles`` integers) and recounts references,
+- a write into a tile that another particle also references copies that tile first.
+
+So the memory of N particles is one map plus the tiles where their maps really differ.
+Cells are aligned to the world grid (cell ``floor(x / resolution)``), so growing the world only
+enlarges the tables; the tile origin ``(otx, oty)`` says which world tile table entry (0, 0) is.
+
+Change tracking: ``version`` increases with every insertion and resampling; each table entry
+stamps the version at which it was last written, inherited through resampling, so
+``changed_tiles`` can answer which tiles of a particle's map changed since a version.
+
+Notes
+-----
+Grisetti, Stachniss, Burgard (2007), "Improved techniques for grid mapping with
+Rao-Blackwellized particle filters", section V (the shared map representation of GMapping).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slamcore.engine import _map_kernels as kernels
+
+__all__ = ["TiledMapSet"]
+
+# Defaults in log-odds: log(0.9 / 0.1) = 2.197 per hit, log(0.3 / 0.7) = -0.847 per miss.
+DEFAULT_L_OCC = 2.1972246
+DEFAULT_L_FREE = -0.8472979
+DEFAULT_L_MIN = -5.0
+DEFAULT_L_MAX = 5.0
+_INITIAL_CAPACITY = 64
+_STATE_FORMAT = 1
+
+
+def _pyramid_size(tile_size: int) -> int:
+    return sum((tile_size >> k) ** 2 for k in range(1, kernels.PYRAMID_LEVELS + 1))
+
+
+class TiledMapSet:
+    """The occupancy maps of ``n_particles`` particles, stored as shared copy-on-write tiles.
+
+    Parameters
+    ----------
+    n_particles : number of particles (>= 1).
+    resolution : cell size (m).
+    tile_size : cells per tile side, a power of two >= 8 (lookups use shifts, and pyramid
+        blocks of up to 8 cells never straddle two tiles).
+    l_occ, l_free : log-odds added to a hit cell (> 0) and to a traversed cell (< 0).
+    l_min, l_max : clamping bounds of a cell's log-odds.
+    """
+
+    def __init__(
+        self,
+        n_particles: int,
+        resolution: float = 0.05,
+        tile_size: int = 64,
+        l_occ: float = DEFAULT_L_OCC,
+        l_free: float = DEFAULT_L_FREE,
+        l_min: float = DEFAULT_L_MIN,
+        l_max: float = DEFAULT_L_MAX,
+    ) -> None:
+        if n_particles < 1:
+            raise ValueError(f"n_particles must be >= 1, got {n_particles}")
+        if not resolution > 0.0:
+            raise ValueError(f"resolution must be > 0, got {resolution}")
+        if tile_size < 8 or tile_size & (tile_size - 1):
+            raise ValueError(f"tile_size must be a power of two >= 8, got {tile_size}")
+        if not (l_occ > 0.0 > l_free and l_min < 0.0 < l_max):
+            raise ValueError("need l_occ > 0 > l_free and l_min < 0 < l_max")
+        self.resolution = float(resolution)
+        self.tile_size = int(tile_size)
+        self.l_occ, self.l_free = float(l_occ), float(l_free)
+        self.l_min, self.l_max = float(l_min), float(l_max)
+        self.version = 0
+        self._pool = np.zeros((0, tile_size, tile_size), dtype=np.float32)
+        self._pyramid = np.zeros((0, _pyramid_size(tile_size)), dtype=np.float32)
+        self._refcount = np.zeros(0, dtype=np.int32)
+        self._free_stack = np.zeros(0, dtype=np.int32)
+        self._free_top = np.zeros(1, dtype=np.int64)
+        self._tables = np.full((n_particles, 0, 0), -1, dtype=np.int32)
+        self._stamps = np.zeros((n_particles, 0, 0), dtype=np.int64)
+        self._rebased = np.zeros(n_particles, dtype=np.int64)
+        self._tile_origin = np.zeros(2, dtype=np.int64)  # world tile (otx, oty) of entry (0, 0)
+        self._grow_pool(_INITIAL_CAPACITY)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n_particles(self) -> int:
+        return int(self._tables.shape[0])
+
+    @property
+    def tile_origin(self) -> tuple[int, int]:
+        """World tile index (tx, ty) of table entry (0, 0)."""
+        return int(self._tile_origin[0]), int(self._tile_origin[1])
+
+    @property
+    def shape_tiles(self) -> tuple[int, int]:
+        """Table size (ntx, nty) in tiles."""
+        return int(self._tables.shape[2]), int(self._tables.shape[1])
+
+    @property
+    def origin(self) -> tuple[float, float]:
+        """World (x, y) of the lower-left corner of the area the tables cover (m)."""
+        size = self.tile_size * self.resolution
+        return float(self._tile_origin[0] * size), float(self._tile_origin[1] * size)
+
+    @property
+    def n_live_tiles(self) -> int:
+        """Pool slots in use (referenced by at least one particle)."""
+        return int(self._pool.shape[0] - self._free_top[0])
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the tile pool, the reference counts and the per-particle tables."""
+        arrays = (
+            self._pool, self._pyramid, self._refcount, self._free_stack, self._tables,
+            self._stamps,
+        )  # fmt: skip
+        return int(sum(a.nbytes for a in arrays))
+
+    def kernel_view(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, int]:
+        """``(pool, pyramid, tables, base_x, base_y, tile_shift)`` for read-only kernels.
+
+        ``base_x``/``base_y`` are the world cell index of table cell (0, 0) and
+        ``tile_size = 1 << tile_shift``; see :mod:`slamcore.engine._map_kernels` for the layout.
+        """
+        base = self._tile_origin * self.tile_size
+        shift = self.tile_size.bit_length() - 1
+        return self._pool, self._pyramid, self._tables, int(base[0]), int(base[1]), shift
+
+    # ------------------------------------------------------------------ writing
+    def insert_scans(
+        self,
+        sensor_poses: np.ndarray,
+        ranges: np.ndarray,
+        angles: np.ndarray,
+        range_min: float,
+        range_max: float,
+        max_clear_range: float,
+        particles: np.ndarray | None = None,
+    ) -> None:
+        """Integrate one scan into the map of every particle (or of ``particles`` only).
+
+        Parameters
+        ----------
+        sensor_poses : float64 (N, 3) world pose of the laser for each particle (m, rad);
+            rows of particles not selected are ignored.
+        ranges : float32 (n,) ranges (m). NaN, -inf and values below ``range_min`` carry no
+            information and are skipped; +inf and values >= ``range_max`` mean "no return" and
+            clear free space up to ``max_clear_range`` (0 disables clearing). Neither ever
+            marks an obstacle.
+        angles : float64 (n,) beam angles in the laser frame (rad).
+        particles : int (P,) indices of the particles to update, default all.
+        """
+        poses = np.ascontiguousarray(sensor_poses, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape != (self.n_particles, 3):
+            raise ValueError(f"sensor_poses must be ({self.n_particles}, 3), got {poses.shape}")
+        if not np.all(np.isfinite(poses)):
+            raise ValueError("sensor_poses must be finite")
+        ranges = np.ascontiguousarray(ranges, dtype=np.float32)
+        angles = np.ascontiguousarray(angles, dtype=np.float64)
+        if ranges.ndim != 1 or ranges.shape != angles.shape:
+            raise ValueError(f"ranges {ranges.shape} and angles {angles.shape} must match (n,)")
+        if particles is None:
+            selected = np.arange(self.n_particles, dtype=np.int64)
+        else:
+            selected = np.ascontiguousarray(particles, dtype=np.int64).ravel()
+            if selected.size and (selected.min() < 0 or selected.max() >= self.n_particles):
+                raise ValueError("particle index out of range")
+            if np.unique(selected).size != selected.size:
+                raise ValueError("particles must not repeat")
+        self.version += 1
+        if selected.size == 0 or ranges.size == 0:
+            return
+        start, end, kind = kernels.beam_end_cells(
+            poses, ranges, angles, float(range_min), float(range_max),
+            float(max_clear_range), self.resolution, selected,
+        )  # fmt: skip
+        used = kind != kernels.BEAM_SKIP
+        cells = np.concatenate((start, end[:, used, :].reshape(-1, 2)))
+        self._ensure_cells(cells.min(axis=0), cells.max(axis=0))
+        base = self._tile_origin * self.tile_size
+        position = 0
+        while position < selected.size:
+            position, need = kernels.insert_rays(
+                self._pool, self._pyramid, self._refcount, self._free_stack, self._free_top, self._tables,
+                self._stamps, self.version, int(base[0]), int(base[1]), self.tile_size,
+                start, end, kind, selected, position,
+                self.l_occ, self.l_free, self.l_min, self.l_max,
+            )  # fmt: skip
+            if position < selected.size:
+                capacity = self._pool.shape[0]
+                self._grow_pool(max(2 * capacity, capacity + 2 * need))
+
+    def resample(self, parents: np.ndarray) -> None:
+        """Particle ``i`` of the new set takes the map of old particle ``parents[i]``.
+
+        Only tables are copied; tiles are shared and reference-counted, and slots that no
+        particle references any more return to the free list. ``len(parents)`` may differ from
+        the old particle count.
+        """
+        parents = np.ascontiguousarray(parents, dtype=np.int64).ravel()
+        if parents.size == 0:
+            raise ValueError("resampling needs at least one parent")
+        if parents.min() < 0 or parents.max() >= self.n_particles:
+            raise ValueError("parent index out of range")
+        self.version += 1
+        old_n = self.n_particles
+        self._tables = np.ascontiguousarray(self._tables[parents])
+        self._stamps = np.ascontiguousarray(self._stamps[parents])
+        keeps_own_map = parents == np.arange(parents.size)
+        if parents.size > old_n:
+            keeps_own_map[old_n:] = False
+        self._rebased = np.where(keeps_own_map, self._rebased[parents], self.version)
+        self._recount()
+
+    # ------------------------------------------------------------------ reading
+    def dense_log_odds(self, particle: int) -> np.ndarray:
+        """Float32 (H, W) log-odds of one particle's map over the table area, row 0 = lowest y."""
+        self._check_particle(particle)
+        return kernels.dense_log_odds(self._pool, self._tables[particle], self.tile_size)
+
+    def to_grid(self, particle: int):
+        """Dense :class:`slamcore.grid.OccupancyGrid` of one particle's map.
+
+        Its origin is the lower-left corner of table tile (0, 0), so tile ``(tx, ty)`` (world
+        tile index) starts at column ``(tx - otx) T`` and row ``(ty - oty) T``.
+        """
+        from slamcore.grid import OccupancyGrid
+
+        log_odds = self.dense_log_odds(particle)
+        height, width = log_odds.shape
+        grid = OccupancyGrid(
+            resolution=self.resolution, width=max(width, 1), height=max(height, 1),
+            origin=self.origin,
+        )  # fmt: skip
+        if width and height:
+            grid.log_odds[...] = log_odds
+        return grid
+
+    def changed_tiles(self, particle: int, since_version: int) -> list[tuple[int, int]] | None:
+        """World tile keys (tx, ty) of ``particle``'s map written after ``since_version``.
+
+        ``None`` means "everything": the particle's map was replaced by another particle's at
+        resampling (``parents[i] != i``) after ``since_version``.
+        """
+        self._check_particle(particle)
+        if since_version < self._rebased[particle]:
+            return None
+        rows, cols = np.nonzero(self._stamps[particle] > since_version)
+        otx, oty = self.tile_origin
+        return [(int(c) + otx, int(r) + oty) for r, c in zip(rows, cols, strict=True)]
+
+    def tile_slots(self, particle: int) -> np.ndarray:
+        """Int32 (nty, ntx) pool slot of each table entry of ``particle`` (-1 unknown); a copy."""
+        self._check_particle(particle)
+        return self._tables[particle].copy()
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """All state as numpy arrays (for ``np.savez``); only live tiles are stored."""
+        live = np.flatnonzero(self._refcount > 0)
+        remap = np.full(self._pool.shape[0] + 1, -1, dtype=np.int32)
+        remap[live] = np.arange(live.size, dtype=np.int32)
+        tables = remap[self._tables]  # -1 maps to remap[-1] = -1
+        params = [self.resolution, self.tile_size, self.l_occ, self.l_free, self.l_min, self.l_max]
+        return {
+            "format": np.array(_STATE_FORMAT, dtype=np.int64),
+            "params": np.array(params, dtype=np.float64),
+            "version": np.array(self.version, dtype=np.int64),
+            "tile_origin": self._tile_origin.copy(),
+            "tiles": self._pool[live].copy(),
+            "tables": tables,
+            "stamps": self._stamps.copy(),
+            "rebased": self._rebased.copy(),
+        }
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, np.ndarray]) -> TiledMapSet:
+        """Rebuild a map set saved by :meth:`state_dict`."""
+        if int(state["format"]) != _STATE_FORMAT:
+            raise ValueError(f"unknown tile map state format {int(state['format'])}")
+        resolution, tile_size, l_occ, l_free, l_min, l_max = (float(v) for v in state["params"])
+        tables = np.ascontiguousarray(state["tables"], dtype=np.int32)
+        maps = cls(tables.shape[0], resolution, int(tile_size), l_occ, l_free, l_min, l_max)
+        tiles = np.ascontiguousarray(state["tiles"], dtype=np.float32)
+        maps._pool = tiles.copy() if tiles.shape[0] else maps._pool
+        maps._tables = tables.copy()
+        maps._stamps = np.ascontiguousarray(state["stamps"], dtype=np.int64).copy()
+        maps._rebased = np.ascontiguousarray(state["rebased"], dtype=np.int64).copy()
+        maps._tile_origin = np.ascontiguousarray(state["tile_origin"], dtype=np.int64).copy()
+        maps.version = int(state["version"])
+        maps._pyramid = np.zeros((maps._pool.shape[0], _pyramid_size(maps.tile_size)), np.float32)
+        maps._refcount = np.zeros(maps._pool.shape[0], dtype=np.int32)
+        maps._recount()
+        kernels.rebuild_pyramids(maps._pool, maps._pyramid, maps._refcount)
+        return maps
+
+    # ------------------------------------------------------------------ internals
+    def _check_particle(self, particle: int) -> None:
+        if not 0 <= particle < self.n_particles:
+            raise IndexError(f"particle {particle} out of range 0..{self.n_particles - 1}")
+
+    def _recount(self) -> None:
+        """Recompute reference counts from the tables and rebuild the free-slot stack."""
+        slots = self._tables[self._tables >= 0]
+        self._refcount = np.bincount(slots, minlength=self._pool.shape[0]).astype(np.int32)
+        free = np.flatnonzero(self._refcount == 0)[::-1].astype(np.int32)
+        self._free_stack = np.zeros(self._pool.shape[0], dtype=np.int32)
+        self._free_stack[: free.size] = free
+        self._free_top[0] = free.size
+
+    def _grow_pool(self, capacity: int) -> None:
+        old = self._pool.shape[0]
+        if capacity <= old:
+            return
+        size = self.tile_size
+        pool = np.empty((capacity, size, size), dtype=np.float32)  # new slots zeroed on use
+        pool[:old] = self._pool
+        self._pool = pool
+        pyramid = np.empty((capacity, self._pyramid.shape[1]), dtype=np.float32)
+        pyramid[:old] = self._pyramid
+        self._pyramid = pyramid
+        self._refcount = np.concatenate((self._refcount, np.zeros(capacity - old, np.int32)))
+        free = self._free_stack[: self._free_top[0]]
+        added = np.arange(capacity - 1, old - 1, -1, dtype=np.int32)
+        stack = np.zeros(capacity, dtype=np.int32)
+        stack[: added.size] = added
+        stack[added.size : added.size + free.size] = free
+        self._free_stack = stack
+        self._free_top[0] = added.size + free.size
+
+    def _ensure_cells(self, low: np.ndarray, high: np.ndarray) -> None:
+        """Grow the tables so that world cells ``low..high`` (inclusive, (x, y)) are covered."""
+        size = self.tile_size
+        tile_low = np.floor_divide(low, size)
+        tile_high = np.floor_divide(high, size)
+        ntx, nty = self.shape_tiles
+        if ntx == 0:
+            self._tile_origin = tile_low.astype(np.int64)
+            new_low, new_high = tile_low, tile_high
+        else:
+            new_low = np.minimum(tile_low, self._tile_origin)
+            new_high = np.maximum(tile_high, self._tile_origin + np.array([ntx - 1, nty - 1]))
+            if (
+                np.array_equal(new_low, self._tile_origin)
+                and new_high[0] < (self._tile_origin[0] + ntx)
+                and new_high[1] < self._tile_origin[1] + nty
+            ):
+                return
+            # Grow with margin so that a robot driving along an edge does not regrow each scan.
+            margin = 2
+            new_low = np.where(new_low < self._tile_origin, new_low - margin, new_low)
+            old_high = self._tile_origin + np.array([ntx - 1, nty - 1])
+            new_high = np.where(new_high > old_high, new_high + margin, new_high)
+        shape_x, shape_y = (new_high - new_low + 1).astype(int)
+        shift_x, shift_y = (self._tile_origin - new_low).astype(int) if ntx else (0, 0)
+        n = self.n_particles
+        tables = np.full((n, shape_y, shape_x), -1, dtype=np.int32)
+        stamps = np.zeros((n, shape_y, shape_x), dtype=np.int64)
+        if ntx:
+            tables[:, shift_y : shift_y + nty, shift_x : shift_x + ntx] = self._tables
+            stamps[:, shift_y : shift_y + nty, shift_x : shift_x + ntx] = self._stamps
+        self._tables, self._stamps = tables, stamps
+        self._tile_origin = new_low.astype(np.int64)

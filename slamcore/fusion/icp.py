@@ -1,0 +1,203 @@
+"""Point-to-point ICP scan registration with an optional corner-feature initial guess.
+
+Notes
+-----
+Multi-sensor fusion system paper (file 001), section 2.5, eqs. 2-1 to 2-3: nearest neighbours,
+distance outlier rejection, closed-form SVD step, convergence on the change of R and t or on the
+iteration limit, and feature points (corners) for the initial transform under large rotations
+or offsets.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from slamcore.fusion import _kernels as K
+from slamcore.fusion.config import IcpConfig
+from slamcore.geometry import transform_points
+from slamcore.types import LaserScan, Pose2D
+
+__all__ = ["PreparedScan", "IcpResult", "prepare_scan", "prepare_points", "register"]
+
+NORMAL_SPAN = 0.1  # m between the neighbours that define a point's normal
+MAX_JUMP = 0.3  # m between consecutive returns beyond which a surface is broken
+CORNER_SPAN = 0.25  # m of straight wall on each side of a corner
+CORNER_MIN_ANGLE = math.radians(45.0)
+CORNER_MAX_ANGLE = math.radians(135.0)
+CORNER_STRAIGHTNESS = 0.15  # midpoint deviation / span for a side to count as straight
+CORNER_POSITION_TOLERANCE = 0.2  # m
+CORNER_ANGLE_TOLERANCE = math.radians(15.0)
+CORNER_HYPOTHESES = 8
+MIN_INLIER_RATIO = 0.3  # share of source points within the final gate for a usable result
+DEGENERACY_RATIO = 0.05  # smaller/larger eigenvalue of the normal matrix below which ICP slides
+
+
+@dataclass(frozen=True, slots=True)
+class PreparedScan:
+    """Scan end points ready for ICP, in the base frame (m).
+
+    ``points`` (m, 2) in scan order; ``sample`` (k, 2) the voxel-downsampled source points;
+    ``normals`` (m, 2); ``corners`` (c, 3) as x, y, bisector angle; ``valid_ratio`` the share of
+    beams with a return.
+    """
+
+    timestamp: float
+    points: np.ndarray
+    sample: np.ndarray
+    normals: np.ndarray
+    corners: np.ndarray | None
+    valid_ratio: float
+
+
+@dataclass(frozen=True, slots=True)
+class IcpResult:
+    """ICP outcome: ``pose`` maps source points into the target frame.
+
+    ``degenerate_direction`` is the unit vector (in the target frame) along which the scene does
+    not constrain translation (a corridor), or None.
+    """
+
+    pose: np.ndarray
+    inliers: int
+    inlier_ratio: float
+    rmse: float
+    iterations: int
+    converged: bool
+    degenerate_direction: np.ndarray | None
+
+    @property
+    def ok(self) -> bool:
+        """Enough matched points; ICP that hit its iteration limit still counts when it does."""
+        return self.inliers > 0 and self.inlier_ratio >= MIN_INLIER_RATIO
+
+
+def voxel_sample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """One point (the first) per ``voxel``-sized square cell; ``voxel <= 0`` keeps all."""
+    if voxel <= 0.0 or points.shape[0] == 0:
+        return points
+    keys = np.floor(points / voxel).astype(np.int64)
+    packed = keys[:, 0] * 1_000_003 + keys[:, 1]
+    _, first = np.unique(packed, return_index=True)
+    return np.ascontiguousarray(points[np.sort(first)])
+
+
+def prepare_points(
+    points: np.ndarray, timestamp: float, config: IcpConfig, valid_ratio: float = 1.0
+) -> PreparedScan:
+    """Prepare scan-ordered base-frame points (m, 2) for registration."""
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    normals = K.scan_normals(points, NORMAL_SPAN, MAX_JUMP)
+    corners = None
+    if config.feature_initial_guess:
+        corners = K.scan_corners(
+            points, CORNER_SPAN, MAX_JUMP, CORNER_MIN_ANGLE, CORNER_MAX_ANGLE, CORNER_STRAIGHTNESS
+        )
+    sample = voxel_sample(points, config.voxel_size)
+    return PreparedScan(timestamp, points, sample, normals, corners, valid_ratio)
+
+
+def prepare_scan(scan: LaserScan, mount: Pose2D, config: IcpConfig) -> PreparedScan:
+    """Valid end points of ``scan`` mapped through the laser ``mount`` into the base frame."""
+    mask = scan.valid_mask()
+    local = scan.points()
+    base = transform_points(mount.as_array(), local) if local.shape[0] else local
+    ratio = float(mask.mean()) if mask.size else 0.0
+    return prepare_points(base, scan.timestamp, config, ratio)
+
+
+def _params(config: IcpConfig) -> np.ndarray:
+    return np.array(
+        [
+            config.max_iterations,
+            config.max_correspondence_distance,
+            config.final_correspondence_distance,
+            config.translation_tolerance,
+            config.rotation_tolerance,
+            config.min_points,
+        ],
+        dtype=np.float64,
+    )
+
+
+def _run(source: PreparedScan, target: PreparedScan, initial: np.ndarray, config: IcpConfig):
+    return K.icp_point_to_point(
+        source.sample,
+        target.points,
+        target.normals,
+        config.grid_cell,
+        np.ascontiguousarray(initial, dtype=np.float64),
+        _params(config),
+    )
+
+
+def register(
+    source: PreparedScan,
+    target: PreparedScan,
+    initial: np.ndarray | None = None,
+    config: IcpConfig | None = None,
+) -> IcpResult:
+    """Align ``source`` onto ``target``; the result maps source points into the target frame.
+
+    ``initial`` (3,) is the prior (x, y, theta), identity when None. When both scans carry
+    corners, the best corner-correspondence hypotheses are tried as further starting points and
+    the result with the most inliers (then the lowest RMSE) wins.
+    """
+    config = config or IcpConfig()
+    if source.sample.shape[0] < config.min_points or target.points.shape[0] < config.min_points:
+        return IcpResult(
+            np.zeros(3) if initial is None else np.asarray(initial, float),
+            0,
+            0.0,
+            math.inf,
+            0,
+            False,
+            None,
+        )
+    starts = [np.zeros(3) if initial is None else np.asarray(initial, dtype=np.float64)]
+    if source.corners is not None and target.corners is not None:
+        if source.corners.shape[0] and target.corners.shape[0]:
+            hyps = K.corner_hypotheses(
+                source.corners,
+                target.corners,
+                CORNER_POSITION_TOLERANCE,
+                CORNER_ANGLE_TOLERANCE,
+                CORNER_HYPOTHESES,
+            )
+            starts.extend(np.array([h[0], h[1], h[2]]) for h in hyps if h[3] >= 2)
+    best = None
+    for start in starts:
+        pose, info = _run(source, target, start, config)
+        key = (info[0], -info[1])
+        if best is None or key > best[0]:
+            best = (key, pose, info)
+    _, pose, info = best
+    return IcpResult(
+        pose=pose,
+        inliers=int(info[0]),
+        inlier_ratio=float(info[7]),
+        rmse=float(info[1]),
+        iterations=int(info[2]),
+        converged=bool(info[3] > 0.0),
+        degenerate_direction=_degenerate_direction(info[4], info[5], info[6]),
+    )
+
+
+def _degenerate_direction(a00: float, a01: float, a11: float) -> np.ndarray | None:
+    """Eigenvector of the smallest eigenvalue of the normal matrix when it is near zero."""
+    trace = a00 + a11
+    if trace <= 0.0:
+        return None
+    half_gap = math.sqrt(max(0.25 * (a00 - a11) ** 2 + a01 * a01, 0.0))
+    small, large = 0.5 * trace - half_gap, 0.5 * trace + half_gap
+    if small > DEGENERACY_RATIO * large:
+        return None
+    # Eigenvector of `small`: (a01, small - a00) or (small - a11, a01).
+    v = (
+        np.array([a01, small - a00])
+        if abs(a01) > 1e-12
+        else (np.array([1.0, 0.0]) if a00 <= a11 else np.array([0.0, 1.0]))
+    )
+    return v / np.linalg.norm(v)

@@ -1,0 +1,673 @@
+"""CARMEN log files: a streaming reader and a writer.
+
+One message per line, whitespace-separated, ``#`` starts a comment line. The reader turns the
+lines that carry sensor data into :mod:`slamcore.types` messages and skips everything else
+(``PARAM``, ``SYNC``, ``TRUEPOS``, ``NEFF``, ... are counted in :attr:`CarmenReader.unknown`).
+
+Formats (CARMEN ``logger/readlog.c``; ``host`` is the IPC host name)::
+
+    ODOM x y theta tv rv accel ipc_timestamp host logger_timestamp
+    FLASER n r_1..r_n x y theta odom_x odom_y odom_theta ipc_timestamp host logger_timestamp
+    RLASER  (same as FLASER, rear laser)
+    RAWLASER<k> laser_type start_angle fov angular_res max_range accuracy remission_mode
+                n r_1..r_n m e_1..e_m ipc_timestamp host logger_timestamp       (new, k = 1..4)
+    RAWLASER<k> n r_1..r_n ipc_timestamp host logger_timestamp                    (old)
+    ROBOTLASER1 laser_type start_angle fov angular_res max_range accuracy remission_mode
+                n r_1..r_n m e_1..e_m laser_x laser_y laser_theta robot_x robot_y robot_theta
+                tv rv forward_safety_dist side_safety_dist turn_axis
+                ipc_timestamp host logger_timestamp
+    IMU ax ay az q0 q1 q2 q3 magx magy magz gx gy gz ipc_timestamp host logger_timestamp
+
+Conventions chosen here
+-----------------------
+- The message timestamp is ``ipc_timestamp`` (the time the sensor data was published); the
+  ``logger_timestamp`` is ignored. A trailing ``logger_timestamp`` may be missing.
+- ``FLASER``/``RLASER``/old ``RAWLASER`` lines carry no geometry: as in CARMEN
+  (``carmen_laser_guess_angle_increment``), beams start at -90 deg and are pi/180 apart for
+  180 or 181 beams and pi/360 apart for 360 or 361 beams (so 180 and 360 beams end one step short
+  of +90 deg; 181 and 361 include both ends); other counts spread over 180 deg with both ends.
+- ``FLASER``/``RLASER`` carry no maximum range either. A reading at or above ``range_max`` means
+  "no return" and is kept as it is (``LaserScan.valid_mask`` excludes it). ``range_max`` is,
+  in order of precedence: the reader's ``range_max`` argument; the log's
+  ``PARAM robot_front_laser_max`` (``robot_rear_laser_max`` for RLASER); a whole-metre value that
+  saturates the first scans (the ACES log reports no return as 50); else 81.83 m, because SICK
+  LMS 2xx scanners in centimetre mode report errors and "no return" as codes 8183..8191 cm
+  (81.83 appears in the Intel log, 81.91 in FR079 and MIT CSAIL).
+- ``logged_pose`` of a FLASER line is its ``x y theta`` (the pose the logging program believed;
+  in the shared corrected logs GMapping's corrected pose) and ``odom_pose`` its ``odom_*`` fields.
+  For ROBOTLASER1, ``logged_pose`` is ``laser_pose`` and ``odom_pose`` is ``robot_pose``.
+- IMU: CARMEN writes the orientation quaternion as ``q0 q1 q2 q3`` with ``q0`` the scalar (w)
+  part, as the Xsens driver it comes from does. ``yaw`` is taken from the quaternion (None when
+  it is all zeros), ``gyro_z`` from ``gz`` and the accelerations from ``ax``/``ay`` (NaN -> None).
+- Timestamps that go backwards within one sensor are counted in :attr:`CarmenReader.out_of_order`
+  and, by default, kept (GMapping's ``*.gfs.log`` files put an ODOM line stamped 0 after every
+  scan; the ``out_of_order`` argument can drop them or make them an error).
+"""
+
+from __future__ import annotations
+
+import gzip
+import math
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Literal
+
+import numpy as np
+
+from slamcore.types import ImuSample, LaserScan, Odometry, Pose2D, SensorDataError
+
+__all__ = [
+    "CarmenFormatError",
+    "CarmenReader",
+    "CarmenWriter",
+    "LogRecord",
+    "read_log",
+    "log_trajectory",
+    "flaser_geometry",
+    "SICK_NO_RETURN_M",
+]
+
+SICK_NO_RETURN_M = 81.83
+"""Default FLASER ``range_max`` (m): SICK LMS cm-mode error / no-return codes start at 8183."""
+
+_RANGE_PARAMS = {"robot_front_laser_max": "FLASER", "robot_rear_laser_max": "RLASER"}
+_OLD_STYLE_LASERS = ("FLASER", "RLASER")
+_RAW_LASERS = tuple(f"RAWLASER{k}" for k in range(1, 5))
+LASER_SENSORS = (*_OLD_STYLE_LASERS, "ROBOTLASER1", *_RAW_LASERS)
+_PROBE_SCANS = 100
+_MAX_STORED_WARNINGS = 1000
+
+OutOfOrderPolicy = Literal["keep", "drop", "error"]
+
+
+class CarmenFormatError(ValueError):
+    """A malformed line in a CARMEN log; the message reads ``file:line: what was wrong``."""
+
+    def __init__(self, path: str | Path, line: int, reason: str) -> None:
+        self.path = str(path)
+        self.line = line
+        self.reason = reason
+        super().__init__(f"{path}:{line}: {reason}")
+
+
+@dataclass(frozen=True, slots=True)
+class LogRecord:
+    """One sensor message read from a log.
+
+    ``kind`` is ``"odom"``, ``"laser"`` or ``"imu"``; ``sensor`` the CARMEN message name;
+    ``line`` the 1-based line number. ``logged_pose``/``odom_pose`` are set for laser records
+    that carry them (see the module notes), else None.
+    """
+
+    kind: str
+    sensor: str
+    message: Odometry | LaserScan | ImuSample
+    line: int
+    logged_pose: Pose2D | None = None
+    odom_pose: Pose2D | None = None
+
+
+def flaser_geometry(n_beams: int) -> tuple[float, float]:
+    """Return ``(angle_min, angle_increment)`` in rad of a FLASER/RLASER line with ``n_beams``.
+
+    Notes
+    -----
+    Follows CARMEN's ``carmen_laser_guess_angle_increment``: 1 deg for 180/181 beams, 0.5 deg
+    for 360/361 beams, 0.25 deg for 400/401 beams, else 180 deg spread with both ends included.
+    """
+    if n_beams in (180, 181):
+        increment = math.pi / 180.0
+    elif n_beams in (360, 361):
+        increment = math.pi / 360.0
+    elif n_beams in (400, 401):
+        increment = math.pi / 720.0
+    else:
+        increment = math.pi / max(n_beams - 1, 1)
+    return -math.pi / 2.0, increment
+
+
+def _open_text(path: Path) -> IO[str]:
+    with path.open("rb") as raw:
+        magic = raw.read(2)
+    if magic == b"\x1f\x8b":
+        return gzip.open(path, "rt", encoding="utf-8", errors="replace")
+    return path.open("r", encoding="utf-8", errors="replace")
+
+
+def _yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float | None:
+    if not all(math.isfinite(v) for v in (w, x, y, z)) or w == x == y == z == 0.0:
+        return None
+    return math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
+
+
+class _LineError(Exception):
+    """Internal: what is wrong with a line (the reader adds file and line number)."""
+
+
+def _number(tokens: list[str], index: int, field: str) -> float:
+    if index >= len(tokens):
+        raise _LineError(f"missing field {field}")
+    try:
+        return float(tokens[index])
+    except ValueError:
+        raise _LineError(f"{field} is not a number: {tokens[index]!r}") from None
+
+
+def _count(tokens: list[str], index: int, field: str) -> int:
+    value = _number(tokens, index, field)
+    if not value.is_integer() or value < 0:
+        raise _LineError(f"{field} must be a non-negative integer, got {tokens[index]!r}")
+    return int(value)
+
+
+def _numbers(tokens: list[str], start: int, count: int, field: str) -> np.ndarray:
+    chunk = tokens[start : start + count]
+    if len(chunk) != count:
+        raise _LineError(f"{field}: expected {count} values, line ends after {len(chunk)}")
+    try:
+        return np.array(chunk, dtype=np.float64)
+    except ValueError:
+        for offset, token in enumerate(chunk):
+            try:
+                float(token)
+            except ValueError:
+                raise _LineError(f"{field}[{offset}] is not a number: {token!r}") from None
+        raise
+
+
+def _check_tail(tokens: list[str], index: int, sensor: str) -> float:
+    """Validate ``ipc_timestamp host [logger_timestamp]`` at ``index``; return the timestamp."""
+    trailing = len(tokens) - index
+    if trailing < 2:
+        raise _LineError(
+            f"{sensor}: expected ipc_timestamp and host after the data, found {max(trailing, 0)}"
+            f" of {len(tokens)} fields"
+        )
+    if trailing > 3:
+        raise _LineError(f"{sensor}: {trailing - 3} unexpected extra fields")
+    timestamp = _number(tokens, index, "ipc_timestamp")
+    if not math.isfinite(timestamp):
+        raise _LineError(f"ipc_timestamp must be finite, got {tokens[index]!r}")
+    return timestamp
+
+
+def _pose(tokens: list[str], index: int, name: str) -> Pose2D:
+    values = [_number(tokens, index + k, f"{name}_{axis}") for k, axis in enumerate("xyt")]
+    for value, axis in zip(values, ("x", "y", "theta"), strict=True):
+        if not math.isfinite(value):
+            raise _LineError(f"{name} {axis} must be finite, got {value}")
+    return Pose2D(values[0], values[1], values[2])
+
+
+class CarmenReader:
+    """Streaming reader of a CARMEN log (plain or gzip); iterate it for :class:`LogRecord`.
+
+    Parameters
+    ----------
+    path
+        Log file, plain text or gzip (detected from the content).
+    lenient
+        False: a malformed line raises :class:`CarmenFormatError`. True: it is skipped, counted
+        in :attr:`skipped` and described in :attr:`warnings`.
+    range_max
+        Maximum range (m) of FLASER/RLASER lines; None chooses it as the module notes say.
+    out_of_order
+        What to do with a record whose timestamp is earlier than the previous record of the same
+        sensor: ``"keep"`` it, ``"drop"`` it, or raise an ``"error"``. Always counted.
+
+    Each iteration opens the file anew and resets the counters. Attributes after iterating:
+    ``skipped`` (malformed lines), ``skipped_lines``, ``warnings``, ``unknown`` (Counter of
+    skipped message types), ``counts`` (Counter of records per sensor), ``out_of_order``
+    (Counter per sensor), ``params`` (PARAM name -> value text), ``range_max`` (per sensor).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        lenient: bool = False,
+        range_max: float | None = None,
+        out_of_order: OutOfOrderPolicy = "keep",
+    ) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"{self.path}: no such log file")
+        if out_of_order not in ("keep", "drop", "error"):
+            raise ValueError(f"out_of_order must be keep, drop or error, got {out_of_order!r}")
+        if range_max is not None and not (math.isfinite(range_max) and range_max > 0):
+            raise ValueError(f"range_max must be a positive number of metres, got {range_max}")
+        self.lenient = lenient
+        self.out_of_order_policy: OutOfOrderPolicy = out_of_order
+        self._range_max_arg = range_max
+        self._probed_range_max: float | None = None
+        self._probed = False
+        self._reset()
+
+    def _reset(self) -> None:
+        self.skipped = 0
+        self.skipped_lines: list[int] = []
+        self.warnings: list[str] = []
+        self.unknown: Counter[str] = Counter()
+        self.counts: Counter[str] = Counter()
+        self.out_of_order: Counter[str] = Counter()
+        self.params: dict[str, str] = {}
+        self.range_max: dict[str, float] = {}
+        self._param_range_max: dict[str, float] = {}
+        self.lines_read = 0
+        self.bytes_read = 0
+        self._last_time: dict[str, float] = {}
+
+    def __iter__(self) -> Iterator[LogRecord]:
+        if self._range_max_arg is None and not self._probed:
+            self._probed_range_max = self._probe_saturation()
+            self._probed = True
+        self._reset()
+        with _open_text(self.path) as stream:
+            for number, text in enumerate(stream, start=1):
+                self.lines_read = number
+                self.bytes_read += len(text)
+                record = self._read_line(text, number)
+                if record is not None and self._accept_time(record):
+                    self.counts[record.sensor] += 1
+                    yield record
+
+    def _read_line(self, text: str, number: int) -> LogRecord | None:
+        tokens = text.split()
+        if not tokens or tokens[0].startswith("#"):
+            return None
+        try:
+            return self._parse(tokens, number)
+        except (_LineError, SensorDataError) as exc:
+            error = CarmenFormatError(self.path, number, str(exc))
+            if not self.lenient:
+                raise error from None
+            self.skipped += 1
+            self.skipped_lines.append(number)
+            if len(self.warnings) < _MAX_STORED_WARNINGS:
+                self.warnings.append(str(error))
+            return None
+
+    def _accept_time(self, record: LogRecord) -> bool:
+        timestamp = record.message.timestamp
+        last = self._last_time.get(record.sensor)
+        if last is not None and timestamp < last:
+            self.out_of_order[record.sensor] += 1
+            if self.out_of_order_policy == "error":
+                raise CarmenFormatError(
+                    self.path,
+                    record.line,
+                    f"{record.sensor} ipc_timestamp goes backwards: {timestamp!r} after {last!r}",
+                )
+            return self.out_of_order_policy == "keep"
+        self._last_time[record.sensor] = timestamp
+        return True
+
+    # -- parsing -------------------------------------------------------------------------------
+
+    def _parse(self, tokens: list[str], number: int) -> LogRecord | None:
+        name = tokens[0]
+        if name == "ODOM":
+            return self._parse_odom(tokens, number)
+        if name in _OLD_STYLE_LASERS:
+            return self._parse_flaser(tokens, number)
+        if name == "ROBOTLASER1":
+            return self._parse_robotlaser(tokens, number)
+        if name in _RAW_LASERS:
+            return self._parse_rawlaser(tokens, number)
+        if name == "IMU":
+            return self._parse_imu(tokens, number)
+        if name == "PARAM" and len(tokens) >= 3:
+            self._note_param(tokens[1], tokens[2])
+        self.unknown[name] += 1
+        return None
+
+    def _note_param(self, key: str, value: str) -> None:
+        self.params[key] = value
+        sensor = _RANGE_PARAMS.get(key)
+        if sensor is None:
+            return
+        try:
+            metres = float(value)
+        except ValueError:
+            return
+        if math.isfinite(metres) and metres > 0:
+            self._param_range_max.setdefault(sensor, metres)
+
+    def _flaser_range_max(self, sensor: str) -> float:
+        if self._range_max_arg is not None:
+            value = self._range_max_arg
+        else:
+            value = self._param_range_max.get(sensor) or (
+                self._probed_range_max or SICK_NO_RETURN_M
+            )
+        self.range_max[sensor] = value
+        return value
+
+    def _parse_odom(self, tokens: list[str], number: int) -> LogRecord:
+        values = [_number(tokens, k, f) for k, f in enumerate(("x", "y", "theta", "tv", "rv"), 1)]
+        _number(tokens, 6, "accel")
+        timestamp = _check_tail(tokens, 7, "ODOM")
+        odom = Odometry.create(timestamp, *values)
+        return LogRecord("odom", "ODOM", odom, number)
+
+    def _parse_flaser(self, tokens: list[str], number: int) -> LogRecord:
+        sensor = tokens[0]
+        n = _count(tokens, 1, "num_readings")
+        if n == 0:
+            raise _LineError(f"{sensor} has no readings")
+        ranges = _numbers(tokens, 2, n, "ranges")
+        logged = _pose(tokens, 2 + n, "pose")
+        odom = _pose(tokens, 5 + n, "odom")
+        timestamp = _check_tail(tokens, 8 + n, sensor)
+        angle_min, increment = flaser_geometry(n)
+        scan = LaserScan.create(
+            timestamp, ranges, angle_min, increment, 0.0, self._flaser_range_max(sensor)
+        )
+        return LogRecord("laser", sensor, scan, number, logged, odom)
+
+    def _parse_configured(
+        self, tokens: list[str], sensor: str, extra_fields: int
+    ) -> tuple[LaserScan, int]:
+        """Parse a new-style RAWLASER/ROBOTLASER line up to the remissions.
+
+        ``extra_fields`` counts the fields between the remissions and ``ipc_timestamp``.
+        Returns the scan and the index of the first field after the remissions.
+        """
+        start_angle = _number(tokens, 2, "start_angle")
+        _number(tokens, 3, "fov")
+        resolution = _number(tokens, 4, "angular_res")
+        max_range = _number(tokens, 5, "max_range")
+        _number(tokens, 6, "accuracy")
+        _number(tokens, 7, "remission_mode")
+        n = _count(tokens, 8, "num_readings")
+        if n == 0:
+            raise _LineError(f"{sensor} has no readings")
+        ranges = _numbers(tokens, 9, n, "ranges")
+        m = _count(tokens, 9 + n, "num_remissions")
+        remissions = _numbers(tokens, 10 + n, m, "remissions")
+        intensities = remissions if m == n else None
+        index = 10 + n + m
+        timestamp = _check_tail(tokens, index + extra_fields, sensor)
+        scan = LaserScan.create(
+            timestamp, ranges, start_angle, resolution, 0.0, max_range, intensities
+        )
+        self.range_max[sensor] = max_range
+        return scan, index
+
+    def _parse_rawlaser(self, tokens: list[str], number: int) -> LogRecord:
+        sensor = tokens[0]
+        first = _count(tokens, 1, "num_readings or laser_type")
+        if len(tokens) in (first + 4, first + 5):  # old: RAWLASERk n ranges ts host [logger_ts]
+            return self._parse_old_rawlaser(tokens, number, first)
+        scan, _ = self._parse_configured(tokens, sensor, 0)
+        return LogRecord("laser", sensor, scan, number)
+
+    def _parse_old_rawlaser(self, tokens: list[str], number: int, n: int) -> LogRecord:
+        sensor = tokens[0]
+        if n == 0:
+            raise _LineError(f"{sensor} has no readings")
+        ranges = _numbers(tokens, 2, n, "ranges")
+        timestamp = _check_tail(tokens, 2 + n, sensor)
+        angle_min, increment = flaser_geometry(n)
+        scan = LaserScan.create(
+            timestamp, ranges, angle_min, increment, 0.0, self._flaser_range_max(sensor)
+        )
+        return LogRecord("laser", sensor, scan, number)
+
+    def _parse_robotlaser(self, tokens: list[str], number: int) -> LogRecord:
+        scan, index = self._parse_configured(tokens, "ROBOTLASER1", 11)
+        laser_pose = _pose(tokens, index, "laser_pose")
+        robot_pose = _pose(tokens, index + 3, "robot_pose")
+        fields = ("tv", "rv", "forward_safety_dist", "side_safety_dist", "turn_axis")
+        for k, field in enumerate(fields):
+            _number(tokens, index + 6 + k, field)
+        return LogRecord("laser", "ROBOTLASER1", scan, number, laser_pose, robot_pose)
+
+    def _parse_imu(self, tokens: list[str], number: int) -> LogRecord:
+        fields = ("ax", "ay", "az", "q0", "q1", "q2", "q3", "magx", "magy", "magz")
+        values = dict(zip(fields, (_number(tokens, k + 1, f) for k, f in enumerate(fields))))
+        _number(tokens, 11, "gx")
+        _number(tokens, 12, "gy")
+        gyro_z = _number(tokens, 13, "gz")
+        timestamp = _check_tail(tokens, 14, "IMU")
+        yaw = _yaw_from_quaternion(values["q0"], values["q1"], values["q2"], values["q3"])
+        accel_x = values["ax"] if math.isfinite(values["ax"]) else None
+        accel_y = values["ay"] if math.isfinite(values["ay"]) else None
+        imu = ImuSample.create(timestamp, gyro_z, accel_x, accel_y, yaw)
+        return LogRecord("imu", "IMU", imu, number)
+
+    def _probe_saturation(self) -> float | None:
+        """A whole-metre reading that saturates the first FLASER scans (no-return value), or None.
+
+        Real returns rarely hit the same whole number of metres exactly in several scans; a
+        scanner configured for a shorter maximum reports it for every beam without a return.
+        """
+        best: float | None = None
+        hits = 0
+        scans_with_best = 0
+        scans = 0
+        with _open_text(self.path) as stream:
+            for text in stream:
+                if scans >= _PROBE_SCANS:
+                    break
+                tokens = text.split()
+                if not tokens or tokens[0] not in _OLD_STYLE_LASERS:
+                    continue
+                try:
+                    n = int(tokens[1])
+                    ranges = np.array(tokens[2 : 2 + n], dtype=np.float64)
+                except (ValueError, IndexError):
+                    continue
+                ranges = ranges[np.isfinite(ranges)]
+                scans += 1
+                if ranges.size == 0:
+                    continue
+                top = float(ranges.max())
+                if best is None or top > best:
+                    best, hits, scans_with_best = top, 0, 0
+                if top == best:
+                    hits += int(np.count_nonzero(ranges == best))
+                    scans_with_best += 1
+        if best is None or best >= SICK_NO_RETURN_M or not best.is_integer():
+            return None
+        if hits >= 3 and scans_with_best >= 2:
+            return best
+        return None
+
+
+def read_log(
+    path: str | Path,
+    lenient: bool = False,
+    range_max: float | None = None,
+    out_of_order: OutOfOrderPolicy = "keep",
+) -> CarmenReader:
+    """Return a :class:`CarmenReader` over ``path`` (iterate it for :class:`LogRecord`)."""
+    return CarmenReader(path, lenient=lenient, range_max=range_max, out_of_order=out_of_order)
+
+
+def _fmt(value: float) -> str:
+    """Shortest text that reads back as the same float64."""
+    return repr(float(value))
+
+
+class CarmenWriter:
+    """Write a CARMEN log, plain or gzip (when the name ends with ``.gz``).
+
+    Numbers are written with the shortest text that reads back exactly (ranges as float32).
+    FLASER/RLASER lines hold only 180-degree scans in the CARMEN geometry (see
+    :func:`flaser_geometry`); other scans need ``sensor="ROBOTLASER1"`` or ``"RAWLASER1"``.
+    Before the first FLASER/RLASER line, and whenever its range changes, a
+    ``PARAM robot_front_laser_max`` (``robot_rear_laser_max``) line records ``range_max``, so
+    that no-return readings (written as ``range_max``) read back as no return.
+    """
+
+    def __init__(
+        self, path: str | Path, header_comments: list[str] | None = None, host: str = "slamcore"
+    ) -> None:
+        self.path = Path(path)
+        if any(c.isspace() for c in host) or not host:
+            raise ValueError(f"host must be one word, got {host!r}")
+        self.host = host
+        if self.path.name.endswith(".gz"):
+            self._stream: IO[str] = gzip.open(self.path, "wt", encoding="utf-8")
+        else:
+            self._stream = self.path.open("w", encoding="utf-8")
+        self._range_written: dict[str, float] = {}
+        self.lines_written = 0
+        for comment in header_comments or []:
+            for part in str(comment).splitlines() or [""]:
+                self.write_comment(part)
+
+    def __enter__(self) -> CarmenWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if not self._stream.closed:
+            self._stream.close()
+
+    def _line(self, text: str) -> None:
+        self._stream.write(text + "\n")
+        self.lines_written += 1
+
+    def _tail(self, timestamp: float) -> str:
+        stamp = _fmt(timestamp)
+        return f"{stamp} {self.host} {stamp}"
+
+    def write_comment(self, text: str) -> None:
+        """Write ``# text``."""
+        self._line(f"# {text}".rstrip())
+
+    def write_raw(self, line: str) -> None:
+        """Write one line as it is (used to copy lines from another log)."""
+        self._line(line.rstrip("\r\n"))
+
+    def write_param(self, name: str, value: object, timestamp: float = 0.0) -> None:
+        """Write ``PARAM name value host timestamp``."""
+        self._line(f"PARAM {name} {value} {self.host} {_fmt(timestamp)}")
+
+    def write_odometry(self, odom: Odometry) -> None:
+        tv = 0.0 if odom.v is None else odom.v
+        rv = 0.0 if odom.omega is None else odom.omega
+        self._line(
+            f"ODOM {_fmt(odom.x)} {_fmt(odom.y)} {_fmt(odom.theta)} {_fmt(tv)} {_fmt(rv)} 0 "
+            + self._tail(odom.timestamp)
+        )
+
+    def write_laser(
+        self,
+        scan: LaserScan,
+        logged_pose: Pose2D | None = None,
+        odom_pose: Pose2D | None = None,
+        sensor: str = "FLASER",
+    ) -> None:
+        """Write a scan as ``sensor`` (FLASER, RLASER, ROBOTLASER1 or RAWLASER1..4).
+
+        A missing ``logged_pose`` is written as ``odom_pose`` and vice versa (zero if both are
+        missing). Non-finite ranges are written as ``range_max`` for FLASER/RLASER, as ``nan``
+        or ``inf`` otherwise.
+        """
+        logged = logged_pose or odom_pose or Pose2D()
+        odom = odom_pose or logged_pose or Pose2D()
+        if sensor in _OLD_STYLE_LASERS:
+            self._write_flaser(scan, logged, odom, sensor)
+        elif sensor == "ROBOTLASER1" or sensor in _RAW_LASERS:
+            self._write_configured(scan, logged, odom, sensor)
+        else:
+            raise ValueError(f"unknown laser message type {sensor!r}; use one of {LASER_SENSORS}")
+
+    def _write_flaser(self, scan: LaserScan, logged: Pose2D, odom: Pose2D, sensor: str) -> None:
+        angle_min, increment = flaser_geometry(scan.n_beams)
+        if not (
+            math.isclose(scan.angle_min, angle_min, abs_tol=1e-6)
+            and math.isclose(scan.angle_increment, increment, abs_tol=1e-9)
+        ):
+            raise ValueError(
+                f"{sensor} lines hold only {scan.n_beams}-beam scans from -90 deg at "
+                f"{math.degrees(increment):.4g} deg; this scan starts at "
+                f"{math.degrees(scan.angle_min):.4g} deg with {math.degrees(scan.angle_increment):.4g}"
+                " deg steps: write it as ROBOTLASER1"
+            )
+        if scan.range_min != 0.0:
+            raise ValueError(f"{sensor} lines have no range_min; got {scan.range_min}")
+        param = "robot_front_laser_max" if sensor == "FLASER" else "robot_rear_laser_max"
+        if self._range_written.get(sensor) != scan.range_max:
+            self.write_param(param, _fmt(scan.range_max), scan.timestamp)
+            self._range_written[sensor] = scan.range_max
+        ranges = np.where(np.isfinite(scan.ranges), scan.ranges, np.float32(scan.range_max))
+        self._line(
+            f"{sensor} {scan.n_beams} {_ranges_text(ranges)} {_pose_text(logged)} "
+            f"{_pose_text(odom)} {self._tail(scan.timestamp)}"
+        )
+
+    def _write_configured(self, scan: LaserScan, logged: Pose2D, odom: Pose2D, sensor: str) -> None:
+        if scan.range_min != 0.0:
+            raise ValueError(f"{sensor} lines have no range_min; got {scan.range_min}")
+        fov = scan.angle_increment * (scan.n_beams - 1)
+        remissions = scan.intensities if scan.intensities is not None else np.empty(0, np.float32)
+        head = (
+            f"{sensor} 0 {_fmt(scan.angle_min)} {_fmt(fov)} {_fmt(scan.angle_increment)} "
+            f"{_fmt(scan.range_max)} 0.01 0 {scan.n_beams} {_ranges_text(scan.ranges)} "
+            f"{remissions.size}"
+        )
+        if remissions.size:
+            head += " " + _ranges_text(remissions)
+        if sensor == "ROBOTLASER1":
+            head += f" {_pose_text(logged)} {_pose_text(odom)} 0 0 0 0 0"
+        self._line(f"{head} {self._tail(scan.timestamp)}")
+
+    def write_imu(
+        self,
+        imu: ImuSample,
+        orientation_quaternion: tuple[float, float, float, float] | None = None,
+    ) -> None:
+        """Write an IMU line. ``orientation_quaternion`` is ``(w, x, y, z)`` (q0 = w).
+
+        Without it the quaternion is built from ``imu.yaw``, or written as zeros when there is
+        no yaw. Missing accelerations are written as ``nan``; magnetometer, gyro x/y and
+        ``az`` as 0 (and ``az`` as 9.81 is not assumed).
+        """
+        if orientation_quaternion is None:
+            if imu.yaw is None:
+                orientation_quaternion = (0.0, 0.0, 0.0, 0.0)
+            else:
+                half = imu.yaw / 2.0
+                orientation_quaternion = (math.cos(half), 0.0, 0.0, math.sin(half))
+        if len(orientation_quaternion) != 4:
+            raise ValueError("orientation_quaternion must have 4 values (w, x, y, z)")
+        ax = math.nan if imu.accel_x is None else imu.accel_x
+        ay = math.nan if imu.accel_y is None else imu.accel_y
+        quaternion = " ".join(_fmt(q) for q in orientation_quaternion)
+        self._line(
+            f"IMU {_fmt(ax)} {_fmt(ay)} 0 {quaternion} 0 0 0 0 0 {_fmt(imu.gyro_z)} "
+            + self._tail(imu.timestamp)
+        )
+
+
+def _pose_text(pose: Pose2D) -> str:
+    return f"{_fmt(pose.x)} {_fmt(pose.y)} {_fmt(pose.theta)}"
+
+
+def _ranges_text(values: np.ndarray) -> str:
+    return " ".join(str(v) for v in np.asarray(values, dtype=np.float32))
+
+
+def log_trajectory(
+    path: str | Path, pose: Literal["logged", "odom"] = "logged", lenient: bool = False
+) -> np.ndarray:
+    """The laser-record poses of a log as float64 (n, 4) ``[t, x, y, theta]``, in file order.
+
+    ``pose="logged"`` takes FLASER ``x y theta`` (ROBOTLASER1 ``laser_pose``), ``"odom"`` the
+    ``odom_*`` fields (ROBOTLASER1 ``robot_pose``). Scans without poses (RAWLASER) are left out.
+    """
+    if pose not in ("logged", "odom"):
+        raise ValueError(f"pose must be 'logged' or 'odom', got {pose!r}")
+    rows = []
+    for record in CarmenReader(path, lenient=lenient):
+        chosen = record.logged_pose if pose == "logged" else record.odom_pose
+        if record.kind == "laser" and chosen is not None:
+            rows.append((record.message.timestamp, chosen.x, chosen.y, chosen.theta))
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 4)

@@ -1,0 +1,229 @@
+"""The simulator: a robot driving a world's route, producing time-ordered sensor events.
+
+Time
+----
+Simulated time starts at ``SIM_EPOCH_S`` (1e9 s, a Unix-like stamp; 2001-09-09) unless
+``start_time`` says otherwise. The robot is controlled at ``CONTROL_RATE_HZ``; between control
+steps it moves on exact circular arcs, so the true pose at any event time is exact. Sensors are
+periodic from the start time: odometry at ``odom_rate_hz``, IMU at ``imu.rate_hz``, LiDAR at
+``lidar.rate_hz``. Events at the same instant come out as odometry, IMU, then scan.
+
+Frames
+------
+Ground truth is the base pose in the world frame. The odometry frame equals the world frame at
+the start (as if odometry were reset at a known start pose), so estimates and maps built from
+the simulated data can be compared with the truth and the true map without alignment.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from slamcore.sim.robot import DriveLimits, RouteFollower, integrate_arc
+from slamcore.sim.sensors import (
+    LIDAR_PRESETS,
+    Imu,
+    ImuNoise,
+    LidarModel,
+    OdometryNoise,
+    SlipEvent,
+    WheelOdometry,
+)
+from slamcore.sim.world import World
+from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, Pose2D
+
+SIM_EPOCH_S = 1.0e9
+CONTROL_RATE_HZ = 100.0
+_EPS = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class SimEvent:
+    """One sensor message with the true base pose at its timestamp."""
+
+    kind: str  # "odom" | "imu" | "scan"
+    message: Odometry | ImuSample | LaserScan
+    true_pose: Pose2D
+    #: For odom and scan events: the wheel-odometry pose at the event time (for a scan, the
+    #: latest reading advanced by the motion since, as a CARMEN logger interpolates it).
+    odom_pose: Pose2D | None = None
+
+    @property
+    def timestamp(self) -> float:
+        return self.message.timestamp
+
+
+class Simulator:
+    """Drive ``world.route`` and simulate LiDAR, wheel odometry and IMU with ground truth.
+
+    Parameters
+    ----------
+    world : the world to drive in.
+    lidar : LiDAR model (default ``LIDAR_PRESETS["tim781"]``).
+    odometry, imu : error models (defaults: :class:`OdometryNoise`, :class:`ImuNoise`).
+    seed : seeds every random draw; the same seed gives the same stream.
+    odom_rate_hz : wheel odometry rate (Hz).
+    limits : the robot's motion limits.
+    repeat : when the route ends before ``duration_s``, drive it again (routes end where they
+        start); otherwise the stream ends with the route.
+    start_time : timestamp (s) of the first event (default ``SIM_EPOCH_S``).
+    """
+
+    def __init__(
+        self,
+        world: World,
+        lidar: LidarModel | None = None,
+        odometry: OdometryNoise | None = None,
+        imu: ImuNoise | None = None,
+        seed: int = 0,
+        odom_rate_hz: float = 50.0,
+        limits: DriveLimits | None = None,
+        repeat: bool = False,
+        start_time: float = SIM_EPOCH_S,
+    ) -> None:
+        if not odom_rate_hz > 0.0:
+            raise ValueError(f"odom_rate_hz must be positive, got {odom_rate_hz}")
+        if world.route.shape[0] < 2:
+            raise ValueError(f"world {world.name!r} needs a route of at least two waypoints")
+        self.world = world
+        self.lidar = lidar or LIDAR_PRESETS["tim781"]
+        self.odometry = odometry or OdometryNoise()
+        self.imu = imu or ImuNoise()
+        self.seed = int(seed)
+        self.odom_rate_hz = float(odom_rate_hz)
+        self.limits = limits or DriveLimits()
+        self.repeat = repeat
+        self.start_time = float(start_time)
+        self.slip_events: list[SlipEvent] = []
+
+    @property
+    def laser_spec(self) -> LaserSpec:
+        """The simulated LiDAR's :class:`LaserSpec` (its mount pose included)."""
+        return self.lidar.spec
+
+    def stream(self, duration_s: float | None = None) -> Iterator[SimEvent]:
+        """Yield events in time order, lazily; ``None`` runs until the route ends.
+
+        Each call starts over from the beginning with the same seed.
+        """
+        if duration_s is not None and not duration_s >= 0.0:
+            raise ValueError(f"duration_s must be >= 0, got {duration_s}")
+        if duration_s is None and self.repeat:
+            raise ValueError("repeat=True needs a duration_s")
+        odom_seq, imu_seq, lidar_seq = np.random.SeedSequence(self.seed).spawn(3)
+        lidar_rng = np.random.default_rng(lidar_seq)
+        start = np.array(self.world.start_pose())
+        wheels = WheelOdometry(
+            self.odometry, start, np.random.default_rng(odom_seq), self.start_time
+        )
+        self.slip_events = wheels.slip_events
+        imu = Imu(self.imu, float(start[2]), np.random.default_rng(imu_seq))
+        follower = RouteFollower(self.world.route, self.limits)
+        dt = 1.0 / CONTROL_RATE_HZ
+        periods = (1.0 / self.odom_rate_hz, 1.0 / self.imu.rate_hz, 1.0 / self.lidar.rate_hz)
+        counts = [0, 0, 0]  # readings so far of odom, imu, scan
+        end_time = math.inf if duration_s is None else duration_s
+        pose, v, omega = start, 0.0, 0.0
+        distance = turn = 0.0  # true travel along the path (m) and heading change (rad)
+        last_odom = (0.0, 0.0, 0.0)  # (time, distance, turn) at the previous odometry reading
+        step = 0
+        while True:
+            step_start = step * dt
+            step_end = step_start + dt
+            if follower.finished and self.repeat:
+                follower = RouteFollower(self.world.route, self.limits)
+            v_next, omega_next = follower.command(pose, v, omega, dt)
+            accel = (v_next - v) / dt
+            v, omega = v_next, omega_next
+            # Sensor events in [step_start, step_end), in time order; ties go odom, imu, scan.
+            while True:
+                times = [counts[k] * periods[k] for k in range(3)]
+                kind = min(range(3), key=times.__getitem__)
+                t_rel = times[kind]
+                if t_rel >= step_end - _EPS or t_rel > end_time + _EPS:
+                    break
+                counts[kind] += 1
+                tau = max(t_rel - step_start, 0.0)
+                true = integrate_arc(pose, v, omega, tau)
+                timestamp = self.start_time + t_rel
+                true_pose = Pose2D(float(true[0]), float(true[1]), float(true[2]))
+                if kind == 0:
+                    d_now, th_now = distance + v * tau, turn + omega * tau
+                    t_last, d_last, th_last = last_odom
+                    moved, turned = wheels.advance(
+                        d_now - d_last, th_now - th_last, self.start_time + t_last, timestamp
+                    )
+                    span = t_rel - t_last
+                    x, y, theta = wheels.pose
+                    message = Odometry.create(
+                        timestamp,
+                        x,
+                        y,
+                        theta,
+                        v=moved / span if span > 0.0 else 0.0,
+                        omega=turned / span if span > 0.0 else 0.0,
+                    )
+                    last_odom = (t_rel, d_now, th_now)
+                    yield SimEvent("odom", message, true_pose, message.pose)
+                elif kind == 1:
+                    gyro, ax, ay, yaw = imu.measure(omega, accel, v, float(true[2]))
+                    yield SimEvent("imu", ImuSample.create(timestamp, gyro, ax, ay, yaw), true_pose)
+                else:
+                    lid = self.lidar
+                    ranges = lid.measure(lid.true_ranges(self.world, true), lidar_rng)
+                    ranges.setflags(write=False)
+                    message = LaserScan(
+                        timestamp,
+                        lid.angle_min,
+                        lid.angle_increment,
+                        lid.range_min,
+                        lid.range_max,
+                        ranges,
+                    )
+                    moved = distance + v * tau - last_odom[1]
+                    turned = turn + omega * tau - last_odom[2]
+                    x, y, theta = wheels.pose
+                    odom_pose = Pose2D(
+                        x + moved * math.cos(theta + turned / 2.0),
+                        y + moved * math.sin(theta + turned / 2.0),
+                        (theta + turned + math.pi) % (2.0 * math.pi) - math.pi,
+                    )
+                    yield SimEvent("scan", message, true_pose, odom_pose)
+            if step_end > end_time + _EPS:
+                return
+            if duration_s is None and follower.finished and v == 0.0 and omega == 0.0:
+                return
+            pose = integrate_arc(pose, v, omega, dt)
+            distance += v * dt
+            turn += omega * dt
+            step += 1
+
+    def truth(self, duration_s: float | None = None) -> np.ndarray:
+        """The true trajectory (n, 4) ``[t, x, y, theta]`` at every odometry and scan time."""
+        rows = [
+            (e.timestamp, e.true_pose.x, e.true_pose.y, e.true_pose.theta)
+            for e in self.stream(duration_s)
+            if e.kind != "imu"
+        ]
+        return np.array(rows, dtype=np.float64).reshape(-1, 4)
+
+    def write(
+        self,
+        out_dir: str | Path,
+        duration_s: float | None = None,
+        name: str | None = None,
+        progress=None,
+    ) -> dict[str, Path]:
+        """Run the stream and write a CARMEN log, TUM ground truth and the true world map.
+
+        Returns ``{"log": .clf, "truth": .tum, "map": .yaml, "map_image": .pgm}``; see
+        :func:`slamcore.sim.output.write_run`.
+        """
+        from slamcore.sim.output import write_run
+
+        return write_run(self, Path(out_dir), duration_s, name or self.world.name, progress)

@@ -1,0 +1,166 @@
+"""The service end to end over real sockets: ingest, poses, live stream, slow viewers."""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+
+import numpy as np
+import pytest
+from websockets.sync.client import connect
+
+from server.tiles import decode_cells
+from tests.server_fixtures import FAST_CONFIG, LASER, running_server, simulated_drive
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    with running_server(tmp_path_factory.mktemp("live")) as running:
+        yield running
+
+
+def _create(server, robot_id="robot-1", **extra):
+    with server.client() as client:
+        body = {"robot_id": robot_id, "laser": LASER, "config": FAST_CONFIG} | extra
+        response = client.post("/api/v1/sessions", json=body)
+        assert response.status_code == 201, response.text
+        return response.json()["id"]
+
+
+def _apply(canvas: dict, message: dict) -> None:
+    if message["type"] == "map_full":
+        canvas["cells"] = decode_cells(message["data"], message["height"], message["width"]).copy()
+        canvas["origin"] = message["origin"]
+        canvas["version"] = message["version"]
+    elif message["type"] == "map_delta":
+        assert canvas["cells"].shape == (message["height"], message["width"])
+        for tile in message["tiles"]:
+            block = decode_cells(tile["data"], tile["height"], tile["width"])
+            r, c = tile["row"], tile["col"]
+            canvas["cells"][r : r + tile["height"], c : c + tile["width"]] = block
+        canvas["version"] = message["version"]
+
+
+def test_300_scans_each_get_a_pose_and_the_stream_rebuilds_the_map(server):
+    session_id = _create(server)
+    viewer = connect(f"{server.ws_url}/api/v1/sessions/{session_id}/stream", max_size=None)
+    poses = []
+    with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
+        for index, (kind, body) in enumerate(simulated_drive(300)):
+            robot.send(json.dumps({"type": kind, "id": index, **body}))
+            if kind == "scan":
+                reply = json.loads(robot.recv(timeout=30))
+                assert reply["type"] == "pose" and reply["id"] == index, reply
+                poses.append(reply)
+    assert len(poses) == 300
+    assert all(np.isfinite([p["x"], p["y"], p["theta"]]).all() for p in poses)
+    assert len(poses[-1]["covariance"]) == 9
+    # The drive is 300 * 2 cm along a gentle arc; the estimate must follow it roughly.
+    assert abs(poses[-1]["x"] - poses[0]["x"]) + abs(poses[-1]["y"] - poses[0]["y"]) > 2.0
+
+    canvas: dict = {}
+    kinds: dict[str, int] = {}
+    deadline = time.monotonic() + 10
+    with server.client() as client:
+        final_version = client.get(f"/api/v1/sessions/{session_id}").json()["map_version"]
+    while time.monotonic() < deadline:
+        message = json.loads(viewer.recv(timeout=5))
+        kinds[message["type"]] = kinds.get(message["type"], 0) + 1
+        _apply(canvas, message)
+        if kinds.get("map_delta") and canvas.get("version", -1) >= final_version:
+            break
+    viewer.close()
+    assert kinds.get("map_full", 0) >= 1 and kinds.get("map_delta", 0) >= 1, kinds
+    assert kinds.get("pose", 0) >= 1 and kinds.get("scene", 0) >= 1 and kinds.get("status", 0)
+    # The rebuilt map has the room's walls: occupied cells, free cells, unknown outside.
+    cells = canvas["cells"]
+    free = (cells >= 0) & (cells <= 25)
+    assert (cells >= 65).sum() > 200 and free.sum() > 1000 and (cells == -1).sum() > 0
+    # Full map plus deltas equals the server's own snapshot, cell for cell.
+    snapshot = server.app.state.manager.get(session_id).map_snapshot()
+    if snapshot.version == canvas["version"]:
+        np.testing.assert_array_equal(cells, snapshot.cells)
+    with server.client() as client:
+        stats = client.get(f"/api/v1/sessions/{session_id}").json()["stats"]
+    assert stats["scans_processed"] == 300 and stats["scans_dropped"] == 0
+
+
+def test_rest_ingest_takes_batches_and_returns_poses_when_asked(server):
+    session_id = _create(server, robot_id="rest-robot")
+    messages = list(simulated_drive(5))
+    odometry = [body for kind, body in messages if kind == "odometry"]
+    scans = [body for kind, body in messages if kind == "scan"]
+    with server.client() as client:
+        response = client.post(f"/api/v1/sessions/{session_id}/odometry", json=odometry)
+        assert response.status_code == 200 and response.json()["accepted"] == len(odometry)
+        response = client.post(f"/api/v1/sessions/{session_id}/scans?wait=true", json=scans)
+        assert response.status_code == 200, response.text
+        poses = response.json()["poses"]
+        assert len(poses) == 5 and all(p is not None for p in poses)
+        imu = {"timestamp": 200.0, "gyro_z": 0.01}
+        assert client.post(f"/api/v1/sessions/{session_id}/imu", json=imu).status_code == 200
+        pose = client.get(f"/api/v1/sessions/{session_id}/pose").json()
+        assert pose["timestamp"] == pytest.approx(scans[-1]["timestamp"])
+
+
+def _stalled_viewer(server, session_id):
+    """A viewer whose receive window is tiny and which never reads."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)
+    sock.connect(("127.0.0.1", int(server.url.rsplit(":", 1)[1])))
+    return connect(f"{server.ws_url}/api/v1/sessions/{session_id}/stream", sock=sock)
+
+
+def test_a_stalled_viewer_does_not_delay_ingest_or_other_viewers(server):
+    session_id = _create(server, robot_id="stall-robot")
+    stalled = _stalled_viewer(server, session_id)
+    healthy = connect(f"{server.ws_url}/api/v1/sessions/{session_id}/stream", max_size=None)
+    latencies = []
+    healthy_poses = []
+    with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
+        for kind, body in simulated_drive(120):
+            sent = time.perf_counter()
+            robot.send(json.dumps({"type": kind, **body}))
+            if kind == "scan":
+                assert json.loads(robot.recv(timeout=30))["type"] == "pose"
+                latencies.append(time.perf_counter() - sent)
+                time.sleep(0.03)
+            while True:
+                try:
+                    message = json.loads(healthy.recv(timeout=0))
+                except TimeoutError:
+                    break
+                if message["type"] == "pose":
+                    healthy_poses.append(message["timestamp"])
+    clients = sorted(server.app.state.stream_clients, key=lambda c: c.bytes_sent)
+    with server.client() as client:
+        stats = client.get(f"/api/v1/sessions/{session_id}").json()["stats"]
+    stalled.close()
+    healthy.close()
+    assert stats["scans_dropped"] == 0 and stats["scans_processed"] == 120
+    assert np.percentile(latencies, 95) < 0.5, np.percentile(latencies, [50, 95, 100])
+    # The healthy viewer kept up (it saw poses up to the end of the drive) ...
+    assert len(healthy_poses) > 20 and healthy_poses[-1] > 100.0 + 0.1 * 100
+    # ... while the stalled one got stuck: the server sent it less than the healthy viewer.
+    assert len(clients) == 2 and clients[0].bytes_sent < clients[1].bytes_sent, [
+        c.bytes_sent for c in clients
+    ]
+
+
+def test_metrics_count_messages_and_latency(server):
+    with server.client() as client:
+        text = client.get("/metrics").text
+    assert "slam_messages_total" in text and "slam_scan_latency_seconds_bucket" in text
+    assert "slam_session_queue_depth" in text and "slam_stream_clients" in text
+
+
+def test_health_ready_and_dashboard_routes_answer(server):
+    with server.client() as client:
+        assert client.get("/healthz").json() == {"status": "ok"}
+        assert client.get("/readyz").json()["ready"] is True
+        config = client.get("/api/v1/config").json()
+        assert config == {"auth_required": False, "viser_url": None, "version": "0.1.0"}
+        assert client.get("/").status_code in (200, 404)
+        assert client.get("/docs").status_code == 200
+        assert "/api/v1/sessions" in client.get("/openapi.json").json()["paths"]

@@ -1,0 +1,553 @@
+"""Tests of the simulator: kernels against slow references, sensor statistics, routes, output."""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import math
+from itertools import islice
+
+import numpy as np
+import pytest
+
+from slamcore.sim import (
+    LIDAR_PRESETS,
+    ROUTE_CLEARANCE_M,
+    SIM_EPOCH_S,
+    ImuNoise,
+    LidarModel,
+    OdometryNoise,
+    Simulator,
+    World,
+    make_world,
+)
+from slamcore.sim._kernels import cast_rays, descend, geodesic_distance, squared_distance_transform
+from slamcore.sim.robot import integrate_arc, split_legs
+from slamcore.sim.sensors import WheelOdometry
+from slamcore.types import LaserScan, Pose2D
+
+# A one-beam, 1 Hz LiDAR: cheap scans for tests that only need the motion.
+CHEAP_LIDAR = LidarModel("cheap", 1, 0.0, 0.01, 0.0, 10.0, 1.0)
+
+
+def box_world(width_m=10.0, height_m=6.0, resolution=0.05, route=((2.0, 3.0), (8.0, 3.0))):
+    """A closed rectangular room with one-cell walls."""
+    w, h = int(round(width_m / resolution)), int(round(height_m / resolution))
+    occupied = np.zeros((h, w), dtype=bool)
+    occupied[0, :] = occupied[-1, :] = occupied[:, 0] = occupied[:, -1] = True
+    return World("box", occupied, resolution, (0.0, 0.0), np.array(route, dtype=float))
+
+
+# -- ray casting --------------------------------------------------------------------------
+
+
+def cast_reference(occupied, origin, resolution, x, y, angle, range_max, step_fraction=0.01):
+    """Slow reference: march along the ray in tiny steps; first occupied cell gives the range."""
+    step = resolution * step_fraction
+    distances = np.arange(0.0, range_max + step, step)
+    px = x + distances * math.cos(angle)
+    py = y + distances * math.sin(angle)
+    cols = np.floor((px - origin[0]) / resolution).astype(int)
+    rows = np.floor((py - origin[1]) / resolution).astype(int)
+    inside = (rows >= 0) & (rows < occupied.shape[0]) & (cols >= 0) & (cols < occupied.shape[1])
+    hit = np.zeros(distances.shape, dtype=bool)
+    hit[inside] = occupied[rows[inside], cols[inside]]
+    index = np.flatnonzero(hit)
+    return math.inf if index.size == 0 else float(distances[index[0]])
+
+
+def test_ray_casting_matches_slow_marching_reference():
+    rng = np.random.default_rng(1)
+    occupied = rng.random((40, 60)) < 0.04
+    origin, resolution = (-1.0, 2.0), 0.1
+    n = 300
+    xs = rng.uniform(-2.0, 6.0, n)  # some rays start outside the grid
+    ys = rng.uniform(1.0, 7.0, n)
+    angles = rng.uniform(-math.pi, math.pi, n)
+    out = np.empty(n)
+    cast_rays(occupied, origin[0], origin[1], resolution, xs, ys, angles, 8.0, out)
+    expected = np.array([
+        cast_reference(occupied, origin, resolution, xs[i], ys[i], angles[i], 8.0)
+        for i in range(n)
+    ])
+    hits = np.isfinite(expected)
+    assert 50 < hits.sum() < n - 50  # both cases are exercised
+    np.testing.assert_array_equal(np.isfinite(out), hits)
+    # The exact range is never beyond the marched one and at most one march step before it.
+    assert np.all(out[hits] <= expected[hits] + 1e-9)
+    assert np.all(out[hits] >= expected[hits] - resolution * 0.01 - 1e-9)
+
+
+def test_beam_towards_a_wall_returns_the_exact_distance():
+    resolution = 0.05
+    occupied = np.zeros((400, 200), dtype=bool)
+    occupied[:, 100:] = True  # a wall whose face is at x = 5.0 m
+    angles = np.array([0.0, math.radians(30.0), math.radians(-60.0)])
+    out = np.empty(3)
+    cast_rays(occupied, 0.0, 0.0, resolution, np.full(3, 1.0), np.full(3, 10.0), angles, 30.0, out)
+    np.testing.assert_allclose(out, 4.0 / np.cos(angles), rtol=0, atol=1e-9)
+
+
+def test_rays_that_hit_nothing_are_inf_and_a_ray_inside_a_wall_is_zero():
+    occupied = np.zeros((20, 20), dtype=bool)
+    occupied[5, 5] = True
+    out = np.empty(3)
+    xs = np.array([0.55, 0.1, 0.1])
+    ys = np.array([0.55, 0.1, 0.1])
+    angles = np.array([0.0, math.pi / 2 + 0.3, 0.0])
+    cast_rays(occupied, 0.0, 0.0, 0.1, xs, ys, angles, 0.3, out)
+    assert out[0] == 0.0  # starts in the occupied cell
+    assert math.isinf(out[1])  # leaves the grid without a hit
+    assert math.isinf(out[2])  # nothing within range_max
+
+
+def test_ray_exactly_along_a_cell_boundary_is_handled():
+    occupied = np.zeros((10, 10), dtype=bool)
+    occupied[3, 7] = True
+    out = np.empty(1)
+    cast_rays(occupied, 0.0, 0.0, 1.0, np.array([0.5]), np.array([3.0]), np.array([0.0]), 20.0, out)
+    assert out[0] == pytest.approx(6.5)
+
+
+# -- distance transform and geodesic planning ---------------------------------------------
+
+
+def test_distance_transform_matches_brute_force():
+    rng = np.random.default_rng(2)
+    occupied = rng.random((23, 31)) < 0.05
+    occupied[0, 0] = True
+    squared = squared_distance_transform(occupied)
+    rows, cols = np.nonzero(occupied)
+    grid_r, grid_c = np.mgrid[0:23, 0:31]
+    brute = ((grid_r[..., None] - rows) ** 2 + (grid_c[..., None] - cols) ** 2).min(axis=-1)
+    np.testing.assert_allclose(squared, brute)
+
+
+def test_distance_transform_of_an_empty_grid_is_huge():
+    assert squared_distance_transform(np.zeros((4, 5), dtype=bool)).min() > 1e18
+
+
+def dijkstra_reference(passable, start):
+    height, width = passable.shape
+    dist = np.full(passable.shape, np.inf)
+    dist[start] = 0.0
+    heap = [(0.0, start)]
+    while heap:
+        d, (r, c) = heapq.heappop(heap)
+        if d > dist[r, c]:
+            continue
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = r + dr, c + dc
+                if (dr or dc) and 0 <= rr < height and 0 <= cc < width and passable[rr, cc]:
+                    nd = d + (math.sqrt(2.0) if dr and dc else 1.0)
+                    if nd < dist[rr, cc]:
+                        dist[rr, cc] = nd
+                        heapq.heappush(heap, (nd, (rr, cc)))
+    return dist
+
+
+def test_geodesic_distance_matches_dijkstra_and_descent_reaches_the_start():
+    rng = np.random.default_rng(3)
+    passable = rng.random((25, 30)) > 0.25
+    passable[2, 3] = True
+    field = geodesic_distance(passable, np.array([2]), np.array([3]))
+    np.testing.assert_allclose(field, dijkstra_reference(passable, (2, 3)))
+    reachable = np.argwhere(np.isfinite(field))
+    far = tuple(reachable[np.argmax(field[np.isfinite(field)])])
+    path = descend(field, far[0], far[1])
+    assert tuple(path[0]) == far and tuple(path[-1]) == (2, 3)
+    assert np.all(passable[path[:, 0], path[:, 1]])
+    assert np.all(np.abs(np.diff(path, axis=0)) <= 1)
+
+
+# -- LiDAR ---------------------------------------------------------------------------------
+
+
+def test_lidar_presets_have_the_documented_geometry():
+    tim = LIDAR_PRESETS["tim781"]
+    assert tim.n_beams == 811 and tim.rate_hz == 15.0 and tim.range_max == 25.0
+    assert math.degrees(tim.field_of_view) == pytest.approx(270.0)
+    assert math.degrees(tim.angle_increment) == pytest.approx(1 / 3)
+    rp = LIDAR_PRESETS["rplidar_a1"]
+    assert rp.n_beams == 360 and rp.rate_hz == 5.5 and rp.range_max == 12.0
+    lms = LIDAR_PRESETS["sick_lms"]
+    assert lms.n_beams == 180 and lms.angle_min == pytest.approx(-math.pi / 2)
+    assert math.degrees(lms.angle_increment) == pytest.approx(1.0)
+    assert tim.spec.mount == Pose2D(0.2, 0.0, 0.0)
+
+
+def test_range_noise_and_dropouts_have_the_configured_statistics():
+    model = LidarModel("test", 20000, 0.0, 1e-4, 0.1, 20.0, 10.0, range_noise_std=0.03,
+                       dropout_probability=0.1)
+    true = np.full(20000, 5.0)
+    ranges = model.measure(true, np.random.default_rng(4))
+    assert ranges.dtype == np.float32
+    dropped = np.isnan(ranges)
+    assert dropped.mean() == pytest.approx(0.1, abs=0.01)
+    assert np.std(ranges[~dropped]) == pytest.approx(0.03, rel=0.05)
+    assert np.mean(ranges[~dropped]) == pytest.approx(5.0, abs=0.002)
+
+
+def test_proportional_range_noise_grows_with_range():
+    model = LidarModel("test", 10000, 0.0, 1e-4, 0.0, 50.0, 10.0, range_noise_fraction=0.01)
+    near = model.measure(np.full(10000, 2.0), np.random.default_rng(5))
+    far = model.measure(np.full(10000, 20.0), np.random.default_rng(5))
+    assert np.std(far) == pytest.approx(10 * np.std(near), rel=1e-3)
+    assert np.std(near) == pytest.approx(0.02, rel=0.05)
+
+
+def test_no_hit_is_inf_too_close_is_nan_and_both_are_not_valid_returns():
+    model = LidarModel("test", 4, 0.0, 0.1, 0.5, 10.0, 10.0)
+    ranges = model.measure(np.array([np.inf, 0.2, 3.0, 10.5]), np.random.default_rng(0))
+    assert math.isinf(ranges[0]) and math.isnan(ranges[1]) and ranges[2] == 3.0
+    assert math.isinf(ranges[3])
+    scan = LaserScan.create(0.0, ranges, 0.0, 0.1, 0.5, 10.0)
+    np.testing.assert_array_equal(scan.valid_mask(), [False, False, True, False])
+
+
+def test_lidar_model_rejects_bad_settings():
+    with pytest.raises(ValueError):
+        LidarModel("bad", 0, 0.0, 0.1, 0.0, 10.0, 10.0)
+    with pytest.raises(ValueError):
+        LidarModel("bad", 10, 0.0, 0.1, 0.0, 10.0, 0.0)
+    with pytest.raises(ValueError):
+        LidarModel("bad", 10, 0.0, 0.1, 0.0, 10.0, 10.0, dropout_probability=1.5)
+
+
+def test_noise_free_scan_matches_the_true_pose_and_mount():
+    world = box_world()
+    lidar = LidarModel("exact", 4, 0.0, math.pi / 2, 0.0, 30.0, 5.0, mount=Pose2D(0.3, 0.0, 0.0))
+    sim = Simulator(world, lidar=lidar, seed=0)
+    scans = [e for e in sim.stream(duration_s=3.0) if e.kind == "scan"]
+    assert len(scans) == 16
+    for event in scans:
+        pose = event.true_pose
+        assert abs(pose.theta) < 1e-9  # the route is a straight line east
+        laser_x = pose.x + 0.3
+        # The room's inner faces: x in [0.05, 9.95], y in [0.05, 5.95].
+        expected = [9.95 - laser_x, 5.95 - pose.y, laser_x - 0.05, pose.y - 0.05]
+        np.testing.assert_allclose(event.message.ranges, expected, atol=1e-5)
+
+
+# -- odometry and IMU ------------------------------------------------------------------------
+
+
+def drive(world, seed=0, **kwargs):
+    return list(Simulator(world, lidar=CHEAP_LIDAR, seed=seed, **kwargs).stream())
+
+
+def test_perfect_odometry_equals_the_true_pose():
+    events = drive(box_world(), odometry=OdometryNoise.perfect())
+    odom = [e for e in events if e.kind == "odom"]
+    for event in odom:
+        assert event.message.x == pytest.approx(event.true_pose.x, abs=1e-9)
+        assert event.message.y == pytest.approx(event.true_pose.y, abs=1e-9)
+        assert event.message.theta == pytest.approx(event.true_pose.theta, abs=1e-9)
+
+
+def test_wheel_radius_error_scales_distance_and_track_width_error_scales_turns():
+    perfect = OdometryNoise.perfect()
+    noise = dataclasses.replace(perfect, wheel_radius_error=0.05)
+    wheels = WheelOdometry(noise, np.zeros(3), np.random.default_rng(0), 0.0)
+    wheels.advance(10.0, 0.0, 0.0, 1.0)
+    assert wheels.pose[0] == pytest.approx(10.5)
+    noise = dataclasses.replace(perfect, track_width_error=0.1)
+    wheels = WheelOdometry(noise, np.zeros(3), np.random.default_rng(0), 0.0)
+    _, turn = wheels.advance(0.0, 1.0, 0.0, 1.0)
+    assert turn == pytest.approx(1.0 / 1.1)
+    noise = dataclasses.replace(perfect, wheel_radius_mismatch=0.01)
+    wheels = WheelOdometry(noise, np.zeros(3), np.random.default_rng(0), 0.0)
+    _, turn = wheels.advance(1.0, 0.0, 0.0, 1.0)
+    assert turn == pytest.approx(0.01 / perfect.track_width)  # drifts left when right reads more
+
+
+def test_random_odometry_noise_grows_with_the_square_root_of_distance_and_turn():
+    noise = dataclasses.replace(OdometryNoise.perfect(), translation_noise=0.02,
+                                rotation_noise=0.03, rotation_per_distance=0.0)
+    rng = np.random.default_rng(6)
+    moves, turns = [], []
+    for _ in range(4000):
+        wheels = WheelOdometry(noise, np.zeros(3), rng, 0.0)
+        moves.append(wheels.advance(4.0, 0.0, 0.0, 1.0)[0])
+        turns.append(wheels.advance(0.0, 2.25, 1.0, 2.0)[1])
+    assert np.std(moves) == pytest.approx(0.02 * 2.0, rel=0.06)
+    assert np.std(turns) == pytest.approx(0.03 * 1.5, rel=0.06)
+    assert np.mean(moves) == pytest.approx(4.0, abs=0.003)
+
+
+def test_zero_motion_gives_no_odometry_drift():
+    wheels = WheelOdometry(OdometryNoise(), np.array([1.0, 2.0, 0.5]), np.random.default_rng(0),
+                           0.0)
+    for k in range(100):
+        wheels.advance(0.0, 0.0, k * 0.02, (k + 1) * 0.02)
+    np.testing.assert_array_equal(wheels.pose, [1.0, 2.0, 0.5])
+
+
+def test_wheel_slip_events_are_recorded_and_make_one_wheel_over_read():
+    noise = dataclasses.replace(OdometryNoise.perfect(), slip_rate_per_min=30.0)
+    wheels = WheelOdometry(noise, np.zeros(3), np.random.default_rng(7), 0.0)
+    dt = 0.02
+    extra = []
+    for k in range(3000):  # 60 s of driving straight at 0.5 m/s
+        distance, turn = wheels.advance(0.5 * dt, 0.0, k * dt, (k + 1) * dt)
+        extra.append((distance - 0.5 * dt, turn))
+    events = wheels.slip_events
+    assert 15 <= len(events) <= 50  # about 30 per minute
+    for event in events:
+        assert event.wheel in ("left", "right")
+        assert 0.1 <= event.fraction <= 0.4 and 0.3 <= event.end - event.start <= 1.0
+    starts, ends = np.arange(3000) * dt, np.arange(1, 3001) * dt
+    inside = np.zeros(3000, dtype=bool)
+    touched = np.zeros(3000, dtype=bool)
+    for event in events:
+        inside |= (starts >= event.start) & (ends <= event.end)
+        touched |= (ends > event.start) & (starts < event.end)
+    extra = np.array(extra)
+    assert inside.any()
+    np.testing.assert_allclose(extra[~touched], 0.0, atol=1e-12)  # no slip, perfect odometry
+    assert np.all(extra[inside, 0] > 0.0)  # the slipping wheel reads more travel
+    assert np.all(np.abs(extra[inside, 1]) > 0.0)  # and the heading reads a false turn
+
+
+def test_imu_at_rest_shows_its_bias_and_noise():
+    world = box_world()
+    imu = ImuNoise(gyro_bias=0.01, gyro_bias_walk=0.0, gyro_noise_density=1e-3)
+    sim = Simulator(world, lidar=CHEAP_LIDAR, imu=imu, seed=8,
+                    limits=dataclasses.replace(Simulator(world).limits, max_speed=1e-6))
+    samples = [e.message for e in islice(sim.stream(duration_s=10.0), 10000) if e.kind == "imu"]
+    gyro = np.array([s.gyro_z for s in samples])
+    assert np.mean(gyro) == pytest.approx(0.01, abs=3e-4)
+    assert np.std(gyro) == pytest.approx(1e-3 * math.sqrt(100.0), rel=0.08)
+
+
+def test_perfect_imu_reports_true_yaw_rate_and_yaw():
+    events = Simulator(make_world("office"), lidar=CHEAP_LIDAR, imu=ImuNoise.perfect(),
+                       seed=0).stream(duration_s=40.0)
+    imu = [e for e in events if e.kind == "imu"]
+    yaw = np.unwrap([e.true_pose.theta for e in imu])
+    rates = np.diff(yaw) / 0.01
+    gyro = np.array([e.message.gyro_z for e in imu])
+    # Gyro at sample k is the rate over [t_k, t_k + dt].
+    np.testing.assert_allclose(gyro[:-1], rates, atol=1e-6)
+    np.testing.assert_allclose([e.message.yaw for e in imu], [e.true_pose.theta for e in imu],
+                               atol=1e-12)
+    assert max(abs(g) for g in gyro) > 0.3  # it did turn
+
+
+# -- the simulator ---------------------------------------------------------------------------
+
+
+def test_stream_is_deterministic_for_a_seed_and_differs_between_seeds():
+    world = make_world("corridor")
+
+    def first(seed):
+        return list(islice(Simulator(world, seed=seed).stream(duration_s=3.0), 400))
+
+    a, b, c = first(5), first(5), first(6)
+    assert len(a) == len(b) == 351
+    for x, y in zip(a, b, strict=True):
+        assert x.kind == y.kind and x.true_pose == y.true_pose
+        if x.kind == "scan":
+            np.testing.assert_array_equal(x.message.ranges, y.message.ranges)
+        else:
+            assert x.message == y.message
+    scans_a = [e.message.ranges for e in a if e.kind == "scan"]
+    scans_c = [e.message.ranges for e in c if e.kind == "scan"]
+    assert not np.array_equal(scans_a[3], scans_c[3], equal_nan=True)
+
+
+def test_world_is_deterministic_for_a_seed():
+    a, b = make_world("hospital", seed=3), make_world("hospital", seed=3)
+    np.testing.assert_array_equal(a.occupied, b.occupied)
+    assert not np.array_equal(a.occupied, make_world("hospital", seed=4).occupied)
+
+
+def test_events_are_time_ordered_at_the_sensor_rates_from_the_epoch():
+    sim = Simulator(make_world("loop"), seed=0, odom_rate_hz=40.0)
+    events = list(sim.stream(duration_s=2.0))
+    times = np.array([e.timestamp for e in events])
+    assert times[0] == SIM_EPOCH_S and np.all(np.diff(times) >= 0.0)
+    for kind, rate in (("odom", 40.0), ("imu", 100.0), ("scan", 15.0)):
+        stamps = np.array([e.timestamp for e in events if e.kind == kind]) - SIM_EPOCH_S
+        assert stamps.size == int(2.0 * rate) + 1
+        np.testing.assert_allclose(np.diff(stamps), 1.0 / rate, atol=1e-6)
+    assert sim.laser_spec == LIDAR_PRESETS["tim781"].spec
+
+
+def test_stream_is_lazy():
+    stream = Simulator(make_world("hospital"), seed=0).stream()
+    first = next(stream)
+    assert first.kind == "odom" and first.timestamp == SIM_EPOCH_S
+    stream.close()
+
+
+def test_true_poses_follow_exact_arcs_between_events():
+    sim = Simulator(make_world("loop"), lidar=CHEAP_LIDAR, seed=0)
+    events = [e for e in sim.stream(duration_s=60.0) if e.kind == "imu"]
+    poses = np.array([e.true_pose.as_array() for e in events])
+    steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+    assert steps.max() <= sim.limits.max_speed * 0.01 + 1e-9  # never faster than the limit
+    speeds = steps / 0.01
+    assert np.abs(np.diff(speeds)).max() <= sim.limits.max_accel * 2 * 0.01 + 1e-6
+
+
+def test_zero_duration_gives_one_reading_of_each_sensor():
+    events = list(Simulator(make_world("corridor"), seed=0).stream(duration_s=0.0))
+    assert [e.kind for e in events] == ["odom", "imu", "scan"]
+
+
+def test_bad_arguments_are_rejected():
+    world = make_world("corridor")
+    with pytest.raises(ValueError):
+        list(Simulator(world).stream(duration_s=-1.0))
+    with pytest.raises(ValueError):
+        list(Simulator(world, repeat=True).stream())
+    with pytest.raises(ValueError):
+        Simulator(world, odom_rate_hz=0.0)
+    with pytest.raises(ValueError):
+        make_world("nowhere")
+    one_point = World("p", np.zeros((5, 5), bool), 0.1, (0, 0), np.array([[0.2, 0.2]]))
+    with pytest.raises(ValueError):
+        Simulator(one_point)
+
+
+def test_repeat_drives_the_route_again_until_the_duration():
+    world = box_world(route=((2.0, 3.0), (4.0, 3.0), (2.0, 3.0)))
+    events = list(Simulator(world, lidar=CHEAP_LIDAR, repeat=True).stream(duration_s=60.0))
+    xs = np.array([e.true_pose.x for e in events if e.kind == "odom"])
+    assert events[-1].timestamp == pytest.approx(SIM_EPOCH_S + 60.0)
+    # Several round trips: x crosses 3.0 going east more than twice.
+    crossings = np.sum((xs[:-1] < 3.0) & (xs[1:] >= 3.0))
+    assert crossings >= 3
+
+
+# -- worlds and routes ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["hospital", "corridor", "loop", "office"])
+def test_driven_route_stays_clear_of_walls_and_returns_to_its_start(name):
+    world = make_world(name)
+    assert world.path_clearance(world.route) >= ROUTE_CLEARANCE_M
+    events = drive(world)
+    poses = np.array([e.true_pose.as_array() for e in events if e.kind == "odom"])
+    assert world.clearance_at(poses[:, :2]).min() >= ROUTE_CLEARANCE_M - 0.05
+    assert np.hypot(*(poses[-1, :2] - world.route[0])) < 0.05  # the loop closes
+    length = np.hypot(*np.diff(poses[:, :2], axis=0).T).sum()
+    assert length > 50.0
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_hospital_route_is_clear_for_other_seeds(seed):
+    world = make_world("hospital", seed=seed)
+    assert world.path_clearance(world.route) >= ROUTE_CLEARANCE_M
+
+
+def test_hospital_has_a_ward_layout():
+    world = make_world("hospital")
+    x0, y0, x1, y1 = world.extent
+    assert x1 - x0 > 50.0 and y1 - y0 > 15.0
+    # The corridor centre line is free from end to end of the ward, the walls beside it are not.
+    xs = np.arange(0.5, 47.5, 0.1)
+    assert world.clearance_at(np.column_stack((xs, np.full_like(xs, 7.5)))).min() > 0.55
+    # The route visits rooms on both sides of the corridor.
+    assert world.route[:, 1].max() > 11.0 and world.route[:, 1].min() < 4.0
+
+
+def test_ros_map_world_loads_the_map_and_generates_a_clear_closed_route(tmp_path):
+    from slamcore.sim.mapfile import write_ros_map
+
+    data = np.zeros((120, 200), dtype=np.int8)  # 10 m x 6 m at 0.05 m
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    data[:80, 100] = 100  # an inner wall leaving a 2 m gap at the top
+    data[50:60, 40:50] = 100  # a pillar
+    data[:, 190:] = -1  # unknown strip on the east
+    yaml_path = tmp_path / "room.yaml"
+    write_ros_map(data, 0.05, (-1.0, 2.0), yaml_path)
+    world = World.from_ros_map(yaml_path)
+    np.testing.assert_array_equal(world.occupied, data == 100)
+    assert world.origin == (-1.0, 2.0) and world.resolution == 0.05
+    assert world.traversable is not None and not world.traversable[:, 190:].any()
+    route = world.route
+    assert route.shape[0] >= 3
+    assert np.hypot(*(route[0] - route[-1])) < 1e-9
+    assert world.path_clearance(route) >= ROUTE_CLEARANCE_M
+    # The route explores both halves of the room.
+    assert route[:, 0].min() < 3.0 and route[:, 0].max() > 5.0
+    poses = np.array([e.true_pose.as_array() for e in drive(world) if e.kind == "odom"])
+    assert world.clearance_at(poses[:, :2]).min() >= ROUTE_CLEARANCE_M - 0.05
+
+
+def test_make_world_accepts_a_ros_map_path(tmp_path):
+    from slamcore.sim.mapfile import write_ros_map
+
+    data = np.zeros((60, 80), dtype=np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    write_ros_map(data, 0.05, (0.0, 0.0), tmp_path / "small.yaml")
+    world = make_world(str(tmp_path / "small.yaml"))
+    assert world.name == "small" and world.occupied.shape == (60, 80)
+
+
+def test_split_legs_breaks_only_at_sharp_corners():
+    route = np.array([[0, 0], [5, 0], [6, 0.5], [6, 5], [0, 5]], dtype=float)
+    legs = split_legs(route, math.radians(60))
+    assert [len(leg) for leg in legs] == [4, 2]
+
+
+def test_integrate_arc_is_exact_for_a_full_circle():
+    pose = np.array([1.0, 2.0, 0.3])
+    end = integrate_arc(pose, 0.5, 0.25, 2 * math.pi / 0.25)
+    np.testing.assert_allclose(end, pose, atol=1e-9)
+
+
+# -- output and CLI ---------------------------------------------------------------------------
+
+
+def test_slam_sim_writes_log_ground_truth_and_map(tmp_path):
+    from typer.testing import CliRunner
+
+    from slamcore.cli import app
+    from slamcore.io.carmen import read_log
+    from slamcore.io.tum import read_tum
+
+    result = CliRunner().invoke(
+        app, ["sim", "corridor", "--out", str(tmp_path), "--duration", "4", "--seed", "3",
+              "--slip"]
+    )
+    assert result.exit_code == 0, result.output
+    records = list(read_log(tmp_path / "corridor.clf"))
+    lasers = [r for r in records if r.kind == "laser"]
+    assert len(lasers) == 61 and lasers[0].sensor == "ROBOTLASER1"
+    assert lasers[0].message.n_beams == 811
+    assert sum(r.kind == "odom" for r in records) == 201
+    assert sum(r.sensor == "IMU" for r in records) == 401
+    truth = read_tum(tmp_path / "corridor.tum")
+    scan_times = np.array([r.message.timestamp for r in lasers])
+    assert np.isin(scan_times, truth[:, 0]).all()
+    # Logged laser poses are the true base pose composed with the mount (0.2 m forward).
+    row = truth[np.searchsorted(truth[:, 0], scan_times[10])]
+    logged = lasers[10].logged_pose
+    assert logged.x == pytest.approx(row[1] + 0.2 * math.cos(row[3]), abs=1e-9)
+    world = World.from_ros_map(tmp_path / "corridor_map.yaml", route=np.zeros((0, 2)))
+    np.testing.assert_array_equal(world.occupied, make_world("corridor", seed=3).occupied)
+    assert (tmp_path / "corridor.png").is_file() and (tmp_path / "corridor.json").is_file()
+
+
+def test_sick_lms_runs_are_written_as_flaser(tmp_path):
+    from slamcore.io.carmen import read_log
+
+    sim = Simulator(make_world("office"), lidar=LIDAR_PRESETS["sick_lms"], seed=1)
+    paths = sim.write(tmp_path, duration_s=1.0)
+    lasers = [r for r in read_log(paths["log"]) if r.kind == "laser"]
+    assert {r.sensor for r in lasers} == {"FLASER"} and len(lasers) == 11
+    assert lasers[0].message.n_beams == 180
+
+
+def test_slam_sim_reports_an_unknown_world_in_one_line():
+    from typer.testing import CliRunner
+
+    from slamcore.cli import app
+
+    result = CliRunner().invoke(app, ["sim", "atlantis"])
+    assert result.exit_code == 1
+    assert "unknown world" in result.output and "Traceback" not in result.output
