@@ -65,8 +65,9 @@ def test_heading_follows_the_odometry_while_the_imu_is_silent_and_the_imu_again_
             assert front.diagnostics()["heading_source"] == "odometry_only"
     # From 3 s on the IMU is back and the drifted odometry heading is far off: IMU rules.
     assert front.diagnostics()["heading_source"] == "imu"
-    # Heading kept the wheel turn of the dropout (2 s * 0.05) but not the rest.
-    assert front.pose_at(t).theta == pytest.approx(0.1, abs=0.02)
+    # The first max_gap_s (1 s) of silence is bridged on the last gyro rate; only the wheel turn
+    # of the remaining second (1 s * 0.05 rad/s) enters the heading.
+    assert front.pose_at(t).theta == pytest.approx(0.05, abs=0.005)
     assert front.diagnostics()["time"]["dropouts"] == {"imu": 1}
 
 
@@ -75,8 +76,9 @@ def test_heading_fusion_position_follows_odometry_increments_in_the_fused_headin
     rng = np.random.default_rng(0)
     for k in range(101):
         t = k * 0.01
-        # Wheels: straight at 1 m/s but with a wrong heading ramp; gyro: straight.
-        front.add_odometry(Odometry.create(t, t * math.cos(0.2 * t), t * math.sin(0.2 * t), 0.2 * t))
+        # Wheels: 1 m/s on an arc of 0.2 rad/s that the gyro does not see (heading drift).
+        x, y = math.sin(0.2 * t) / 0.2, (1 - math.cos(0.2 * t)) / 0.2
+        front.add_odometry(Odometry.create(t, x, y, 0.2 * t))
         front.add_imu(ImuSample.create(t + 0.002, rng.normal(0, 1e-4)))
     pose = front.pose_at(1.0)
     assert abs(pose.theta) < 0.01

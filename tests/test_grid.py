@@ -322,3 +322,13 @@ def test_bad_parameters_are_rejected_with_clear_errors():
         OccupancyGrid(RES, l_free=0.3)
     with pytest.raises(ValueError, match="sensor position"):
         OccupancyGrid(RES).integrate_points((np.nan, 0.0), np.zeros((1, 2)), [True])
+
+
+def test_growth_to_an_absurd_size_is_a_clear_error_and_keeps_the_grid():
+    grid = OccupancyGrid(RES)
+    grid.insert_scan(Pose2D(), scan_of([1.0], angle_min=0.0))
+    before = grid.copy()
+    with pytest.raises(ValueError, match="MAX_CELLS"):
+        grid.insert_scan(Pose2D(1e6, 0.0, 0.0), scan_of([1.0], angle_min=0.0))
+    np.testing.assert_array_equal(grid.log_odds, before.log_odds)
+    assert grid.origin == before.origin

@@ -268,3 +268,11 @@ def test_png_trinary_style_matches_the_pgm_and_crop_and_scale_work(tmp_path):
     big = render_grid(grid, scale=3, trajectory=np.array([[-1.2, 5.7], [-0.4, 6.0]]))
     assert big.size == (120, 30)
     assert tuple(np.asarray(big)[29, 1]) == (214, 39, 40)  # the path starts at the bottom left
+
+
+def test_empty_map_cannot_be_saved_but_renders_as_one_grey_pixel(tmp_path):
+    grid = OccupancyGrid(0.05)
+    with pytest.raises(ValueError, match="empty map"):
+        save_ros_map(grid, tmp_path / "empty.yaml")
+    assert not (tmp_path / "empty.pgm").exists()
+    assert render_grid(grid).size == (1, 1)

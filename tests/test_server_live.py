@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import base64
 import json
+import os
 import socket
 import time
 
@@ -104,12 +106,26 @@ def test_rest_ingest_takes_batches_and_returns_poses_when_asked(server):
         assert pose["timestamp"] == pytest.approx(scans[-1]["timestamp"])
 
 
-def _stalled_viewer(server, session_id):
-    """A viewer whose receive window is tiny and which never reads."""
+def _stalled_viewer(server, session_id) -> socket.socket:
+    """A raw WebSocket viewer with a tiny receive window that never reads after the handshake.
+
+    (A websockets client would keep reading in its background thread; this one really stalls.)
+    """
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)
     sock.connect(("127.0.0.1", int(server.url.rsplit(":", 1)[1])))
-    return connect(f"{server.ws_url}/api/v1/sessions/{session_id}/stream", sock=sock)
+    key = base64.b64encode(os.urandom(16)).decode()
+    request = (
+        f"GET /api/v1/sessions/{session_id}/stream HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+        f"Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+        "Sec-WebSocket-Version: 13\r\n\r\n"
+    )
+    sock.sendall(request.encode())
+    response = b""
+    while b"\r\n\r\n" not in response:
+        response += sock.recv(1)
+    assert response.startswith(b"HTTP/1.1 101"), response
+    return sock
 
 
 def test_a_stalled_viewer_does_not_delay_ingest_or_other_viewers(server):

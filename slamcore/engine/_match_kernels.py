@@ -31,7 +31,7 @@ from numba import njit, prange
 # above (0.5 at that value, 0.81 after one hit of log(9)): monotone like tanh(l / 2), which is
 # five times dearer. Pyramid level k starts at _PYRAMID_START[k] * (T / 8)^2 of a slot's row
 # (levels 1..3 hold (T/2)^2, (T/4)^2, (T/8)^2 entries: offsets 0, 16, 20 in units of (T/8)^2).
-OCCUPANCY_HALF_LOG_ODDS = 0.1
+OCCUPANCY_HALF_LOG_ODDS = 2.0
 _PYRAMID_START = (0, 0, 16, 20)
 
 

@@ -191,11 +191,12 @@ def heading_replay(times, kinds, values, states, start, stop, params):
     """Threshold heading fusion (multi-sensor fusion RBPF paper, section 3.1) over messages.
 
     ``params``: theta_0 (rad), imu_weight, max_gap_s, use_imu_yaw, bias_estimation. The IMU
-    heading is the integrated gyro (trapezoid rule) or the IMU yaw. At each odometry message the
-    IMU heading is used when it differs from the odometry heading by more than theta_0 (and the
-    IMU's adaptive weight is at least 0.5); otherwise the two are averaged with the configured
-    weight scaled by both sources' adaptive weights. Position follows the odometry increments
-    rotated into the fused heading.
+    heading is the integrated gyro (trapezoid rule) or the IMU yaw, both in the odometry frame
+    (aligned at the first reading, re-anchored to the fused heading after an IMU dropout). At
+    each odometry message the IMU heading is used when it differs from the odometry heading by
+    more than theta_0 (and the IMU's adaptive weight is at least 0.5); otherwise the two are
+    averaged with the configured weight scaled by both sources' adaptive weights. Position
+    follows the odometry increments rotated into the fused heading.
     """
     state = np.zeros(HD_STATE_SIZE)
     if start == 0:
@@ -247,24 +248,24 @@ def heading_replay(times, kinds, values, states, start, stop, params):
                 c, s = math.cos(th), math.sin(th)
                 state[HD_X] += c * dx - s * dy
                 state[HD_Y] += s * dx + c * dy
-                odom_heading = wrap(th + dth)
                 last_imu = state[HD_IMU_T]
                 if not math.isnan(last_imu) and t - last_imu <= max_gap:
+                    # Absolute headings of both sensors in the odometry frame (paper, 3.1).
                     imu_heading = wrap(
                         state[HD_TH_IMU] + (state[HD_GYRO] - state[HD_BIAS]) * (t - last_imu)
                     )
-                    diff = wrap(imu_heading - odom_heading)
+                    diff = wrap(imu_heading - oth)
                     if abs(diff) > theta_0 and imu_weight >= 0.5:
                         state[HD_TH] = imu_heading
                         state[HD_IMU_MODE] = 1.0
                     else:
                         a = imu_share * imu_weight
                         b = (1.0 - imu_share) * max(odom_weight, 1e-3)
-                        state[HD_TH] = wrap(odom_heading + diff * a / (a + b))
+                        state[HD_TH] = wrap(oth + diff * a / (a + b))
                         state[HD_IMU_MODE] = 0.0
                 else:
-                    state[HD_TH] = odom_heading
-                    state[HD_TH_IMU] = odom_heading
+                    state[HD_TH] = wrap(th + dth)
+                    state[HD_TH_IMU] = state[HD_TH]
                     state[HD_IMU_MODE] = -1.0
                 if t - last_t > 0.0:
                     state[HD_OV] = dx / (t - last_t)

@@ -71,16 +71,11 @@ class EkfFrontEnd(FusionFrontEnd):
         K.ekf_predict(state, cov, dt, self._params)
         return state[:3].copy()
 
-    def _fused_pose(self, t: float, count: bool = False) -> np.ndarray | None:
-        # IMU-only rows before the first odometry reading sit at the origin: not a pose yet.
-        pose = super()._fused_pose(t, count)
-        if pose is None or self.buffer.count == 0:
-            return pose
-        if not np.any(self.buffer.kinds[: self.buffer.count] == K.KIND_ODOM):
-            if count:
-                self.counts["no_odometry"] += 1
-            return None
-        return pose
+    def _pose_rows(self) -> np.ndarray:
+        # IMU-only rows before the first odometry reading sit at the origin: not poses yet.
+        n = self.buffer.count
+        odometry = np.flatnonzero(self.buffer.kinds[:n] == K.KIND_ODOM)
+        return np.arange(odometry[0], n) if odometry.size else odometry
 
     def state(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Newest posterior ``[x, y, theta, v, omega]`` and its 5x5 covariance."""

@@ -47,6 +47,7 @@ __all__ = [
     "load_ros_map",
     "save_ros_map_data",
     "save_ros_map",
+    "save_png",
     "MODES",
     "FREE_PIXEL",
     "OCCUPIED_PIXEL",
@@ -253,6 +254,8 @@ def save_ros_map_data(
     yaml_path = Path(yaml_path)
     if yaml_path.suffix.lower() not in (".yaml", ".yml"):
         raise ValueError(f"map file must end in .yaml, got {yaml_path}")
+    if np.asarray(data).size == 0:
+        raise ValueError(f"{yaml_path}: cannot save an empty map (0 cells)")
     image = occupancy_to_image(data, mode, occupied_thresh, free_thresh)
     image_path = yaml_path.with_suffix(".png" if mode == "scale" else ".pgm")
     yaml_path.parent.mkdir(parents=True, exist_ok=True)
@@ -290,3 +293,10 @@ def save_ros_map(
         occupied_thresh=occupied_thresh,
         free_thresh=free_thresh,
     )
+
+
+def save_png(grid: OccupancyGrid, path: str | Path, **options) -> Path:
+    """Write a PNG picture of ``grid`` (:func:`slamcore.grid.image.save_png`, re-exported)."""
+    from slamcore.grid.image import save_png as _save_png
+
+    return _save_png(grid, path, **options)

@@ -56,6 +56,9 @@ L_MAX = logit(0.97)
 
 GROWTH_CHUNK = 128
 """Minimum number of cells (6.4 m at 5 cm) added on a side when the grid grows."""
+MAX_CELLS = 200_000_000
+"""Largest grid (800 MB of float32; 500 m x 500 m at 5 cm) growth may create: beyond, a pose
+is almost surely wrong, and a clear error beats exhausting memory."""
 
 # Log-odds that ``from_ros`` gives to ROS values 0, 50 and 100 so that ``to_ros`` returns them.
 _CERTAIN = logit(1.0 - 1e-4)
@@ -196,6 +199,12 @@ class OccupancyGrid:
             bottom = min(0, row_min - chunk_y) if row_min < 0 else 0
             right = col_max + chunk_x + 1 if col_max >= width else width
             top = row_max + chunk_y + 1 if row_max >= height else height
+        if (top - bottom) * (right - left) > MAX_CELLS:
+            raise ValueError(
+                f"the grid would grow to {right - left} x {top - bottom} cells "
+                f"({(right - left) * self.resolution:.0f} x {(top - bottom) * self.resolution:.0f}"
+                f" m), more than MAX_CELLS = {MAX_CELLS}: is a pose or a range wrong?"
+            )
         grown = np.zeros((top - bottom, right - left), dtype=np.float32)
         if height and width:
             grown[-bottom : -bottom + height, -left : -left + width] = self.log_odds

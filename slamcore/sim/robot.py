@@ -35,20 +35,20 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def integrate_arc(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
-    """Exact pose after driving at constant ``v`` (m/s) and ``omega`` (rad/s) for ``dt`` s."""
+def integrate_arc(
+    pose: tuple[float, float, float], v: float, omega: float, dt: float
+) -> tuple[float, float, float]:
+    """Exact pose after driving at constant ``v`` (m/s) and ``omega`` (rad/s) for ``dt`` s.
+
+    Uses the chord form (length ``v dt sin(phi/2) / (phi/2)`` at heading ``theta + phi/2``,
+    ``phi = omega dt``), which stays accurate for tiny turn rates.
+    """
     x, y, theta = pose
-    if abs(omega) < 1e-9:
-        return np.array([x + v * dt * math.cos(theta), y + v * dt * math.sin(theta), theta])
-    new_theta = theta + omega * dt
-    radius = v / omega
-    return np.array(
-        [
-            x + radius * (math.sin(new_theta) - math.sin(theta)),
-            y - radius * (math.cos(new_theta) - math.cos(theta)),
-            _wrap(new_theta),
-        ]
-    )
+    half = 0.5 * omega * dt
+    chord = v * dt * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
+    heading = theta + half
+    return (x + chord * math.cos(heading), y + chord * math.sin(heading),
+            _wrap(theta + 2.0 * half))
 
 
 def split_legs(route: np.ndarray, sharp_turn: float) -> list[np.ndarray]:
@@ -83,6 +83,12 @@ class RouteFollower:
     def __init__(self, route: np.ndarray, limits: DriveLimits | None = None) -> None:
         self.limits = limits or DriveLimits()
         self.legs = split_legs(np.asarray(route, dtype=np.float64), self.limits.sharp_turn)
+        # Plain floats: this runs at the control rate, where small numpy arrays are slow.
+        self._points = [[(float(x), float(y)) for x, y in leg] for leg in self.legs]
+        self._tails = []  # per leg: path length from the end of segment i to the leg's end
+        for points in self._points:
+            lengths = [math.dist(p, q) for p, q in zip(points[:-1], points[1:], strict=True)]
+            self._tails.append([sum(lengths[i + 1 :]) for i in range(len(lengths))])
         self.finished = not self.legs
         self._leg = 0
         self._segment = 0
@@ -91,52 +97,52 @@ class RouteFollower:
 
     # -- geometry of the current leg ------------------------------------------------------
 
-    def _progress(self, position: np.ndarray) -> tuple[np.ndarray, float]:
-        """Projection of ``position`` on the leg (advancing the segment index) and distance
-        left to the leg's end along it."""
-        leg = self.legs[self._leg]
+    def _progress(self, x: float, y: float) -> tuple[float, float, float]:
+        """Projection ``(px, py)`` of the position on the leg (advancing the segment index)
+        and the distance left to the leg's end along it."""
+        points = self._points[self._leg]
         while True:
-            a, b = leg[self._segment], leg[self._segment + 1]
-            ab = b - a
-            t = float(np.dot(position - a, ab) / np.dot(ab, ab))
-            if t > 1.0 and self._segment + 2 < len(leg):
+            (ax, ay), (bx, by) = points[self._segment], points[self._segment + 1]
+            abx, aby = bx - ax, by - ay
+            t = ((x - ax) * abx + (y - ay) * aby) / (abx * abx + aby * aby)
+            if t > 1.0 and self._segment + 2 < len(points):
                 self._segment += 1
                 continue
             t = min(max(t, 0.0), 1.0)
             break
-        projection = a + t * ab
-        remaining = float(np.hypot(*(b - projection)))
-        for i in range(self._segment + 1, len(leg) - 1):
-            remaining += float(np.hypot(*(leg[i + 1] - leg[i])))
-        return projection, remaining
+        px, py = ax + t * abx, ay + t * aby
+        remaining = math.hypot(bx - px, by - py) + self._tails[self._leg][self._segment]
+        return px, py, remaining
 
-    def _lookahead_point(self, projection: np.ndarray) -> np.ndarray:
-        leg = self.legs[self._leg]
+    def _lookahead_point(self, px: float, py: float) -> tuple[float, float]:
+        points = self._points[self._leg]
         distance = self.limits.lookahead
-        point, i = projection, self._segment
-        while i + 1 < len(leg):
-            step = float(np.hypot(*(leg[i + 1] - point)))
+        i = self._segment
+        while i + 1 < len(points):
+            nx, ny = points[i + 1]
+            step = math.hypot(nx - px, ny - py)
             if step >= distance:
-                return point + (leg[i + 1] - point) * (distance / step)
+                return px + (nx - px) * (distance / step), py + (ny - py) * (distance / step)
             distance -= step
-            point = leg[i + 1]
+            px, py = nx, ny
             i += 1
-        return leg[-1]
+        return points[-1]
 
     # -- control --------------------------------------------------------------------------
 
     def _ramp(self, value: float, target: float, rate: float, dt: float) -> float:
         return value + min(max(target - value, -rate * dt), rate * dt)
 
-    def command(self, pose: np.ndarray, v: float, omega: float, dt: float) -> tuple[float, float]:
+    def command(
+        self, pose: tuple[float, float, float], v: float, omega: float, dt: float
+    ) -> tuple[float, float]:
         """Return ``(v, omega)`` for the next ``dt`` seconds."""
         lim = self.limits
         if self.finished:
             return 0.0, 0.0
-        leg = self.legs[self._leg]
         if self._mode == "turn":
-            direction = leg[1] - leg[0]
-            error = _wrap(math.atan2(direction[1], direction[0]) - pose[2])
+            (ax, ay), (bx, by) = self._points[self._leg][:2]
+            error = _wrap(math.atan2(by - ay, bx - ax) - pose[2])
             if abs(error) < _HEADING_TOLERANCE_RAD and abs(omega) <= lim.max_yaw_accel * dt:
                 self._mode = "drive"
                 return 0.0, 0.0
@@ -145,7 +151,7 @@ class RouteFollower:
                 min(lim.max_yaw_rate, math.sqrt(2.0 * lim.max_yaw_accel * abs(error))), error
             )
             return 0.0, self._ramp(omega, target, 2.0 * lim.max_yaw_accel, dt)
-        projection, remaining = self._progress(pose[:2])
+        px, py, remaining = self._progress(pose[0], pose[1])
         if self._stopping or remaining <= _STOP_TOLERANCE_M:
             self._stopping = True
             v = max(v - 2.0 * lim.max_accel * dt, 0.0)
@@ -153,7 +159,7 @@ class RouteFollower:
             if v == 0.0 and omega == 0.0:
                 self._next_leg()
             return v, omega
-        goal = self._lookahead_point(projection)
+        goal = self._lookahead_point(px, py)
         dx, dy = goal[0] - pose[0], goal[1] - pose[1]
         alpha = _wrap(math.atan2(dy, dx) - pose[2])
         curvature = 2.0 * math.sin(alpha) / max(math.hypot(dx, dy), 1e-6)

@@ -17,6 +17,23 @@ from slamcore.sim.world import World
 from slamcore.types import LaserSpec, Pose2D
 
 
+class NormalDraws:
+    """Standard normal draws from ``rng`` in blocks (one call per reading is slow)."""
+
+    def __init__(self, rng: np.random.Generator, block: int = 4096) -> None:
+        self.rng = rng
+        self.block = block
+        self._values = rng.standard_normal(block)
+        self._next = 0
+
+    def take(self) -> float:
+        if self._next >= self.block:
+            self._values = self.rng.standard_normal(self.block)
+            self._next = 0
+        self._next += 1
+        return float(self._values[self._next - 1])
+
+
 @dataclass(frozen=True)
 class LidarModel:
     """A planar scanning LiDAR.
@@ -212,6 +229,7 @@ class WheelOdometry:
         self.noise = noise
         self.pose = np.asarray(origin, dtype=np.float64).copy()
         self.rng = rng
+        self.normals = NormalDraws(rng)
         self.slip_events: list[SlipEvent] = []
         self._next_slip = self._draw_next_slip(t0)
 
@@ -255,12 +273,12 @@ class WheelOdometry:
         left = left_true * scale * (1.0 - n.wheel_radius_mismatch / 2.0) * slip_left
         measured_distance = (right + left) / 2.0
         measured_turn = (right - left) / (n.track_width * (1.0 + n.track_width_error))
-        normals = self.rng.standard_normal(2)
-        measured_distance += n.translation_noise * math.sqrt(abs(distance)) * normals[0]
-        measured_turn += (
-            math.sqrt(n.rotation_noise**2 * abs(turn) + n.rotation_per_distance**2 * abs(distance))
-            * normals[1]
-        )
+        if distance != 0.0 or turn != 0.0:
+            measured_distance += n.translation_noise * math.sqrt(abs(distance)) * self.normals.take()
+            measured_turn += (
+                math.sqrt(n.rotation_noise**2 * abs(turn) + n.rotation_per_distance**2 * abs(distance))
+                * self.normals.take()
+            )
         heading = self.pose[2] + measured_turn / 2.0
         self.pose[0] += measured_distance * math.cos(heading)
         self.pose[1] += measured_distance * math.sin(heading)
@@ -309,7 +327,7 @@ class Imu:
 
     def __init__(self, noise: ImuNoise, start_yaw: float, rng: np.random.Generator) -> None:
         self.noise = noise
-        self.rng = rng
+        self.normals = NormalDraws(rng)
         self.bias = noise.gyro_bias
         self.yaw = start_yaw
         self.dt = 1.0 / noise.rate_hz
@@ -317,17 +335,17 @@ class Imu:
     def measure(self, yaw_rate: float, accel: float, speed: float, true_yaw: float):
         """Return ``(gyro_z, accel_x, accel_y, yaw)``; accelerations/yaw may be None."""
         n = self.noise
-        normals = self.rng.standard_normal(5)
-        self.bias += n.gyro_bias_walk * math.sqrt(self.dt) * normals[0]
-        gyro = yaw_rate + self.bias + n.gyro_noise_density * math.sqrt(n.rate_hz) * normals[1]
+        draw = self.normals.take
+        self.bias += n.gyro_bias_walk * math.sqrt(self.dt) * draw()
+        gyro = yaw_rate + self.bias + n.gyro_noise_density * math.sqrt(n.rate_hz) * draw()
         self.yaw += gyro * self.dt
         accel_x = accel_y = yaw = None
         if n.accelerometer:
             sigma = n.accel_noise_density * math.sqrt(n.rate_hz)
-            accel_x = accel + n.accel_bias[0] + sigma * normals[2]
-            accel_y = speed * yaw_rate + n.accel_bias[1] + sigma * normals[3]
+            accel_x = accel + n.accel_bias[0] + sigma * draw()
+            accel_y = speed * yaw_rate + n.accel_bias[1] + sigma * draw()
         if n.yaw == "integrated":
-            yaw = self.yaw
+            yaw = self.yaw = (self.yaw + math.pi) % (2.0 * math.pi) - math.pi
         elif n.yaw == "absolute":
-            yaw = true_yaw + n.yaw_noise * normals[4]
+            yaw = (true_yaw + n.yaw_noise * draw() + math.pi) % (2.0 * math.pi) - math.pi
         return gyro, accel_x, accel_y, yaw

@@ -117,16 +117,17 @@ class Simulator:
             raise ValueError("repeat=True needs a duration_s")
         odom_seq, imu_seq, lidar_seq = np.random.SeedSequence(self.seed).spawn(3)
         lidar_rng = np.random.default_rng(lidar_seq)
-        start = np.array(self.world.start_pose())
+        start = self.world.start_pose()
         wheels = WheelOdometry(
             self.odometry, start, np.random.default_rng(odom_seq), self.start_time
         )
         self.slip_events = wheels.slip_events
-        imu = Imu(self.imu, float(start[2]), np.random.default_rng(imu_seq))
+        imu = Imu(self.imu, start[2], np.random.default_rng(imu_seq))
         follower = RouteFollower(self.world.route, self.limits)
         dt = 1.0 / CONTROL_RATE_HZ
         periods = (1.0 / self.odom_rate_hz, 1.0 / self.imu.rate_hz, 1.0 / self.lidar.rate_hz)
         counts = [0, 0, 0]  # readings so far of odom, imu, scan
+        next_times = [0.0, 0.0, 0.0]  # time (s from the start) of each sensor's next reading
         end_time = math.inf if duration_s is None else duration_s
         pose, v, omega = start, 0.0, 0.0
         distance = turn = 0.0  # true travel along the path (m) and heading change (rad)
@@ -142,16 +143,17 @@ class Simulator:
             v, omega = v_next, omega_next
             # Sensor events in [step_start, step_end), in time order; ties go odom, imu, scan.
             while True:
-                times = [counts[k] * periods[k] for k in range(3)]
-                kind = min(range(3), key=times.__getitem__)
-                t_rel = times[kind]
+                t_odom, t_imu, t_scan = next_times
+                kind = 0 if t_odom <= t_imu and t_odom <= t_scan else (1 if t_imu <= t_scan else 2)
+                t_rel = next_times[kind]
                 if t_rel >= step_end - _EPS or t_rel > end_time + _EPS:
                     break
                 counts[kind] += 1
+                next_times[kind] = counts[kind] * periods[kind]
                 tau = max(t_rel - step_start, 0.0)
-                true = integrate_arc(pose, v, omega, tau)
+                true = integrate_arc(pose, v, omega, tau) if tau > 0.0 else pose
                 timestamp = self.start_time + t_rel
-                true_pose = Pose2D(float(true[0]), float(true[1]), float(true[2]))
+                true_pose = Pose2D(*true)
                 if kind == 0:
                     d_now, th_now = distance + v * tau, turn + omega * tau
                     t_last, d_last, th_last = last_odom
@@ -160,19 +162,20 @@ class Simulator:
                     )
                     span = t_rel - t_last
                     x, y, theta = wheels.pose
-                    message = Odometry.create(
+                    # Trusted values: the plain constructors skip the edge validation.
+                    message = Odometry(
                         timestamp,
                         x,
                         y,
                         theta,
-                        v=moved / span if span > 0.0 else 0.0,
-                        omega=turned / span if span > 0.0 else 0.0,
+                        moved / span if span > 0.0 else 0.0,
+                        turned / span if span > 0.0 else 0.0,
                     )
                     last_odom = (t_rel, d_now, th_now)
                     yield SimEvent("odom", message, true_pose, message.pose)
                 elif kind == 1:
-                    gyro, ax, ay, yaw = imu.measure(omega, accel, v, float(true[2]))
-                    yield SimEvent("imu", ImuSample.create(timestamp, gyro, ax, ay, yaw), true_pose)
+                    gyro, ax, ay, yaw = imu.measure(omega, accel, v, true[2])
+                    yield SimEvent("imu", ImuSample(timestamp, gyro, ax, ay, yaw), true_pose)
                 else:
                     lid = self.lidar
                     ranges = lid.measure(lid.true_ranges(self.world, true), lidar_rng)

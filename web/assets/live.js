@@ -65,7 +65,10 @@ export class LivePanel {
       this.view.follow = event.target.checked;
       if (this.view.pose && this.view.follow) this.view.keepInView(this.view.pose.x, this.view.pose.y);
     });
-    $("#fit-map").addEventListener("click", () => this.view.fit());
+    $("#fit-map").addEventListener("click", () => {
+      this.view.autoFit = true;
+      this.view.fit();
+    });
     $("#save-map-form").addEventListener("submit", (event) => {
       event.preventDefault();
       this.saveMap();
@@ -128,6 +131,7 @@ export class LivePanel {
   }
 
   onPose(pose) {
+    if (![pose.x, pose.y, pose.theta].every(Number.isFinite)) return;
     this.view.setPose(pose);
     const now = performance.now() / 1000;
     this.firstPoseAt ??= now;

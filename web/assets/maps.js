@@ -102,8 +102,8 @@ export class MapsPanel {
       return;
     }
     const form = new FormData();
-    form.append("yaml", yaml);
-    form.append("image", image);
+    form.append("yaml_file", yaml);
+    form.append("image_file", image);
     const name = $("#import-name").value.trim() || yaml.name.replace(/\.ya?ml$/i, "").replace(/[^A-Za-z0-9_.-]/g, "-");
     form.append("name", name);
     try {

@@ -71,6 +71,7 @@ export class MapView {
     this.center = [0, 0];
     this.layers = { scan: true, trail: true, particles: false, grid: true };
     this.follow = false;
+    this.autoFit = true; // keep the growing map fitted until the user pans or zooms
     this.pose = null;
     this.scene = null;
     this.trailTail = []; // poses since the last scene message: [x, y, degraded]
@@ -93,6 +94,7 @@ export class MapView {
 
   reset() {
     this.meta = null;
+    this.autoFit = true;
     this.cells = null;
     this.pose = null;
     this.scene = null;
@@ -104,7 +106,7 @@ export class MapView {
   setMapFull(message, cells) {
     const { width, height, resolution, origin } = message;
     if (cells.length !== width * height) throw new Error("map_full: cell count does not match size");
-    const first = !this.meta;
+    const first = !this.meta || this.autoFit;
     this.meta = { width, height, resolution, origin: [origin[0], origin[1]], version: message.version };
     this.cells = cells;
     this.offscreen.width = width;
@@ -137,6 +139,7 @@ export class MapView {
   }
 
   setPose(pose) {
+    if (![pose.x, pose.y, pose.theta].every(Number.isFinite)) return;
     this.pose = pose;
     this.stats.poses += 1;
     const degraded = degradationDegree(pose) >= 0.5;
@@ -229,6 +232,7 @@ export class MapView {
     let drag = null;
     const canvas = this.base;
     canvas.addEventListener("pointerdown", (event) => {
+      this.autoFit = false;
       drag = { x: event.clientX, y: event.clientY, center: [...this.center] };
       canvas.setPointerCapture(event.pointerId);
       canvas.classList.add("dragging");
@@ -255,6 +259,7 @@ export class MapView {
       "wheel",
       (event) => {
         event.preventDefault();
+        this.autoFit = false;
         const rect = canvas.getBoundingClientRect();
         const sx = event.clientX - rect.left;
         const sy = event.clientY - rect.top;

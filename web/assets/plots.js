@@ -161,6 +161,7 @@ export class TimeSeriesPlot {
 }
 
 function formatTick(value, unit) {
+  if (unit === " ms" && Math.abs(value) >= 1000) return `${(value / 1000).toFixed(1)} s`;
   const abs = Math.abs(value);
   const digits = abs >= 10 || abs === 0 ? 0 : abs >= 1 ? 1 : 2;
   const text = value.toFixed(digits);

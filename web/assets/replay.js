@@ -31,11 +31,16 @@ export class ReplayPanel {
     const select = $("#replay-log");
     try {
       const body = await api("logs");
-      const logs = body.logs || [];
+      // Ground-truth files (TUM trajectories, relations) are offered for the truth field only.
+      const isTruth = (log) => log.kind === "ground_truth" || /(\.tum|relations)$/i.test(log.name);
+      const all = body.logs || [];
+      const logs = all.filter((log) => !isTruth(log));
       select.replaceChildren();
       const none = new Option(logs.length ? "Choose a log…" : "No logs in the data folder", "");
       select.append(none);
       for (const log of logs) select.append(new Option(`${log.name}  (${formatBytes(log.size)})`, log.name));
+      const truths = all.filter(isTruth).map((log) => log.name);
+      $("#replay-truth-options").replaceChildren(...truths.map((name) => new Option(name, name)));
     } catch (error) {
       select.replaceChildren(new Option("Logs unavailable", ""));
       toast("Cannot list logs", error.message, "error");
@@ -60,9 +65,14 @@ export class ReplayPanel {
       }
     }
     const particles = Number($("#replay-particles").value);
-    if (Number.isFinite(particles) && particles > 0) config.particles = particles;
+    if (Number.isInteger(particles) && particles > 0) {
+      config.filter = { ...(config.filter || {}), particles };
+    }
     const speedValue = $("#replay-speed").value;
-    const speed = speedValue === "max" ? "max" : speedValue === "1" ? "realtime" : Number(speedValue);
+    const speed = ["max", "realtime"].includes(speedValue) ? speedValue : Number(speedValue);
+    const options = { config, speed };
+    const maxScans = Number($("#replay-max-scans").value);
+    if ($("#replay-max-scans").value && Number.isInteger(maxScans) && maxScans > 0) options.max_scans = maxScans;
     const button = $("#replay-start");
     button.disabled = true;
     try {
@@ -70,12 +80,17 @@ export class ReplayPanel {
       if (file) {
         const form = new FormData();
         form.append("file", file);
-        form.append("config", JSON.stringify(config));
-        form.append("speed", String(speed));
+        form.append("options", JSON.stringify(options));
         job = await api("jobs/upload", { method: "POST", form });
       } else {
-        job = await api("jobs", { method: "POST", json: { log, config, speed } });
+        const truth = $("#replay-truth").value.trim();
+        if (truth) {
+          options.ground_truth = truth;
+          options.relations_offset = Number($("#replay-offset").value) || 0;
+        }
+        job = await api("jobs", { method: "POST", json: { log, ...options } });
       }
+      this.job = job;
       this.showJob(job);
       toast("Replay started", job.log, "ok");
       this.poll();

@@ -1,0 +1,345 @@
+"""The dashboard in a real browser (Debian's headless Chromium driven by Playwright) against the
+real server: a uvicorn thread running ``server.app.create_app`` with its own data folder, and the
+server's demo robot driving the simulated hospital through the public ingest WebSocket.
+
+Screenshots of the main views are written to ``artifacts/``.
+"""
+
+from __future__ import annotations
+
+import io
+import socket
+import threading
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import httpx
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.browser
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
+ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
+VIEWPORT = {"width": 1440, "height": 900}
+WALL_TOLERANCE_M = 0.3
+MARKER_RGB = (11, 95, 118)  # COLORS.pose in mapview.js
+# Chromium reports failed requests (4xx) on the console; the error-message test expects one.
+EXPECTED_CONSOLE = ("Failed to load resource",)
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    if not CHROMIUM.exists():
+        pytest.skip("Debian's chromium is not installed (.ci/run installs it)")
+    import uvicorn
+
+    from server.app import create_app
+    from server.demo import DemoRobot
+    from server.settings import Settings
+    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+
+    data = tmp_path_factory.mktemp("dashboard-data")
+    logs = data / "logs"
+    replay_sim = Simulator(make_world("hospital", seed=0), lidar=LIDAR_PRESETS["tim781"], seed=7)
+    replay_files = replay_sim.write(logs, duration_s=5.0, name="ward-short")
+    settings = Settings(
+        host="127.0.0.1",
+        port=free_port(),
+        data_dir=data,
+        logs_dir=logs,
+        viser_enabled=True,
+        viser_port=free_port(),
+        default_particles=8,
+    )
+    ready = threading.Event()
+    app = create_app(settings, on_ready=lambda _app: ready.set())
+    config = uvicorn.Config(
+        app, host="127.0.0.1", port=settings.port, log_level="warning", lifespan="on"
+    )
+    uvicorn_server = uvicorn.Server(config)
+    thread = threading.Thread(target=uvicorn_server.run, name="uvicorn", daemon=True)
+    thread.start()
+    assert ready.wait(180), "server did not become ready"
+    url = f"http://127.0.0.1:{settings.port}"
+    robot = DemoRobot(url)
+    robot.start()
+    yield SimpleNamespace(url=url, app=app, robot=robot, replay_files=replay_files)
+    robot.stop()
+    uvicorn_server.should_exit = True
+    thread.join(20)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        instance = playwright.chromium.launch(
+            executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
+        )
+        yield instance
+        instance.close()
+
+
+@pytest.fixture(scope="module")
+def page(browser, server):
+    ARTIFACTS.mkdir(exist_ok=True)
+    context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
+    tab = context.new_page()
+    tab.console_errors = []
+    tab.on(
+        "console",
+        lambda message: tab.console_errors.append(message.text) if message.type == "error" else None,
+    )
+    tab.on("pageerror", lambda error: tab.console_errors.append(f"uncaught: {error}"))
+    tab.goto(server.url)
+    yield tab
+    context.close()
+
+
+def unexpected_errors(tab) -> list[str]:
+    return [text for text in tab.console_errors if not text.startswith(EXPECTED_CONSOLE)]
+
+
+def wait_for_poses(tab, count: int, timeout_ms: int = 90_000) -> None:
+    tab.wait_for_function(
+        f"window.wardslam?.live.view.meta && window.wardslam.live.view.stats.poses >= {count}",
+        timeout=timeout_ms,
+    )
+
+
+SAMPLE_CANVAS_JS = """() => {
+  const view = window.wardslam.live.view;
+  const canvas = view.base;
+  const pixels = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height).data;
+  const walls = [];
+  let free = 0;
+  let checksum = 0;
+  for (let y = 0; y < canvas.height; y += 2) {
+    for (let x = 0; x < canvas.width; x += 2) {
+      const i = (y * canvas.width + x) * 4;
+      const [r, g, b] = [pixels[i], pixels[i + 1], pixels[i + 2]];
+      checksum = (checksum * 31 + r + 7 * g + 13 * b) % 1000000007;
+      if (r < 90 && g < 100 && b < 110) walls.push(view.screenToWorld(x / view.dpr, y / view.dpr));
+      else if (r > 250 && g > 250 && b > 250) free += 1;
+    }
+  }
+  return { walls, free, checksum };
+}"""
+
+
+def dilate(mask: np.ndarray, cells: int) -> np.ndarray:
+    """Binary dilation by a (2 cells + 1) square, by repeated 3 x 3 steps."""
+    out = mask.copy()
+    for _ in range(cells):
+        grown = out.copy()
+        grown[1:, :] |= out[:-1, :]
+        grown[:-1, :] |= out[1:, :]
+        grown[:, 1:] |= out[:, :-1]
+        grown[:, :-1] |= out[:, 1:]
+        out = grown
+    return out
+
+
+def test_page_loads_without_console_errors(page):
+    page.wait_for_function("window.wardslam?.started === true", timeout=30_000)
+    page.wait_for_selector(".session", timeout=60_000)
+    assert page.title().startswith("WardSLAM")
+    assert page.locator("#version").inner_text().startswith("v")
+    assert unexpected_errors(page) == []
+
+
+def test_simulated_robot_map_appears_with_walls_where_the_world_has_them(page):
+    from slamcore.sim import make_world
+
+    wait_for_poses(page, 5)
+    page.click("label.toggle:has(#layer-grid)")  # grid lines off: sample the map pixels only
+    page.wait_for_timeout(300)
+    first = page.evaluate(SAMPLE_CANVAS_JS)
+    page.wait_for_function(
+        "window.wardslam.live.view.meta.version >= 3 && window.wardslam.live.view.stats.poses >= 40",
+        timeout=60_000,
+    )
+    page.wait_for_timeout(1500)
+    later = page.evaluate(SAMPLE_CANVAS_JS)
+    page.click("label.toggle:has(#layer-grid)")
+    assert later["checksum"] != first["checksum"], "the map canvas did not change"
+    assert later["free"] > 500, "no free space drawn"
+    walls = np.asarray(later["walls"], dtype=np.float64)
+    assert walls.shape[0] >= 100, f"only {walls.shape[0]} wall pixels drawn"
+
+    world = make_world("hospital", seed=0)
+    near_wall = dilate(world.occupied, int(round(WALL_TOLERANCE_M / world.resolution)))
+    cols, rows = world.world_to_cell(walls)
+    inside = (rows >= 0) & (rows < near_wall.shape[0]) & (cols >= 0) & (cols < near_wall.shape[1])
+    hits = np.zeros(walls.shape[0], dtype=bool)
+    hits[inside] = near_wall[rows[inside], cols[inside]]
+    assert hits.mean() >= 0.9, f"only {hits.mean():.0%} of drawn walls lie on the world's walls"
+    assert unexpected_errors(page) == []
+
+
+MARKER_JS = """() => {
+  const view = window.wardslam.live.view;
+  const [sx, sy] = view.stats.markerScreen;
+  const ctx = view.overlay.getContext("2d");
+  const d = view.dpr;
+  const p = ctx.getImageData(Math.round(sx * d), Math.round(sy * d), 1, 1).data;
+  return { screen: [sx, sy], pose: [view.pose.x, view.pose.y], rgb: [p[0], p[1], p[2]] };
+}"""
+
+
+def test_pose_marker_moves(page, server):
+    wait_for_poses(page, 10)
+    before = page.evaluate(MARKER_JS)
+    page.wait_for_timeout(2500)
+    after = page.evaluate(MARKER_JS)
+    moved_m = float(np.hypot(*(np.subtract(after["pose"], before["pose"]))))
+    moved_px = float(np.hypot(*(np.subtract(after["screen"], before["screen"]))))
+    assert moved_m > 0.2, f"the robot pose moved only {moved_m:.2f} m in 2.5 s"
+    assert moved_px > 1.0, "the marker did not move on screen"
+    # The marker's centre pixel carries the marker colour.
+    assert np.abs(np.subtract(after["rgb"], MARKER_RGB)).max() <= 40, after["rgb"]
+    page.screenshot(path=ARTIFACTS / "dashboard.png")
+    assert unexpected_errors(page) == []
+
+
+def test_stream_reconnects_by_itself_after_the_socket_drops(page):
+    wait_for_poses(page, 10)
+    page.evaluate("window.wardslam.live.stream.socket.close()")
+    page.wait_for_function(
+        "document.querySelector('#stream-state').textContent.startsWith('Reconnecting')",
+        timeout=5_000,
+    )
+    poses = page.evaluate("window.wardslam.live.view.stats.poses")
+    page.wait_for_function(
+        f"document.querySelector('#stream-state').textContent === 'Live' "
+        f"&& window.wardslam.live.view.stats.poses > {poses + 5}",
+        timeout=20_000,
+    )
+    assert unexpected_errors(page) == []
+
+
+def test_saved_map_appears_in_the_gallery_and_its_pgm_downloads(page):
+    page.click(".tab[data-view=live]")
+    page.fill("#save-map-name", "ward-3-east")
+    page.click("#save-map-button")
+    page.wait_for_selector(".toast.ok >> text=Map saved", timeout=20_000)
+    page.click(".tab[data-view=maps]")
+    card = page.locator('.map-card[data-map-name="ward-3-east"]')
+    card.wait_for(timeout=10_000)
+    page.wait_for_function(
+        """() => { const img = document.querySelector('.map-card[data-map-name="ward-3-east"] img');
+                   return img && img.complete && img.naturalWidth > 0; }""",
+        timeout=10_000,
+    )
+    with page.expect_download(timeout=10_000) as download_info:
+        card.locator("button[data-file=pgm]").click()
+    download = download_info.value
+    assert download.suggested_filename == "ward-3-east.pgm"
+    data = Path(download.path()).read_bytes()
+    assert data.startswith(b"P5"), data[:16]
+    from PIL import Image
+
+    image = Image.open(io.BytesIO(data))
+    assert image.size[0] > 10 and image.size[1] > 10
+    page.screenshot(path=ARTIFACTS / "maps.png")
+    assert unexpected_errors(page) == []
+
+
+def test_replay_job_started_from_the_page_reaches_100_percent(page, server):
+    page.click(".tab[data-view=replay]")
+    page.wait_for_selector("#replay-log option[value='ward-short.clf']", state="attached")
+    page.select_option("#replay-log", "ward-short.clf")
+    page.fill("#replay-truth", "ward-short.tum")
+    page.fill("#replay-particles", "5")
+    page.click("#replay-start")
+    page.wait_for_selector("#job-card[data-status=done]", timeout=90_000)
+    assert page.locator("#job-percent").inner_text() == "100 %"
+    assert page.locator("#job-progress").evaluate("el => el.style.width") == "100%"
+    page.wait_for_selector("#metrics-card:not(.hidden)")
+    rows = page.locator("#metrics-table tbody tr")
+    assert rows.count() >= 2
+    assert "ate" in page.locator("#metrics-table").inner_text().lower()
+    page.screenshot(path=ARTIFACTS / "replay.png")
+    assert unexpected_errors(page) == []
+
+
+def viser_scene(url: str, seconds: float = 3.0) -> list[dict]:
+    """Messages a viser client receives on connect (viser 1.1.1 wire format, see
+    viser/infra/_infra.py: sizes, zstd msgpack, aligned binary buffers)."""
+    import msgspec
+    import zstandard
+    from websockets.sync.client import connect
+
+    messages = []
+    with connect(url.replace("http://", "ws://"), subprotocols=["viser-v1.1.1"],
+                 open_timeout=10, max_size=None) as ws:  # fmt: skip
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            try:
+                frame = ws.recv(timeout=max(0.05, deadline - time.monotonic()))
+            except TimeoutError:
+                break
+            size = int.from_bytes(frame[:8], "little")
+            compressed = int.from_bytes(frame[8:16], "little")
+            inner = zstandard.ZstdDecompressor().decompress(
+                frame[16 : 16 + compressed], max_output_size=size
+            )
+            messages.extend(msgspec.msgpack.decode(inner)["messages"])
+    return messages
+
+
+def test_viser_page_answers_and_its_scene_has_the_map(page, server):
+    from PIL import Image
+
+    viser_url = httpx.get(f"{server.url}/api/v1/config", timeout=10).json()["viser_url"]
+    assert viser_url, "the 3-D view is not running"
+    response = httpx.get(viser_url, timeout=10)
+    assert response.status_code == 200 and "<html" in response.text.lower()
+
+    messages = viser_scene(viser_url)
+    images = [m for m in messages if m.get("type") == "ImageMessage" and m.get("name") == "/map"]
+    assert images, "the viser scene has no /map image"
+    props = images[-1]["props"]
+    texture = np.asarray(Image.open(io.BytesIO(props["_data"])).convert("RGB"))
+    dark = (texture.max(axis=2) < 90).sum()
+    white = (texture.min(axis=2) > 250).sum()
+    assert dark > 50 and white > 500, (dark, white)
+    assert props["render_width"] > 5 and props["render_height"] > 5
+    names = {m.get("name") for m in messages}
+    assert {"/trajectory", "/robot"} <= names
+
+    page.click(".tab[data-view=viewer3d]")
+    frame = page.frame_locator("#viser-frame")
+    frame.locator("canvas").first.wait_for(timeout=30_000)
+    page.wait_for_timeout(2500)
+    page.screenshot(path=ARTIFACTS / "viewer3d.png")
+    page.click(".tab[data-view=live]")
+
+
+def test_api_errors_appear_as_readable_messages(page):
+    page.click(".tab[data-view=replay]")
+    page.select_option("#replay-log", "ward-short.clf")
+    page.fill("#replay-truth", "no-such-truth.tum")
+    page.click("#replay-start")
+    toast = page.locator(".toast.error", has_text="no-such-truth.tum")
+    toast.wait_for(timeout=10_000)
+    assert "Could not start the replay" in toast.inner_text()
+    assert unexpected_errors(page) == []
