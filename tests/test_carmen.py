@@ -378,3 +378,31 @@ def test_every_shared_dataset_reads_correctly(
     assert reader.skipped == 0
     assert no_return > 0  # every log has max readings, and none of them count as an obstacle
     assert max_valid < 50.0  # the largest real return (ACES: 49.91 m) stays below range_max
+
+
+def test_one_beam_and_non_finite_readings_are_read_as_no_return(tmp_path):
+    path = _write(tmp_path, _flaser([4.0], 1.0) + _flaser([1.0, float("nan"), float("inf")], 2.0))
+    one, three = (record.message for record in read_log(path))
+    assert one.n_beams == 1 and one.angle_min == pytest.approx(-math.pi / 2)
+    assert one.valid_mask().tolist() == [True]
+    assert three.valid_mask().tolist() == [True, False, False]
+
+
+def test_header_comments_are_written_first_one_per_line(tmp_path):
+    path = tmp_path / "h.log"
+    with CarmenWriter(path, header_comments=["first", "second\nthird"]) as writer:
+        writer.write_odometry(Odometry.create(1.0, 0.0, 0.0, 0.0))
+    assert path.read_text().splitlines()[:3] == ["# first", "# second", "# third"]
+    assert [r.sensor for r in read_log(path)] == ["ODOM"]
+
+
+def test_a_later_range_param_applies_to_the_lines_after_it(tmp_path):
+    angle_min, increment = flaser_geometry(180)
+    path = tmp_path / "two.log"
+    with CarmenWriter(path) as writer:
+        for t, range_max in ((1.0, 10.0), (2.0, 20.0)):
+            scan = LaserScan.create(t, np.full(180, 15.0), angle_min, increment, 0.0, range_max)
+            writer.write_laser(scan, Pose2D(), Pose2D())
+    first, second = (record.message for record in read_log(path))
+    assert (first.range_max, second.range_max) == (10.0, 20.0)
+    assert not first.valid_mask().any() and second.valid_mask().all()

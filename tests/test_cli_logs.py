@@ -88,11 +88,16 @@ def test_eval_scores_relations_and_ground_truth(tmp_path):
     assert result.exit_code == 0, result.output
     assert "Relations metric" in result.output and "2 of 2 relations matched" in result.output
     gt = tmp_path / "gt.tum"
-    write_tum(gt, np.column_stack((np.arange(10.0), np.arange(10) * 0.1 + 0.5, np.zeros(10), np.zeros(10))))
+    write_tum(
+        gt,
+        np.column_stack((np.arange(10.0), np.arange(10) * 0.1 + 0.5, np.zeros(10), np.zeros(10))),
+    )
     plain = _run("eval", log, "--gt", gt)
     assert plain.exit_code == 0 and re.search(r"mean\s+│\s+0.5000", plain.output)
     aligned = _run("eval", log, "--gt", gt, "--align")
-    assert re.search(r"rmse\s+│\s+0.0000", aligned.output) and "Relative pose error" in aligned.output
+    assert (
+        re.search(r"rmse\s+│\s+0.0000", aligned.output) and "Relative pose error" in aligned.output
+    )
 
 
 def test_eval_errors_are_one_line(tmp_path):
@@ -118,3 +123,20 @@ def test_eval_reproduces_the_intel_scores(datasets):
 def test_eval_rejects_an_unknown_pose_choice(tmp_path, pose):
     result = _run("eval", _log(tmp_path), "--gt", _log(tmp_path), "--pose", pose)
     assert result.exit_code == 1 and "--pose must be" in result.output
+
+
+def test_map_error_compares_two_ros_maps(tmp_path):
+    from slamcore.grid.mapio import save_ros_map_data
+
+    truth = np.zeros((40, 40), dtype=np.int8)
+    truth[5:35, 20] = 100
+    estimate = np.roll(truth, 1, axis=1)
+    estimate[estimate == 0] = -1  # unknown cells are not obstacles
+    save_ros_map_data(truth, 0.05, (0.0, 0.0, 0.0), tmp_path / "true.yaml")
+    save_ros_map_data(estimate, 0.05, (0.0, 0.0, 0.0), tmp_path / "est.yaml")
+    result = _run("map-error", tmp_path / "est.yaml", tmp_path / "true.yaml")
+    assert result.exit_code == 0, result.output
+    assert re.search(r"mean distance to true wall \[m\]\s+│\s+0.0500", result.output)
+    assert "100.0 %" in result.output
+    missing = _run("map-error", tmp_path / "none.yaml", tmp_path / "true.yaml")
+    assert missing.exit_code == 1 and missing.output.startswith("error:")

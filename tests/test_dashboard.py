@@ -145,6 +145,15 @@ SAMPLE_CANVAS_JS = """() => {
 }"""
 
 
+ZOOM_TO_ROBOT_JS = """() => {
+  const view = window.wardslam.live.view;
+  view.autoFit = false;
+  view.scale = 60;
+  view.center = [view.pose.x, view.pose.y];
+  view.viewChanged();
+}"""
+
+
 def dilate(mask: np.ndarray, cells: int) -> np.ndarray:
     """Binary dilation by a (2 cells + 1) square, by repeated 3 x 3 steps."""
     out = mask.copy()
@@ -177,11 +186,16 @@ def test_simulated_robot_map_appears_with_walls_where_the_world_has_them(page):
         "window.wardslam.live.view.meta.version >= 3 && window.wardslam.live.view.stats.poses >= 40",
         timeout=60_000,
     )
-    page.wait_for_timeout(1500)
+    page.wait_for_timeout(1000)
     later = page.evaluate(SAMPLE_CANVAS_JS)
-    page.click("label.toggle:has(#layer-grid)")
     assert later["checksum"] != first["checksum"], "the map canvas did not change"
     assert later["free"] > 500, "no free space drawn"
+    # Zoom in around the robot (3 px per 5 cm cell) so that walls are whole pixels, then sample.
+    page.evaluate(ZOOM_TO_ROBOT_JS)
+    page.wait_for_timeout(500)
+    later = page.evaluate(SAMPLE_CANVAS_JS)
+    page.click("label.toggle:has(#layer-grid)")
+    page.click("#fit-map")
     walls = np.asarray(later["walls"], dtype=np.float64)
     assert walls.shape[0] >= 100, f"only {walls.shape[0]} wall pixels drawn"
 

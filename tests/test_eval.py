@@ -157,14 +157,14 @@ def test_align_se2_matches_a_brute_force_search():
     )
     best = align_se2(source, target)
 
-    def cost(theta: float) -> float:
-        c, s = math.cos(theta), math.sin(theta)
-        rotated = source @ np.array([[c, -s], [s, c]]).T
-        shift = target.mean(axis=0) - rotated.mean(axis=0)
-        return float(np.sum((rotated + shift - target) ** 2))
-
     grid = np.linspace(-math.pi, math.pi, 20001)
-    brute = grid[np.argmin([cost(t) for t in grid])]
+    c, s = np.cos(grid)[:, None], np.sin(grid)[:, None]
+    rotated_x = c * source[:, 0] - s * source[:, 1]
+    rotated_y = s * source[:, 0] + c * source[:, 1]
+    # best translation for each rotation: match the centroids
+    dx = rotated_x - rotated_x.mean(axis=1, keepdims=True) - (target[:, 0] - target[:, 0].mean())
+    dy = rotated_y - rotated_y.mean(axis=1, keepdims=True) - (target[:, 1] - target[:, 1].mean())
+    brute = grid[np.argmin(np.sum(dx**2 + dy**2, axis=1))]
     assert best.theta == pytest.approx(brute, abs=1e-3)
 
 

@@ -75,7 +75,7 @@ def scan_at(
     ranges = cast(segments, np.array([sensor.x, sensor.y]), angles, laser.range_max)
     if noise > 0.0:
         rng = rng or np.random.default_rng(0)
-        ranges = ranges + rng.normal(0.0, noise, ranges.shape)
+        ranges = np.abs(ranges + rng.normal(0.0, noise, ranges.shape))
     return LaserScan.create(
         timestamp, ranges, laser.angle_min, laser.angle_increment, laser.range_min, laser.range_max
     )

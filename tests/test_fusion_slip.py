@@ -20,7 +20,7 @@ def _run(mode, slip_window=(5.0, 7.0), spin=1.8, correct=True, blind=None, satur
     """Drive along the ward at 0.5 m/s; wheels over-report by ``spin`` inside the window."""
     config = FusionConfig(mode=mode, slip=SlipConfig(correct_with_icp=correct))
     front = make_frontend(config, LASER)
-    times, poses, v, w = drive(12.0, 100.0, lambda t: 0.5, lambda t: 0.05, start=(-4.0, -2.0, 0.0))
+    times, poses, v, w = drive(12.0, 100.0, lambda t: 0.5, lambda t: 0.02, start=(-4.0, -2.2, 0.0))
     rng = np.random.default_rng(0)
     odom = poses[0].copy()
     log = []

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from slamcore.grid import L_FREE, L_MAX, L_MIN, L_OCC, OccupancyGrid
 from slamcore.grid import _kernels as kernels
@@ -332,3 +334,36 @@ def test_growth_to_an_absurd_size_is_a_clear_error_and_keeps_the_grid():
         grid.insert_scan(Pose2D(1e6, 0.0, 0.0), scan_of([1.0], angle_min=0.0))
     np.testing.assert_array_equal(grid.log_odds, before.log_odds)
     assert grid.origin == before.origin
+
+
+reading = st.one_of(
+    st.floats(0.0, 5.0),
+    st.sampled_from([np.nan, np.inf, -np.inf, 4.0, 0.05]),
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    ranges=st.lists(reading, min_size=1, max_size=40),
+    x=st.floats(-3.0, 3.0),
+    y=st.floats(-3.0, 3.0),
+    theta=st.floats(-math.pi, math.pi),
+    clear=st.sampled_from([None, 1.5]),
+)
+def test_one_scan_marks_only_end_cells_of_real_returns_and_each_cell_once(
+    ranges, x, y, theta, clear
+):
+    grid = OccupancyGrid(RES)
+    scan = LaserScan.create(0.0, ranges, -1.2, 0.06, 0.1, 4.0)
+    pose = Pose2D(x, y, theta)
+    grid.insert_scan(pose, scan, max_clear_range=clear)
+    valid = scan.valid_mask()
+    angles = scan.angles()[valid] + theta
+    r = scan.ranges[valid].astype(np.float64)
+    end_cells = set(
+        zip(*grid.world_to_cell(x + r * np.cos(angles), y + r * np.sin(angles)), strict=True)
+    )
+    rows, cols = np.nonzero(grid.log_odds > 0.0)
+    assert set(zip(cols.tolist(), rows.tolist(), strict=True)) <= end_cells
+    values = set(grid.log_odds[grid.log_odds != 0.0].tolist())
+    assert values <= {np.float32(L_FREE).item(), np.float32(L_OCC).item()}

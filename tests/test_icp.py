@@ -66,7 +66,7 @@ def test_one_icp_step_equals_the_svd_solution_of_eqs_2_2_and_2_3() -> None:
     truth = np.array([0.05, -0.03, 0.04])
     target = np.ascontiguousarray(transform_points(truth, source) + rng.normal(0, 0.01, (60, 2)))
     normals = np.zeros_like(target)
-    params = np.array([1, 10.0, 10.0, 1e-9, 1e-9, 3])
+    params = np.array([1, 10.0, 10.0, 1e-9, 1e-9, 3, 0.0])  # plain nearest neighbours
     pose, _ = K.icp_point_to_point(source, target, normals, 0.5, np.zeros(3), params)
     # Reference: brute-force nearest neighbours, then H = sum (ps - ps_bar)(pt - pt_bar)^T,
     # R = V U^T, t = pt_bar - R ps_bar.
@@ -192,3 +192,24 @@ def test_icp_uses_the_laser_mount_to_register_in_the_base_frame() -> None:
     result = register(source, target, None, config)
     dt, dr = _motion_error(result.pose, truth)
     assert dt < 0.02 and dr < math.radians(0.5)
+
+
+def test_surface_matching_removes_the_beam_sampling_bias_of_sparse_walls() -> None:
+    # Two walls sampled every 10 cm; the source is the same walls sampled half a step shifted
+    # and moved 3 cm along x: plain point-to-point snaps to the samples, the polyline does not.
+    xs = np.arange(-3.0, 3.0, 0.1)
+    wall = np.concatenate([np.column_stack((xs, np.full_like(xs, 1.0))),
+                           np.column_stack((np.full_like(xs, 3.0), xs))])
+    target = np.ascontiguousarray(wall)
+    shifted = np.concatenate([np.column_stack((xs + 0.05, np.full_like(xs, 1.0))),
+                              np.column_stack((np.full_like(xs, 3.0), xs + 0.05))])
+    truth = np.array([0.03, 0.0, 0.0])
+    source = np.ascontiguousarray(transform_points(-truth, shifted))
+    normals = np.zeros_like(target)
+    surface = np.array([50, 0.5, 0.2, 1e-6, 1e-6, 10, 0.3])
+    plain = surface.copy()
+    plain[6] = 0.0
+    pose_surface, _ = K.icp_point_to_point(source, target, normals, 0.2, np.zeros(3), surface)
+    pose_plain, _ = K.icp_point_to_point(source, target, normals, 0.2, np.zeros(3), plain)
+    assert np.abs(pose_surface - truth).max() < 2e-3
+    assert np.abs(pose_plain - truth).max() > 0.01

@@ -203,3 +203,11 @@ def test_intel_map_from_logged_poses_is_consistent(datasets, tmp_path):
     np.testing.assert_array_equal(
         load_ros_map(yaml_path).to_ros() == 100, grid.cropped(margin=10).to_ros() >= 65
     )
+
+
+def test_map_is_a_command_of_the_slam_app():
+    from slamcore.cli import app
+
+    result = CliRunner().invoke(app, ["map", "--help"])
+    assert result.exit_code == 0
+    assert "--pose" in result.output and "--resolution" in result.output

@@ -245,7 +245,7 @@ def test_saving_rejects_inconsistent_thresholds_and_other_suffixes(tmp_path):
 # ---------------------------------------------------------------- PNG pictures
 
 
-def test_png_shows_free_white_occupied_black_unknown_grey_north_up(tmp_path):
+def test_png_shows_free_white_occupied_black_unknown_grey_north_up_linear_in_log_odds(tmp_path):
     grid = OccupancyGrid(0.05, 3, 2)
     grid.log_odds[:] = [[grid.l_min, grid.l_max, 0.0], [0.0, 0.0, grid.l_max]]
     path = save_png(grid, tmp_path / "map.png")
@@ -255,6 +255,9 @@ def test_png_shows_free_white_occupied_black_unknown_grey_north_up(tmp_path):
     assert tuple(pixels[1, 1]) == (0, 0, 0)
     assert tuple(pixels[1, 2]) == UNKNOWN_RGB
     assert tuple(pixels[0, 2]) == (0, 0, 0)  # top-right cell: row 1 is drawn on top
+    grid.log_odds[0, :2] = [grid.l_min / 2, grid.l_max / 2]  # half-way evidence
+    pixels = np.asarray(render_grid(grid))
+    assert tuple(pixels[1, 0]) == (230, 230, 230) and tuple(pixels[1, 1]) == (102, 102, 102)
 
 
 def test_png_trinary_style_matches_the_pgm_and_crop_and_scale_work(tmp_path):
@@ -276,3 +279,15 @@ def test_empty_map_cannot_be_saved_but_renders_as_one_grey_pixel(tmp_path):
         save_ros_map(grid, tmp_path / "empty.yaml")
     assert not (tmp_path / "empty.pgm").exists()
     assert render_grid(grid).size == (1, 1)
+
+
+def test_sixteen_bit_pgm_is_scaled_by_its_full_range(tmp_path):
+    pixels = np.array([[0, 22937, 22938, 52429, 52430, 65535]], dtype=">u2")
+    # occ = 1 - v / 65535: 1.0, 0.650004, 0.649989, 0.199992, 0.199977, 0.0
+    (tmp_path / "map.pgm").write_bytes(b"P5\n6 1\n65535\n" + pixels.tobytes())
+    (tmp_path / "map.yaml").write_text(
+        "image: map.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.19998\n"
+    )
+    data, _ = load_ros_map_data(tmp_path / "map.yaml")
+    np.testing.assert_array_equal(data, [[100, 100, -1, -1, 0, 0]])

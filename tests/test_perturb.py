@@ -132,3 +132,18 @@ def test_perturb_updates_robotlaser_poses_with_their_offset(tmp_path):
     for record in read_log(tmp_path / "rl2.log"):
         offset = between(record.odom_pose.as_array(), record.logged_pose.as_array())
         assert offset.tolist() == pytest.approx([0.2, 0.0, 0.0], abs=1e-9)
+
+
+def test_perturb_reads_and_writes_gzip(tmp_path):
+    import gzip
+
+    source = _log(tmp_path)
+    packed = tmp_path / "in.log.gz"
+    packed.write_bytes(gzip.compress(source.read_bytes()))
+    out = tmp_path / "out.log.gz"
+    perturb_log(packed, out, OdometryDrift(), seed=2)
+    assert out.read_bytes()[:2] == b"\x1f\x8b"
+    plain = tmp_path / "plain.log"
+    perturb_log(source, plain, OdometryDrift(), seed=2)
+    unpacked = gzip.decompress(out.read_bytes()).decode()
+    assert unpacked.replace("in.log.gz", "in.log") == plain.read_text()

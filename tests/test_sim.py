@@ -66,10 +66,12 @@ def test_ray_casting_matches_slow_marching_reference():
     angles = rng.uniform(-math.pi, math.pi, n)
     out = np.empty(n)
     cast_rays(occupied, origin[0], origin[1], resolution, xs, ys, angles, 8.0, out)
-    expected = np.array([
-        cast_reference(occupied, origin, resolution, xs[i], ys[i], angles[i], 8.0)
-        for i in range(n)
-    ])
+    expected = np.array(
+        [
+            cast_reference(occupied, origin, resolution, xs[i], ys[i], angles[i], 8.0)
+            for i in range(n)
+        ]
+    )
     hits = np.isfinite(expected)
     assert 50 < hits.sum() < n - 50  # both cases are exercised
     np.testing.assert_array_equal(np.isfinite(out), hits)
@@ -178,8 +180,9 @@ def test_lidar_presets_have_the_documented_geometry():
 
 
 def test_range_noise_and_dropouts_have_the_configured_statistics():
-    model = LidarModel("test", 20000, 0.0, 1e-4, 0.1, 20.0, 10.0, range_noise_std=0.03,
-                       dropout_probability=0.1)
+    model = LidarModel(
+        "test", 20000, 0.0, 1e-4, 0.1, 20.0, 10.0, range_noise_std=0.03, dropout_probability=0.1
+    )
     true = np.full(20000, 5.0)
     ranges = model.measure(true, np.random.default_rng(4))
     assert ranges.dtype == np.float32
@@ -230,6 +233,25 @@ def test_noise_free_scan_matches_the_true_pose_and_mount():
         np.testing.assert_allclose(event.message.ranges, expected, atol=1e-5)
 
 
+def test_sweeping_scan_measures_each_beam_from_the_pose_at_its_own_time():
+    world = box_world()
+    lidar = LidarModel("sweep", 4, 0.0, math.pi / 2, 0.0, 30.0, 5.0, sweep_motion=True)
+    assert lidar.time_increment == pytest.approx(0.05)
+    events = list(Simulator(world, lidar=lidar, seed=0).stream(duration_s=6.0))
+    x_at = {round(e.timestamp - SIM_EPOCH_S, 2): e.true_pose.x for e in events if e.kind == "imu"}
+    moving = 0
+    for event in (e for e in events if e.kind == "scan"):
+        t = round(event.timestamp - SIM_EPOCH_S, 2)
+        if t < 0.2:
+            continue
+        east, north, west, south = event.message.ranges
+        assert east == pytest.approx(9.95 - x_at[round(t - 0.15, 2)], abs=1e-5)
+        assert west == pytest.approx(x_at[round(t - 0.05, 2)] - 0.05, abs=1e-5)
+        assert south == pytest.approx(2.95, abs=1e-5) and north == pytest.approx(2.95, abs=1e-5)
+        moving += x_at[round(t - 0.15, 2)] < event.true_pose.x - 0.01
+    assert moving > 10  # the distortion shows while the robot drives
+
+
 # -- odometry and IMU ------------------------------------------------------------------------
 
 
@@ -263,8 +285,12 @@ def test_wheel_radius_error_scales_distance_and_track_width_error_scales_turns()
 
 
 def test_random_odometry_noise_grows_with_the_square_root_of_distance_and_turn():
-    noise = dataclasses.replace(OdometryNoise.perfect(), translation_noise=0.02,
-                                rotation_noise=0.03, rotation_per_distance=0.0)
+    noise = dataclasses.replace(
+        OdometryNoise.perfect(),
+        translation_noise=0.02,
+        rotation_noise=0.03,
+        rotation_per_distance=0.0,
+    )
     rng = np.random.default_rng(6)
     moves, turns = [], []
     for _ in range(4000):
@@ -277,8 +303,9 @@ def test_random_odometry_noise_grows_with_the_square_root_of_distance_and_turn()
 
 
 def test_zero_motion_gives_no_odometry_drift():
-    wheels = WheelOdometry(OdometryNoise(), np.array([1.0, 2.0, 0.5]), np.random.default_rng(0),
-                           0.0)
+    wheels = WheelOdometry(
+        OdometryNoise(), np.array([1.0, 2.0, 0.5]), np.random.default_rng(0), 0.0
+    )
     for k in range(100):
         wheels.advance(0.0, 0.0, k * 0.02, (k + 1) * 0.02)
     np.testing.assert_array_equal(wheels.pose, [1.0, 2.0, 0.5])
@@ -313,8 +340,13 @@ def test_wheel_slip_events_are_recorded_and_make_one_wheel_over_read():
 def test_imu_at_rest_shows_its_bias_and_noise():
     world = box_world()
     imu = ImuNoise(gyro_bias=0.01, gyro_bias_walk=0.0, gyro_noise_density=1e-3)
-    sim = Simulator(world, lidar=CHEAP_LIDAR, imu=imu, seed=8,
-                    limits=dataclasses.replace(Simulator(world).limits, max_speed=1e-6))
+    sim = Simulator(
+        world,
+        lidar=CHEAP_LIDAR,
+        imu=imu,
+        seed=8,
+        limits=dataclasses.replace(Simulator(world).limits, max_speed=1e-6),
+    )
     samples = [e.message for e in islice(sim.stream(duration_s=10.0), 10000) if e.kind == "imu"]
     gyro = np.array([s.gyro_z for s in samples])
     assert np.mean(gyro) == pytest.approx(0.01, abs=3e-4)
@@ -322,16 +354,18 @@ def test_imu_at_rest_shows_its_bias_and_noise():
 
 
 def test_perfect_imu_reports_true_yaw_rate_and_yaw():
-    events = Simulator(make_world("office"), lidar=CHEAP_LIDAR, imu=ImuNoise.perfect(),
-                       seed=0).stream(duration_s=40.0)
+    events = Simulator(
+        make_world("office"), lidar=CHEAP_LIDAR, imu=ImuNoise.perfect(), seed=0
+    ).stream(duration_s=40.0)
     imu = [e for e in events if e.kind == "imu"]
     yaw = np.unwrap([e.true_pose.theta for e in imu])
     rates = np.diff(yaw) / 0.01
     gyro = np.array([e.message.gyro_z for e in imu])
     # Gyro at sample k is the rate over [t_k, t_k + dt].
     np.testing.assert_allclose(gyro[:-1], rates, atol=1e-6)
-    np.testing.assert_allclose([e.message.yaw for e in imu], [e.true_pose.theta for e in imu],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        [e.message.yaw for e in imu], [e.true_pose.theta for e in imu], atol=1e-12
+    )
     assert max(abs(g) for g in gyro) > 0.3  # it did turn
 
 
@@ -447,9 +481,13 @@ def test_hospital_has_a_ward_layout():
     world = make_world("hospital")
     x0, y0, x1, y1 = world.extent
     assert x1 - x0 > 50.0 and y1 - y0 > 15.0
-    # The corridor centre line is free from end to end of the ward, the walls beside it are not.
+    # The corridor centre line is free from end to end of the ward (carts parked aside leave
+    # 0.55 m); the corridor walls beside it are mostly wall, broken by doors and the station.
     xs = np.arange(1.2, 47.5, 0.1)
-    assert world.clearance_at(np.column_stack((xs, np.full_like(xs, 7.5)))).min() > 0.55
+    assert world.clearance_at(np.column_stack((xs, np.full_like(xs, 7.5)))).min() >= 0.5
+    for wall_y in (6.225, 8.775):
+        cols, rows = world.world_to_cell(np.column_stack((xs, np.full_like(xs, wall_y))))
+        assert 0.5 < world.occupied[rows, cols].mean() < 0.95
     # The route visits rooms on both sides of the corridor.
     assert world.route[:, 1].max() > 11.0 and world.route[:, 1].min() < 4.0
 
@@ -511,8 +549,7 @@ def test_slam_sim_writes_log_ground_truth_and_map(tmp_path):
     from slamcore.io.tum import read_tum
 
     result = CliRunner().invoke(
-        app, ["sim", "corridor", "--out", str(tmp_path), "--duration", "4", "--seed", "3",
-              "--slip"]
+        app, ["sim", "corridor", "--out", str(tmp_path), "--duration", "4", "--seed", "3", "--slip"]
     )
     assert result.exit_code == 0, result.output
     records = list(read_log(tmp_path / "corridor.clf"))
@@ -551,3 +588,22 @@ def test_slam_sim_reports_an_unknown_world_in_one_line():
     result = CliRunner().invoke(app, ["sim", "atlantis"])
     assert result.exit_code == 1
     assert "unknown world" in result.output and "Traceback" not in result.output
+
+
+def test_map_from_the_logged_laser_poses_lies_on_the_true_walls(tmp_path):
+    from slamcore.grid import OccupancyGrid
+    from slamcore.io.carmen import read_log
+
+    world = make_world("office")
+    paths = Simulator(world, seed=2).write(tmp_path, duration_s=12.0)
+    grid = OccupancyGrid(resolution=0.05)
+    for record in read_log(paths["log"]):
+        if record.kind == "laser":
+            grid.insert_scan(record.logged_pose, record.message)
+    rows, cols = np.nonzero(grid.to_ros() >= 65)
+    assert rows.size > 300
+    centres = np.column_stack(
+        (grid.origin[0] + (cols + 0.5) * 0.05, grid.origin[1] + (rows + 0.5) * 0.05)
+    )
+    distance = world.clearance_at(centres)
+    assert np.quantile(distance, 0.95) <= 0.05  # within a SLAM cell of a true wall

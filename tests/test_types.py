@@ -160,7 +160,16 @@ def test_timestamp_guard_tolerance_keeps_the_latest_time():
 
 def test_pose_estimate_to_dict_is_json_ready():
     estimate = PoseEstimate(
-        1.0, 2.0, 3.0, 0.1, np.eye(3), 12.5, True, 0.9, 0.01, {"lidar": 1.0},
+        1.0,
+        2.0,
+        3.0,
+        0.1,
+        np.eye(3),
+        12.5,
+        True,
+        0.9,
+        0.01,
+        {"lidar": 1.0},
         {"matched": np.bool_(True), "beams": np.int64(3), "arr": np.zeros(2)},
     )
     data = estimate.to_dict()

@@ -69,6 +69,34 @@ def evaluate(
         console.print(trajectory_table(rpe(estimate, reference, delta=delta, max_dt=max_dt)))
 
 
+def map_error_command(
+    estimated: Path = typer.Argument(..., help="Estimated map: ROS map YAML (+ PGM/PNG)."),
+    truth: Path = typer.Argument(..., help="True map: ROS map YAML, e.g. from `slam sim`."),
+    tol: float | None = typer.Option(
+        None, "--tol", help="Coverage tolerance [m] (default: twice the coarser resolution)."
+    ),
+) -> None:
+    """Distance of the mapped obstacles to the true walls, and the share of walls mapped."""
+    from slamcore.eval.map_error import map_error
+    from slamcore.eval.report import map_error_table
+    from slamcore.grid.mapio import load_ros_map_data
+
+    maps = []
+    for path in (estimated, truth):
+        data, metadata = load_ros_map_data(path)
+        if abs(metadata.origin[2]) > 1e-12:
+            fail(f"{path}: maps with a rotated origin (yaw {metadata.origin[2]}) are not supported")
+        # ROS values: 100 occupied .. 0 free, -1 unknown; nav2's default occupied_thresh 0.65
+        maps.append((data >= OCCUPIED_ROS_VALUE, metadata.resolution, metadata.origin[:2]))
+    result = map_error(*maps[0], *maps[1], coverage_tolerance=tol)
+    console.print(map_error_table(result, title=f"Map error of {estimated.name}"))
+
+
+OCCUPIED_ROS_VALUE = 65
+"""A cell with ROS occupancy at or above this value (of 100) counts as an obstacle."""
+
+
 def register(app: typer.Typer) -> None:
-    """Add ``eval`` to ``app``."""
+    """Add ``eval`` and ``map-error`` to ``app``."""
     app.command("eval")(friendly_errors(evaluate))
+    app.command("map-error")(friendly_errors(map_error_command))

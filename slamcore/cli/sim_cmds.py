@@ -41,6 +41,9 @@ def sim_command(
     dropout: float | None = typer.Option(
         None, "--dropout", min=0.0, max=1.0, help="LiDAR dropout probability [default: preset]."
     ),
+    sweep_motion: bool = typer.Option(
+        False, "--sweep-motion", help="Beams measured during the sweep (motion distortion)."
+    ),
     perfect_odometry: bool = typer.Option(
         False, "--perfect-odometry", help="Odometry without systematic or random error."
     ),
@@ -69,6 +72,8 @@ def sim_command(
         lidar_model = lidar_model.with_(range_noise_std=range_noise, range_noise_fraction=0.0)
     if dropout is not None:
         lidar_model = lidar_model.with_(dropout_probability=dropout)
+    if sweep_motion:
+        lidar_model = lidar_model.with_(sweep_motion=True)
     odometry = OdometryNoise.perfect() if perfect_odometry else OdometryNoise()
     if slip:
         odometry = dataclasses.replace(odometry, slip_rate_per_min=1.0)

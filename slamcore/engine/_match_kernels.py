@@ -9,7 +9,7 @@ float64 (m, 2) beam end points in the laser frame.
 Two map functions:
 
 - The *occupancy surface* of pyramid level ``level``: blocks of 2^level x 2^level cells
-  valued by their maximum log-odds ``l`` as ``l / (l + 0.5)`` (0 for free or unknown, -> 1 for certain walls),
+  valued by their maximum log-odds ``l`` as ``tanh(l / 2)`` (0 for free or unknown, -> 1 for certain walls),
   bilinearly interpolated between block centres. It is continuous with a gradient, which
   Gauss-Newton needs (Kohlbrecher et al. 2011, Hector SLAM, eqs. 4-13). The block maxima come
   from the tiles' max-pyramid, so every level costs four lookups per point.
@@ -27,11 +27,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-# Occupancy of a cell from its log-odds l: 0 for l <= 0, l / (l + OCCUPANCY_HALF_LOG_ODDS)
-# above (0.5 at that value, 0.81 after one hit of log(9)): monotone like tanh(l / 2), which is
-# five times dearer. Pyramid level k starts at _PYRAMID_START[k] * (T / 8)^2 of a slot's row
-# (levels 1..3 hold (T/2)^2, (T/4)^2, (T/8)^2 entries: offsets 0, 16, 20 in units of (T/8)^2).
-OCCUPANCY_HALF_LOG_ODDS = 2.0
+# Pyramid level k starts at _PYRAMID_START[k] * (T / 8)^2 of a slot's row (levels 1..3 hold
+# (T/2)^2, (T/4)^2, (T/8)^2 entries: offsets 0, 16, 20 in units of (T/8)^2).
 _PYRAMID_START = (0, 0, 16, 20)
 
 
@@ -55,7 +52,7 @@ def log_odds_at(pool, table, base_x, base_y, tile_shift, ix, iy):
 
 @njit(cache=True, nogil=True)
 def block_occupancy(pool, pyramid, table, base_x, base_y, tile_shift, bx, by, level):
-    """Occupancy of block (bx, by) of 2^level x 2^level cells (max log-odds of the block).
+    """Occupancy ``tanh(max(l, 0) / 2)`` of block (bx, by) of 2^level x 2^level cells.
 
     Level 0 reads the cell itself, levels 1..3 the tile's max-pyramid (one lookup each).
     """
@@ -84,9 +81,17 @@ def block_occupancy(pool, pyramid, table, base_x, base_y, tile_shift, bx, by, le
 
 @njit(cache=True, nogil=True)
 def _occupancy(log_odds):
+    """``tanh(l / 2)`` for l > 0 (= 2 p - 1), 0 otherwise, by its [3/2] Pade approximant.
+
+    Within 2.5 % of tanh, monotone, 1 from l = 6 on; libm's tanh costs five times more.
+    """
     if log_odds <= 0.0:
         return 0.0
-    return log_odds / (log_odds + OCCUPANCY_HALF_LOG_ODDS)
+    x = 0.5 * log_odds
+    if x >= 3.0:
+        return 1.0
+    x2 = x * x
+    return x * (27.0 + x2) / (27.0 + 9.0 * x2)
 
 
 @njit(cache=True, nogil=True)
@@ -279,8 +284,8 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
                 break
             # Converged: the step is far below the level's cell size.
             if (
-                math.hypot(step[0], step[1]) < 0.01 * block * resolution
-                and abs(step[2]) < 0.001 * block
+                math.hypot(step[0], step[1]) < 0.002 * block * resolution
+                and abs(step[2]) < 0.0002 * block
             ):
                 break
             candidate[0] = pose[0] + step[0]
@@ -362,12 +367,12 @@ def endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
     return score, log_likelihood
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True)
 def log_likelihoods(pool, pyramid, table, base_x, base_y, tile_shift, resolution, poses, points,
                     model, level, window, occupied_log_odds, sigma, max_distance):  # fmt: skip
     """Float64 (K,) endpoint log-likelihood of each of ``poses`` (K, 3) against one map."""
     out = np.empty(poses.shape[0])
-    for k in prange(poses.shape[0]):
+    for k in range(poses.shape[0]):
         _, out[k] = endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
                                    poses[k], points, model, level, window, occupied_log_odds,
                                    sigma, max_distance)  # fmt: skip
@@ -420,34 +425,63 @@ def hill_climb_match(pool, pyramid, table, base_x, base_y, tile_shift, resolutio
     return iterations
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True)
+def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, match_points,
+              score_points, method, levels, max_iterations, model, window, occupied_log_odds,
+              sigma, max_distance, linear_step, angular_step, refinements, out_pose,
+              out_hessian):  # fmt: skip
+    """Match one pose against one map; returns ``(iterations, score)``.
+
+    ``method`` ``METHOD_GAUSS_NEWTON`` or ``METHOD_HILL_CLIMB``. The score is the mean
+    endpoint score (``model``) of ``score_points`` at the optimum, in [0, 1].
+    """
+    if method == METHOD_GAUSS_NEWTON:
+        iterations = gauss_newton_match(
+            pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, match_points,
+            levels, max_iterations, out_pose, out_hessian,
+        )  # fmt: skip
+    else:
+        iterations = hill_climb_match(
+            pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, match_points,
+            window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
+            refinements, max_iterations, out_pose,
+        )  # fmt: skip
+        gradient = np.empty(3)
+        surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 0,
+                       out_pose, match_points, out_hessian, gradient)  # fmt: skip
+    score, _ = endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
+                              out_pose, score_points, model, 0, window, occupied_log_odds, sigma,
+                              max_distance)  # fmt: skip
+    return iterations, score / max(score_points.shape[0], 1)
+
+
+@njit(cache=True, nogil=True)
 def match_particles(pool, pyramid, tables, particles, base_x, base_y, tile_shift, resolution,
                     poses0, match_points, score_points, method, levels, max_iterations, model,
                     window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
                     refinements, out_poses, out_hessians, out_scores,
                     out_iterations):  # fmt: skip
-    """Match ``poses0[i]`` against the map of ``particles[i]`` for every i (prange).
+    """:func:`match_one` of ``poses0[i]`` against the map of ``particles[i]`` for every i."""
+    for i in range(particles.shape[0]):
+        out_iterations[i], out_scores[i] = match_one(
+            pool, pyramid, tables[particles[i]], base_x, base_y, tile_shift, resolution,
+            poses0[i], match_points, score_points, method, levels, max_iterations, model,
+            window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
+            refinements, out_poses[i], out_hessians[i],
+        )  # fmt: skip
 
-    ``method`` ``METHOD_GAUSS_NEWTON`` or ``METHOD_HILL_CLIMB``. The score is the mean
-    endpoint score (``model``) of ``score_points`` at the optimum, in [0, 1].
-    """
+
+@njit(cache=True, nogil=True, parallel=True)
+def match_particles_parallel(pool, pyramid, tables, particles, base_x, base_y, tile_shift,
+                             resolution, poses0, match_points, score_points, method, levels,
+                             max_iterations, model, window, occupied_log_odds, sigma,
+                             max_distance, linear_step, angular_step, refinements, out_poses,
+                             out_hessians, out_scores, out_iterations):  # fmt: skip
+    """:func:`match_particles` with a prange over particles (each writes its own slot)."""
     for i in prange(particles.shape[0]):
-        table = tables[particles[i]]
-        if method == METHOD_GAUSS_NEWTON:
-            out_iterations[i] = gauss_newton_match(
-                pool, pyramid, table, base_x, base_y, tile_shift, resolution, poses0[i],
-                match_points, levels, max_iterations, out_poses[i], out_hessians[i],
-            )  # fmt: skip
-        else:
-            out_iterations[i] = hill_climb_match(
-                pool, pyramid, table, base_x, base_y, tile_shift, resolution, poses0[i],
-                match_points, window, occupied_log_odds, sigma, max_distance, linear_step,
-                angular_step, refinements, max_iterations, out_poses[i],
-            )  # fmt: skip
-            gradient = np.empty(3)
-            surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 0,
-                           out_poses[i], match_points, out_hessians[i], gradient)  # fmt: skip
-        score, _ = endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
-                                  out_poses[i], score_points, model, 0, window,
-                                  occupied_log_odds, sigma, max_distance)  # fmt: skip
-        out_scores[i] = score / max(score_points.shape[0], 1)
+        out_iterations[i], out_scores[i] = match_one(
+            pool, pyramid, tables[particles[i]], base_x, base_y, tile_shift, resolution,
+            poses0[i], match_points, score_points, method, levels, max_iterations, model,
+            window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
+            refinements, out_poses[i], out_hessians[i],
+        )  # fmt: skip

@@ -89,16 +89,24 @@ class ScanMatcher:
     max_iterations : Gauss-Newton iterations per level.
     max_match_points : end points used to optimize (evenly subsampled; 0 = all).
     max_score_points : end points used for the score and the log-likelihood (0 = all).
+    likelihood_model : ``"surface"`` (default; d = (1 - M) x block size on the occupancy
+        surface of ``likelihood_level``: smooth, sub-cell) or ``"field"`` (d = distance to the
+        nearest occupied cell centre within ``likelihood_window``, GMapping's; snaps to cell
+        centres).
     likelihood_sigma : std. dev. of the endpoint model (m).
+    likelihood_level : pyramid level of the surface model (0 = cells; 1..3 = 2^k blocks).
     likelihood_window : half size of the nearest-occupied search square (cells).
     likelihood_max_distance : cap on the endpoint distance (m); also the value when no occupied
-        cell is within the window. Default ``(window + 1) * resolution``.
+        cell is within reach. Default: the surface block size, or ``(window + 1) resolution``
+        for the field.
     occupied_log_odds : a cell is occupied above this log-odds (0 = probability 0.5).
     min_valid_beams : fewer points than this -> ``ok`` False, pose unchanged.
     min_score : a match scoring below this is not ``ok``.
     max_correction : (m, rad) a match moving farther than this from the start is not ``ok``.
     hill_linear_step, hill_angular_step : first step of the hill climber (m, rad).
     hill_refinements : step halvings of the hill climber; hill_max_iterations caps its moves.
+    parallel : match particles on numba's threads (prange). Off by default: on a shared
+        2-core machine thread wake-ups cost more than they save (see docs/bench/matcher.md).
     """
 
     def __init__(
@@ -121,6 +129,7 @@ class ScanMatcher:
         hill_angular_step: float = 0.05,
         hill_refinements: int = 6,
         hill_max_iterations: int = 100,
+        parallel: bool = False,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -150,6 +159,7 @@ class ScanMatcher:
         self.hill_angular_step = float(hill_angular_step)
         self.hill_refinements = int(hill_refinements)
         self.hill_max_iterations = int(hill_max_iterations)
+        self.parallel = bool(parallel)
         self._levels = np.arange(self.levels - 1, -1, -1, dtype=np.int64)
         self._model = LIKELIHOOD_MODELS[likelihood_model]
 
@@ -198,7 +208,8 @@ class ScanMatcher:
         out_scores = np.empty(n)
         out_iterations = np.empty(n, dtype=np.int64)
         is_gn = self.method == "gauss_newton"
-        kernels.match_particles(
+        kernel = kernels.match_particles_parallel if self.parallel else kernels.match_particles
+        kernel(
             pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution,
             poses0, match_points, score_points,
             kernels.METHOD_GAUSS_NEWTON if is_gn else kernels.METHOD_HILL_CLIMB, self._levels,

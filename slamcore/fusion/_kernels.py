@@ -342,11 +342,41 @@ def grid_nearest(qx, qy, points, min_x, min_y, nx, ny, cell, starts, order, max_
 
 # ------------------------------------------------------------------------------------- ICP
 @njit(cache=True, nogil=True)
+def _on_polyline(qx, qy, target, j, max_jump):
+    """Closest point to (qx, qy) on the scan polyline around target point j.
+
+    The segments to the scan-order neighbours count when they are shorter than ``max_jump``
+    (one surface); otherwise the point itself is the match. Matching to the surface instead of
+    its samples removes the bias of point-to-point ICP towards the beams of the target scan.
+    """
+    bx, by = target[j, 0], target[j, 1]
+    best_x, best_y = bx, by
+    best_d2 = (qx - bx) ** 2 + (qy - by) ** 2
+    m = target.shape[0]
+    for k in (j - 1, j + 1):
+        if k < 0 or k >= m:
+            continue
+        ex, ey = target[k, 0] - bx, target[k, 1] - by
+        length2 = ex * ex + ey * ey
+        if length2 <= 0.0 or length2 > max_jump * max_jump:
+            continue
+        u = ((qx - bx) * ex + (qy - by) * ey) / length2
+        u = min(1.0, max(0.0, u))
+        px, py = bx + u * ex, by + u * ey
+        d2 = (qx - px) ** 2 + (qy - py) ** 2
+        if d2 < best_d2:
+            best_x, best_y, best_d2 = px, py, d2
+    return best_x, best_y, best_d2
+
+
+@njit(cache=True, nogil=True)
 def icp_point_to_point(source, target, normals, cell, initial, params):
     """Point-to-point ICP of ``source`` (n, 2) onto ``target`` (m, 2) from ``initial`` (3,).
 
     ``params``: max_iterations, max_correspondence_distance, final_correspondence_distance,
-    translation_tolerance, rotation_tolerance, min_points. The gate shrinks geometrically from
+    translation_tolerance, rotation_tolerance, min_points, max_jump (m; > 0 matches each source
+    point to the closest point of the target's scan polyline near its nearest neighbour, which
+    needs ``target`` in scan order; 0 matches to the nearest target point). The gate shrinks geometrically from
     the first to the final distance. Returns ``(pose (3,), info (8,))`` with info = inliers,
     rmse, iterations, converged, and the normal-constraint matrix entries a00, a01, a11 of the
     matched target normals (for the degeneracy check) and the inlier share.
@@ -360,6 +390,7 @@ def icp_point_to_point(source, target, normals, cell, initial, params):
     max_iter = int(params[0])
     gate0, gate_final = params[1], min(params[2], params[1])
     tol_t, tol_r, min_points = params[3], params[4], int(params[5])
+    max_jump = params[6]
     min_x, min_y, nx, ny, starts, order = grid_build(target, cell)
     x, y, th = initial[0], initial[1], initial[2]
     info = np.zeros(8)
@@ -380,7 +411,10 @@ def icp_point_to_point(source, target, normals, cell, initial, params):
             j, _ = grid_nearest(qx, qy, target, min_x, min_y, nx, ny, cell, starts, order, gate)
             if j < 0:
                 continue
-            ux, uy = target[j, 0], target[j, 1]
+            if max_jump > 0.0:
+                ux, uy, _ = _on_polyline(qx, qy, target, j, max_jump)
+            else:
+                ux, uy = target[j, 0], target[j, 1]
             count += 1
             sx += px
             sy += py
@@ -420,6 +454,8 @@ def icp_point_to_point(source, target, normals, cell, initial, params):
         j, d2 = grid_nearest(qx, qy, target, min_x, min_y, nx, ny, cell, starts, order, gate_final)
         if j < 0:
             continue
+        if max_jump > 0.0:
+            _, _, d2 = _on_polyline(qx, qy, target, j, max_jump)
         count += 1
         err += d2
         a00 += normals[j, 0] * normals[j, 0]

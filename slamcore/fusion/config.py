@@ -118,7 +118,11 @@ class ExtrinsicsConfig(_Section):
     laser_mount: tuple[float, float, float] | None = Field(
         None, description="laser (x m, y m, yaw rad) on the base; None = LaserSpec.mount"
     )
-    imu_yaw_offset: float = Field(0.0, description="IMU yaw relative to the base, rad")
+    imu_yaw_offset: float = Field(
+        0.0,
+        description="IMU yaw relative to the base, rad; subtracted from IMU yaw readings (the "
+        "IMU heading frame is also aligned to the odometry frame at its first yaw sample)",
+    )
     online_estimation: bool = Field(
         False, description="refine the laser mount online from odometry vs scan-match increments"
     )
@@ -142,6 +146,10 @@ class IcpConfig(_Section):
     translation_tolerance: float = Field(5e-4, gt=0, description="convergence on |dt|, m")
     rotation_tolerance: float = Field(5e-4, gt=0, description="convergence on |dR| angle, rad")
     min_points: int = Field(20, ge=3, description="fewer matched points than this fails, count")
+    match_surface: bool = Field(
+        True,
+        description="match to the closest point on the target's scan polyline, not its samples",
+    )
     voxel_size: float = Field(
         0.05, ge=0, description="downsampling voxel edge of the source scan, m (0 = off)"
     )
@@ -159,13 +167,13 @@ class SlipConfig(_Section):
 
     enabled: bool = Field(True, description="run ICP to cross-check odometry in non-ICP modes")
     translation_threshold: float = Field(
-        0.05, gt=0, description="disagreement in translation that flags slip, m per scan"
+        0.02, gt=0, description="disagreement in translation that flags slip, m per scan"
     )
     relative_threshold: float = Field(
-        0.3, ge=0, description="... or this share of the odometry translation, whichever is larger"
+        0.2, ge=0, description="... or this share of the odometry translation, whichever is larger"
     )
     rotation_threshold: float = Field(
-        3.0 * _DEG, gt=0, description="disagreement in heading that flags slip, rad per scan"
+        1.5 * _DEG, gt=0, description="disagreement in heading that flags slip, rad per scan"
     )
     max_icp_rmse: float = Field(
         0.05, gt=0, description="ICP results with a larger inlier RMSE are not trusted, m"

@@ -117,6 +117,7 @@ def _params(config: IcpConfig) -> np.ndarray:
             config.translation_tolerance,
             config.rotation_tolerance,
             config.min_points,
+            MAX_JUMP if config.match_surface else 0.0,
         ],
         dtype=np.float64,
     )

@@ -22,7 +22,7 @@ def _cell_of(value: float, origin: float, resolution: float) -> int:
     return int(math.floor((value - origin) / resolution))
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _apply(log_odds, scratch, row, col, row0, col0, delta, mark, l_min, l_max) -> int:
     """Add ``delta`` to one cell unless it was already updated in this batch; return 1 if done."""
     height, width = log_odds.shape

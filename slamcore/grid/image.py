@@ -30,9 +30,9 @@ def render_grid(
     Parameters
     ----------
     style : "shaded" or "trinary"
-        shaded: observed cells from white (``p <= P(l_min)``, surely free) to black
-        (``p >= P(l_max)``, surely occupied), linear in probability between the clamps; unknown
-        cells grey. trinary: exactly the pixels of the saved PGM (0 / 205 / 254).
+        shaded: unknown cells grey (205); free evidence lightens a cell to white at ``l_min``,
+        occupied evidence darkens it to black at ``l_max``, linearly in log-odds.
+        trinary: exactly the pixels of the saved PGM (0 / 205 / 254).
     crop : bool
         Cut the picture to the observed cells plus a 10-cell margin.
     trajectory : (n, 2) or (n, 3) array, optional
@@ -51,13 +51,14 @@ def render_grid(
     if style == "trinary":
         image = occupancy_to_image(grid.to_ros()).convert("RGB")
     else:
-        probability = grid.probabilities().astype(np.float64)
-        low = 1.0 / (1.0 + np.exp(-grid.l_min))
-        high = 1.0 / (1.0 + np.exp(-grid.l_max))
-        darkness = np.clip((probability - low) / (high - low), 0.0, 1.0)
-        grey = np.rint(255.0 * (1.0 - darkness)).astype(np.uint8)
+        # Linear in log-odds on each side of "unknown": free evidence lightens the unknown
+        # grey towards white (at l_min), occupied evidence darkens it towards black (at l_max).
+        log_odds = grid.log_odds.astype(np.float64)
+        unknown = float(UNKNOWN_RGB[0])
+        lighter = unknown + (255.0 - unknown) * np.clip(log_odds / grid.l_min, 0.0, 1.0)
+        darker = unknown * (1.0 - np.clip(log_odds / grid.l_max, 0.0, 1.0))
+        grey = np.rint(np.where(log_odds < 0.0, lighter, darker)).astype(np.uint8)
         rgb = np.repeat(grey[:, :, None], 3, axis=2)
-        rgb[~grid.observed()] = UNKNOWN_RGB
         image = Image.fromarray(np.ascontiguousarray(rgb[::-1]), mode="RGB")
     scale = int(scale)
     if scale > 1:

@@ -369,7 +369,8 @@ class OccupancyGrid:
                 f"occupancy data must be 2-D (height, width), got shape {values.shape}"
             )
         values = values.astype(np.int16)
-        yaw = float(origin[2]) if len(origin) > 2 else kwargs.pop("origin_yaw", 0.0)
+        yaw = kwargs.pop("origin_yaw", 0.0)
+        yaw = float(origin[2]) if len(origin) > 2 else yaw
         grid = cls(
             resolution,
             values.shape[1],

@@ -1,4 +1,4 @@
-"""CARMEN log files: a streaming reader and a writer.
+"""CARMEN log files: a streaming reader (the writer is :mod:`slamcore.io.carmen_writer`).
 
 One message per line, whitespace-separated, ``#`` starts a comment line. The reader turns the
 lines that carry sensor data into :mod:`slamcore.types` messages and skips everything else
@@ -46,50 +46,44 @@ Conventions chosen here
 
 from __future__ import annotations
 
-import gzip
 import math
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Literal
+from typing import Literal
 
 import numpy as np
 
+from slamcore.io.carmen_format import (
+    LASER_SENSORS,
+    OLD_STYLE_LASERS,
+    RAW_LASERS,
+    SICK_NO_RETURN_M,
+    CarmenFormatError,
+    flaser_geometry,
+    open_log_text,
+)
+from slamcore.io.carmen_writer import CarmenWriter
 from slamcore.types import ImuSample, LaserScan, Odometry, Pose2D, SensorDataError
 
 __all__ = [
     "CarmenFormatError",
     "CarmenReader",
     "CarmenWriter",
+    "LASER_SENSORS",
     "LogRecord",
-    "read_log",
-    "log_trajectory",
-    "flaser_geometry",
     "SICK_NO_RETURN_M",
+    "flaser_geometry",
+    "log_trajectory",
+    "read_log",
 ]
 
-SICK_NO_RETURN_M = 81.83
-"""Default FLASER ``range_max`` (m): SICK LMS cm-mode error / no-return codes start at 8183."""
-
 _RANGE_PARAMS = {"robot_front_laser_max": "FLASER", "robot_rear_laser_max": "RLASER"}
-_OLD_STYLE_LASERS = ("FLASER", "RLASER")
-_RAW_LASERS = tuple(f"RAWLASER{k}" for k in range(1, 5))
-LASER_SENSORS = (*_OLD_STYLE_LASERS, "ROBOTLASER1", *_RAW_LASERS)
 _PROBE_SCANS = 100
 _MAX_STORED_WARNINGS = 1000
 
 OutOfOrderPolicy = Literal["keep", "drop", "error"]
-
-
-class CarmenFormatError(ValueError):
-    """A malformed line in a CARMEN log; the message reads ``file:line: what was wrong``."""
-
-    def __init__(self, path: str | Path, line: int, reason: str) -> None:
-        self.path = str(path)
-        self.line = line
-        self.reason = reason
-        super().__init__(f"{path}:{line}: {reason}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,33 +101,6 @@ class LogRecord:
     line: int
     logged_pose: Pose2D | None = None
     odom_pose: Pose2D | None = None
-
-
-def flaser_geometry(n_beams: int) -> tuple[float, float]:
-    """Return ``(angle_min, angle_increment)`` in rad of a FLASER/RLASER line with ``n_beams``.
-
-    Notes
-    -----
-    Follows CARMEN's ``carmen_laser_guess_angle_increment``: 1 deg for 180/181 beams, 0.5 deg
-    for 360/361 beams, 0.25 deg for 400/401 beams, else 180 deg spread with both ends included.
-    """
-    if n_beams in (180, 181):
-        increment = math.pi / 180.0
-    elif n_beams in (360, 361):
-        increment = math.pi / 360.0
-    elif n_beams in (400, 401):
-        increment = math.pi / 720.0
-    else:
-        increment = math.pi / max(n_beams - 1, 1)
-    return -math.pi / 2.0, increment
-
-
-def _open_text(path: Path) -> IO[str]:
-    with path.open("rb") as raw:
-        magic = raw.read(2)
-    if magic == b"\x1f\x8b":
-        return gzip.open(path, "rt", encoding="utf-8", errors="replace")
-    return path.open("r", encoding="utf-8", errors="replace")
 
 
 def _yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float | None:
@@ -194,8 +161,9 @@ def _check_tail(tokens: list[str], index: int, sensor: str) -> float:
 
 
 def _pose(tokens: list[str], index: int, name: str) -> Pose2D:
-    values = [_number(tokens, index + k, f"{name}_{axis}") for k, axis in enumerate("xyt")]
-    for value, axis in zip(values, ("x", "y", "theta"), strict=True):
+    axes = ("x", "y", "theta")
+    values = [_number(tokens, index + k, f"{name}_{axis}") for k, axis in enumerate(axes)]
+    for value, axis in zip(values, axes, strict=True):
         if not math.isfinite(value):
             raise _LineError(f"{name} {axis} must be finite, got {value}")
     return Pose2D(values[0], values[1], values[2])
@@ -263,7 +231,7 @@ class CarmenReader:
             self._probed_range_max = self._probe_saturation()
             self._probed = True
         self._reset()
-        with _open_text(self.path) as stream:
+        with open_log_text(self.path) as stream:
             for number, text in enumerate(stream, start=1):
                 self.lines_read = number
                 self.bytes_read += len(text)
@@ -309,11 +277,11 @@ class CarmenReader:
         name = tokens[0]
         if name == "ODOM":
             return self._parse_odom(tokens, number)
-        if name in _OLD_STYLE_LASERS:
+        if name in OLD_STYLE_LASERS:
             return self._parse_flaser(tokens, number)
         if name == "ROBOTLASER1":
             return self._parse_robotlaser(tokens, number)
-        if name in _RAW_LASERS:
+        if name in RAW_LASERS:
             return self._parse_rawlaser(tokens, number)
         if name == "IMU":
             return self._parse_imu(tokens, number)
@@ -332,7 +300,7 @@ class CarmenReader:
         except ValueError:
             return
         if math.isfinite(metres) and metres > 0:
-            self._param_range_max.setdefault(sensor, metres)
+            self._param_range_max[sensor] = metres  # applies to the lines after it
 
     def _flaser_range_max(self, sensor: str) -> float:
         if self._range_max_arg is not None:
@@ -426,7 +394,7 @@ class CarmenReader:
 
     def _parse_imu(self, tokens: list[str], number: int) -> LogRecord:
         fields = ("ax", "ay", "az", "q0", "q1", "q2", "q3", "magx", "magy", "magz")
-        values = dict(zip(fields, (_number(tokens, k + 1, f) for k, f in enumerate(fields))))
+        values = {f: _number(tokens, k + 1, f) for k, f in enumerate(fields)}
         _number(tokens, 11, "gx")
         _number(tokens, 12, "gy")
         gyro_z = _number(tokens, 13, "gz")
@@ -447,12 +415,12 @@ class CarmenReader:
         hits = 0
         scans_with_best = 0
         scans = 0
-        with _open_text(self.path) as stream:
+        with open_log_text(self.path) as stream:
             for text in stream:
                 if scans >= _PROBE_SCANS:
                     break
                 tokens = text.split()
-                if not tokens or tokens[0] not in _OLD_STYLE_LASERS:
+                if not tokens or tokens[0] not in OLD_STYLE_LASERS:
                     continue
                 try:
                     n = int(tokens[1])
@@ -484,175 +452,6 @@ def read_log(
 ) -> CarmenReader:
     """Return a :class:`CarmenReader` over ``path`` (iterate it for :class:`LogRecord`)."""
     return CarmenReader(path, lenient=lenient, range_max=range_max, out_of_order=out_of_order)
-
-
-def _fmt(value: float) -> str:
-    """Shortest text that reads back as the same float64."""
-    return repr(float(value))
-
-
-class CarmenWriter:
-    """Write a CARMEN log, plain or gzip (when the name ends with ``.gz``).
-
-    Numbers are written with the shortest text that reads back exactly (ranges as float32).
-    FLASER/RLASER lines hold only 180-degree scans in the CARMEN geometry (see
-    :func:`flaser_geometry`); other scans need ``sensor="ROBOTLASER1"`` or ``"RAWLASER1"``.
-    Before the first FLASER/RLASER line, and whenever its range changes, a
-    ``PARAM robot_front_laser_max`` (``robot_rear_laser_max``) line records ``range_max``, so
-    that no-return readings (written as ``range_max``) read back as no return.
-    """
-
-    def __init__(
-        self, path: str | Path, header_comments: list[str] | None = None, host: str = "slamcore"
-    ) -> None:
-        self.path = Path(path)
-        if any(c.isspace() for c in host) or not host:
-            raise ValueError(f"host must be one word, got {host!r}")
-        self.host = host
-        if self.path.name.endswith(".gz"):
-            self._stream: IO[str] = gzip.open(self.path, "wt", encoding="utf-8")
-        else:
-            self._stream = self.path.open("w", encoding="utf-8")
-        self._range_written: dict[str, float] = {}
-        self.lines_written = 0
-        for comment in header_comments or []:
-            for part in str(comment).splitlines() or [""]:
-                self.write_comment(part)
-
-    def __enter__(self) -> CarmenWriter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def close(self) -> None:
-        if not self._stream.closed:
-            self._stream.close()
-
-    def _line(self, text: str) -> None:
-        self._stream.write(text + "\n")
-        self.lines_written += 1
-
-    def _tail(self, timestamp: float) -> str:
-        stamp = _fmt(timestamp)
-        return f"{stamp} {self.host} {stamp}"
-
-    def write_comment(self, text: str) -> None:
-        """Write ``# text``."""
-        self._line(f"# {text}".rstrip())
-
-    def write_raw(self, line: str) -> None:
-        """Write one line as it is (used to copy lines from another log)."""
-        self._line(line.rstrip("\r\n"))
-
-    def write_param(self, name: str, value: object, timestamp: float = 0.0) -> None:
-        """Write ``PARAM name value host timestamp``."""
-        self._line(f"PARAM {name} {value} {self.host} {_fmt(timestamp)}")
-
-    def write_odometry(self, odom: Odometry) -> None:
-        tv = 0.0 if odom.v is None else odom.v
-        rv = 0.0 if odom.omega is None else odom.omega
-        self._line(
-            f"ODOM {_fmt(odom.x)} {_fmt(odom.y)} {_fmt(odom.theta)} {_fmt(tv)} {_fmt(rv)} 0 "
-            + self._tail(odom.timestamp)
-        )
-
-    def write_laser(
-        self,
-        scan: LaserScan,
-        logged_pose: Pose2D | None = None,
-        odom_pose: Pose2D | None = None,
-        sensor: str = "FLASER",
-    ) -> None:
-        """Write a scan as ``sensor`` (FLASER, RLASER, ROBOTLASER1 or RAWLASER1..4).
-
-        A missing ``logged_pose`` is written as ``odom_pose`` and vice versa (zero if both are
-        missing). Non-finite ranges are written as ``range_max`` for FLASER/RLASER, as ``nan``
-        or ``inf`` otherwise.
-        """
-        logged = logged_pose or odom_pose or Pose2D()
-        odom = odom_pose or logged_pose or Pose2D()
-        if sensor in _OLD_STYLE_LASERS:
-            self._write_flaser(scan, logged, odom, sensor)
-        elif sensor == "ROBOTLASER1" or sensor in _RAW_LASERS:
-            self._write_configured(scan, logged, odom, sensor)
-        else:
-            raise ValueError(f"unknown laser message type {sensor!r}; use one of {LASER_SENSORS}")
-
-    def _write_flaser(self, scan: LaserScan, logged: Pose2D, odom: Pose2D, sensor: str) -> None:
-        angle_min, increment = flaser_geometry(scan.n_beams)
-        if not (
-            math.isclose(scan.angle_min, angle_min, abs_tol=1e-6)
-            and math.isclose(scan.angle_increment, increment, abs_tol=1e-9)
-        ):
-            raise ValueError(
-                f"{sensor} lines hold only {scan.n_beams}-beam scans from -90 deg at "
-                f"{math.degrees(increment):.4g} deg; this scan starts at "
-                f"{math.degrees(scan.angle_min):.4g} deg with {math.degrees(scan.angle_increment):.4g}"
-                " deg steps: write it as ROBOTLASER1"
-            )
-        if scan.range_min != 0.0:
-            raise ValueError(f"{sensor} lines have no range_min; got {scan.range_min}")
-        param = "robot_front_laser_max" if sensor == "FLASER" else "robot_rear_laser_max"
-        if self._range_written.get(sensor) != scan.range_max:
-            self.write_param(param, _fmt(scan.range_max), scan.timestamp)
-            self._range_written[sensor] = scan.range_max
-        ranges = np.where(np.isfinite(scan.ranges), scan.ranges, np.float32(scan.range_max))
-        self._line(
-            f"{sensor} {scan.n_beams} {_ranges_text(ranges)} {_pose_text(logged)} "
-            f"{_pose_text(odom)} {self._tail(scan.timestamp)}"
-        )
-
-    def _write_configured(self, scan: LaserScan, logged: Pose2D, odom: Pose2D, sensor: str) -> None:
-        if scan.range_min != 0.0:
-            raise ValueError(f"{sensor} lines have no range_min; got {scan.range_min}")
-        fov = scan.angle_increment * (scan.n_beams - 1)
-        remissions = scan.intensities if scan.intensities is not None else np.empty(0, np.float32)
-        head = (
-            f"{sensor} 0 {_fmt(scan.angle_min)} {_fmt(fov)} {_fmt(scan.angle_increment)} "
-            f"{_fmt(scan.range_max)} 0.01 0 {scan.n_beams} {_ranges_text(scan.ranges)} "
-            f"{remissions.size}"
-        )
-        if remissions.size:
-            head += " " + _ranges_text(remissions)
-        if sensor == "ROBOTLASER1":
-            head += f" {_pose_text(logged)} {_pose_text(odom)} 0 0 0 0 0"
-        self._line(f"{head} {self._tail(scan.timestamp)}")
-
-    def write_imu(
-        self,
-        imu: ImuSample,
-        orientation_quaternion: tuple[float, float, float, float] | None = None,
-    ) -> None:
-        """Write an IMU line. ``orientation_quaternion`` is ``(w, x, y, z)`` (q0 = w).
-
-        Without it the quaternion is built from ``imu.yaw``, or written as zeros when there is
-        no yaw. Missing accelerations are written as ``nan``; magnetometer, gyro x/y and
-        ``az`` as 0 (and ``az`` as 9.81 is not assumed).
-        """
-        if orientation_quaternion is None:
-            if imu.yaw is None:
-                orientation_quaternion = (0.0, 0.0, 0.0, 0.0)
-            else:
-                half = imu.yaw / 2.0
-                orientation_quaternion = (math.cos(half), 0.0, 0.0, math.sin(half))
-        if len(orientation_quaternion) != 4:
-            raise ValueError("orientation_quaternion must have 4 values (w, x, y, z)")
-        ax = math.nan if imu.accel_x is None else imu.accel_x
-        ay = math.nan if imu.accel_y is None else imu.accel_y
-        quaternion = " ".join(_fmt(q) for q in orientation_quaternion)
-        self._line(
-            f"IMU {_fmt(ax)} {_fmt(ay)} 0 {quaternion} 0 0 0 0 0 {_fmt(imu.gyro_z)} "
-            + self._tail(imu.timestamp)
-        )
-
-
-def _pose_text(pose: Pose2D) -> str:
-    return f"{_fmt(pose.x)} {_fmt(pose.y)} {_fmt(pose.theta)}"
-
-
-def _ranges_text(values: np.ndarray) -> str:
-    return " ".join(str(v) for v in np.asarray(values, dtype=np.float32))
 
 
 def log_trajectory(

@@ -23,13 +23,15 @@ log's header comment.
 
 from __future__ import annotations
 
+import gzip
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from slamcore.geometry import between, compose, wrap_angles
-from slamcore.io.carmen import CarmenReader, _open_text
+from slamcore.io.carmen import CarmenReader
+from slamcore.io.carmen_format import open_log_text
 
 __all__ = ["OdometryDrift", "PerturbSummary", "perturb_poses", "perturb_log"]
 
@@ -169,7 +171,8 @@ def perturb_log(
     header += [f"slam perturb: {text}" for text in model.describe()]
     header.append(f"slam perturb: source {source.name}; FLASER x y theta left unchanged")
     n_lines = 0
-    with _open_text(source) as stream, destination.open("w", encoding="utf-8") as out:
+    opener = gzip.open if destination.name.endswith(".gz") else open
+    with open_log_text(source) as stream, opener(destination, "wt", encoding="utf-8") as out:
         for text in header:
             out.write(f"# {text}\n")
         for number, text in enumerate(stream, start=1):

@@ -56,7 +56,7 @@ class FloorPlan:
 
     def segment(self, x0: float, y0: float, x1: float, y1: float, thickness: float) -> None:
         """Fill a straight wall of ``thickness`` (m) from ``(x0, y0)`` to ``(x1, y1)``."""
-        # Never thinner than 1.5 cells, so that a thin diagonal leaf has no gaps a ray slips through.
+        # Never thinner than 1.5 cells: a thin diagonal leaf must leave no gap for a ray.
         half = max(thickness / 2.0, 0.75 * self.resolution)
         window, xs, ys = self._window(x0 - half, y0 - half, x1 + half, y1 + half)
         dx, dy = x1 - x0, y1 - y0

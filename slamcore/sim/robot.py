@@ -47,8 +47,7 @@ def integrate_arc(
     half = 0.5 * omega * dt
     chord = v * dt * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
     heading = theta + half
-    return (x + chord * math.cos(heading), y + chord * math.sin(heading),
-            _wrap(theta + 2.0 * half))
+    return (x + chord * math.cos(heading), y + chord * math.sin(heading), _wrap(theta + 2.0 * half))
 
 
 def split_legs(route: np.ndarray, sharp_turn: float) -> list[np.ndarray]:

@@ -42,7 +42,11 @@ class LidarModel:
     at ``mount`` (m, rad) in the robot frame. A reading is the exact distance to the first
     occupied cell plus gaussian noise of std ``range_noise_std + range_noise_fraction * r`` (m).
     Each beam independently drops out (NaN) with probability ``dropout_probability``.
-    Scans are instantaneous at their timestamp (no motion distortion during the sweep).
+
+    Without ``sweep_motion`` a scan is instantaneous at its timestamp. With it, the beams are
+    measured one after the other while the robot moves, as by a rotating mirror: beam ``i`` at
+    ``timestamp - (n_beams - 1 - i) * time_increment``, the timestamp being the end of the
+    sweep (when the scan is complete), so scans show the motion distortion of a real scanner.
     """
 
     name: str
@@ -56,6 +60,7 @@ class LidarModel:
     range_noise_fraction: float = 0.0
     dropout_probability: float = 0.0
     mount: Pose2D = field(default_factory=Pose2D)
+    sweep_motion: bool = False
 
     def __post_init__(self) -> None:
         if self.n_beams < 1:
@@ -68,7 +73,7 @@ class LidarModel:
             )
         if self.range_noise_std < 0.0 or self.range_noise_fraction < 0.0:
             raise ValueError("range noise must be >= 0")
-        self.spec  # validates the geometry
+        _ = self.spec  # LaserSpec validates the geometry
 
     @property
     def spec(self) -> LaserSpec:
@@ -90,22 +95,32 @@ class LidarModel:
         """A copy with some fields changed (``n_beams=..., range_noise_std=...``)."""
         return replace(self, **changes)
 
+    @property
+    def time_increment(self) -> float:
+        """Time (s) between beams: the mirror turns one revolution per scan period."""
+        return abs(self.angle_increment) / (2.0 * math.pi * self.rate_hz)
+
     def true_ranges(self, world: World, base_pose: np.ndarray) -> np.ndarray:
-        """Exact ranges (m, float64 (n,)) from ``base_pose`` (x, y, theta); inf = nothing hit."""
-        c, s = math.cos(base_pose[2]), math.sin(base_pose[2])
+        """Exact ranges (m, float64 (n,)); inf = nothing hit.
+
+        ``base_pose`` is the base's (x, y, theta), shape (3,), or one pose per beam, (n, 3).
+        """
+        poses = np.asarray(base_pose, dtype=np.float64)
+        theta = poses[..., 2]
+        c, s = np.cos(theta), np.sin(theta)
         m = self.mount
-        x = base_pose[0] + c * m.x - s * m.y
-        y = base_pose[1] + s * m.x + c * m.y
-        angles = base_pose[2] + m.theta + self.spec.angles()
         n = self.n_beams
+        xs = np.broadcast_to(poses[..., 0] + c * m.x - s * m.y, (n,))
+        ys = np.broadcast_to(poses[..., 1] + s * m.x + c * m.y, (n,))
+        angles = theta + m.theta + self.spec.angles()
         out = np.empty(n, dtype=np.float64)
         cast_rays(
             world.occupied,
             world.origin[0],
             world.origin[1],
             world.resolution,
-            np.full(n, x),
-            np.full(n, y),
+            np.ascontiguousarray(xs),
+            np.ascontiguousarray(ys),
             angles,
             self.range_max,
             out,
@@ -274,9 +289,13 @@ class WheelOdometry:
         measured_distance = (right + left) / 2.0
         measured_turn = (right - left) / (n.track_width * (1.0 + n.track_width_error))
         if distance != 0.0 or turn != 0.0:
-            measured_distance += n.translation_noise * math.sqrt(abs(distance)) * self.normals.take()
+            measured_distance += (
+                n.translation_noise * math.sqrt(abs(distance)) * self.normals.take()
+            )
             measured_turn += (
-                math.sqrt(n.rotation_noise**2 * abs(turn) + n.rotation_per_distance**2 * abs(distance))
+                math.sqrt(
+                    n.rotation_noise**2 * abs(turn) + n.rotation_per_distance**2 * abs(distance)
+                )
                 * self.normals.take()
             )
         heading = self.pose[2] + measured_turn / 2.0

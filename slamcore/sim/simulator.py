@@ -18,6 +18,7 @@ the simulated data can be compared with the truth and the true map without align
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,6 +57,27 @@ class SimEvent:
     @property
     def timestamp(self) -> float:
         return self.message.timestamp
+
+
+def _sweep_poses(history: deque, t_end: float, lidar: LidarModel) -> np.ndarray:
+    """Base pose (n, 3) at each beam's time of a sweep ending at ``t_end`` (s from the start).
+
+    ``history`` rows are ``(step_start, x, y, theta, v, omega)`` of consecutive control steps;
+    times before the first row take the first row's pose (the robot stood still before it).
+    """
+    rows = np.array(history, dtype=np.float64)
+    n = lidar.n_beams
+    times = t_end - (n - 1 - np.arange(n)) * lidar.time_increment
+    index = np.clip(np.searchsorted(rows[:, 0], times, side="right") - 1, 0, len(rows) - 1)
+    start, x, y, theta, v, omega = rows[index].T
+    tau = np.maximum(times - start, 0.0)
+    half = 0.5 * omega * tau
+    safe = np.where(np.abs(half) > 1e-12, half, 1.0)
+    chord = v * tau * np.where(np.abs(half) > 1e-12, np.sin(safe) / safe, 1.0)
+    heading = theta + half
+    return np.column_stack(
+        (x + chord * np.cos(heading), y + chord * np.sin(heading), theta + 2.0 * half)
+    )
 
 
 class Simulator:
@@ -132,6 +154,9 @@ class Simulator:
         pose, v, omega = start, 0.0, 0.0
         distance = turn = 0.0  # true travel along the path (m) and heading change (rad)
         last_odom = (0.0, 0.0, 0.0)  # (time, distance, turn) at the previous odometry reading
+        sweep_s = (self.lidar.n_beams - 1) * self.lidar.time_increment
+        # (step start time, pose, v, omega) of recent control steps, for sweeping scans.
+        history: deque = deque(maxlen=int(math.ceil(sweep_s / dt)) + 2)
         step = 0
         while True:
             step_start = step * dt
@@ -141,6 +166,8 @@ class Simulator:
             v_next, omega_next = follower.command(pose, v, omega, dt)
             accel = (v_next - v) / dt
             v, omega = v_next, omega_next
+            if self.lidar.sweep_motion:
+                history.append((step_start, *pose, v, omega))
             # Sensor events in [step_start, step_end), in time order; ties go odom, imu, scan.
             while True:
                 t_odom, t_imu, t_scan = next_times
@@ -178,7 +205,8 @@ class Simulator:
                     yield SimEvent("imu", ImuSample(timestamp, gyro, ax, ay, yaw), true_pose)
                 else:
                     lid = self.lidar
-                    ranges = lid.measure(lid.true_ranges(self.world, true), lidar_rng)
+                    beam_poses = _sweep_poses(history, t_rel, lid) if lid.sweep_motion else true
+                    ranges = lid.measure(lid.true_ranges(self.world, beam_poses), lidar_rng)
                     ranges.setflags(write=False)
                     message = LaserScan(
                         timestamp,

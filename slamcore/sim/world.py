@@ -73,13 +73,16 @@ class World:
         return ox, oy, ox + self.width * self.resolution, oy + self.height * self.resolution
 
     def world_to_cell(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Integer ``(rows, cols)`` of the cells containing ``points`` (m, shape (n, 2))."""
+        """Integer ``(cols, rows)`` of the cells containing ``points`` (m, shape (n, 2)).
+
+        The order is that of ``OccupancyGrid.world_to_cell``: column (x) first.
+        """
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         cols = np.floor((points[:, 0] - self.origin[0]) / self.resolution).astype(np.int64)
         rows = np.floor((points[:, 1] - self.origin[1]) / self.resolution).astype(np.int64)
-        return rows, cols
+        return cols, rows
 
-    def cell_centres(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    def cell_centres(self, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """World positions (m, shape (n, 2)) of the centres of the given cells."""
         x = self.origin[0] + (np.asarray(cols) + 0.5) * self.resolution
         y = self.origin[1] + (np.asarray(rows) + 0.5) * self.resolution
@@ -103,7 +106,7 @@ class World:
 
     def clearance_at(self, points: np.ndarray) -> np.ndarray:
         """Distance (m) to the nearest wall at ``points`` (n, 2); 0 outside the grid."""
-        rows, cols = self.world_to_cell(points)
+        cols, rows = self.world_to_cell(points)
         inside = (rows >= 0) & (rows < self.height) & (cols >= 0) & (cols < self.width)
         out = np.zeros(rows.shape[0], dtype=np.float64)
         out[inside] = self.distance_to_wall()[rows[inside], cols[inside]]

@@ -1,0 +1,201 @@
+"""Bad input never crashes a session or the server: 422 names the field, 400/409/413/404."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from websockets.sync.client import connect
+
+from tests.server_fixtures import FAST_CONFIG, LASER, N_BEAMS, running_server
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    with running_server(tmp_path_factory.mktemp("input"), body_limit_bytes=64 * 1024) as running:
+        yield running
+
+
+@pytest.fixture(scope="module")
+def client(server):
+    with server.client() as http:
+        yield http
+
+
+@pytest.fixture(scope="module")
+def session_id(client):
+    body = {"robot_id": "input-robot", "laser": LASER, "config": FAST_CONFIG}
+    return client.post("/api/v1/sessions", json=body).json()["id"]
+
+
+def _scan(t, ranges=None):
+    return {"timestamp": t, "ranges": ranges if ranges is not None else [2.0] * N_BEAMS}
+
+
+def test_schema_errors_are_422_naming_the_field(client, session_id):
+    response = client.post(f"/api/v1/sessions/{session_id}/odometry", json={"timestamp": 1.0})
+    assert response.status_code == 422
+    assert {tuple(e["loc"][-1:]) for e in response.json()["detail"]} >= {("x",), ("y",)}
+    response = client.post(f"/api/v1/sessions/{session_id}/scans", json={"timestamp": "soon"})
+    assert response.status_code == 422 and "timestamp" in json.dumps(response.json())
+    response = client.post("/api/v1/sessions", json={"robot_id": "bad id with spaces"})
+    assert response.status_code == 422 and response.json()["field"].endswith("robot_id")
+
+
+def test_engine_config_errors_are_422_naming_the_nested_field(client):
+    body = {"robot_id": "cfg", "config": {"filter": {"particles": -3}}}
+    response = client.post("/api/v1/sessions", json=body)
+    assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"] == ["body", "config", "filter", "particles"]
+    body = {"robot_id": "cfg", "config": {"no_such_section": {}}}
+    assert client.post("/api/v1/sessions", json=body).status_code == 422
+
+
+def test_wrong_beam_count_is_400_with_a_message(client, session_id):
+    response = client.post(f"/api/v1/sessions/{session_id}/scans", json=_scan(1.0, [1.0] * 7))
+    assert response.status_code == 400
+    assert "beam" in response.json()["detail"] and response.json()["field"] == "ranges"
+
+
+def test_timestamps_going_backwards_are_409(client, session_id):
+    odom = {"timestamp": 50.0, "x": 0.0, "y": 0.0, "theta": 0.0}
+    assert client.post(f"/api/v1/sessions/{session_id}/odometry", json=odom).status_code == 200
+    response = client.post(
+        f"/api/v1/sessions/{session_id}/odometry", json=odom | {"timestamp": 49.0}
+    )
+    assert response.status_code == 409 and "backwards" in response.json()["detail"]
+
+
+def test_nan_and_inf_ranges_mean_no_return_and_give_a_pose(client, session_id):
+    ranges = [None, math.nan, math.inf] + [2.5] * (N_BEAMS - 3)
+    body = json.dumps(_scan(60.0, ranges))  # Python writes NaN/Infinity literals
+    response = client.post(
+        f"/api/v1/sessions/{session_id}/scans?wait=true",
+        content=body,
+        headers={"content-type": "application/json"},
+    )
+    assert response.status_code == 200, response.text
+    assert response.json()["poses"][0] is not None
+    all_missing = json.dumps(_scan(61.0, [None] * N_BEAMS))
+    response = client.post(
+        f"/api/v1/sessions/{session_id}/scans?wait=true",
+        content=all_missing,
+        headers={"content-type": "application/json"},
+    )
+    assert response.status_code == 200
+    assert client.get(f"/api/v1/sessions/{session_id}").json()["status"] == "running"
+
+
+def test_empty_scans_and_negative_ranges_are_refused(client, session_id):
+    response = client.post(f"/api/v1/sessions/{session_id}/scans", json=_scan(70.0, []))
+    assert response.status_code == 422 and "ranges" in json.dumps(response.json()["detail"])
+    response = client.post(
+        f"/api/v1/sessions/{session_id}/scans", json=_scan(70.0, [-1.0] * N_BEAMS)
+    )
+    assert response.status_code == 400 and response.json()["field"] == "ranges[0]"
+
+
+def test_one_beam_laser_session_works(client):
+    laser = {"n_beams": 1, "angle_min": 0.0, "angle_increment": 0.01, "range_max": 10.0}
+    body = {"robot_id": "one-beam", "laser": laser, "config": FAST_CONFIG}
+    session = client.post("/api/v1/sessions", json=body).json()["id"]
+    response = client.post(f"/api/v1/sessions/{session}/scans?wait=true", json=_scan(1.0, [3.0]))
+    assert response.status_code == 200
+    assert client.delete(f"/api/v1/sessions/{session}").status_code == 200
+
+
+def test_body_over_the_limit_is_413(client, session_id):
+    huge = {"timestamp": 80.0, "ranges": [1.0] * 20000}
+    response = client.post(f"/api/v1/sessions/{session_id}/scans", json=huge)
+    assert response.status_code == 413
+
+
+def test_chunked_body_over_the_limit_is_413(client, session_id):
+    def chunks():
+        yield b'{"timestamp": 1.0, "ranges": ['
+        for _ in range(200):
+            yield b"1.0," * 100
+        yield b"1.0]}"
+
+    response = client.post(
+        f"/api/v1/sessions/{session_id}/scans",
+        content=chunks(),
+        headers={"content-type": "application/json"},
+    )
+    assert response.status_code == 413
+
+
+def test_unknown_session_is_404(client):
+    assert client.get("/api/v1/sessions/nope").status_code == 404
+    assert client.post("/api/v1/sessions/nope/scans", json=_scan(1.0)).status_code == 404
+    assert client.delete("/api/v1/sessions/nope").status_code == 404
+    assert client.get("/api/v1/maps/nope").status_code == 404
+    assert client.get("/api/v1/jobs/nope").status_code == 404
+
+
+def test_bad_websocket_messages_get_error_replies_and_keep_the_connection(server, session_id):
+    with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
+        cases = [
+            ("not json", 400),
+            (json.dumps([1, 2]), 422),
+            (json.dumps({"type": "teleport"}), 422),
+            (json.dumps({"type": "odometry", "timestamp": 1.0}), 422),
+            (json.dumps({"type": "scan", **_scan(90.0, [1.0] * 3)}), 400),
+            (json.dumps({"type": "odometry", "timestamp": 1.0, "x": 0, "y": 0, "theta": 0}), 409),
+        ]
+        for text, status in cases:
+            robot.send(text)
+            reply = json.loads(robot.recv(timeout=10))
+            assert reply["type"] == "error" and reply["status"] == status, (text, reply)
+        robot.send(json.dumps({"type": "scan", "id": "last", **_scan(95.0)}))
+        reply = json.loads(robot.recv(timeout=30))
+        assert reply["type"] == "pose" and reply["id"] == "last"
+
+
+def test_websocket_to_unknown_session_is_closed_with_4404(server):
+    with connect(f"{server.ws_url}/api/v1/sessions/nope/ingest") as robot:
+        with pytest.raises(Exception) as excinfo:
+            robot.recv(timeout=10)
+    assert "4404" in str(excinfo.value)
+
+
+def test_path_traversal_in_log_paths_and_map_names_is_refused(client, session_id):
+    for log in ("../../etc/passwd", "/etc/passwd", "a/../../b", ".hidden"):
+        response = client.post("/api/v1/jobs", json={"log": log})
+        assert response.status_code in (400, 404), (log, response.text)
+        assert response.status_code == 400 or "no log" in response.json()["detail"]
+    for name in ("../evil", "a/b", "..", ""):
+        response = client.post("/api/v1/maps", json={"session_id": session_id, "name": name})
+        assert response.status_code == 422, name
+
+
+_json_values = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=False) | st.integers() | st.text(max_size=8),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
+    max_leaves=12,
+)
+_fields = ["timestamp", "x", "y", "theta", "ranges", "gyro_z", "robot_id", "name", "log",
+           "session_id", "config", "laser", "speed", "mode"]  # fmt: skip
+_bodies = st.dictionaries(st.sampled_from(_fields), _json_values, max_size=6) | _json_values
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@given(body=_bodies, which=st.integers(0, 7))
+def test_fuzzed_bodies_never_give_a_5xx(client, session_id, body, which):
+    paths = [
+        f"/api/v1/sessions/{session_id}/odometry",
+        f"/api/v1/sessions/{session_id}/imu",
+        f"/api/v1/sessions/{session_id}/scans",
+        "/api/v1/sessions",
+        "/api/v1/maps",
+        "/api/v1/jobs",
+        f"/api/v1/sessions/{session_id}/scans?wait=true",
+        "/api/v1/jobs/nope/cancel",
+    ]
+    response = client.post(paths[which], json=body)
+    assert response.status_code < 500, (paths[which], body, response.text)
+    if response.status_code == 201 and which == 3:
+        client.delete(f"/api/v1/sessions/{response.json()['id']}")

@@ -1,0 +1,211 @@
+"""Maps, replay jobs, checkpoints and restarts: what the server keeps on disk."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+from websockets.sync.client import connect
+
+from server.files import atomic_directory, atomic_write_bytes, remove_temporaries
+from slamcore.io.carmen import CarmenWriter
+from slamcore.types import LaserScan, Odometry
+from tests.server_fixtures import (
+    ANGLE_INCREMENT,
+    ANGLE_MIN,
+    FAST_CONFIG,
+    LASER,
+    running_server,
+    simulated_drive,
+)
+
+
+def _drive(server, robot_id: str, n_scans: int) -> str:
+    with server.client() as client:
+        body = {"robot_id": robot_id, "laser": LASER, "config": FAST_CONFIG}
+        session_id = client.post("/api/v1/sessions", json=body).json()["id"]
+    with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
+        for kind, body in simulated_drive(n_scans):
+            robot.send(json.dumps({"type": kind, **body}))
+            if kind == "scan":
+                assert json.loads(robot.recv(timeout=30))["type"] == "pose"
+    return session_id
+
+
+def _write_log(path: Path, n_scans: int) -> Path:
+    with CarmenWriter(path) as writer:
+        for kind, body in simulated_drive(n_scans):
+            if kind == "odometry":
+                writer.write_odometry(Odometry.create(**body))
+            else:
+                scan = LaserScan.create(body["timestamp"], body["ranges"], ANGLE_MIN,
+                                        ANGLE_INCREMENT, 0.0, 30.0)  # fmt: skip
+                writer.write_laser(scan, sensor="ROBOTLASER1")
+    return path
+
+
+def _wait_job(client, job_id: str, timeout: float = 90.0) -> tuple[dict, list[float]]:
+    progress = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = client.get(f"/api/v1/jobs/{job_id}").json()
+        progress.append(job["progress"])
+        if job["status"] in ("done", "failed", "cancelled"):
+            return job, progress
+        time.sleep(0.1)
+    raise AssertionError(f"job did not finish: {job}")
+
+
+def test_saved_map_files_download_and_import_back(tmp_path):
+    with running_server(tmp_path) as server, server.client() as client:
+        session_id = _drive(server, "mapper", 40)
+        response = client.post("/api/v1/maps", json={"session_id": session_id, "name": "ward-3"})
+        assert response.status_code == 201, response.text
+        saved = response.json()
+        assert saved["source_session"] == session_id and saved["trajectory_points"] == 40
+        again = client.post("/api/v1/maps", json={"session_id": session_id, "name": "ward-3"})
+        assert again.status_code == 409
+        files = {k: client.get(saved["files"][k]) for k in ("yaml", "pgm", "png")}
+        assert all(r.status_code == 200 for r in files.values())
+        description = yaml.safe_load(files["yaml"].text)
+        assert description["resolution"] == pytest.approx(saved["resolution"])
+        assert description["image"] == "ward-3.pgm"
+        (tmp_path / "ward-3.pgm").write_bytes(files["pgm"].content)
+        pgm = np.asarray(Image.open(tmp_path / "ward-3.pgm"))
+        assert pgm.shape == (saved["height"], saved["width"])
+        assert set(np.unique(pgm)) <= {0, 205, 254} and (pgm == 0).sum() > 100
+        assert files["png"].content[:8] == b"\x89PNG\r\n\x1a\n"
+
+        imported = client.post(
+            "/api/v1/maps/import",
+            data={"name": "ward-3-copy"},
+            files={
+                "yaml_file": ("ward-3.yaml", files["yaml"].content),
+                "image_file": ("ward-3.pgm", files["pgm"].content),
+            },
+        )
+        assert imported.status_code == 201, imported.text
+        copy = imported.json()
+        assert (copy["width"], copy["height"]) == (saved["width"], saved["height"])
+        assert copy["origin"] == pytest.approx(saved["origin"])
+        copy_pgm = client.get(copy["files"]["pgm"]).content
+        (tmp_path / "copy.pgm").write_bytes(copy_pgm)
+        np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / "copy.pgm")), pgm)
+        bad = client.post(
+            "/api/v1/maps/import",
+            data={"name": "broken"},
+            files={"yaml_file": ("x.yaml", b"resolution: [oops"), "image_file": ("x.pgm", b"")},
+        )
+        assert bad.status_code == 400
+        names = [m["name"] for m in client.get("/api/v1/maps").json()["maps"]]
+        assert names == ["ward-3-copy", "ward-3"]
+        assert client.delete(f"/api/v1/maps/{copy['id']}").status_code == 204
+        assert client.get(copy["files"]["yaml"]).status_code == 404
+
+
+def test_replay_job_runs_to_completion_with_progress_and_restart_keeps_it(tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    _write_log(logs / "room.log", 60)
+    data = tmp_path / "data"
+    with running_server(data, logs_dir=logs) as server, server.client() as client:
+        listed = client.get("/api/v1/logs").json()["logs"]
+        assert listed == [{"name": "room.log", "size": (logs / "room.log").stat().st_size}]
+        response = client.post("/api/v1/jobs", json={"log": "room.log", "speed": 20.0,
+                                                     "config": FAST_CONFIG})  # fmt: skip
+        assert response.status_code == 201, response.text
+        job, progress = _wait_job(client, response.json()["id"])
+        assert job["status"] == "done", job
+        assert job["scans_total"] == 60 and job["scans_done"] == 60 and job["progress"] == 100
+        assert any(0 < p < 100 for p in progress), progress
+        assert job["scans_per_s"] > 0
+        trajectory = client.get(job["result"]["trajectory"]).text.strip().splitlines()
+        assert len(trajectory) == 60
+        map_id = job["result"]["map_id"]
+        assert client.get(f"/api/v1/maps/{map_id}.pgm").status_code == 200
+        uploaded = client.post(
+            "/api/v1/jobs/upload",
+            files={"file": ("mine.log", (logs / "room.log").read_bytes())},
+            data={"options": json.dumps({"config": FAST_CONFIG, "max_scans": 10})},
+        )
+        assert uploaded.status_code == 201, uploaded.text
+        upload_job, _ = _wait_job(client, uploaded.json()["id"])
+        assert upload_job["status"] == "done" and upload_job["scans_done"] == 10
+    # Restart on the same data folder: maps and job history are all there.
+    with running_server(data, logs_dir=logs) as server, server.client() as client:
+        jobs = {j["id"]: j for j in client.get("/api/v1/jobs").json()["jobs"]}
+        assert jobs[job["id"]]["status"] == "done" and jobs[job["id"]]["result"]["map_id"] == map_id
+        assert upload_job["id"] in jobs
+        maps = {m["id"] for m in client.get("/api/v1/maps").json()["maps"]}
+        assert map_id in maps
+        assert client.get(f"/api/v1/maps/{map_id}.yaml").status_code == 200
+
+
+def test_replay_of_a_real_intel_log_scores_against_relations(tmp_path, datasets):
+    with running_server(tmp_path, logs_dir=datasets) as server, server.client() as client:
+        body = {"log": "intel/intel-910-rawodom.clf", "ground_truth": "intel/intel.relations",
+                "config": FAST_CONFIG, "max_scans": 110}  # fmt: skip
+        job, _ = _wait_job(client, client.post("/api/v1/jobs", json=body).json()["id"], 120)
+        assert job["status"] == "done", job
+        metrics = job["result"]["metrics"]
+        assert metrics["metric"] == "relations" and metrics["n_matched"] >= 5
+        assert metrics["trans_mean_m"] < 1.0
+
+
+def test_cancelled_job_stops_and_says_so(tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    _write_log(logs / "long.log", 100)
+    with running_server(tmp_path / "data", logs_dir=logs) as server, server.client() as client:
+        job = client.post("/api/v1/jobs", json={"log": "long.log", "speed": "realtime",
+                                                "config": FAST_CONFIG}).json()  # fmt: skip
+        time.sleep(0.5)
+        assert client.post(f"/api/v1/jobs/{job['id']}/cancel").status_code == 200
+        final, _ = _wait_job(client, job["id"], 30)
+        assert final["status"] == "cancelled" and final["scans_done"] < 100
+        assert client.post(f"/api/v1/jobs/{job['id']}/cancel").status_code == 409
+
+
+def test_checkpointed_session_resumes_after_restart(tmp_path):
+    with running_server(tmp_path, checkpoint_interval_s=0.2) as server:
+        session_id = _drive(server, "night-shift", 30)
+        time.sleep(0.6)
+        _drive_more = list(simulated_drive(31))[-3:]  # one more scan triggers a checkpoint
+        with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
+            for kind, body in _drive_more:
+                robot.send(json.dumps({"type": kind, **body}))
+            robot.recv(timeout=30)
+        with server.client() as client:
+            before = client.get(f"/api/v1/sessions/{session_id}").json()
+        assert before["checkpoint_at"] is not None
+    with running_server(tmp_path) as server, server.client() as client:
+        stored = client.get("/api/v1/checkpoints").json()["checkpoints"]
+        assert [c["id"] for c in stored] == [session_id] and not stored[0]["live"]
+        resumed = client.post(f"/api/v1/checkpoints/{session_id}/resume")
+        assert resumed.status_code == 200, resumed.text
+        assert resumed.json()["robot_id"] == "night-shift"
+        pose = client.get(f"/api/v1/sessions/{session_id}").json()
+        assert pose["status"] == "running"
+        assert client.post(f"/api/v1/checkpoints/{session_id}/resume").status_code == 400
+
+
+def test_interrupted_writes_leave_no_half_files(tmp_path):
+    target = tmp_path / "maps" / "abc"
+    with pytest.raises(RuntimeError), atomic_directory(target) as folder:
+        (folder / "half.pgm").write_bytes(b"P5 partial")
+        raise RuntimeError("crash in the middle of a save")
+    assert not target.exists() and list((tmp_path / "maps").iterdir()) == []
+    atomic_write_bytes(tmp_path / "a.bin", b"complete")
+    (tmp_path / ".tmp-leftover-a.bin").write_bytes(b"half")
+    assert remove_temporaries(tmp_path) == 1
+    assert (tmp_path / "a.bin").read_bytes() == b"complete"
+
+
+def test_index_is_sqlite_in_wal_mode(tmp_path):
+    with running_server(tmp_path) as server:
+        assert server.app.state.store.journal_mode() == "wal"
