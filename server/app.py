@@ -71,7 +71,9 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         metrics.watch_sessions(manager.list_sessions)
         map_store = MapStore(data / "maps", store)
         map_store.reconcile()
-        job_manager = JobManager(store, manager, map_store, data / "jobs", settings.max_concurrent_jobs)
+        job_manager = JobManager(
+            store, manager, map_store, data / "jobs", settings.max_concurrent_jobs
+        )
         job_manager.metrics = metrics
         job_manager.reconcile()
         app.state.store, app.state.metrics, app.state.manager = store, metrics, manager

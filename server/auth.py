@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import hmac
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 from fastapi import HTTPException, Request, WebSocket, status
 
 from server.settings import Settings
 
 
-class Role(str, Enum):
+class Role(StrEnum):
     viewer = "viewer"
     operator = "operator"
     robot = "robot"

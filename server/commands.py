@@ -31,10 +31,9 @@ def register(app: typer.Typer) -> None:
         log_level: Annotated[str, typer.Option(help="debug, info, warning.")] = "info",
     ) -> None:
         """Run the SLAM web service (API, live streams, dashboard, 3-D view)."""
-        from slamcore.cli.common import fail
-
         from server.run import serve_forever
         from server.settings import Settings
+        from slamcore.cli.common import fail
 
         overrides = {
             key: value

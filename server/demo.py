@@ -15,6 +15,7 @@ import time
 from typing import Any
 
 import httpx
+import numpy as np
 
 from server.engine_io import laser_to_dict
 from slamcore.types import ImuSample, LaserScan, Odometry, Pose2D
@@ -23,18 +24,22 @@ log = logging.getLogger("slam.demo")
 
 ROBOT_ID = "demo-robot"
 RESTART_GAP_S = 0.1
+RECONNECT_S = 2.0
 
 
 def message_json(kind: str, message: Any) -> dict[str, Any]:
-    """The ingest WebSocket message for a sensor message (what a robot client sends)."""
+    """The ingest WebSocket message for a sensor message (what a robot client sends).
+
+    No-return ranges (NaN, inf) go out as JSON ``NaN``/``Infinity`` literals, which the server
+    reads as "no return", like ``null``.
+    """
     if kind == "odom":
-        return {"type": "odometry", "timestamp": message.timestamp, "x": message.x,
-                "y": message.y, "theta": message.theta, "v": message.v, "omega": message.omega}  # fmt: skip
+        fields = ("timestamp", "x", "y", "theta", "v", "omega")
+        return {"type": "odometry", **{name: getattr(message, name) for name in fields}}
     if kind == "imu":
-        return {"type": "imu", "timestamp": message.timestamp, "gyro_z": message.gyro_z,
-                "accel_x": message.accel_x, "accel_y": message.accel_y, "yaw": message.yaw}  # fmt: skip
-    ranges = [None if not (r == r) or r in (float("inf"), float("-inf")) else round(float(r), 4)
-              for r in message.ranges.tolist()]  # fmt: skip
+        fields = ("timestamp", "gyro_z", "accel_x", "accel_y", "yaw")
+        return {"type": "imu", **{name: getattr(message, name) for name in fields}}
+    ranges = np.round(message.ranges.astype(np.float64), 4).tolist()
     return {"type": "scan", "timestamp": message.timestamp, "ranges": ranges}
 
 
@@ -97,11 +102,19 @@ class DemoRobot:
         return {"Authorization": f"Bearer {self.token}"} if self.token else {}
 
     def _run(self) -> None:
-        try:
-            self._drive()
-        except Exception:
-            if not self._stop.is_set():
-                log.exception("demo robot stopped")
+        from websockets.exceptions import ConnectionClosed
+
+        while not self._stop.is_set():
+            try:
+                self._drive()
+            except (ConnectionClosed, httpx.HTTPError, OSError) as exc:
+                if not self._stop.is_set():
+                    log.warning("demo robot lost the server (%s); reconnecting", exc)
+            except Exception:
+                if not self._stop.is_set():
+                    log.exception("demo robot stopped")
+                return
+            self._stop.wait(RECONNECT_S)
 
     def _drive(self) -> None:
         from websockets.sync.client import connect

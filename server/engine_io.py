@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from slamcore.types import LaserSpec, PoseEstimate, Pose2D
+from slamcore.types import LaserSpec, Pose2D, PoseEstimate
 
 __all__ = [
     "MapSnapshot",

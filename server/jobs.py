@@ -237,7 +237,11 @@ class JobManager:
         atomic_write_bytes(folder / "trajectory.tum", staged.read_bytes())
         staged.unlink()
         meta = self.maps.save_grid(
-            f"job-{record['id']}", grid, trajectory, source="job", source_session=record["session_id"]
+            f"job-{record['id']}",
+            grid,
+            trajectory,
+            source="job",
+            source_session=record["session_id"],
         )
         metrics = None
         truth_path, truth_options = ground_truth

@@ -55,22 +55,29 @@ class Metrics:
             "slam_messages", "Sensor messages accepted", ["kind"], registry=self.registry
         )
         self.rejected = Counter(
-            "slam_messages_rejected", "Sensor messages refused as bad input", ["kind"],
+            "slam_messages_rejected",
+            "Sensor messages refused as bad input",
+            ["kind"],
             registry=self.registry,
         )
         self.dropped = Counter(
-            "slam_scans_dropped", "Scans dropped because a session queue was full",
+            "slam_scans_dropped",
+            "Scans dropped because a session queue was full",
             registry=self.registry,
         )
         self.engine_errors = Counter(
             "slam_engine_errors", "Messages the engine raised on", registry=self.registry
         )
         self.scan_latency = Histogram(
-            "slam_scan_latency_seconds", "Scan received to pose produced",
-            buckets=LATENCY_BUCKETS, registry=self.registry,
+            "slam_scan_latency_seconds",
+            "Scan received to pose produced",
+            buckets=LATENCY_BUCKETS,
+            registry=self.registry,
         )
         self.engine_time = Histogram(
-            "slam_engine_scan_seconds", "Engine time per scan", buckets=LATENCY_BUCKETS,
+            "slam_engine_scan_seconds",
+            "Engine time per scan",
+            buckets=LATENCY_BUCKETS,
             registry=self.registry,
         )
         self.stream_clients = Gauge(
@@ -80,7 +87,8 @@ class Metrics:
             "slam_stream_bytes", "Bytes sent to stream viewers", ["type"], registry=self.registry
         )
         self.stream_skipped = Counter(
-            "slam_stream_skipped", "Stream updates a slow viewer skipped (latest wins)",
+            "slam_stream_skipped",
+            "Stream updates a slow viewer skipped (latest wins)",
             registry=self.registry,
         )
         self.ingest_clients = Gauge(

@@ -116,6 +116,7 @@ class Session:
         self._estimate: PoseEstimate | None = None
         self._estimate_latency: float | None = None
         self.pose_seq = 0
+        self.map_version = 0
         self._map: MapSnapshot | None = None
         self._map_seq = 0
         self._tile_history: deque[tuple[int, tuple, np.ndarray | None]] = deque(maxlen=TILE_HISTORY)
@@ -175,7 +176,9 @@ class Session:
             ranges = np.asarray(fields["ranges"], dtype=np.float32)
         except (TypeError, ValueError):
             raise BadInput("ranges must be numbers or null", "ranges") from None
-        if laser is None and (fields.get("angle_min") is None or fields.get("angle_increment") is None):
+        if laser is None and (
+            fields.get("angle_min") is None or fields.get("angle_increment") is None
+        ):
             raise BadInput(
                 "this session has no laser description: send angle_min and angle_increment "
                 "with the scan, or create the session with a laser",
@@ -289,7 +292,9 @@ class Session:
         engine_s = time.perf_counter() - started
         now = time.monotonic()
         latency = now - item.received
+        map_version = int(self.engine.map_version)
         with self._lock:
+            self.map_version = map_version
             self._estimate = estimate
             self._estimate_latency = latency
             self.pose_seq += 1
@@ -413,7 +418,6 @@ class Session:
     def public(self) -> dict[str, Any]:
         """The body of ``GET /sessions/{id}`` and of stream ``status`` messages."""
         pose = self.pose_dict()
-        snapshot = self._map
         return {
             "id": self.id,
             "robot_id": self.robot_id,
@@ -426,7 +430,7 @@ class Session:
             "n_effective": pose["n_effective"] if pose else None,
             "pose": pose,
             "sensor_weights": pose["sensor_weights"] if pose else {},
-            "map_version": snapshot.version if snapshot else 0,
+            "map_version": self.map_version,
             "last_error": self.last_error,
             "checkpoint_at": self.checkpoint_at,
         }

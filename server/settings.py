@@ -49,7 +49,9 @@ class Settings(BaseSettings):
 
     host: str = Field("127.0.0.1", description="Bind address. Non-loopback requires tokens.")
     port: int = Field(8000, ge=0, le=65535, description="HTTP port (0 = any free port).")
-    data_dir: Path = Field(Path("data"), description="Maps, jobs, checkpoints and the SQLite index.")
+    data_dir: Path = Field(
+        Path("data"), description="Maps, jobs, checkpoints and the SQLite index."
+    )
     logs_dir: Path | None = Field(
         None, description="Folder of replayable logs (default: <data_dir>/logs)."
     )

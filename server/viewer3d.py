@@ -8,6 +8,7 @@ session's ``map_version`` changes, and at most once per ``MAP_MIN_INTERVAL_S``.
 Scene layout (z up, metres, map frame):
 
 - ``/map``: the occupancy grid as a textured plane at z = 0, lower-left corner at the grid origin.
+- ``/walls``: occupied cells raised as short stacks of points, so walls read as walls in 3-D.
 - ``/trajectory``: the best particle's path as line segments.
 - ``/robot``: a coordinate frame at the latest pose (x forward, red).
 - ``/particles`` and ``/scan``: point clouds of the particle cloud and the last scan end points.
@@ -44,6 +45,9 @@ PARTICLE_RGB = (109, 40, 217)
 SCAN_RGB = (225, 29, 72)
 
 Z_MAP, Z_TRAJECTORY, Z_PARTICLES, Z_SCAN, Z_ROBOT = 0.0, 0.03, 0.05, 0.12, 0.08
+WALL_HEIGHTS_M = (0.1, 0.25, 0.4)  # occupied cells are raised as short walls of points
+MAX_WALL_CELLS = 40000
+OCCUPIED_THRESHOLD = 65  # ROS percent, as map_server's occupied_thresh 0.65
 
 
 def grid_texture(ros_cells: np.ndarray, max_side: int = MAX_TEXTURE_SIDE) -> np.ndarray:
@@ -66,6 +70,27 @@ def grid_texture(ros_cells: np.ndarray, max_side: int = MAX_TEXTURE_SIDE) -> np.
     rgb = FREE_RGB + (OCCUPIED_RGB - FREE_RGB) * p
     rgb = np.where(known[..., None], rgb, UNKNOWN_RGB)
     return np.ascontiguousarray(np.flipud(np.rint(rgb).astype(np.uint8)))
+
+
+def wall_points(
+    ros_cells: np.ndarray,
+    resolution: float,
+    origin: tuple[float, float],
+    max_cells: int = MAX_WALL_CELLS,
+) -> np.ndarray:
+    """(k, 3) float32 points stacking each occupied cell's centre at ``WALL_HEIGHTS_M``.
+
+    Cells at or above ``OCCUPIED_THRESHOLD`` count as occupied; more than ``max_cells`` of them
+    are evenly subsampled.
+    """
+    rows, cols = np.nonzero(np.asarray(ros_cells) >= OCCUPIED_THRESHOLD)
+    if rows.size > max_cells:
+        keep = np.linspace(0, rows.size - 1, max_cells).astype(np.int64)
+        rows, cols = rows[keep], cols[keep]
+    x = origin[0] + (cols + 0.5) * resolution
+    y = origin[1] + (rows + 0.5) * resolution
+    layers = [np.column_stack([x, y, np.full(x.size, z)]) for z in WALL_HEIGHTS_M]
+    return np.ascontiguousarray(np.concatenate(layers), dtype=np.float32)
 
 
 def yaw_to_wxyz(theta: float) -> tuple[float, float, float, float]:
@@ -307,7 +332,8 @@ class Viewer3D:
         now = time.monotonic()
         if shown.map_version >= 0 and now - shown.map_uploaded_at < MAP_MIN_INTERVAL_S:
             return
-        image = grid_texture(grid.to_ros())
+        cells = grid.to_ros()
+        image = grid_texture(cells)
         width_m = grid.width * grid.resolution
         height_m = grid.height * grid.resolution
         ox, oy = (float(v) for v in grid.origin)
@@ -330,13 +356,29 @@ class Viewer3D:
             )
             shown.map_geometry = geometry
             self._aim_camera(ox + width_m / 2.0, oy + height_m / 2.0, max(width_m, height_m))
+        self._update_walls(wall_points(cells, float(grid.resolution), (ox, oy)), grid.resolution)
         shown.map_version = view.map_version
         shown.map_uploaded_at = now
         shown.texture_shape = (int(image.shape[0]), int(image.shape[1]))
 
+    def _update_walls(self, points: np.ndarray, resolution: float) -> None:
+        handle = self._shown.handles.pop("/walls", None)
+        if handle is not None:
+            handle.remove()
+        if points.shape[0]:
+            self._shown.handles["/walls"] = self.server.scene.add_point_cloud(
+                "/walls",
+                points,
+                OCCUPIED_RGB.astype(np.uint8),
+                point_size=1.6 * resolution,
+                point_shape="square",
+                point_shading="flat",
+                precision="float32",
+            )
+
     def _aim_camera(self, cx: float, cy: float, extent_m: float) -> None:
         """Look at the map centre from the south, high enough to see the whole map."""
-        distance = max(5.0, 0.9 * extent_m)
+        distance = max(5.0, 0.6 * extent_m)
         camera = self.server.initial_camera
         camera.look_at = (cx, cy, 0.0)
         camera.position = (cx, cy - 0.55 * distance, 0.85 * distance)

@@ -99,8 +99,9 @@ def test_whole_metre_saturation_is_detected_as_range_max(tmp_path):
     assert not scan.valid_mask()[0] and scan.valid_mask()[2]
 
 
-def test_a_repeated_fractional_maximum_is_not_taken_for_saturation(tmp_path):
-    lines = [_flaser([7.31, 7.31, 1.0] + [2.0] * 177, float(t)) for t in range(3)]
+@pytest.mark.parametrize("farthest", [17.31, 3.0])
+def test_a_repeated_short_or_fractional_maximum_is_not_taken_for_saturation(tmp_path, farthest):
+    lines = [_flaser([farthest, farthest, 1.0] + [2.0] * 177, float(t)) for t in range(3)]
     scan = next(iter(read_log(_write(tmp_path, "".join(lines))))).message
     assert scan.range_max == SICK_NO_RETURN_M
     assert scan.valid_mask()[0]

@@ -140,3 +140,11 @@ def test_map_error_compares_two_ros_maps(tmp_path):
     assert "100.0 %" in result.output
     missing = _run("map-error", tmp_path / "none.yaml", tmp_path / "true.yaml")
     assert missing.exit_code == 1 and missing.output.startswith("error:")
+
+
+def test_info_on_the_aces_log_reports_its_50_m_no_return_value(datasets):
+    result = _run("info", datasets / "aces/aces-corrected.log")
+    assert result.exit_code == 0, result.output
+    assert re.search(r"FLASER\s+│\s+180\s+│\s+179\s+│\s+-90\s+│\s+50\s+│\s+49.91", result.output)
+    assert re.search(r"ODOM\s+│\s+7814\b.*│\s+440\s+│", result.output)  # 440 stamped 0
+    assert "NEFF (not read)" in result.output

@@ -106,7 +106,9 @@ def page(browser, server):
     tab.console_errors = []
     tab.on(
         "console",
-        lambda message: tab.console_errors.append(message.text) if message.type == "error" else None,
+        lambda message: (
+            tab.console_errors.append(message.text) if message.type == "error" else None
+        ),
     )
     tab.on("pageerror", lambda error: tab.console_errors.append(f"uncaught: {error}"))
     tab.goto(server.url)
@@ -183,7 +185,8 @@ def test_simulated_robot_map_appears_with_walls_where_the_world_has_them(page):
     page.wait_for_timeout(300)
     first = page.evaluate(SAMPLE_CANVAS_JS)
     page.wait_for_function(
-        "window.wardslam.live.view.meta.version >= 3 && window.wardslam.live.view.stats.poses >= 40",
+        "window.wardslam.live.view.meta.version >= 3"
+        " && window.wardslam.live.view.stats.poses >= 40",
         timeout=60_000,
     )
     page.wait_for_timeout(1000)
@@ -357,3 +360,65 @@ def test_api_errors_appear_as_readable_messages(page):
     toast.wait_for(timeout=10_000)
     assert "Could not start the replay" in toast.inner_text()
     assert unexpected_errors(page) == []
+
+
+@pytest.fixture(scope="module")
+def locked_server(tmp_path_factory):
+    """A second server that requires tokens (no robot, no 3-D view, no JIT warm-up)."""
+    import uvicorn
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    settings = Settings(
+        host="127.0.0.1",
+        port=free_port(),
+        data_dir=tmp_path_factory.mktemp("locked-data"),
+        operator_tokens=["op-secret"],
+        viser_enabled=False,
+        warmup=False,
+    )
+    ready = threading.Event()
+    app = create_app(settings, on_ready=lambda _app: ready.set())
+    config = uvicorn.Config(
+        app, host="127.0.0.1", port=settings.port, log_level="warning", lifespan="on"
+    )
+    uvicorn_server = uvicorn.Server(config)
+    thread = threading.Thread(target=uvicorn_server.run, name="uvicorn-locked", daemon=True)
+    thread.start()
+    assert ready.wait(60)
+    url = f"http://127.0.0.1:{settings.port}"
+    created = httpx.post(
+        f"{url}/api/v1/sessions",
+        json={"robot_id": "night-shift"},
+        headers={"Authorization": "Bearer op-secret"},
+        timeout=30,
+    )
+    assert created.status_code == 201, created.text
+    yield url
+    uvicorn_server.should_exit = True
+    thread.join(20)
+
+
+def test_page_asks_for_a_token_keeps_it_and_streams_with_it(browser, locked_server):
+    context = browser.new_context(viewport=VIEWPORT)
+    tab = context.new_page()
+    errors = []
+    tab.on("pageerror", lambda error: errors.append(str(error)))
+    tab.goto(locked_server)
+    tab.wait_for_selector("#token-modal:not(.hidden)", timeout=15_000)
+    tab.fill("#token-input", "wrong-token")
+    tab.click("#token-form button[type=submit]")
+    tab.wait_for_selector("#token-modal:not(.hidden)", timeout=15_000)  # refused: asked again
+    tab.fill("#token-input", "op-secret")
+    tab.click("#token-form button[type=submit]")
+    tab.wait_for_selector(".session >> text=night-shift", timeout=15_000)
+    tab.wait_for_function(
+        "document.querySelector('#stream-state').textContent === 'Live'", timeout=15_000
+    )
+    assert tab.evaluate("sessionStorage.getItem('wardslam.token')") == "op-secret"
+    tab.reload()
+    tab.wait_for_selector(".session >> text=night-shift", timeout=15_000)
+    assert tab.locator("#token-modal").is_hidden()
+    assert errors == []
+    context.close()

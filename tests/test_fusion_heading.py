@@ -14,7 +14,8 @@ from slamcore.types import ImuSample, Odometry
 
 def _front(theta_0=math.radians(2.0), imu_weight=0.7):
     config = FusionConfig(
-        mode="heading_threshold", heading=HeadingThresholdConfig(theta_0=theta_0, imu_weight=imu_weight)
+        mode="heading_threshold",
+        heading=HeadingThresholdConfig(theta_0=theta_0, imu_weight=imu_weight),
     )
     return make_frontend(config)
 

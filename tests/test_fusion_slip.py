@@ -29,8 +29,11 @@ def _run(mode, slip_window=(5.0, 7.0), spin=1.8, correct=True, blind=None, satur
             factor = spin if slip_window[0] <= t < slip_window[1] else 1.0
             step = v[k - 1] * 0.01 * factor
             dth = w[k - 1] * 0.01
-            odom = odom + [step * math.cos(odom[2] + dth / 2), step * math.sin(odom[2] + dth / 2),
-                           dth]
+            odom = odom + [
+                step * math.cos(odom[2] + dth / 2),
+                step * math.sin(odom[2] + dth / 2),
+                dth,
+            ]
         if k % 2 == 0:
             front.add_odometry(Odometry.create(t, *odom))
         gyro = w[k] + rng.normal(0, 0.002)
@@ -42,12 +45,19 @@ def _run(mode, slip_window=(5.0, 7.0), spin=1.8, correct=True, blind=None, satur
             if blind and blind[0] <= t < blind[1]:
                 ranges = np.array(scan.ranges)
                 ranges[: int(0.9 * ranges.size)] = np.nan
-                scan = LaserScan.create(t, ranges, LASER.angle_min, LASER.angle_increment,
-                                        LASER.range_min, LASER.range_max)
+                scan = LaserScan.create(
+                    t,
+                    ranges,
+                    LASER.angle_min,
+                    LASER.angle_increment,
+                    LASER.range_min,
+                    LASER.range_max,
+                )
             front.observe_scan(scan, LASER)
             pose = front.pose_at(t).as_array()
-            log.append((t, front.diagnostics()["slip"], dict(front.sensor_weights()), pose,
-                        poses[k]))
+            log.append(
+                (t, front.diagnostics()["slip"], dict(front.sensor_weights()), pose, poses[k])
+            )
     return front, log
 
 

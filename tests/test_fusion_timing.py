@@ -115,7 +115,9 @@ def test_streamed_scan_poses_with_late_messages_stay_within_1_cm() -> None:
 
 
 def test_data_older_than_the_window_is_rejected_and_counted() -> None:
-    front = make_frontend(FusionConfig(mode="raw", time=TimeAlignmentConfig(out_of_order_window_s=0.2)))
+    front = make_frontend(
+        FusionConfig(mode="raw", time=TimeAlignmentConfig(out_of_order_window_s=0.2))
+    )
     front.add_odometry(Odometry.create(0.0, 0.0, 0.0, 0.0))
     front.add_odometry(Odometry.create(1.0, 1.0, 0.0, 0.0))
     front.add_odometry(Odometry.create(0.5, 9.0, 9.0, 0.0))  # 0.5 s late: stale

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from slamcore.geometry import between, compose, interpolate, inverse, transform_points, wrap_angles
 from slamcore.types import Pose2D
@@ -67,3 +69,21 @@ def test_transform_points_maps_laser_points_to_the_world():
     points = np.array([[1.0, 0.0], [0.0, 2.0]])
     assert transform_points(pose, points) == pytest.approx(np.array([[1.0, 2.0], [-1.0, 1.0]]))
     assert transform_points(pose, np.zeros((0, 2))).shape == (0, 2)
+
+
+_coordinate = st.floats(-50.0, 50.0, allow_nan=False)
+_angle = st.floats(-10.0, 10.0, allow_nan=False)
+_pose = st.tuples(_coordinate, _coordinate, _angle)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_pose, _pose, _pose)
+def test_compose_is_associative_and_between_inverts_it(a, b, c):
+    a, b, c = (np.array(p) for p in (a, b, c))
+    left = compose(compose(a, b), c)
+    right = compose(a, compose(b, c))
+    assert left[:2] == pytest.approx(right[:2], abs=1e-9)
+    assert math.cos(left[2] - right[2]) == pytest.approx(1.0)
+    recovered = between(a, compose(a, b))
+    assert recovered[:2] == pytest.approx(b[:2], abs=1e-9)
+    assert math.cos(recovered[2] - b[2]) == pytest.approx(1.0)

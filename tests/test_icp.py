@@ -198,11 +198,16 @@ def test_surface_matching_removes_the_beam_sampling_bias_of_sparse_walls() -> No
     # Two walls sampled every 10 cm; the source is the same walls sampled half a step shifted
     # and moved 3 cm along x: plain point-to-point snaps to the samples, the polyline does not.
     xs = np.arange(-3.0, 3.0, 0.1)
-    wall = np.concatenate([np.column_stack((xs, np.full_like(xs, 1.0))),
-                           np.column_stack((np.full_like(xs, 3.0), xs))])
+    wall = np.concatenate(
+        [np.column_stack((xs, np.full_like(xs, 1.0))), np.column_stack((np.full_like(xs, 3.0), xs))]
+    )
     target = np.ascontiguousarray(wall)
-    shifted = np.concatenate([np.column_stack((xs + 0.05, np.full_like(xs, 1.0))),
-                              np.column_stack((np.full_like(xs, 3.0), xs + 0.05))])
+    shifted = np.concatenate(
+        [
+            np.column_stack((xs + 0.05, np.full_like(xs, 1.0))),
+            np.column_stack((np.full_like(xs, 3.0), xs + 0.05)),
+        ]
+    )
     truth = np.array([0.03, 0.0, 0.0])
     source = np.ascontiguousarray(transform_points(-truth, shifted))
     normals = np.zeros_like(target)

@@ -174,7 +174,9 @@ def test_path_traversal_in_log_paths_and_map_names_is_refused(client, session_id
 
 _json_values = st.recursive(
     st.none() | st.booleans() | st.floats(allow_nan=False) | st.integers() | st.text(max_size=8),
-    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4)
+    ),
     max_leaves=12,
 )
 _fields = ["timestamp", "x", "y", "theta", "ranges", "gyro_z", "robot_id", "name", "log",

@@ -21,7 +21,13 @@ from slamcore.sim import (
     World,
     make_world,
 )
-from slamcore.sim._kernels import cast_rays, descend, geodesic_distance, squared_distance_transform
+from slamcore.sim._kernels import (
+    cast_rays,
+    cast_rays_skipping,
+    descend,
+    geodesic_distance,
+    squared_distance_transform,
+)
 from slamcore.sim.robot import integrate_arc, split_legs
 from slamcore.sim.sensors import WheelOdometry
 from slamcore.types import LaserScan, Pose2D
@@ -78,6 +84,43 @@ def test_ray_casting_matches_slow_marching_reference():
     # The exact range is never beyond the marched one and at most one march step before it.
     assert np.all(out[hits] <= expected[hits] + 1e-9)
     assert np.all(out[hits] >= expected[hits] - resolution * 0.01 - 1e-9)
+
+
+def clearance_cells(occupied):
+    return np.sqrt(np.minimum(squared_distance_transform(occupied), 1e12)).astype(np.float32)
+
+
+@pytest.mark.parametrize("density", [0.0, 0.002, 0.05])
+def test_skipping_ray_caster_gives_the_same_ranges_as_plain_traversal(density):
+    rng = np.random.default_rng(11)
+    occupied = rng.random((300, 400)) < density
+    occupied[100:105, 50:350] = True  # a long wall
+    n = 4000
+    xs, ys = rng.uniform(-1.0, 21.0, n), rng.uniform(-1.0, 16.0, n)
+    angles = rng.uniform(-math.pi, math.pi, n)
+    angles[:8] = [0.0, math.pi / 2, math.pi, -math.pi / 2] * 2  # axis-aligned rays
+    plain, skipping = np.empty(n), np.empty(n)
+    cast_rays(occupied, 0.0, 0.0, 0.05, xs, ys, angles, 18.0, plain)
+    cast_rays_skipping(occupied, clearance_cells(occupied), 0.0, 0.0, 0.05, xs, ys, angles, 18.0,
+                       skipping)
+    np.testing.assert_array_equal(np.isinf(plain), np.isinf(skipping))
+    finite = np.isfinite(plain)
+    np.testing.assert_allclose(skipping[finite], plain[finite], rtol=0, atol=1e-9)
+
+
+def test_skipping_ray_caster_matches_plain_traversal_in_the_hospital():
+    world = make_world("hospital")
+    lidar = LIDAR_PRESETS["tim781"]
+    rng = np.random.default_rng(12)
+    for x, y in zip(rng.uniform(1.0, 53.0, 20), rng.uniform(6.5, 8.5, 20), strict=True):
+        pose = np.array([x, y, rng.uniform(-math.pi, math.pi)])
+        fast = lidar.true_ranges(world, pose)
+        angles = pose[2] + lidar.spec.angles()
+        sx, sy = x + 0.2 * math.cos(pose[2]), y + 0.2 * math.sin(pose[2])
+        slow = np.empty(lidar.n_beams)
+        cast_rays(world.occupied, *world.origin, world.resolution, np.full(lidar.n_beams, sx),
+                  np.full(lidar.n_beams, sy), angles, lidar.range_max, slow)
+        np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
 
 
 def test_beam_towards_a_wall_returns_the_exact_distance():

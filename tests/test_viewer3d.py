@@ -20,6 +20,7 @@ from server.viewer3d import (
     grid_texture,
     points_xyz,
     trajectory_segments,
+    wall_points,
     yaw_to_wxyz,
 )
 from slamcore.grid import OccupancyGrid
@@ -91,6 +92,22 @@ def test_points_xyz_drops_non_finite_rows_and_sets_height():
     np.testing.assert_allclose(xyz, [[1, 2, 0.5], [3, 4, 0.5]])
     assert points_xyz(np.zeros((0, 2)), 0.0, 10).shape == (0, 3)
     assert points_xyz(np.zeros((5, 1)), 0.0, 10).shape == (0, 3)
+
+
+def test_wall_points_stack_occupied_cell_centres():
+    cells = np.full((4, 5), -1, dtype=np.int8)
+    cells[1, 2] = 100
+    cells[3, 0] = 64  # below the occupied threshold
+    points = wall_points(cells, 0.5, (10.0, 20.0))
+    assert points.shape == (3, 3)
+    np.testing.assert_allclose(points[:, :2], [[11.25, 20.75]] * 3)
+    assert len(set(points[:, 2].tolist())) == 3
+    assert wall_points(np.zeros((3, 3), np.int8), 0.1, (0.0, 0.0)).shape == (0, 3)
+
+
+def test_wall_points_subsample_large_maps():
+    cells = np.full((100, 100), 100, dtype=np.int8)
+    assert wall_points(cells, 0.1, (0.0, 0.0), max_cells=50).shape == (150, 3)
 
 
 def test_yaw_to_wxyz_rotates_x_axis_to_heading():
@@ -209,7 +226,7 @@ def test_viewer_page_answers_and_its_scene_has_map_trajectory_robot_and_points(v
     assert props["render_width"] == pytest.approx(6.0) and props["render_height"] == pytest.approx(
         4.0
     )
-    assert {"/trajectory", "/robot", "/particles", "/scan"} <= set(messages)
+    assert {"/trajectory", "/robot", "/particles", "/scan", "/walls"} <= set(messages)
 
 
 def test_viewer_reuploads_the_texture_only_when_the_map_version_changes(viewer):

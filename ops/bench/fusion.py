@@ -54,8 +54,12 @@ def record(world_name: str, scenario: str, seed: int, duration: float | None) ->
     return Recording(events, sim.laser_spec, list(sim.slip_events))
 
 
-def _slipping(t: float, slip_events) -> bool:
-    return any(e.start <= t < e.end for e in slip_events)
+MIN_SLIP_SPEED = 0.05  # m/s: a slipping wheel that does not turn leaves no trace
+
+
+def _slipping(t: float, slip_events, speed: float) -> bool:
+    """Slip truth at a scan: inside a slip event while the robot moves."""
+    return speed > MIN_SLIP_SPEED and any(e.start <= t < e.end for e in slip_events)
 
 
 def run_frontend(rec: Recording, mode: str) -> dict:
@@ -64,6 +68,7 @@ def run_frontend(rec: Recording, mode: str) -> dict:
     message_time = 0.0
     n_messages = 0
     scan_time = 0.0
+    previous_truth = None
     for event in rec.events:
         msg = event.message
         if event.kind == "odom":
@@ -84,10 +89,15 @@ def run_frontend(rec: Recording, mode: str) -> dict:
             if pose is None:
                 continue
             p = event.true_pose
+            speed = 0.0
+            if previous_truth is not None and msg.timestamp > previous_truth[0]:
+                moved = math.hypot(p.x - previous_truth[1], p.y - previous_truth[2])
+                speed = moved / (msg.timestamp - previous_truth[0])
+            previous_truth = (msg.timestamp, p.x, p.y)
             est.append((msg.timestamp, pose.x, pose.y, pose.theta))
             ref.append((msg.timestamp, p.x, p.y, p.theta))
             flags.append(bool(front.diagnostics()["slip"]))
-            truth.append(_slipping(msg.timestamp, rec.slip_events))
+            truth.append(_slipping(msg.timestamp, rec.slip_events, speed))
     stats = ate(np.array(est), np.array(ref))
     flags_a, truth_a = np.array(flags), np.array(truth)
     return {

@@ -65,9 +65,7 @@ async def create_session(body: SessionCreate, manager: ManagerDep, principal: An
 @router.get("/sessions", response_model=SessionsPublic)
 async def list_sessions(manager: ManagerDep, principal: AnyRole):
     """Live sessions with their statistics."""
-    sessions = [
-        s.public() for s in manager.list_sessions() if principal.can_read_robot(s.robot_id)
-    ]
+    sessions = [s.public() for s in manager.list_sessions() if principal.can_read_robot(s.robot_id)]
     return {"sessions": sessions}
 
 
@@ -109,9 +107,7 @@ async def save_session_map(session: Session, maps, name: str) -> dict:
         grid, trajectory = await asyncio.wrap_future(session.call(grab))
     except QueueClosed:
         raise Conflict("session is stopping") from None
-    return await asyncio.to_thread(
-        maps.save_grid, name, grid, trajectory, "session", session.id
-    )
+    return await asyncio.to_thread(maps.save_grid, name, grid, trajectory, "session", session.id)
 
 
 @router.get("/sessions/{session_id}/pose", response_model=PosePublic | None)

@@ -110,9 +110,13 @@ def _write_cell(pool, pyramid, slot, tile_size, lx, ly, delta, l_min, l_max):
 
 @njit(cache=True, nogil=True)
 def beam_end_cells(
-    sensor_poses, ranges, angles, range_min, range_max, max_clear_range, resolution, particles
-):
+    sensor_poses, ranges, angles, range_min, range_max, max_clear_range, usable_range,
+    resolution, particles,
+):  # fmt: skip
     """World end cell and kind of every beam of every listed particle.
+
+    A real return farther than ``usable_range`` (m, <= 0: no limit) marks no obstacle and only
+    clears up to ``usable_range`` (GMapping's ``maxUrange``).
 
     Returns ``start`` int64 (P, 2) sensor cells, ``end`` int64 (P, n, 2) end cells and ``kind``
     int8 (n,) per beam (``BEAM_SKIP``, ``BEAM_HIT``, ``BEAM_CLEAR``).
@@ -129,6 +133,9 @@ def beam_end_cells(
             if max_clear_range > 0.0:
                 kind[b] = BEAM_CLEAR
                 length[b] = min(max_clear_range, range_max)
+        elif usable_range > 0.0 and r > usable_range:
+            kind[b] = BEAM_CLEAR
+            length[b] = usable_range
         else:
             kind[b] = BEAM_HIT
             length[b] = r

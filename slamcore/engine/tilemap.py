@@ -28,14 +28,15 @@ from __future__ import annotations
 import numpy as np
 
 from slamcore.engine import _map_kernels as kernels
+from slamcore.grid.occupancy import L_FREE, L_MAX, L_MIN, L_OCC
 
 __all__ = ["TiledMapSet"]
 
-# Defaults in log-odds: log(0.9 / 0.1) = 2.197 per hit, log(0.3 / 0.7) = -0.847 per miss.
-DEFAULT_L_OCC = 2.1972246
-DEFAULT_L_FREE = -0.8472979
-DEFAULT_L_MIN = -5.0
-DEFAULT_L_MAX = 5.0
+# Defaults are the dense grid's (slamcore.grid.occupancy: hit 0.7, miss 0.4, clamps 0.12/0.97).
+DEFAULT_L_OCC = L_OCC
+DEFAULT_L_FREE = L_FREE
+DEFAULT_L_MIN = L_MIN
+DEFAULT_L_MAX = L_MAX
 _INITIAL_CAPACITY = 64
 _STATE_FORMAT = 1
 
@@ -145,6 +146,7 @@ class TiledMapSet:
         range_max: float,
         max_clear_range: float,
         particles: np.ndarray | None = None,
+        usable_range: float | None = None,
     ) -> None:
         """Integrate one scan into the map of every particle (or of ``particles`` only).
 
@@ -158,6 +160,8 @@ class TiledMapSet:
             marks an obstacle.
         angles : float64 (n,) beam angles in the laser frame (rad).
         particles : int (P,) indices of the particles to update, default all.
+        usable_range : real returns farther than this (m) mark no obstacle and only clear up
+            to it (GMapping's ``maxUrange``); None = no limit.
         """
         poses = np.ascontiguousarray(sensor_poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape != (self.n_particles, 3):
@@ -180,8 +184,8 @@ class TiledMapSet:
         if selected.size == 0 or ranges.size == 0:
             return
         start, end, kind = kernels.beam_end_cells(
-            poses, ranges, angles, float(range_min), float(range_max),
-            float(max_clear_range), self.resolution, selected,
+            poses, ranges, angles, float(range_min), float(range_max), float(max_clear_range),
+            float(usable_range or 0.0), self.resolution, selected,
         )  # fmt: skip
         used = kind != kernels.BEAM_SKIP
         cells = np.concatenate((start, end[:, used, :].reshape(-1, 2)))
@@ -233,16 +237,15 @@ class TiledMapSet:
         Its origin is the lower-left corner of table tile (0, 0), so tile ``(tx, ty)`` (world
         tile index) starts at column ``(tx - otx) T`` and row ``(ty - oty) T``.
         """
-        from slamcore.grid import OccupancyGrid
+        from slamcore.grid.occupancy import OccupancyGrid
 
         log_odds = self.dense_log_odds(particle)
         height, width = log_odds.shape
         grid = OccupancyGrid(
-            resolution=self.resolution, width=max(width, 1), height=max(height, 1),
-            origin=self.origin,
+            resolution=self.resolution, width=width, height=height, origin=self.origin,
+            l_occ=self.l_occ, l_free=self.l_free, l_min=self.l_min, l_max=self.l_max,
         )  # fmt: skip
-        if width and height:
-            grid.log_odds[...] = log_odds
+        grid.log_odds = log_odds
         return grid
 
     def changed_tiles(self, particle: int, since_version: int) -> list[tuple[int, int]] | None:

@@ -216,41 +216,55 @@ class FusionFrontEnd:
         return np.flatnonzero(self.buffer.kinds[:n] == KIND_ODOM)
 
     def _extrapolate(self, rows: np.ndarray, dt: float) -> np.ndarray:
-        """Pose ``dt`` seconds after the newest pose row, at constant velocity."""
-        states, times = self.buffer.states, self.buffer.times
-        last = states[rows[-1], :3]
+        """Fused pose ``dt`` seconds after the newest pose row, at constant velocity."""
+        return self._extrapolate_table(rows, self.buffer.states, dt)
+
+    def _extrapolate_table(self, rows: np.ndarray, table: np.ndarray, dt: float) -> np.ndarray:
+        times = self.buffer.times
+        last = table[rows[-1], :3]
         if rows.size < 2:
             return last.copy()
         span = times[rows[-1]] - times[rows[-2]]
         if span <= 0.0:
             return last.copy()
-        return interpolate(states[rows[-2], :3], last, 1.0 + dt / span)
+        return interpolate(table[rows[-2], :3], last, 1.0 + dt / span)
 
     def _fused_pose(self, t: float, count: bool = False) -> np.ndarray | None:
         """Fused (uncorrected) base pose at common time ``t``, or None before any odometry."""
         self._process()
-        rows = self._pose_rows()
+        return self._interpolated(self._pose_rows(), self.buffer.states, t, count)
+
+    def _wheel_pose(self, t: float) -> np.ndarray | None:
+        """Raw wheel-odometry pose at common time ``t`` (odometry frame)."""
+        rows = np.flatnonzero(self.buffer.kinds[: self.buffer.count] == KIND_ODOM)
+        return self._interpolated(rows, self.buffer.values, t, False, wheels=True)
+
+    def _interpolated(
+        self, rows: np.ndarray, table: np.ndarray, t: float, count: bool, wheels: bool = False
+    ) -> np.ndarray | None:
         if rows.size == 0:
             if count:
                 self.counts["no_odometry"] += 1
             return None
         times = self.buffer.times[rows]
-        states = self.buffer.states
         if t <= times[0]:
             if count and t < times[0]:
                 self.counts["before_first_odometry"] += 1
-            return states[rows[0], :3].copy()
+            return table[rows[0], :3].copy()
         if t >= times[-1]:
             ahead = t - times[-1]
             if ahead > 0.0 and count:
                 self.counts["extrapolated"] += 1
                 if ahead > self.config.time.max_extrapolation_s:
                     self.counts["extrapolation_clamped"] += 1
-            return self._extrapolate(rows, min(ahead, self.config.time.max_extrapolation_s))
+            ahead = min(ahead, self.config.time.max_extrapolation_s)
+            if wheels:
+                return self._extrapolate_table(rows, table, ahead)
+            return self._extrapolate(rows, ahead)
         k = int(np.searchsorted(times, t, side="right"))
         t0, t1 = times[k - 1], times[k]
         fraction = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
-        return interpolate(states[rows[k - 1], :3], states[rows[k], :3], fraction)
+        return interpolate(table[rows[k - 1], :3], table[rows[k], :3], fraction)
 
     def _cross_check(
         self, previous: PreparedScan, current: PreparedScan, t_prev: float, t_now: float
@@ -274,17 +288,21 @@ class FusionFrontEnd:
             return
         check.ok = True
         self.weights.observe("lidar", t_now, result.rmse / self.config.slip.max_icp_rmse)
-        innovation, corrected = compare_motion(odometry, result, self.config)
-        check.innovation = innovation
-        self.weights.observe("odometry", t_now, innovation)
+        # Slip is a property of the wheels: judge the raw wheel increment, but correct the
+        # fused one (the IMU may already have fixed the heading part of a slip).
+        wheels = between(self._wheel_pose(t_prev), self._wheel_pose(t_now))
+        wheel_innovation, _ = compare_motion(wheels, result, self.config)
+        fused_innovation, corrected = compare_motion(odometry, result, self.config)
+        check.innovation = wheel_innovation
+        self.weights.observe("odometry", t_now, wheel_innovation)
         self._observe_gyro_against(result.pose[2], t_prev, t_now)
-        self.slip = innovation > 1.0
+        self.slip = wheel_innovation > 1.0
         if self.slip:
             self.counts["slip_scans"] += 1
-            if self.config.slip.correct_with_icp:
-                self._add_correction(t_prev, t_now, pose_prev, pose_now, corrected)
-        elif self.mount_estimator is not None and not check.degenerate:
-            self._update_mount(odometry, result.pose)
+        if fused_innovation > 1.0 and self.config.slip.correct_with_icp:
+            self._add_correction(t_prev, t_now, pose_prev, pose_now, corrected)
+        elif not self.slip and self.mount_estimator is not None and not check.degenerate:
+            self._update_mount(wheels, result.pose)
 
     def _observe_gyro_against(self, rotation: float, t0: float, t1: float) -> None:
         turned = self.gyro.integrate(t0, t1, self.config.time.max_gap_s)

@@ -29,10 +29,10 @@ Conventions chosen here
 - ``FLASER``/``RLASER`` carry no maximum range either. A reading at or above ``range_max`` means
   "no return" and is kept as it is (``LaserScan.valid_mask`` excludes it). ``range_max`` is,
   in order of precedence: the reader's ``range_max`` argument; the log's
-  ``PARAM robot_front_laser_max`` (``robot_rear_laser_max`` for RLASER); a whole-metre value that
-  saturates the first scans (the ACES log reports no return as 50); else 81.83 m, because SICK
-  LMS 2xx scanners in centimetre mode report errors and "no return" as codes 8183..8191 cm
-  (81.83 appears in the Intel log, 81.91 in FR079 and MIT CSAIL).
+  ``PARAM robot_front_laser_max`` (``robot_rear_laser_max`` for RLASER); a whole-metre value of
+  10 m or more that saturates the first scans (the ACES log reports no return as 50); else
+  81.83 m, because SICK LMS 2xx scanners in centimetre mode report errors and "no return" as
+  codes 8183..8191 cm (81.83 appears in the Intel log, 81.91 in FR079 and MIT CSAIL).
 - ``logged_pose`` of a FLASER line is its ``x y theta`` (the pose the logging program believed;
   in the shared corrected logs GMapping's corrected pose) and ``odom_pose`` its ``odom_*`` fields.
   For ROBOTLASER1, ``logged_pose`` is ``laser_pose`` and ``odom_pose`` is ``robot_pose``.
@@ -81,6 +81,7 @@ __all__ = [
 
 _RANGE_PARAMS = {"robot_front_laser_max": "FLASER", "robot_rear_laser_max": "RLASER"}
 _PROBE_SCANS = 100
+_MIN_SATURATION_M = 10.0  # shorter whole-metre maxima are more likely real walls than a limit
 _MAX_STORED_WARNINGS = 1000
 
 OutOfOrderPolicy = Literal["keep", "drop", "error"]
@@ -410,6 +411,7 @@ class CarmenReader:
 
         Real returns rarely hit the same whole number of metres exactly in several scans; a
         scanner configured for a shorter maximum reports it for every beam without a return.
+        Only values from 10 m up count, so that a robot standing 3.00 m from a wall is safe.
         """
         best: float | None = None
         hits = 0
@@ -437,7 +439,9 @@ class CarmenReader:
                 if top == best:
                     hits += int(np.count_nonzero(ranges == best))
                     scans_with_best += 1
-        if best is None or best >= SICK_NO_RETURN_M or not best.is_integer():
+        if best is None or not best.is_integer():
+            return None
+        if not _MIN_SATURATION_M <= best < SICK_NO_RETURN_M:
             return None
         if hits >= 3 and scans_with_best >= 2:
             return best

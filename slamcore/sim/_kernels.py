@@ -120,6 +120,110 @@ def cast_rays(occupied, origin_x, origin_y, resolution, xs, ys, angles, range_ma
 
 
 @njit(cache=True, nogil=True)
+def _clip_to_grid(px, py, dx, dy, width, height, t_max):
+    """Entry and exit ray parameters (cells) of the grid box, or (1, 0) when it misses."""
+    t_enter = 0.0
+    t_exit = t_max
+    if dx != 0.0:
+        ta = (0.0 - px) / dx
+        tb = (width - px) / dx
+        if ta > tb:
+            ta, tb = tb, ta
+        t_enter = max(t_enter, ta)
+        t_exit = min(t_exit, tb)
+    elif px < 0.0 or px >= width:
+        return 1.0, 0.0
+    if dy != 0.0:
+        ta = (0.0 - py) / dy
+        tb = (height - py) / dy
+        if ta > tb:
+            ta, tb = tb, ta
+        t_enter = max(t_enter, ta)
+        t_exit = min(t_exit, tb)
+    elif py < 0.0 or py >= height:
+        return 1.0, 0.0
+    return t_enter, t_exit
+
+
+#: Cells the skipping caster walks cell by cell before it looks at the clearance again.
+_WALK_CELLS = 4
+
+
+@njit(cache=True, nogil=True)
+def _cast_one_skipping(occupied, clearance, px, py, dx, dy, t_max):
+    """Range (cells) along a ray in cell units, jumping through open space; inf if no hit.
+
+    Where the clearance ``D`` (cells, centre of this cell to the nearest occupied centre) is
+    large, every point within ``D - sqrt(2)`` of this cell's centre is outside all occupied
+    cells, so the ray may jump ``D - 1.5`` cells; near walls it walks cell by cell (exact).
+    """
+    height, width = occupied.shape
+    t, t_exit = _clip_to_grid(px, py, dx, dy, width, height, t_max)
+    if t >= t_exit:
+        return math.inf
+    while t <= t_exit:
+        x = px + t * dx
+        y = py + t * dy
+        col = min(max(int(math.floor(x)), 0), width - 1)
+        row = min(max(int(math.floor(y)), 0), height - 1)
+        jump = clearance[row, col] - 1.5
+        if jump > 0.5:
+            t += jump
+            continue
+        # Walk a few cells exactly (Amanatides & Woo) from the point at t.
+        if dx > 0.0:
+            step_col, t_next_x, t_delta_x = 1, t + (col + 1.0 - x) / dx, 1.0 / dx
+        elif dx < 0.0:
+            step_col, t_next_x, t_delta_x = -1, t + (col - x) / dx, -1.0 / dx
+        else:
+            step_col, t_next_x, t_delta_x = 0, _BIG, _BIG
+        if dy > 0.0:
+            step_row, t_next_y, t_delta_y = 1, t + (row + 1.0 - y) / dy, 1.0 / dy
+        elif dy < 0.0:
+            step_row, t_next_y, t_delta_y = -1, t + (row - y) / dy, -1.0 / dy
+        else:
+            step_row, t_next_y, t_delta_y = 0, _BIG, _BIG
+        for _ in range(_WALK_CELLS):
+            if t > t_exit:
+                return math.inf
+            if occupied[row, col]:
+                return t
+            if t_next_x < t_next_y:
+                t = t_next_x
+                t_next_x += t_delta_x
+                col += step_col
+                if col < 0 or col >= width:
+                    return math.inf
+            else:
+                t = t_next_y
+                t_next_y += t_delta_y
+                row += step_row
+                if row < 0 or row >= height:
+                    return math.inf
+    return math.inf
+
+
+@njit(cache=True, nogil=True)
+def cast_rays_skipping(
+    occupied, clearance, origin_x, origin_y, resolution, xs, ys, angles, range_max, out
+):
+    """:func:`cast_rays` with empty-space skipping; the same ranges, several times faster.
+
+    ``clearance`` is float32 (H, W): Euclidean distance in cells from each cell centre to the
+    nearest occupied cell centre (``sqrt`` of :func:`squared_distance_transform`).
+    """
+    t_max = range_max / resolution
+    for i in range(angles.shape[0]):
+        px = (xs[i] - origin_x) / resolution
+        py = (ys[i] - origin_y) / resolution
+        t = _cast_one_skipping(
+            occupied, clearance, px, py, math.cos(angles[i]), math.sin(angles[i]), t_max
+        )
+        r = t * resolution
+        out[i] = r if r <= range_max else math.inf
+
+
+@njit(cache=True, nogil=True)
 def _edt_1d(f, out, v, z):
     """Lower envelope of parabolas (Felzenszwalb & Huttenlocher 2012, algorithm 1)."""
     n = f.shape[0]
@@ -181,8 +285,9 @@ def geodesic_distance(passable, start_rows, start_cols):
     """
     height, width = passable.shape
     dist = np.full((height, width), np.inf)
-    heap_d = np.empty(8 * height * width + 8, dtype=np.float64)
-    heap_i = np.empty(8 * height * width + 8, dtype=np.int64)
+    capacity = height * width + 16  # grows by doubling: a cell may be pushed more than once
+    heap_d = np.empty(capacity, dtype=np.float64)
+    heap_i = np.empty(capacity, dtype=np.int64)
     size = 0
     for s in range(start_rows.shape[0]):
         r, c = start_rows[s], start_cols[s]
@@ -217,6 +322,9 @@ def geodesic_distance(passable, start_rows, start_cols):
                 nd = d + (diagonal if dr != 0 and dc != 0 else 1.0)
                 if nd < dist[rr, cc]:
                     dist[rr, cc] = nd
+                    if size == heap_d.shape[0]:
+                        heap_d = np.concatenate((heap_d, np.empty_like(heap_d)))
+                        heap_i = np.concatenate((heap_i, np.empty_like(heap_i)))
                     heap_d[size] = nd
                     heap_i[size] = rr * width + cc
                     size += 1

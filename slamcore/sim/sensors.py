@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from slamcore.sim._kernels import cast_rays
+from slamcore.sim._kernels import cast_rays_skipping
 from slamcore.sim.world import World
 from slamcore.types import LaserSpec, Pose2D
 
@@ -114,8 +114,9 @@ class LidarModel:
         ys = np.broadcast_to(poses[..., 1] + s * m.x + c * m.y, (n,))
         angles = theta + m.theta + self.spec.angles()
         out = np.empty(n, dtype=np.float64)
-        cast_rays(
+        cast_rays_skipping(
             world.occupied,
+            world.ray_clearance(),
             world.origin[0],
             world.origin[1],
             world.resolution,

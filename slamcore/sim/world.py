@@ -33,14 +33,15 @@ class World:
     """
 
     name: str
-    occupied: np.ndarray
+    occupied: np.ndarray = field(repr=False)
     resolution: float
     origin: tuple[float, float]
-    route: np.ndarray
+    route: np.ndarray = field(repr=False)
     start_heading: float | None = None
-    traversable: np.ndarray | None = None
+    traversable: np.ndarray | None = field(default=None, repr=False)
     description: str = ""
     _distance: np.ndarray | None = field(default=None, init=False, repr=False)
+    _ray_clearance: np.ndarray | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.occupied = np.ascontiguousarray(self.occupied, dtype=bool)
@@ -103,6 +104,16 @@ class World:
             squared = squared_distance_transform(np.ascontiguousarray(self.blocked()))
             self._distance = np.sqrt(squared) * self.resolution
         return self._distance
+
+    def ray_clearance(self) -> np.ndarray:
+        """float32 (H, W): distance in cells from each cell centre to the nearest occupied one.
+
+        Cached; the LiDAR's ray caster uses it to jump through open space.
+        """
+        if self._ray_clearance is None:
+            squared = squared_distance_transform(self.occupied)
+            self._ray_clearance = np.sqrt(np.minimum(squared, 1.0e12)).astype(np.float32)
+        return self._ray_clearance
 
     def clearance_at(self, points: np.ndarray) -> np.ndarray:
         """Distance (m) to the nearest wall at ``points`` (n, 2); 0 outside the grid."""

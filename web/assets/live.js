@@ -14,6 +14,11 @@ const STATE_LABELS = {
   closed: ["No session", ""],
 };
 
+function formatMs(ms) {
+  if (ms == null || !Number.isFinite(ms)) return "—";
+  return ms >= 1000 ? `${(ms / 1000).toFixed(2)} s` : `${ms.toFixed(1)} ms`;
+}
+
 export class LivePanel {
   constructor(dashboard) {
     this.dashboard = dashboard;
@@ -151,7 +156,7 @@ export class LivePanel {
     const latencyMs = pose.latency_s != null ? pose.latency_s * 1000 : null;
     const elapsedMs = pose.elapsed_s != null ? pose.elapsed_s * 1000 : null;
     this.plots.latency.push(t, { latency: latencyMs, elapsed: elapsedMs });
-    $("#val-latency").textContent = latencyMs != null ? `${latencyMs.toFixed(1)} ms` : elapsedMs != null ? `${elapsedMs.toFixed(1)} ms` : "—";
+    $("#val-latency").textContent = formatMs(latencyMs ?? elapsedMs);
     this.plots.score.push(t, { match_score: pose.match_score });
     $("#val-score").textContent = formatNumber(pose.match_score, 2);
     this.pushWeights(t, pose.sensor_weights || {});

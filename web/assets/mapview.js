@@ -13,7 +13,7 @@ const COLORS = {
   gridLabel: "rgba(70, 85, 100, 0.75)",
   trail: "#0891b2",
   degraded: "#d97706",
-  scan: "#e11d48",
+  scan: "rgba(225, 29, 72, 0.85)",
   particle: "rgba(109, 40, 217, 0.55)",
   pose: "#0b5f76",
   ellipse: "rgba(14, 116, 144, 0.16)",
@@ -350,7 +350,7 @@ export class MapView {
     const scene = this.scene;
     if (this.layers.trail) this.drawTrail(context, scene);
     if (this.layers.particles && scene?.particles) this.drawParticles(context, scene.particles);
-    if (this.layers.scan && scene?.scan) this.drawPoints(context, scene.scan, COLORS.scan, 2.2);
+    if (this.layers.scan && scene?.scan) this.drawPoints(context, scene.scan, COLORS.scan, 1.8);
     if (this.pose) this.drawPose(context, this.pose);
   }
 

@@ -161,12 +161,13 @@ export class ReplayPanel {
       cell.className = "muted";
       cell.textContent = "This log had no ground truth, so there are no accuracy metrics.";
     }
-    for (const [name, value] of rows) {
+    for (const [key, value] of rows) {
+      const [label, unit] = metricLabel(key);
       const row = body.insertRow();
-      row.insertCell().textContent = name;
+      row.insertCell().textContent = label;
       const cell = row.insertCell();
       cell.className = "num";
-      cell.textContent = typeof value === "number" ? formatMetric(value) : String(value);
+      cell.textContent = typeof value === "number" ? `${formatMetric(value)}${unit}` : String(value);
     }
     if (job.result?.map_id) {
       const row = body.insertRow();
@@ -204,11 +205,35 @@ export class ReplayPanel {
 function flatten(object, prefix = "") {
   const rows = [];
   for (const [key, value] of Object.entries(object)) {
-    const name = prefix ? `${prefix} · ${key}` : key;
+    const name = prefix ? `${prefix}.${key}` : key;
     if (value && typeof value === "object" && !Array.isArray(value)) rows.push(...flatten(value, name));
-    else if (value != null) rows.push([name.replaceAll("_", " "), value]);
+    else if (value != null && !Array.isArray(value)) rows.push([name, value]);
   }
   return rows;
+}
+
+const UNIT_SUFFIXES = [
+  ["_deg", "°"],
+  ["_rad", " rad"],
+  ["_m", " m"],
+  ["_s", " s"],
+];
+const WORDS = { ate: "ATE", rpe: "RPE", rmse: "RMSE", trans: "translation", rot: "rotation", n: "number of" };
+
+/** "trans_rmse_m" -> ["Translation RMSE", " m"]; nested keys keep their parent as a prefix. */
+function metricLabel(key) {
+  let unit = "";
+  let name = key;
+  for (const [suffix, text] of UNIT_SUFFIXES) {
+    if (name.endsWith(suffix)) {
+      unit = text;
+      name = name.slice(0, -suffix.length);
+      break;
+    }
+  }
+  const words = name.split(/[._]/).filter(Boolean).map((word) => WORDS[word] ?? word);
+  const text = words.join(" ");
+  return [text.charAt(0).toUpperCase() + text.slice(1), unit];
 }
 
 function formatMetric(value) {

@@ -1,0 +1,108 @@
+"""The server's small parts on their own: the ingest queue, map tiles, safe paths."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from server.files import check_name, resolve_under
+from server.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
+from server.tiles import changed_tiles, decode_cells, encode_cells, encode_tiles
+
+
+def test_full_queue_drops_the_oldest_scan_and_keeps_odometry():
+    queue = IngestQueue(max_scans=2)
+    for index in range(3):
+        assert queue.put(Item(ODOMETRY, f"odom{index}")) == []
+        dropped = queue.put(Item(SCAN, f"scan{index}"))
+    assert [item.payload for item in dropped] == ["scan0"]
+    order = []
+    while (item := queue.get(timeout=0)) is not None:
+        order.append(item.payload)
+    assert order == ["odom0", "odom1", "scan1", "odom2", "scan2"]
+
+
+def test_blocking_put_waits_for_room_instead_of_dropping():
+    import threading
+
+    queue = IngestQueue(max_scans=1)
+    queue.put(Item(SCAN, "first"))
+    result = {}
+
+    def producer():
+        result["dropped"] = queue.put(Item(SCAN, "second"), block=True, timeout=5)
+
+    thread = threading.Thread(target=producer)
+    thread.start()
+    thread.join(0.2)
+    assert thread.is_alive()  # waiting, not dropping
+    assert queue.get(timeout=1).payload == "first"
+    thread.join(5)
+    assert result["dropped"] == [] and queue.get(timeout=1).payload == "second"
+
+
+def test_closed_queue_refuses_input_and_returns_what_waited():
+    queue = IngestQueue(max_scans=4)
+    queue.put(Item(IMU, 1))
+    queue.put(Item(CALL, 2))
+    assert [item.payload for item in queue.close()] == [1, 2]
+    with pytest.raises(QueueClosed):
+        queue.put(Item(SCAN, 3))
+    assert queue.get(timeout=0) is None
+
+
+def _slow_changed_tiles(previous, current, tile):
+    rows, cols = -(-current.shape[0] // tile), -(-current.shape[1] // tile)
+    mask = np.zeros((rows, cols), dtype=bool)
+    for r in range(rows):
+        for c in range(cols):
+            a = previous[r * tile : (r + 1) * tile, c * tile : (c + 1) * tile]
+            b = current[r * tile : (r + 1) * tile, c * tile : (c + 1) * tile]
+            mask[r, c] = not np.array_equal(a, b)
+    return mask
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (64, 64), (100, 37), (130, 200)])
+def test_changed_tiles_matches_a_cell_by_cell_reference(shape):
+    rng = np.random.default_rng(3)
+    previous = rng.integers(-1, 101, size=shape).astype(np.int8)
+    current = previous.copy()
+    flips = rng.integers(0, previous.size, size=5)
+    current.flat[flips] = (current.flat[flips] + 7) % 100
+    for tile in (8, 32, 64):
+        np.testing.assert_array_equal(
+            changed_tiles(previous, current, tile), _slow_changed_tiles(previous, current, tile)
+        )
+
+
+def test_encoded_tiles_rebuild_the_map_exactly():
+    rng = np.random.default_rng(5)
+    cells = rng.integers(-1, 101, size=(70, 130)).astype(np.int8)
+    assert np.array_equal(decode_cells(encode_cells(cells), 70, 130), cells)
+    mask = np.ones((2, 3), dtype=bool)
+    canvas = np.zeros_like(cells)
+    for tile in encode_tiles(cells, mask, 64):
+        block = decode_cells(tile["data"], tile["height"], tile["width"])
+        canvas[
+            tile["row"] : tile["row"] + tile["height"], tile["col"] : tile["col"] + tile["width"]
+        ] = block
+    np.testing.assert_array_equal(canvas, cells)
+
+
+def test_paths_cannot_leave_the_logs_folder(tmp_path):
+    (tmp_path / "intel").mkdir()
+    (tmp_path / "intel" / "a.log").write_text("x")
+    (tmp_path.parent / "secret.log").write_text("x")
+    (tmp_path / "link.log").symlink_to(tmp_path.parent / "secret.log")
+    assert resolve_under(tmp_path, "intel/a.log") == (tmp_path / "intel" / "a.log").resolve()
+    for bad in ("../secret.log", "/etc/passwd", "intel/../../secret.log", "link.log", "",
+                ".git/config", "a\x00b", "intel\\..\\x"):  # fmt: skip
+        with pytest.raises(ValueError):
+            resolve_under(tmp_path, bad)
+
+
+def test_map_names_are_plain_file_names():
+    assert check_name("ward-3.v2") == "ward-3.v2"
+    for bad in ("../x", "a/b", ".hidden", "a..b", "", "x" * 65, "naïve"):
+        with pytest.raises(ValueError):
+            check_name(bad)
