@@ -57,7 +57,11 @@ def _start_viewer(app: FastAPI, settings: Settings, manager: SessionManager):
 
 
 def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
-    """Build the app. ``on_ready(app)`` runs in a thread once the JIT warm-up finished."""
+    """Build the app. ``on_ready(app)`` runs in a thread once the JIT warm-up finished.
+
+    ``app.state.ready`` is set when the warm-up finished; ``app.state.warmup_error`` says if it
+    failed (then ``/readyz`` stays 503).
+    """
     settings = settings or Settings()
     settings.check_safe_to_bind()
 

@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
             bool, typer.Option("--demo", help="Also drive a simulated hospital robot.")
         ] = False,
         viser: Annotated[
-            bool | None, typer.Option("--viser/--no-viser", help="3-D view [SLAM_VIEWER_ENABLED].")
+            bool | None, typer.Option("--viser/--no-viser", help="3-D view [SLAM_VISER_ENABLED].")
         ] = None,
         viser_port: Annotated[int | None, typer.Option(help="3-D view port.")] = None,
         log_level: Annotated[str, typer.Option(help="debug, info, warning.")] = "info",

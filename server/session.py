@@ -173,7 +173,8 @@ class Session:
     def _build_scan(self, fields: dict[str, Any]) -> LaserScan:
         laser = self.laser
         try:
-            ranges = np.asarray(fields["ranges"], dtype=np.float32)
+            with np.errstate(over="ignore"):  # beyond float32 is inf: "no return"
+                ranges = np.asarray(fields["ranges"], dtype=np.float32)
         except (TypeError, ValueError):
             raise BadInput("ranges must be numbers or null", "ranges") from None
         if laser is None and (

@@ -93,6 +93,23 @@ def wall_points(
     return np.ascontiguousarray(np.concatenate(layers), dtype=np.float32)
 
 
+def explored_extent(
+    ros_cells: np.ndarray, resolution: float, origin: tuple[float, float]
+) -> tuple[float, float, float]:
+    """Centre (x, y) and larger side (m) of the known cells' bounding box (whole grid if none)."""
+    cells = np.asarray(ros_cells)
+    known_rows = np.flatnonzero((cells >= 0).any(axis=1))
+    known_cols = np.flatnonzero((cells >= 0).any(axis=0))
+    if known_rows.size == 0:
+        known_rows = np.array([0, cells.shape[0] - 1])
+        known_cols = np.array([0, cells.shape[1] - 1])
+    x0 = origin[0] + known_cols[0] * resolution
+    x1 = origin[0] + (known_cols[-1] + 1) * resolution
+    y0 = origin[1] + known_rows[0] * resolution
+    y1 = origin[1] + (known_rows[-1] + 1) * resolution
+    return (x0 + x1) / 2.0, (y0 + y1) / 2.0, max(x1 - x0, y1 - y0)
+
+
 def yaw_to_wxyz(theta: float) -> tuple[float, float, float, float]:
     """Quaternion (w, x, y, z) of a rotation by ``theta`` (rad) about +z."""
     return (math.cos(theta / 2.0), 0.0, 0.0, math.sin(theta / 2.0))
@@ -354,8 +371,10 @@ class Viewer3D:
                 receive_shadow=False,
                 position=(ox + width_m / 2.0, oy + height_m / 2.0, Z_MAP),
             )
+            first_map = shown.map_geometry is None
             shown.map_geometry = geometry
-            self._aim_camera(ox + width_m / 2.0, oy + height_m / 2.0, max(width_m, height_m))
+            if first_map:
+                self._aim_camera(*explored_extent(cells, float(grid.resolution), (ox, oy)))
         self._update_walls(wall_points(cells, float(grid.resolution), (ox, oy)), grid.resolution)
         shown.map_version = view.map_version
         shown.map_uploaded_at = now
@@ -370,7 +389,7 @@ class Viewer3D:
                 "/walls",
                 points,
                 OCCUPIED_RGB.astype(np.uint8),
-                point_size=1.6 * resolution,
+                point_size=1.2 * resolution,
                 point_shape="square",
                 point_shading="flat",
                 precision="float32",

@@ -280,6 +280,23 @@ def test_saved_map_appears_in_the_gallery_and_its_pgm_downloads(page):
     assert unexpected_errors(page) == []
 
 
+def test_imported_ros_map_appears_in_the_gallery_and_can_be_deleted(page, server):
+    page.click(".tab[data-view=maps]")
+    page.click("#import-toggle")
+    page.set_input_files("#import-yaml", str(server.replay_files["map"]))
+    page.set_input_files("#import-image", str(server.replay_files["map_image"]))
+    page.fill("#import-name", "hospital-truth")
+    page.click("#import-form button[type=submit]")
+    card = page.locator('.map-card[data-map-name="hospital-truth"]')
+    card.wait_for(timeout=15_000)
+    assert "import" in card.inner_text().lower()
+    page.once("dialog", lambda dialog: dialog.accept())
+    card.locator("[data-action=delete]").click()
+    card.wait_for(state="detached", timeout=10_000)
+    assert page.locator('.map-card[data-map-name="ward-3-east"]').count() == 1
+    assert unexpected_errors(page) == []
+
+
 def test_replay_job_started_from_the_page_reaches_100_percent(page, server):
     page.click(".tab[data-view=replay]")
     page.wait_for_selector("#replay-log option[value='ward-short.clf']", state="attached")
@@ -295,6 +312,29 @@ def test_replay_job_started_from_the_page_reaches_100_percent(page, server):
     assert rows.count() >= 2
     assert "ate" in page.locator("#metrics-table").inner_text().lower()
     page.screenshot(path=ARTIFACTS / "replay.png")
+    assert unexpected_errors(page) == []
+
+
+def test_replay_can_be_cancelled_and_an_uploaded_log_replays(page, server):
+    page.click(".tab[data-view=replay]")
+    page.select_option("#replay-log", "ward-short.clf")
+    page.fill("#replay-truth", "")
+    page.select_option("#replay-speed", "realtime")
+    page.click("#replay-start")
+    page.wait_for_selector("#job-card[data-status=running]", timeout=30_000)
+    page.click("#job-cancel")
+    page.wait_for_selector("#job-card[data-status=cancelled]", timeout=30_000)
+
+    page.set_input_files("#replay-upload", str(server.replay_files["log"]))
+    page.select_option("#replay-speed", "max")
+    page.fill("#replay-max-scans", "20")
+    page.click("#replay-start")
+    page.wait_for_function(
+        "document.querySelector('#job-title').textContent.includes('upload:')", timeout=15_000
+    )
+    page.wait_for_selector("#job-card[data-status=done]", timeout=60_000)
+    assert "20 / 20 scans" in page.locator("#job-status").inner_text()
+    page.fill("#replay-max-scans", "")
     assert unexpected_errors(page) == []
 
 
@@ -319,7 +359,10 @@ def viser_scene(url: str, seconds: float = 3.0) -> list[dict]:
             inner = zstandard.ZstdDecompressor().decompress(
                 frame[16 : 16 + compressed], max_output_size=size
             )
-            messages.extend(msgspec.msgpack.decode(inner)["messages"])
+            batch = msgspec.msgpack.decode(inner)["messages"]
+            messages.extend(batch)
+            if any(m.get("type") == "ReplayDoneMessage" for m in batch):
+                break  # the scene backlog for a new client is complete
     return messages
 
 
@@ -422,3 +465,48 @@ def test_page_asks_for_a_token_keeps_it_and_streams_with_it(browser, locked_serv
     assert tab.locator("#token-modal").is_hidden()
     assert errors == []
     context.close()
+
+
+DECODE_AND_PAINT_JS = """async ([data, width, height]) => {
+  const { inflateCells } = await import("/assets/stream.js");
+  const { paintCells, knownBounds } = await import("/assets/mapview.js");
+  const cells = await inflateCells(data);
+  const pixels = new Uint8ClampedArray(width * height * 4);
+  paintCells(cells, width, height, new Uint32Array(pixels.buffer));
+  const known = knownBounds(cells, width, height);
+  return { cells: Array.from(cells), rgba: Array.from(pixels), known };
+}"""
+
+
+def slow_paint(cells: np.ndarray) -> np.ndarray:
+    """Reference for paintCells: RGBA rows top = highest y; 0..100 ramps free -> occupied."""
+    free, occupied, unknown = np.array([255, 255, 255]), np.array([31, 44, 58]), [230, 234, 239]
+    height, width = cells.shape
+    out = np.zeros((height, width, 4), dtype=np.uint8)
+    for row in range(height):
+        for col in range(width):
+            value = int(cells[row, col])
+            rgb = (
+                unknown
+                if not 0 <= value <= 100
+                else np.rint(free + (occupied - free) * value / 100)
+            )
+            out[height - 1 - row, col, :3] = rgb
+            out[height - 1 - row, col, 3] = 255
+    return out
+
+
+def test_tile_decoding_and_painting_match_a_numpy_reference(page):
+    from server.tiles import encode_cells
+
+    rng = np.random.default_rng(11)
+    cells = rng.integers(-1, 101, size=(23, 37)).astype(np.int8)
+    cells[:5] = -1  # unknown margin at the bottom
+    cells[[7, 9], 3] = -128  # out-of-range values draw as unknown
+    result = page.evaluate(DECODE_AND_PAINT_JS, [encode_cells(cells), 37, 23])
+    np.testing.assert_array_equal(np.asarray(result["cells"], dtype=np.int8).reshape(23, 37), cells)
+    rgba = np.asarray(result["rgba"], dtype=np.int64).reshape(23, 37, 4)
+    assert np.abs(rgba - slow_paint(cells)).max() <= 1
+    known = cells >= 0
+    rows, cols = np.nonzero(known)
+    assert result["known"] == [cols.min(), rows.min(), cols.max(), rows.max()]

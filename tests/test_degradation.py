@@ -22,11 +22,14 @@ def test_phi_is_one_at_half_and_falls_as_degradation_rises():
     assert phi(1.0) == pytest.approx(-np.exp(0.7) + np.exp(0.35) + 1.0)
 
 
-def test_faithful_phi_cannot_change_the_chosen_pose_but_corrected_prefers_odometry():
+def test_phi_on_every_candidate_keeps_the_arg_max_and_the_gain_shrink_only_narrows_margins():
     scores = np.array([0.50, 0.70, 0.65])  # index 0 is the odometry pose
     assert np.argmax(faithful_scores(scores, 0.95)) == np.argmax(scores)
     shrunk = corrected_scores(scores, scores[0], 0.95)
     assert shrunk[1] - shrunk[0] < scores[1] - scores[0]
+    assert np.argmax(shrunk) == np.argmax(scores)  # affine: the winner never changes
+    # Algorithm 2 as written leaves the initial score unscaled: then phi can flip the choice
+    assert faithful_scores(scores[1:2], 0.95)[0] < scores[0]
     np.testing.assert_allclose(corrected_scores(scores, scores[0], 0.2), scores)
 
 

@@ -155,3 +155,21 @@ def test_ekf_bridges_an_odometry_dropout_on_the_imu_and_resumes_without_a_jump()
     end = ekf.pose_at(times[-1]).as_array()
     assert np.hypot(*(end[:2] - poses[-1, :2])) < 0.05
     assert ekf.diagnostics()["time"]["dropouts"] == {"odometry": 1}
+
+
+def test_gyro_bias_is_learnt_from_scan_matching_while_driving() -> None:
+    from test_fusion_helpers import make_laser, scan_at
+
+    laser = make_laser(360)
+    front = make_frontend(FusionConfig(mode="ekf"), laser)
+    times, poses, v, w = drive(20.0, 100.0, lambda t: 0.3, lambda t: 0.2 * math.sin(0.5 * t),
+                               start=(-3.0, -1.5, 0.0))
+    rng = np.random.default_rng(4)
+    for k, t in enumerate(times):
+        if k % 2 == 0:
+            front.add_odometry(Odometry.create(t, *poses[k]))
+        front.add_imu(ImuSample.create(t, w[k] + 0.01 + rng.normal(0, 0.002)))
+        if k % 10 == 0:
+            front.observe_scan(scan_at(poses[k], laser, t, noise=0.005, rng=rng), laser)
+            front.pose_at(t)
+    assert front.diagnostics()["gyro_bias_icp"] == pytest.approx(0.01, abs=0.002)

@@ -11,6 +11,7 @@ from test_fusion_helpers import drive, make_laser, scan_at
 from slamcore.fusion import FusionConfig, make_frontend
 from slamcore.fusion.config import AdaptiveWeightsConfig, SlipConfig
 from slamcore.fusion.weights import AdaptiveWeights
+from slamcore.geometry import between
 from slamcore.types import ImuSample, LaserScan, Odometry
 
 LASER = make_laser(540)
@@ -82,21 +83,25 @@ def test_odometry_weight_drops_during_slip_and_recovers_afterwards() -> None:
     assert after > 0.8
 
 
-@pytest.mark.parametrize("mode", ["raw", "ekf", "heading_threshold"])
+def _final_error(log) -> float:
+    (_, _, _, first_est, first_true), (_, _, _, est, true) = log[0], log[-1]
+    # Compare motions since the first scan (front-end frames start at the first odometry).
+    e = between(first_est, est)[:2] - between(first_true, true)[:2]
+    return float(np.hypot(*e))
+
+
+@pytest.mark.parametrize("mode", ["ekf", "heading_threshold"])
 def test_slip_correction_follows_icp_and_keeps_the_pose_on_the_true_path(mode) -> None:
     _, corrected = _run(mode, correct=True)
     _, uncorrected = _run(mode, correct=False)
+    assert _final_error(uncorrected) > 0.5
+    assert _final_error(corrected) < 0.1
 
-    def final_error(log):
-        (_, _, _, first_est, first_true), (_, _, _, est, true) = log[0], log[-1]
-        # Compare motions since the first scan (front-end frames start at the first odometry).
-        from slamcore.geometry import between
 
-        e = between(first_est, est)[:2] - between(first_true, true)[:2]
-        return float(np.hypot(*e))
-
-    assert final_error(uncorrected) > 0.5
-    assert final_error(corrected) < 0.1
+def test_raw_mode_flags_slip_but_passes_the_wheel_motion_through() -> None:
+    front, log = _run("raw", correct=True)
+    assert front.diagnostics()["slip_scans"] > 10
+    assert _final_error(log) > 0.5
 
 
 def test_lidar_weight_drops_with_few_valid_returns_and_recovers() -> None:

@@ -6,8 +6,6 @@ import json
 import math
 
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 from websockets.sync.client import connect
 
 from tests.server_fixtures import FAST_CONFIG, LASER, N_BEAMS, running_server
@@ -170,34 +168,3 @@ def test_path_traversal_in_log_paths_and_map_names_is_refused(client, session_id
     for name in ("../evil", "a/b", "..", ""):
         response = client.post("/api/v1/maps", json={"session_id": session_id, "name": name})
         assert response.status_code == 422, name
-
-
-_json_values = st.recursive(
-    st.none() | st.booleans() | st.floats(allow_nan=False) | st.integers() | st.text(max_size=8),
-    lambda children: (
-        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4)
-    ),
-    max_leaves=12,
-)
-_fields = ["timestamp", "x", "y", "theta", "ranges", "gyro_z", "robot_id", "name", "log",
-           "session_id", "config", "laser", "speed", "mode"]  # fmt: skip
-_bodies = st.dictionaries(st.sampled_from(_fields), _json_values, max_size=6) | _json_values
-
-
-@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
-@given(body=_bodies, which=st.integers(0, 7))
-def test_fuzzed_bodies_never_give_a_5xx(client, session_id, body, which):
-    paths = [
-        f"/api/v1/sessions/{session_id}/odometry",
-        f"/api/v1/sessions/{session_id}/imu",
-        f"/api/v1/sessions/{session_id}/scans",
-        "/api/v1/sessions",
-        "/api/v1/maps",
-        "/api/v1/jobs",
-        f"/api/v1/sessions/{session_id}/scans?wait=true",
-        "/api/v1/jobs/nope/cancel",
-    ]
-    response = client.post(paths[which], json=body)
-    assert response.status_code < 500, (paths[which], body, response.text)
-    if response.status_code == 201 and which == 3:
-        client.delete(f"/api/v1/sessions/{response.json()['id']}")

@@ -128,7 +128,16 @@ def _stalled_viewer(server, session_id) -> socket.socket:
     return sock
 
 
-def test_a_stalled_viewer_does_not_delay_ingest_or_other_viewers(server):
+@pytest.fixture(scope="module")
+def chatty_server(tmp_path_factory):
+    """Stream rates turned up, so that a viewer that never reads fills its socket quickly."""
+    rates = {"stream_pose_hz": 100.0, "stream_scene_hz": 30.0, "stream_map_hz": 30.0}
+    with running_server(tmp_path_factory.mktemp("chatty"), **rates) as running:
+        yield running
+
+
+def test_a_stalled_viewer_does_not_delay_ingest_or_other_viewers(chatty_server):
+    server = chatty_server
     session_id = _create(server, robot_id="stall-robot")
     stalled = _stalled_viewer(server, session_id)
     healthy = connect(f"{server.ws_url}/api/v1/sessions/{session_id}/stream", max_size=None)

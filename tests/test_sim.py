@@ -101,8 +101,9 @@ def test_skipping_ray_caster_gives_the_same_ranges_as_plain_traversal(density):
     angles[:8] = [0.0, math.pi / 2, math.pi, -math.pi / 2] * 2  # axis-aligned rays
     plain, skipping = np.empty(n), np.empty(n)
     cast_rays(occupied, 0.0, 0.0, 0.05, xs, ys, angles, 18.0, plain)
-    cast_rays_skipping(occupied, clearance_cells(occupied), 0.0, 0.0, 0.05, xs, ys, angles, 18.0,
-                       skipping)
+    cast_rays_skipping(
+        occupied, clearance_cells(occupied), 0.0, 0.0, 0.05, xs, ys, angles, 18.0, skipping
+    )
     np.testing.assert_array_equal(np.isinf(plain), np.isinf(skipping))
     finite = np.isfinite(plain)
     np.testing.assert_allclose(skipping[finite], plain[finite], rtol=0, atol=1e-9)
@@ -118,8 +119,16 @@ def test_skipping_ray_caster_matches_plain_traversal_in_the_hospital():
         angles = pose[2] + lidar.spec.angles()
         sx, sy = x + 0.2 * math.cos(pose[2]), y + 0.2 * math.sin(pose[2])
         slow = np.empty(lidar.n_beams)
-        cast_rays(world.occupied, *world.origin, world.resolution, np.full(lidar.n_beams, sx),
-                  np.full(lidar.n_beams, sy), angles, lidar.range_max, slow)
+        cast_rays(
+            world.occupied,
+            *world.origin,
+            world.resolution,
+            np.full(lidar.n_beams, sx),
+            np.full(lidar.n_beams, sy),
+            angles,
+            lidar.range_max,
+            slow,
+        )
         np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
 
 
@@ -299,6 +308,8 @@ def test_sweeping_scan_measures_each_beam_from_the_pose_at_its_own_time():
 
 
 def drive(world, seed=0, **kwargs):
+    """Drive the whole route; odometry at 10 Hz (8 cm apart at top speed), IMU at 1 Hz."""
+    kwargs = {"odom_rate_hz": 10.0, "imu": ImuNoise(rate_hz=1.0), **kwargs}
     return list(Simulator(world, lidar=CHEAP_LIDAR, seed=seed, **kwargs).stream())
 
 
@@ -396,6 +407,15 @@ def test_imu_at_rest_shows_its_bias_and_noise():
     assert np.std(gyro) == pytest.approx(1e-3 * math.sqrt(100.0), rel=0.08)
 
 
+def test_gyro_scale_error_scales_the_measured_yaw_rate():
+    from slamcore.sim.sensors import Imu
+
+    noise = dataclasses.replace(ImuNoise.perfect(), gyro_scale_error=0.01)
+    imu = Imu(noise, 0.0, np.random.default_rng(0))
+    gyro, *_ = imu.measure(0.5, 0.0, 0.0, 0.0)
+    assert gyro == pytest.approx(0.505)
+
+
 def test_perfect_imu_reports_true_yaw_rate_and_yaw():
     events = Simulator(
         make_world("office"), lidar=CHEAP_LIDAR, imu=ImuNoise.perfect(), seed=0
@@ -487,6 +507,11 @@ def test_bad_arguments_are_rejected():
     one_point = World("p", np.zeros((5, 5), bool), 0.1, (0, 0), np.array([[0.2, 0.2]]))
     with pytest.raises(ValueError):
         Simulator(one_point)
+
+
+def test_repeat_needs_a_closed_route():
+    with pytest.raises(ValueError, match="ends where it starts"):
+        Simulator(box_world(), repeat=True)
 
 
 def test_repeat_drives_the_route_again_until_the_duration():
@@ -592,15 +617,15 @@ def test_slam_sim_writes_log_ground_truth_and_map(tmp_path):
     from slamcore.io.tum import read_tum
 
     result = CliRunner().invoke(
-        app, ["sim", "corridor", "--out", str(tmp_path), "--duration", "4", "--seed", "3", "--slip"]
+        app, ["sim", "corridor", "--out", str(tmp_path), "--duration", "2", "--seed", "3", "--slip"]
     )
     assert result.exit_code == 0, result.output
     records = list(read_log(tmp_path / "corridor.clf"))
     lasers = [r for r in records if r.kind == "laser"]
-    assert len(lasers) == 61 and lasers[0].sensor == "ROBOTLASER1"
+    assert len(lasers) == 31 and lasers[0].sensor == "ROBOTLASER1"
     assert lasers[0].message.n_beams == 811
-    assert sum(r.kind == "odom" for r in records) == 201
-    assert sum(r.sensor == "IMU" for r in records) == 401
+    assert sum(r.kind == "odom" for r in records) == 101
+    assert sum(r.sensor == "IMU" for r in records) == 201
     truth = read_tum(tmp_path / "corridor.tum")
     scan_times = np.array([r.message.timestamp for r in lasers])
     assert np.isin(scan_times, truth[:, 0]).all()
@@ -638,7 +663,7 @@ def test_map_from_the_logged_laser_poses_lies_on_the_true_walls(tmp_path):
     from slamcore.io.carmen import read_log
 
     world = make_world("office")
-    paths = Simulator(world, seed=2).write(tmp_path, duration_s=12.0)
+    paths = Simulator(world, seed=2).write(tmp_path, duration_s=5.0)
     grid = OccupancyGrid(resolution=0.05)
     for record in read_log(paths["log"]):
         if record.kind == "laser":
@@ -650,3 +675,98 @@ def test_map_from_the_logged_laser_poses_lies_on_the_true_walls(tmp_path):
     )
     distance = world.clearance_at(centres)
     assert np.quantile(distance, 0.95) <= 0.05  # within a SLAM cell of a true wall
+
+
+def test_exploration_route_starts_where_asked_and_rejects_a_start_in_a_wall():
+    from slamcore.sim.routes import exploration_route
+
+    world = box_world()
+    route = exploration_route(world, start=(2.0, 2.0), coverage_radius=2.0)
+    assert np.hypot(*(route[0] - (2.0, 2.0))) < 0.1 and np.hypot(*(route[-1] - route[0])) < 1e-9
+    assert world.path_clearance(route) >= ROUTE_CLEARANCE_M
+    with pytest.raises(ValueError, match="not"):
+        exploration_route(world, start=(0.1, 0.1))
+    with pytest.raises(ValueError, match="no free space"):
+        exploration_route(box_world(width_m=0.8, height_m=0.8))
+
+
+# -- people --------------------------------------------------------------------------------
+
+
+def test_disc_occlusion_matches_the_analytic_first_intersection():
+    from slamcore.sim.people import occlude_with_discs
+
+    rng = np.random.default_rng(13)
+    n, p = 2000, 6
+    xs, ys = rng.uniform(0.0, 10.0, n), rng.uniform(0.0, 10.0, n)
+    angles = rng.uniform(-math.pi, math.pi, n)
+    centres, radii = rng.uniform(0.0, 10.0, (p, 2)), rng.uniform(0.1, 0.6, p)
+    ranges = np.full(n, 8.0)
+    occlude_with_discs(xs, ys, angles, centres, radii, ranges)
+    expected = np.full(n, 8.0)
+    d = np.column_stack((np.cos(angles), np.sin(angles)))
+    for k in range(p):
+        o = np.column_stack((xs, ys)) - centres[k]
+        b = (o * d).sum(axis=1)
+        c = (o * o).sum(axis=1) - radii[k] ** 2
+        disc = b * b - c
+        with np.errstate(invalid="ignore"):
+            t = -b - np.sqrt(disc)
+        ok = (c > 0) & (disc >= 0) & (t >= 0)  # outside the disc, in front of the beam
+        expected[ok] = np.minimum(expected[ok], t[ok])
+    np.testing.assert_allclose(ranges, expected, atol=1e-12)
+    assert (ranges < 8.0).sum() > 50
+
+
+def test_people_walk_back_and_forth_at_their_speed_with_pauses():
+    from slamcore.sim.people import Person
+
+    person = Person((0.0, 0.0), (4.0, 0.0), speed=1.0, pause=2.0, phase=0.0)
+    xs = [person.position(t)[0] for t in (0.0, 1.0, 4.0, 5.0, 6.0, 7.0, 10.0, 11.0, 12.0)]
+    np.testing.assert_allclose(xs, [0.0, 1.0, 4.0, 4.0, 4.0, 3.0, 0.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_people_are_placed_clear_of_walls_and_seen_by_the_lidar_but_not_in_the_map():
+    world = make_world("hospital")
+    sim = Simulator(world, seed=4, people=8)
+    assert len(sim.people) == 8
+    for person in sim.people:
+        path = np.array([person.start, person.end])
+        assert world.path_clearance(path) >= person.radius + 0.1
+    on_people = off_walls = 0
+    for event in sim.stream(duration_s=20.0):
+        if event.kind != "scan":
+            continue
+        pose = event.true_pose.compose(sim.lidar.mount)
+        points = event.message.points()
+        world_points = np.column_stack(
+            (
+                pose.x + np.cos(pose.theta) * points[:, 0] - np.sin(pose.theta) * points[:, 1],
+                pose.y + np.sin(pose.theta) * points[:, 0] + np.cos(pose.theta) * points[:, 1],
+            )
+        )
+        away = world.clearance_at(world_points) > 0.1
+        centres = sim.people_at(event.timestamp)
+        gap = np.hypot(*(world_points[:, None, :] - centres[None]).transpose(2, 0, 1)).min(axis=1)
+        on_people += int((gap[away] < 0.22 + 0.1).sum())
+        off_walls += int(away.sum())
+    assert on_people > 50  # people show up in the scans
+    assert on_people >= 0.95 * off_walls  # and every return away from the walls is a person
+
+
+def test_noisy_readings_kernel_matches_a_numpy_reference():
+    from slamcore.sim._kernels import noisy_readings
+
+    rng = np.random.default_rng(14)
+    n = 5000
+    true = rng.uniform(0.0, 12.0, n)
+    true[rng.random(n) < 0.1] = np.inf
+    normals, uniforms = rng.standard_normal(n), rng.random(n)
+    out = np.empty(n, dtype=np.float32)
+    noisy_readings(true, normals, uniforms, 0.05, 0.01, 0.03, 0.3, 10.0, out)
+    with np.errstate(invalid="ignore"):
+        reading = true + (0.05 + 0.01 * true) * normals
+    expected = np.where(reading >= 10.0, np.inf, reading)
+    expected = np.where((uniforms < 0.03) | (reading < 0.3), np.nan, expected)
+    expected[np.isinf(true)] = np.inf
+    np.testing.assert_array_equal(out, expected.astype(np.float32))

@@ -17,6 +17,7 @@ from server.viewer3d import (
     OCCUPIED_RGB,
     UNKNOWN_RGB,
     Viewer3D,
+    explored_extent,
     grid_texture,
     points_xyz,
     trajectory_segments,
@@ -108,6 +109,15 @@ def test_wall_points_stack_occupied_cell_centres():
 def test_wall_points_subsample_large_maps():
     cells = np.full((100, 100), 100, dtype=np.int8)
     assert wall_points(cells, 0.1, (0.0, 0.0), max_cells=50).shape == (150, 3)
+
+
+def test_explored_extent_bounds_the_known_cells():
+    cells = np.full((10, 20), -1, dtype=np.int8)
+    cells[2:4, 5:15] = 0
+    cx, cy, side = explored_extent(cells, 0.5, (1.0, 2.0))
+    assert (cx, cy, side) == pytest.approx((1.0 + 5.0, 2.0 + 1.5, 5.0))
+    unknown = np.full((4, 6), -1, dtype=np.int8)
+    assert explored_extent(unknown, 1.0, (0.0, 0.0)) == pytest.approx((3.0, 2.0, 6.0))
 
 
 def test_yaw_to_wxyz_rotates_x_axis_to_heading():

@@ -23,14 +23,25 @@ import time
 from pathlib import Path
 
 import numpy as np
+from fastapi import FastAPI, WebSocket, WebSocketDisconnect
+from fastapi.responses import FileResponse
+from fastapi.staticfiles import StaticFiles
+from uvicorn.protocols.utils import ClientDisconnected
 
 from server.tiles import encode_cells
 
 ROOT = Path(__file__).resolve().parents[2]
 RESOLUTION = 0.05
 TILE = 64
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"]  # fmt: skip
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
 
 
 def floor_plan(cells: int) -> np.ndarray:
@@ -97,15 +108,18 @@ class SyntheticRobot:
         return np.column_stack([x + ranges * np.cos(angles), y + ranges * np.sin(angles)]).tolist()
 
 
-def make_app(robot: SyntheticRobot):
-    from fastapi import FastAPI, WebSocket
-    from fastapi.responses import FileResponse
-    from fastapi.staticfiles import StaticFiles
-
+def make_app(robot: SyntheticRobot) -> FastAPI:
     app = FastAPI()
     app.mount("/assets", StaticFiles(directory=ROOT / "web" / "assets"), name="assets")
-    session = {"id": "bench", "robot_id": "bench-robot", "mode": "mapping", "status": "running",
-               "created_at": time.time(), "stats": {"scans_per_s": 20.0}, "map_version": 1}  # fmt: skip
+    session = {
+        "id": "bench",
+        "robot_id": "bench-robot",
+        "mode": "mapping",
+        "status": "running",
+        "created_at": time.time(),
+        "stats": {"scans_per_s": 20.0},
+        "map_version": 1,
+    }
 
     @app.get("/")
     async def index():
@@ -130,6 +144,12 @@ def make_app(robot: SyntheticRobot):
     @app.websocket("/api/v1/sessions/{session_id}/stream")
     async def stream(websocket: WebSocket, session_id: str):
         await websocket.accept()
+        try:
+            await send_forever(websocket)
+        except (WebSocketDisconnect, ClientDisconnected):
+            pass
+
+    async def send_forever(websocket: WebSocket) -> None:
         meta = {"resolution": RESOLUTION, "origin": [0.0, 0.0], "width": robot.cells,
                 "height": robot.cells, "tile_size": TILE}  # fmt: skip
         x, y, _ = robot.pose(0.0)
@@ -152,11 +172,11 @@ def make_app(robot: SyntheticRobot):
                                            "weights": [1 / 300] * 300,
                                            "trajectory": robot.trajectory[-5000:],
                                            "scan": robot.scan(x, y, theta)})  # fmt: skip
-            await websocket.send_json({"type": "pose", "timestamp": t, "x": x, "y": y,
-                                       "theta": theta, "n_effective": 20.0, "match_score": 0.8,
-                                       "covariance": [0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.001],
-                                       "elapsed_s": 0.01, "latency_s": 0.015,
-                                       "sensor_weights": {"odometry": 0.7, "imu": 0.3}})  # fmt: skip
+            pose = {"type": "pose", "timestamp": t, "x": x, "y": y, "theta": theta,
+                    "n_effective": 20.0, "match_score": 0.8, "elapsed_s": 0.01, "latency_s": 0.015,
+                    "covariance": [0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.001],
+                    "sensor_weights": {"odometry": 0.7, "imu": 0.3}}  # fmt: skip
+            await websocket.send_json(pose)
             tick += 1
             await asyncio.sleep(max(0.0, tick * 0.05 - (time.monotonic() - start)))
 
@@ -177,11 +197,26 @@ MEASURE_JS = """(seconds) => new Promise((resolve) => {
     const base = after.baseFrames - before.baseFrames;
     resolve({ seconds: elapsed, poses_per_s: (after.poses - before.poses) / elapsed,
       animation_fps: frames / elapsed, worst_frame_gap_ms: worst,
-      overlay_frames: overlay, overlay_ms_per_frame: (after.overlayMs - before.overlayMs) / Math.max(1, overlay),
-      base_frames: base, base_ms_per_frame: (after.baseMs - before.baseMs) / Math.max(1, base) });
+      overlay_frames: overlay,
+      overlay_ms_per_frame: (after.overlayMs - before.overlayMs) / Math.max(1, overlay),
+      base_frames: base,
+      base_ms_per_frame: (after.baseMs - before.baseMs) / Math.max(1, base) });
   }
   requestAnimationFrame(frame);
 })"""
+
+
+DECODE_JS = """async ([data, side]) => {
+  const { inflateCells } = await import("/assets/stream.js");
+  const { paintCells } = await import("/assets/mapview.js");
+  const t0 = performance.now();
+  const cells = await inflateCells(data);
+  const t1 = performance.now();
+  const pixels = new Uint32Array(side * side);
+  paintCells(cells, side, side, pixels);
+  const t2 = performance.now();
+  return { map_full_inflate_ms: t1 - t0, map_full_paint_ms: t2 - t1 };
+}"""
 
 
 def main() -> None:
@@ -197,7 +232,8 @@ def main() -> None:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(make_app(SyntheticRobot(args.cells)), host="127.0.0.1",
+    robot = SyntheticRobot(args.cells)
+    server = uvicorn.Server(uvicorn.Config(make_app(robot), host="127.0.0.1",
                                            port=port, log_level="warning"))  # fmt: skip
     threading.Thread(target=server.run, daemon=True).start()
     while not server.started:
@@ -207,6 +243,8 @@ def main() -> None:
             executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS
         )
         page = browser.new_page(viewport={"width": 1440, "height": 900})
+        page.on("pageerror", lambda error: print("page error:", error))
+        page.on("console", lambda m: print("console:", m.text) if m.type == "error" else None)
         page.goto(f"http://127.0.0.1:{port}/")
         page.wait_for_function(
             "window.wardslam?.live.view.meta && window.wardslam.live.view.stats.poses > 20",
@@ -216,6 +254,9 @@ def main() -> None:
             page.click("label.toggle:has(#layer-particles)")
         page.wait_for_timeout(1000)
         result = page.evaluate(MEASURE_JS, args.seconds)
+        half_known = robot.ros.copy()
+        half_known[: args.cells // 2] = np.where(robot.walls[: args.cells // 2], 100, 0)
+        result.update(page.evaluate(DECODE_JS, [encode_cells(half_known), args.cells]))
         result["map_cells"] = [args.cells, args.cells]
         result["particles_shown"] = args.particles
         browser.close()

@@ -43,14 +43,22 @@ def main() -> None:
     cpu = time.process_time() - cpu_started
 
     load = os.getloadavg()
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, load average "
-          f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}")
-    print(f"world {args.world!r}: {world.width} x {world.height} cells at {world.resolution} m, "
-          f"built in {world_s:.2f} s")
-    print(f"simulated {args.duration:.0f} s with {args.lidar} ({lidar.n_beams} beams, "
-          f"{lidar.rate_hz} Hz): {counts}")
-    print(f"stream: {wall:.2f} s wall, {cpu:.2f} s CPU "
-          f"({args.duration / wall:.0f}x real time; limit 30 s)")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, load average "
+        f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}"
+    )
+    print(
+        f"world {args.world!r}: {world.width} x {world.height} cells at {world.resolution} m, "
+        f"built in {world_s:.2f} s"
+    )
+    print(
+        f"simulated {args.duration:.0f} s with {args.lidar} ({lidar.n_beams} beams, "
+        f"{lidar.rate_hz} Hz): {counts}"
+    )
+    print(
+        f"stream: {wall:.2f} s wall, {cpu:.2f} s CPU "
+        f"({args.duration / wall:.0f}x real time; limit 30 s)"
+    )
     if args.write is not None:
         started = time.perf_counter()
         paths = sim.write(args.write, duration_s=args.duration, name=f"bench_{args.world}")

@@ -21,10 +21,11 @@ async def healthz():
 
 @router.get("/readyz")
 async def readyz(request: Request):
-    """Ready once the numba kernels are compiled (503 before)."""
-    ready = request.app.state.ready.is_set()
+    """Ready once the numba kernels are compiled and an engine ran (503 before, or on failure)."""
+    finished = request.app.state.ready.is_set()
     error = request.app.state.warmup_error
-    body = {"ready": ready, "error": error}
+    ready = finished and error is None
+    body = {"ready": ready, "warming_up": not finished, "error": error}
     return JSONResponse(body, status_code=status.HTTP_200_OK if ready else 503)
 
 

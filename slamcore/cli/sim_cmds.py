@@ -49,6 +49,9 @@ def sim_command(
     ),
     imu_yaw: YawChoice = typer.Option(YawChoice.none, "--imu-yaw", help="IMU yaw output."),
     repeat: bool = typer.Option(False, "--repeat", help="Drive the route again until --duration."),
+    people: int = typer.Option(
+        0, "--people", min=0, help="People walking beside the route (seen, not in the map)."
+    ),
     name: str | None = typer.Option(None, "--name", help="File name stem [default: world name]."),
     png: bool = typer.Option(True, "--png/--no-png", help="Also write a PNG of world and route."),
 ) -> None:
@@ -85,6 +88,7 @@ def sim_command(
         seed=seed,
         odom_rate_hz=odom_rate,
         repeat=repeat,
+        people=people,
     )
     if repeat and duration is None:
         raise ValueError("--repeat needs --duration")

@@ -7,12 +7,20 @@ Algorithm 2, line 10: ``phi = -exp(0.7 c) + exp(0.35) + 1`` scales each candidat
 match score, where ``c`` in [0, 1] is the degradation degree. ``phi(0.5) = 1``; it falls as
 ``c`` rises (``phi(1) ~ 0.405``) and exceeds 1 below ``c = 0.5`` (``phi(0) ~ 1.419``).
 
-As published, every candidate of one scan match is multiplied by the same ``phi``, so the
-arg-max (the chosen pose) cannot change: the factor only rescales the particle's score. The
-``corrected`` variant applies ``phi`` to the *gain* of the match over the odometry pose:
-``score_initial + phi * (score_candidate - score_initial)`` clipped to ``phi <= 1``, so a
-degraded match must beat the odometry pose by a larger margin before it moves the particle,
-which is what the paper says it wants ("the pose given by the odometer is favored").
+Line 4 of Algorithm 2 computes the initial (odometry) pose's score ``s_i`` without ``phi``;
+line 10 multiplies the score of every pose the scan matcher moves to by ``phi``. So:
+
+- among the matcher's candidates, the common factor ``phi`` cannot change the arg-max
+  (:func:`faithful_scores`);
+- against the unscaled initial pose it does: a match is kept only when
+  ``phi * s_match > s_initial``, an all-or-nothing switch to the odometry pose when ``phi < 1``
+  (``slamcore.engine.variants.OdometryAcceptance`` implements exactly that in the engine).
+
+:func:`corrected_scores` shrinks each candidate's gain over the odometry pose by
+``min(phi, 1)``; it is an affine map of the scores with a positive slope, so it narrows the
+margins but never changes which pose wins. The engine's corrected compensation therefore acts
+on the pose, not on the score (``slamcore.engine.variants.OdometryPreference``): it shrinks the
+correction along the degenerate axis only.
 """
 
 from __future__ import annotations

@@ -250,7 +250,11 @@ def insert_rays(
             slot = _writable_slot(pool, pyramid, refcount, free_stack, free_top, tables, p, ty, tx)
             stamps[p, ty, tx] = version
             while cx != x1 or cy != y1:
-                _write_cell(pool, pyramid, slot, tile_size, lx, ly, l_free, l_min, l_max)
+                old = pool[slot, ly, lx]
+                if old <= 0.0:  # fast path: free space stays free, the pyramid is unaffected
+                    pool[slot, ly, lx] = max(old + l_free, l_min)
+                else:
+                    _write_cell(pool, pyramid, slot, tile_size, lx, ly, l_free, l_min, l_max)
                 e2 = 2 * err
                 moved = False
                 if e2 >= dy:

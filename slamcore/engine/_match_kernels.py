@@ -32,7 +32,7 @@ from numba import njit, prange
 _PYRAMID_START = (0, 0, 16, 20)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def log_odds_at(pool, table, base_x, base_y, tile_shift, ix, iy):
     """Log-odds of world cell (ix, iy) in one particle's tiles; 0 (unknown) outside them."""
     cx = ix - base_x
@@ -50,7 +50,7 @@ def log_odds_at(pool, table, base_x, base_y, tile_shift, ix, iy):
     return pool[slot, cy & mask, cx & mask]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def block_occupancy(pool, pyramid, table, base_x, base_y, tile_shift, bx, by, level):
     """Occupancy ``tanh(max(l, 0) / 2)`` of block (bx, by) of 2^level x 2^level cells.
 
@@ -79,7 +79,7 @@ def block_occupancy(pool, pyramid, table, base_x, base_y, tile_shift, bx, by, le
     return _occupancy(value)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _occupancy(log_odds):
     """``tanh(l / 2)`` for l > 0 (= 2 p - 1), 0 otherwise, by its [3/2] Pade approximant.
 
@@ -94,7 +94,7 @@ def _occupancy(log_odds):
     return x * (27.0 + x2) / (27.0 + 9.0 * x2)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _block_quad(pool, pyramid, table, base_x, base_y, tile_shift, i0, j0, level):
     """Occupancy of blocks (i0, j0), (i0 + 1, j0), (i0, j0 + 1), (i0 + 1, j0 + 1).
 
@@ -144,7 +144,7 @@ def _block_quad(pool, pyramid, table, base_x, base_y, tile_shift, i0, j0, level)
     )
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def occupancy_surface(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level, wx,
                       wy):  # fmt: skip
     """Bilinear occupancy at world point (wx, wy) on pyramid ``level``, with gradient.
@@ -368,6 +368,35 @@ def endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
 
 
 @njit(cache=True, nogil=True)
+def overlap_score(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose, points):
+    """``(sum of M, number of points)`` over the end points that land on mapped ground.
+
+    A point counts when its cell has been observed (log-odds != 0) or the occupancy surface
+    there is positive; points in unknown space (new territory) say nothing about the match.
+    ``M`` is the finest occupancy surface, so the mean is in [0, 1].
+    """
+    c = math.cos(pose[2])
+    s = math.sin(pose[2])
+    total = 0.0
+    known = 0
+    for k in range(points.shape[0]):
+        wx = pose[0] + c * points[k, 0] - s * points[k, 1]
+        wy = pose[1] + s * points[k, 0] + c * points[k, 1]
+        value, _, _ = occupancy_surface(pool, pyramid, table, base_x, base_y, tile_shift,
+                                        resolution, 0, wx, wy)  # fmt: skip
+        if value > 0.0:
+            total += value
+            known += 1
+        else:
+            cell = log_odds_at(pool, table, base_x, base_y, tile_shift,
+                               int(math.floor(wx / resolution)),
+                               int(math.floor(wy / resolution)))  # fmt: skip
+            if cell != 0.0:
+                known += 1
+    return total, known
+
+
+@njit(cache=True, nogil=True)
 def log_likelihoods(pool, pyramid, table, base_x, base_y, tile_shift, resolution, poses, points,
                     model, level, window, occupied_log_odds, sigma, max_distance):  # fmt: skip
     """Float64 (K,) endpoint log-likelihood of each of ``poses`` (K, 3) against one map."""
@@ -430,10 +459,11 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
               score_points, method, levels, max_iterations, model, window, occupied_log_odds,
               sigma, max_distance, linear_step, angular_step, refinements, out_pose,
               out_hessian):  # fmt: skip
-    """Match one pose against one map; returns ``(iterations, score)``.
+    """Match one pose against one map; returns ``(iterations, score, known points)``.
 
     ``method`` ``METHOD_GAUSS_NEWTON`` or ``METHOD_HILL_CLIMB``. The score is the mean
-    endpoint score (``model``) of ``score_points`` at the optimum, in [0, 1].
+    occupancy at the end points of ``score_points`` that land on mapped ground
+    (:func:`overlap_score`), in [0, 1].
     """
     if method == METHOD_GAUSS_NEWTON:
         iterations = gauss_newton_match(
@@ -449,21 +479,20 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
         gradient = np.empty(3)
         surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 0,
                        out_pose, match_points, out_hessian, gradient)  # fmt: skip
-    score, _ = endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
-                              out_pose, score_points, model, 0, window, occupied_log_odds, sigma,
-                              max_distance)  # fmt: skip
-    return iterations, score / max(score_points.shape[0], 1)
+    total, known = overlap_score(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
+                                 out_pose, score_points)  # fmt: skip
+    return iterations, total / max(known, 1), known
 
 
 @njit(cache=True, nogil=True)
 def match_particles(pool, pyramid, tables, particles, base_x, base_y, tile_shift, resolution,
                     poses0, match_points, score_points, method, levels, max_iterations, model,
                     window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
-                    refinements, out_poses, out_hessians, out_scores,
-                    out_iterations):  # fmt: skip
+                    refinements, out_poses, out_hessians, out_scores, out_iterations,
+                    out_known):  # fmt: skip
     """:func:`match_one` of ``poses0[i]`` against the map of ``particles[i]`` for every i."""
     for i in range(particles.shape[0]):
-        out_iterations[i], out_scores[i] = match_one(
+        out_iterations[i], out_scores[i], out_known[i] = match_one(
             pool, pyramid, tables[particles[i]], base_x, base_y, tile_shift, resolution,
             poses0[i], match_points, score_points, method, levels, max_iterations, model,
             window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
@@ -476,10 +505,11 @@ def match_particles_parallel(pool, pyramid, tables, particles, base_x, base_y, t
                              resolution, poses0, match_points, score_points, method, levels,
                              max_iterations, model, window, occupied_log_odds, sigma,
                              max_distance, linear_step, angular_step, refinements, out_poses,
-                             out_hessians, out_scores, out_iterations):  # fmt: skip
+                             out_hessians, out_scores, out_iterations,
+                             out_known):  # fmt: skip
     """:func:`match_particles` with a prange over particles (each writes its own slot)."""
     for i in prange(particles.shape[0]):
-        out_iterations[i], out_scores[i] = match_one(
+        out_iterations[i], out_scores[i], out_known[i] = match_one(
             pool, pyramid, tables[particles[i]], base_x, base_y, tile_shift, resolution,
             poses0[i], match_points, score_points, method, levels, max_iterations, model,
             window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,

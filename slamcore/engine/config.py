@@ -134,7 +134,7 @@ class MatcherConfig(_Section):
     )
     occupied_log_odds: float = Field(0.0, description="a cell is occupied above this log-odds")
     min_score: float = Field(
-        0.2,
+        0.05,
         ge=0,
         le=1,
         description="mean endpoint likelihood below which a match fails [minimumScore]",

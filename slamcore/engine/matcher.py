@@ -52,6 +52,7 @@ class MatchResult:
     n_used: int
     ok: bool
     iterations: int
+    n_known: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +66,7 @@ class MatchBatch:
     n_used: int
     ok: np.ndarray  # (N,) bool
     iterations: np.ndarray  # (N,) int
+    n_known: np.ndarray  # (N,) int: scoring points that landed on mapped ground
 
     def __len__(self) -> int:
         return int(self.poses.shape[0])
@@ -73,6 +75,7 @@ class MatchBatch:
         return MatchResult(
             self.poses[i].copy(), float(self.scores[i]), self.hessians[i].copy(),
             self.covariances[i].copy(), self.n_used, bool(self.ok[i]), int(self.iterations[i]),
+            int(self.n_known[i]),
         )  # fmt: skip
 
     def __iter__(self):
@@ -100,8 +103,12 @@ class ScanMatcher:
         cell is within reach. Default: the surface block size, or ``(window + 1) resolution``
         for the field.
     occupied_log_odds : a cell is occupied above this log-odds (0 = probability 0.5).
-    min_valid_beams : fewer points than this -> ``ok`` False, pose unchanged.
-    min_score : a match scoring below this is not ``ok``.
+    min_valid_beams : fewer points than this -> ``ok`` False, pose unchanged; fewer scoring
+        points on mapped ground than this -> ``ok`` False.
+    min_score : a match scoring below this is not ``ok``. The score is the mean occupancy
+        (0..1) at the end points that land on mapped ground; right matches on Intel's young
+        map score 0.12 / 0.31 (5th percentile / median), wrong ones overlap that range, so the
+        threshold only rejects clear failures (see docs/bench/matcher.md).
     max_correction : (m, rad) a match moving farther than this from the start is not ``ok``.
     hill_linear_step, hill_angular_step : first step of the hill climber (m, rad).
     hill_refinements : step halvings of the hill climber; hill_max_iterations caps its moves.
@@ -123,7 +130,7 @@ class ScanMatcher:
         likelihood_max_distance: float | None = None,
         occupied_log_odds: float = 0.0,
         min_valid_beams: int = 10,
-        min_score: float = 0.2,
+        min_score: float = 0.1,
         max_correction: tuple[float, float] = (1.0, 0.5),
         hill_linear_step: float = 0.05,
         hill_angular_step: float = 0.05,
@@ -198,7 +205,7 @@ class ScanMatcher:
         if valid.shape[0] < max(self.min_valid_beams, 1) or n == 0:
             return MatchBatch(
                 poses0.copy(), np.zeros(n), np.zeros((n, 3, 3)), identity, int(valid.shape[0]),
-                np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64),
+                np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
             )  # fmt: skip
         match_points = _subsample(valid, self.max_match_points)
         score_points = _subsample(valid, self.max_score_points)
@@ -207,6 +214,7 @@ class ScanMatcher:
         out_hessians = np.empty((n, 3, 3))
         out_scores = np.empty(n)
         out_iterations = np.empty(n, dtype=np.int64)
+        out_known = np.empty(n, dtype=np.int64)
         is_gn = self.method == "gauss_newton"
         kernel = kernels.match_particles_parallel if self.parallel else kernels.match_particles
         kernel(
@@ -216,7 +224,7 @@ class ScanMatcher:
             self.max_iterations if is_gn else self.hill_max_iterations, self._model,
             self.likelihood_window, self.occupied_log_odds, self.likelihood_sigma,
             self._max_distance(maps), self.hill_linear_step, self.hill_angular_step,
-            self.hill_refinements, out_poses, out_hessians, out_scores, out_iterations,
+            self.hill_refinements, out_poses, out_hessians, out_scores, out_iterations, out_known,
         )  # fmt: skip
         covariances = _laplace_covariances(out_hessians, match_points.shape[0])
         moved = out_poses - poses0
@@ -224,10 +232,10 @@ class ScanMatcher:
         within = (np.hypot(moved[:, 0], moved[:, 1]) <= self.max_correction[0]) & (
             np.abs(moved[:, 2]) <= self.max_correction[1]
         )
-        ok = within & (out_scores >= self.min_score)
+        ok = within & (out_scores >= self.min_score) & (out_known >= self.min_valid_beams)
         return MatchBatch(
             out_poses, out_scores, out_hessians, covariances, int(match_points.shape[0]), ok,
-            out_iterations,
+            out_iterations, out_known,
         )  # fmt: skip
 
     def log_likelihood(

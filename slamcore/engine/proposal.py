@@ -2,8 +2,8 @@
 
 For every particle ``i`` with previous pose ``x_{t-1}`` and odometry increment ``u``:
 
-1. predict: ``x'_i ~ p(x_t | x_{t-1}, u)`` (the motion model, as GMapping does),
-2. match: scan-match ``x'_i`` against the particle's own map -> mode ``x^_i``,
+1. predict: ``x'_i = x_{t-1} (+) u`` (the odometry applied to the particle's pose),
+2. match: scan-match from ``x'_i`` against the particle's own map -> mode ``x^_i``,
 3. (optional) refine the modes with a pluggable hook (particle-swarm refinement),
 4. sample ``K`` poses ``x_j`` on a small grid around ``x^_i`` and weigh them by
    ``p(z | m, x_j) p(x_j | x_{t-1}, u)`` (eqs. 9-11; the score hook may reshape the scan term),
@@ -11,8 +11,8 @@ For every particle ``i`` with previous pose ``x_{t-1}`` and odometry increment `
 6. weight update ``w_i <- w_i * eta_i`` with ``eta_i = sum_j p(z|m,x_j) p(x_j|x_{t-1},u)``
    (eqs. 12 and 20), here ``* dV`` so that ``eta`` approximates the integral it stands for.
 
-When the match fails (too few usable beams, or a score below ``min_score``) the particle keeps
-its motion-model sample and is weighed by the observation likelihood there (the plain SIR
+When the match fails (too few usable beams, or a score below ``min_score``) the particle takes
+a sample of the motion model ``p(x_t | x_{t-1}, u)`` instead and is weighed by the observation likelihood there (the plain SIR
 step); the count and reasons are reported in the diagnostics.
 """
 
@@ -156,12 +156,13 @@ class ImprovedProposal:
     ) -> ProposalResult:
         """Draw the particles' new poses (N, 3) from the improved proposal; see module notes."""
         n = poses.shape[0]
-        # 1. predict with the motion model
+        # 1. predict with the motion model: x'_t = x_{t-1} (+) u starts the match, a draw from
+        #    the motion model is the fallback
         predicted = self.motion.sample(poses, u, rng)
         if points.shape[0] < self.min_points:
             return self._fallback_all(maps, poses, predicted, u, points, "too_few_points")
         # 2. scan-match every particle against its own map
-        modes, scores, ok = self._match(maps, predicted, points)
+        modes, scores, ok = self._match(maps, self.motion.predict(poses, u), points)
         # 3. optional refinement of the modes (APSO hooks in here)
         if self.refine is not None:
             modes = np.asarray(

@@ -44,17 +44,32 @@ class ReplayStats:
 
 
 def log_records(path: str | Path) -> Iterator[tuple[str, object]]:
-    """``(kind, message)`` pairs of a CARMEN log in file order: odometry, imu, scan."""
+    """``(kind, message)`` pairs of a CARMEN log in file order: odometry, imu, scan.
+
+    When the laser lines carry odometry (FLASER ``odom_*``), that is the odometry used, one
+    reading at each scan's timestamp, and ODOM lines are dropped: in the shared logs they are
+    sparse and their stamps are rounded or zero. Otherwise ODOM lines are the odometry.
+    """
     from slamcore.io.carmen import read_log
 
+    pending: list[tuple[str, object]] = []
+    laser_odometry: bool | None = None  # unknown until the first laser line
     for rec in read_log(path):
         if rec.kind == "laser":
+            if laser_odometry is None:
+                laser_odometry = rec.odom_pose is not None
+                yield from (item for item in pending if not laser_odometry or item[0] != "odom")
+                pending.clear()
             if rec.odom_pose is not None:
                 pose = rec.odom_pose
                 yield "odom", Odometry.create(rec.message.timestamp, pose.x, pose.y, pose.theta)
             yield "scan", rec.message
         elif rec.kind in ("odom", "imu"):
-            yield rec.kind, rec.message
+            if laser_odometry is None:
+                pending.append((rec.kind, rec.message))
+            elif rec.kind == "imu" or not laser_odometry:
+                yield rec.kind, rec.message
+    yield from pending
 
 
 def replay_log(

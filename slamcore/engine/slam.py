@@ -221,8 +221,10 @@ class SlamEngine:
         ranges = np.asarray(scan.ranges, dtype=np.float32)
         with np.errstate(invalid="ignore"):
             too_long = ranges > cfg.max_usable_range
-        if too_long.any():
+            zero = ranges <= 0.0  # many LiDARs report "no return" as 0 (GMapping skips them)
+        if too_long.any() or zero.any():
             ranges = np.where(too_long, np.float32(np.inf), ranges)
+            ranges = np.where(zero, np.float32(np.nan), ranges)
         self.maps.insert_scans(
             sensor_poses,
             ranges,
@@ -269,7 +271,7 @@ class SlamEngine:
         mask = scan.valid_mask()
         cfg = self.config.laser
         with np.errstate(invalid="ignore"):
-            mask &= scan.ranges <= cfg.max_usable_range
+            mask &= (scan.ranges <= cfg.max_usable_range) & (scan.ranges > 0.0)
             if cfg.max_range is not None:
                 mask &= scan.ranges < cfg.max_range
         r = scan.ranges[mask].astype(np.float64)

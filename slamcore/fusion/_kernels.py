@@ -346,27 +346,38 @@ def _on_polyline(qx, qy, target, j, max_jump):
     """Closest point to (qx, qy) on the scan polyline around target point j.
 
     The segments to the scan-order neighbours count when they are shorter than ``max_jump``
-    (one surface); otherwise the point itself is the match. Matching to the surface instead of
-    its samples removes the bias of point-to-point ICP towards the beams of the target scan.
+    (one surface). Matching to the surface instead of its samples removes the bias of
+    point-to-point ICP towards the beams of the target scan. Returns ``(x, y, d2, boundary)``:
+    ``boundary`` is True when the match is the bare end point of a surface (a range jump or the
+    end of the scan) and the query lies beyond it, i.e. in a part the target did not see;
+    such pairs pull ICP towards zero motion and are dropped.
     """
     bx, by = target[j, 0], target[j, 1]
     best_x, best_y = bx, by
     best_d2 = (qx - bx) ** 2 + (qy - by) ** 2
     m = target.shape[0]
+    on_segment = False
+    open_end = False
     for k in (j - 1, j + 1):
         if k < 0 or k >= m:
+            open_end = True
             continue
         ex, ey = target[k, 0] - bx, target[k, 1] - by
         length2 = ex * ex + ey * ey
-        if length2 <= 0.0 or length2 > max_jump * max_jump:
+        if length2 <= 0.0:
+            continue
+        if length2 > max_jump * max_jump:
+            open_end = True
             continue
         u = ((qx - bx) * ex + (qy - by) * ey) / length2
-        u = min(1.0, max(0.0, u))
-        px, py = bx + u * ex, by + u * ey
-        d2 = (qx - px) ** 2 + (qy - py) ** 2
-        if d2 < best_d2:
-            best_x, best_y, best_d2 = px, py, d2
-    return best_x, best_y, best_d2
+        if u > 0.0:
+            u = min(1.0, u)
+            px, py = bx + u * ex, by + u * ey
+            d2 = (qx - px) ** 2 + (qy - py) ** 2
+            if d2 <= best_d2:
+                best_x, best_y, best_d2 = px, py, d2
+                on_segment = True
+    return best_x, best_y, best_d2, open_end and not on_segment
 
 
 @njit(cache=True, nogil=True)
@@ -412,7 +423,9 @@ def icp_point_to_point(source, target, normals, cell, initial, params):
             if j < 0:
                 continue
             if max_jump > 0.0:
-                ux, uy, _ = _on_polyline(qx, qy, target, j, max_jump)
+                ux, uy, _, boundary = _on_polyline(qx, qy, target, j, max_jump)
+                if boundary:
+                    continue
             else:
                 ux, uy = target[j, 0], target[j, 1]
             count += 1
@@ -455,7 +468,9 @@ def icp_point_to_point(source, target, normals, cell, initial, params):
         if j < 0:
             continue
         if max_jump > 0.0:
-            _, _, d2 = _on_polyline(qx, qy, target, j, max_jump)
+            _, _, d2, boundary = _on_polyline(qx, qy, target, j, max_jump)
+            if boundary:
+                continue
         count += 1
         err += d2
         a00 += normals[j, 0] * normals[j, 0]

@@ -68,6 +68,13 @@ class EkfConfig(_Section):
     gyro_bias_estimation: bool = Field(
         True, description="estimate the gyro bias while the wheels report standing still"
     )
+    icp_bias_gain: float = Field(
+        0.05,
+        ge=0,
+        le=1,
+        description="share of each scan interval's gyro-vs-ICP rate difference that moves the "
+        "gyro bias estimate (0 = off)",
+    )
     initial_pose_sigma: float = Field(1e-3, gt=0, description="initial x, y sigma, m")
     initial_heading_sigma: float = Field(1e-3, gt=0, description="initial heading sigma, rad")
     initial_velocity_sigma: float = Field(0.1, gt=0, description="initial v (m/s) and omega sigma")
@@ -136,15 +143,15 @@ class ExtrinsicsConfig(_Section):
 class IcpConfig(_Section):
     """Point-to-point ICP with the closed-form SVD step (system paper, eqs. 2-1 to 2-3)."""
 
-    max_iterations: int = Field(30, ge=1, description="iteration limit")
+    max_iterations: int = Field(40, ge=1, description="iteration limit")
     max_correspondence_distance: float = Field(
         0.5, gt=0, description="pairs farther apart than this are outliers, m"
     )
     final_correspondence_distance: float = Field(
         0.15, gt=0, description="outlier distance the gate shrinks to as ICP converges, m"
     )
-    translation_tolerance: float = Field(5e-4, gt=0, description="convergence on |dt|, m")
-    rotation_tolerance: float = Field(5e-4, gt=0, description="convergence on |dR| angle, rad")
+    translation_tolerance: float = Field(2e-5, gt=0, description="convergence on |dt|, m")
+    rotation_tolerance: float = Field(2e-5, gt=0, description="convergence on |dR| angle, rad")
     min_points: int = Field(20, ge=3, description="fewer matched points than this fails, count")
     match_surface: bool = Field(
         True,

@@ -83,6 +83,7 @@ class FusionFrontEnd:
     cov_size = 1
     pose_rows_all = False
     uses_imu = False
+    corrects_slip = True  # replace the fused increment by ICP's while it disagrees
 
     def __init__(self, config: FusionConfig | None = None, laser: LaserSpec | None = None) -> None:
         self.config = config = config or FusionConfig()
@@ -96,6 +97,7 @@ class FusionFrontEnd:
             MountEstimator(config.extrinsics) if config.extrinsics.online_estimation else None
         )
         self._pairs_since_update = 0
+        self.gyro_bias = 0.0  # rad/s, from gyro vs ICP rotation; removed before fusion
         self._previous_scan: PreparedScan | None = None
         self._previous_scan_time = -math.inf
         self._correction_times: list[float] = [-math.inf]
@@ -145,7 +147,8 @@ class FusionFrontEnd:
             if imu.yaw is None
             else wrap_angle(imu.yaw - self.config.extrinsics.imu_yaw_offset)
         )
-        if not self.buffer.insert(t, KIND_IMU, (imu.gyro_z, yaw, self.weights.weight("imu"))):
+        rate = imu.gyro_z - self.gyro_bias
+        if not self.buffer.insert(t, KIND_IMU, (rate, yaw, self.weights.weight("imu"))):
             self.aligner.reject("imu", "duplicate")
 
     def observe_scan(self, scan: LaserScan, laser: LaserSpec | None) -> None:
@@ -194,6 +197,8 @@ class FusionFrontEnd:
             "laser_mount": [round(mount.x, 5), round(mount.y, 5), round(mount.theta, 6)],
             "weights": self.weights.weights(),
         }
+        if self.uses_imu:
+            out["gyro_bias_icp"] = round(self.gyro_bias, 7)
         if self.mount_estimator is not None:
             out["mount_pairs"] = len(self.mount_estimator.pairs)
         return out
@@ -299,7 +304,7 @@ class FusionFrontEnd:
         self.slip = wheel_innovation > 1.0
         if self.slip:
             self.counts["slip_scans"] += 1
-        if fused_innovation > 1.0 and self.config.slip.correct_with_icp:
+        if fused_innovation > 1.0 and self.corrects_slip and self.config.slip.correct_with_icp:
             self._add_correction(t_prev, t_now, pose_prev, pose_now, corrected)
         elif not self.slip and self.mount_estimator is not None and not check.degenerate:
             self._update_mount(wheels, result.pose)
@@ -309,7 +314,12 @@ class FusionFrontEnd:
         if turned is None or t1 <= t0:
             return
         tolerance = self.config.weights.imu_rate_tolerance * (t1 - t0)
-        self.weights.observe("imu", t1, abs(wrap_angle(turned - rotation)) / tolerance)
+        disagreement = wrap_angle(turned - rotation)
+        self.weights.observe("imu", t1, abs(disagreement - self.gyro_bias * (t1 - t0)) / tolerance)
+        gain = self.config.ekf.icp_bias_gain
+        if gain > 0.0 and abs(disagreement) < tolerance:
+            # The scan match turns far more precisely than the gyro drifts: track its bias.
+            self.gyro_bias += gain * (disagreement / (t1 - t0) - self.gyro_bias)
 
     def _add_correction(
         self,

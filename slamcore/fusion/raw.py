@@ -1,8 +1,8 @@
 """Wheel odometry front-end (mode ``raw``): no sensor fusion, but time alignment, slip checks.
 
 The pose at a scan is the wheel odometry SE(2)-interpolated to the scan's time on the common
-clock. ICP against the previous scan flags (and, when configured, corrects) wheel slip, exactly
-as in the fusing front-ends, so the benchmark compares like with like.
+clock. ICP against the previous scan flags wheel slip (diagnostics and the odometry weight) as
+in the fusing front-ends, but the motion is never corrected: this is the baseline.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ class OdometryFrontEnd(FusionFrontEnd):
     state_size = 3
     pose_rows_all = True
     uses_imu = False
+    corrects_slip = False  # the baseline: wheel motion unchanged, slip only flagged
 
     def _replay(self, start: int, stop: int) -> None:
         buffer = self.buffer

@@ -224,6 +224,30 @@ def cast_rays_skipping(
 
 
 @njit(cache=True, nogil=True)
+def noisy_readings(
+    true_ranges, normals, uniforms, noise_std, noise_fraction, dropout, range_min, range_max, out
+):
+    """LiDAR readings from exact ranges (all arrays (n,); ``out`` float32, written in place).
+
+    A hit ``r`` reads ``r + (noise_std + noise_fraction * r) * normal``; it is NaN when its
+    uniform draw is below ``dropout`` or the reading is below ``range_min``, and inf at or
+    beyond ``range_max``. No hit (inf) stays inf.
+    """
+    for i in range(true_ranges.shape[0]):
+        r = true_ranges[i]
+        if not math.isfinite(r):
+            out[i] = math.inf
+            continue
+        reading = r + (noise_std + noise_fraction * r) * normals[i]
+        if uniforms[i] < dropout or reading < range_min:
+            out[i] = math.nan
+        elif reading >= range_max:
+            out[i] = math.inf
+        else:
+            out[i] = reading
+
+
+@njit(cache=True, nogil=True)
 def _edt_1d(f, out, v, z):
     """Lower envelope of parabolas (Felzenszwalb & Huttenlocher 2012, algorithm 1)."""
     n = f.shape[0]

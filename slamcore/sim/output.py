@@ -52,6 +52,7 @@ def _metadata(sim, name: str, paths: dict[str, Path]) -> dict:
         "imu_noise": dataclasses.asdict(sim.imu),
         "drive_limits": dataclasses.asdict(sim.limits),
         "slip_events": [dataclasses.asdict(e) for e in sim.slip_events],
+        "people": [dataclasses.asdict(p) for p in sim.people],
         "world_resolution": world.resolution,
         "world_origin": list(world.origin),
         "route": world.route.tolist(),

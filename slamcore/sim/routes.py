@@ -19,6 +19,8 @@ from slamcore.sim._kernels import descend, geodesic_distance
 from slamcore.sim.world import ROUTE_CLEARANCE_M, World
 
 PLANNING_CELL_M = 0.1
+#: The planning grid is coarsened further on large maps to keep at most this many cells.
+MAX_PLANNING_CELLS = 500_000
 
 
 def exploration_route(
@@ -26,14 +28,21 @@ def exploration_route(
     clearance: float = ROUTE_CLEARANCE_M + 0.1,
     coverage_radius: float = 4.0,
     max_goals: int = 40,
+    start: tuple[float, float] | None = None,
 ) -> np.ndarray:
     """A closed route (k, 2) in metres that visits the reachable free space of ``world``.
 
     The default ``clearance`` has 0.1 m more than ``ROUTE_CLEARANCE_M`` because pure pursuit
     cuts the route's corners a little.
-    Raises ``ValueError`` when no cell has the clearance.
+    ``start`` (m) is where the route begins and ends; by default the cell farthest from walls.
+    Raises ``ValueError`` when no cell has the clearance or ``start`` is not in safe space.
     """
-    factor = max(1, int(round(PLANNING_CELL_M / world.resolution)))
+    cell_m = max(
+        PLANNING_CELL_M,
+        world.resolution,
+        math.sqrt(world.width * world.height / MAX_PLANNING_CELLS) * world.resolution,
+    )
+    factor = max(1, int(math.ceil(cell_m / world.resolution - 1e-9)))
     cell = factor * world.resolution
     distance = world.distance_to_wall()
     rows, cols = distance.shape[0] // factor, distance.shape[1] // factor
@@ -43,7 +52,13 @@ def exploration_route(
     safe = np.ascontiguousarray(coarse >= clearance + cell * math.sqrt(0.5))
     if not safe.any():
         raise ValueError(f"no free space with {clearance} m clearance in world {world.name!r}")
-    start = np.unravel_index(int(np.argmax(np.where(safe, coarse, -1.0))), safe.shape)
+    if start is None:
+        start = np.unravel_index(int(np.argmax(np.where(safe, coarse, -1.0))), safe.shape)
+    else:
+        sx, sy = start
+        start = (int((sy - world.origin[1]) // cell), int((sx - world.origin[0]) // cell))
+        if not (0 <= start[0] < rows and 0 <= start[1] < cols and safe[start]):
+            raise ValueError(f"route start {sx, sy} is not {clearance} m clear of walls")
     fields = [_field(safe, start)]
     goals = [start]
     nearest = fields[0].copy()
@@ -73,7 +88,8 @@ def exploration_route(
 
 
 def _field(safe: np.ndarray, cell) -> np.ndarray:
-    return geodesic_distance(safe, np.array([cell[0]]), np.array([cell[1]]))
+    """Geodesic distance (cells) from ``cell``, float32 to keep many of them small."""
+    return geodesic_distance(safe, np.array([cell[0]]), np.array([cell[1]])).astype(np.float32)
 
 
 def _nearest_neighbour_tour(matrix: np.ndarray) -> list[int]:

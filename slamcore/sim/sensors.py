@@ -12,7 +12,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from slamcore.sim._kernels import cast_rays_skipping
+from slamcore.sim._kernels import cast_rays_skipping, noisy_readings
+from slamcore.sim.people import occlude_with_discs
 from slamcore.sim.world import World
 from slamcore.types import LaserSpec, Pose2D
 
@@ -100,18 +101,24 @@ class LidarModel:
         """Time (s) between beams: the mirror turns one revolution per scan period."""
         return abs(self.angle_increment) / (2.0 * math.pi * self.rate_hz)
 
-    def true_ranges(self, world: World, base_pose: np.ndarray) -> np.ndarray:
+    def true_ranges(
+        self,
+        world: World,
+        base_pose: np.ndarray,
+        discs: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> np.ndarray:
         """Exact ranges (m, float64 (n,)); inf = nothing hit.
 
         ``base_pose`` is the base's (x, y, theta), shape (3,), or one pose per beam, (n, 3).
+        ``discs`` are moving obstacles not in the world grid: ``(centres (P, 2), radii (P,))``.
         """
         poses = np.asarray(base_pose, dtype=np.float64)
         theta = poses[..., 2]
         c, s = np.cos(theta), np.sin(theta)
         m = self.mount
         n = self.n_beams
-        xs = np.broadcast_to(poses[..., 0] + c * m.x - s * m.y, (n,))
-        ys = np.broadcast_to(poses[..., 1] + s * m.x + c * m.y, (n,))
+        xs = np.ascontiguousarray(np.broadcast_to(poses[..., 0] + c * m.x - s * m.y, (n,)))
+        ys = np.ascontiguousarray(np.broadcast_to(poses[..., 1] + s * m.x + c * m.y, (n,)))
         angles = theta + m.theta + self.spec.angles()
         out = np.empty(n, dtype=np.float64)
         cast_rays_skipping(
@@ -120,27 +127,35 @@ class LidarModel:
             world.origin[0],
             world.origin[1],
             world.resolution,
-            np.ascontiguousarray(xs),
-            np.ascontiguousarray(ys),
+            xs,
+            ys,
             angles,
             self.range_max,
             out,
         )
+        if discs is not None and len(discs[0]):
+            occlude_with_discs(xs, ys, angles, discs[0], discs[1], out)
+            out[out > self.range_max] = np.inf
         return out
 
     def measure(self, true_ranges: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Noisy float32 readings from exact ranges: noise, dropouts (NaN), range limits."""
         n = true_ranges.shape[0]
         noise = rng.standard_normal(n)
-        dropped = rng.random(n) < self.dropout_probability
-        hit = np.isfinite(true_ranges)
-        sigma = self.range_noise_std + self.range_noise_fraction * np.where(hit, true_ranges, 0.0)
-        with np.errstate(invalid="ignore"):
-            ranges = np.where(hit, true_ranges + sigma * noise, np.inf)
-            ranges = np.where(hit & (ranges < self.range_min), np.nan, ranges)
-            ranges = np.where(hit & (ranges >= self.range_max), np.inf, ranges)
-        ranges[dropped & hit] = np.nan
-        return ranges.astype(np.float32)
+        uniform = rng.random(n)
+        out = np.empty(n, dtype=np.float32)
+        noisy_readings(
+            np.ascontiguousarray(true_ranges, dtype=np.float64),
+            noise,
+            uniform,
+            self.range_noise_std,
+            self.range_noise_fraction,
+            self.dropout_probability,
+            self.range_min,
+            self.range_max,
+            out,
+        )
+        return out
 
 
 _DEG = math.pi / 180.0
@@ -310,7 +325,8 @@ class WheelOdometry:
 class ImuNoise:
     """A MEMS IMU at ``rate_hz``.
 
-    Gyro z: true yaw rate + bias + white noise. The bias starts at ``gyro_bias`` (rad/s) and
+    Gyro z: true yaw rate times ``1 + gyro_scale_error`` + bias + white noise. The bias starts
+    at ``gyro_bias`` (rad/s) and
     random-walks with ``gyro_bias_walk`` (rad/s/sqrt(s)); the white noise has density
     ``gyro_noise_density`` (rad/s/sqrt(Hz)), i.e. per-sample std ``density * sqrt(rate_hz)``.
     Accelerometer (when ``accelerometer``): body-frame x (dv/dt) and y (centripetal v*omega),
@@ -330,6 +346,7 @@ class ImuNoise:
     accel_noise_density: float = 2.0e-3
     yaw: str = "none"
     yaw_noise: float = 0.01
+    gyro_scale_error: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0.0:
@@ -357,7 +374,11 @@ class Imu:
         n = self.noise
         draw = self.normals.take
         self.bias += n.gyro_bias_walk * math.sqrt(self.dt) * draw()
-        gyro = yaw_rate + self.bias + n.gyro_noise_density * math.sqrt(n.rate_hz) * draw()
+        gyro = (
+            yaw_rate * (1.0 + n.gyro_scale_error)
+            + self.bias
+            + n.gyro_noise_density * math.sqrt(n.rate_hz) * draw()
+        )
         self.yaw += gyro * self.dt
         accel_x = accel_y = yaw = None
         if n.accelerometer:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from slamcore.sim.people import place_people, positions
 from slamcore.sim.robot import DriveLimits, RouteFollower, integrate_arc
 from slamcore.sim.sensors import (
     LIDAR_PRESETS,
@@ -94,6 +95,8 @@ class Simulator:
     repeat : when the route ends before ``duration_s``, drive it again (routes end where they
         start); otherwise the stream ends with the route.
     start_time : timestamp (s) of the first event (default ``SIM_EPOCH_S``).
+    people : number of people walking beside the route (:mod:`slamcore.sim.people`); the
+        LiDAR sees them, the true map does not hold them.
     """
 
     def __init__(
@@ -107,6 +110,7 @@ class Simulator:
         limits: DriveLimits | None = None,
         repeat: bool = False,
         start_time: float = SIM_EPOCH_S,
+        people: int = 0,
     ) -> None:
         if not odom_rate_hz > 0.0:
             raise ValueError(f"odom_rate_hz must be positive, got {odom_rate_hz}")
@@ -122,6 +126,14 @@ class Simulator:
         self.repeat = repeat
         self.start_time = float(start_time)
         self.slip_events: list[SlipEvent] = []
+        if repeat and np.hypot(*(world.route[-1] - world.route[0])) > 0.5:
+            raise ValueError("repeat=True needs a route that ends where it starts")
+        self.people = place_people(world, people, self.seed)
+        self._radii = np.array([p.radius for p in self.people], dtype=np.float64)
+
+    def people_at(self, timestamp: float) -> np.ndarray:
+        """Centres (m, (P, 2)) of the walking people at ``timestamp`` (s, stream time base)."""
+        return positions(self.people, timestamp - self.start_time)
 
     @property
     def laser_spec(self) -> LaserSpec:
@@ -206,7 +218,9 @@ class Simulator:
                 else:
                     lid = self.lidar
                     beam_poses = _sweep_poses(history, t_rel, lid) if lid.sweep_motion else true
-                    ranges = lid.measure(lid.true_ranges(self.world, beam_poses), lidar_rng)
+                    discs = (positions(self.people, t_rel), self._radii) if self.people else None
+                    exact = lid.true_ranges(self.world, beam_poses, discs)
+                    ranges = lid.measure(exact, lidar_rng)
                     ranges.setflags(write=False)
                     message = LaserScan(
                         timestamp,

@@ -3,7 +3,7 @@
 // metric grid) redraws only when the view or the map changes; the overlay layer (pose, covariance,
 // trail, scan, particles) redraws per pose. Nothing decodes or repaints the whole grid per pose.
 
-const COLORS = {
+export const COLORS = {
   outside: [214, 220, 227],
   unknown: [230, 234, 239],
   free: [255, 255, 255],
@@ -48,8 +48,39 @@ function buildPalette() {
 
 const PALETTE = buildPalette();
 
+/** [colMin, rowMin, colMax, rowMax] (inclusive) of known cells (0..100), or null if none. */
+export function knownBounds(cells, width, height) {
+  let colMin = width;
+  let colMax = -1;
+  let rowMin = height;
+  let rowMax = -1;
+  for (let row = 0; row < height; row++) {
+    const offset = row * width;
+    let first = -1;
+    let last = -1;
+    for (let col = 0; col < width; col++) {
+      if (cells[offset + col] >= 0) {
+        if (first < 0) first = col;
+        last = col;
+      }
+    }
+    if (first < 0) continue;
+    if (row < rowMin) rowMin = row;
+    rowMax = row;
+    if (first < colMin) colMin = first;
+    if (last > colMax) colMax = last;
+  }
+  return colMax < 0 ? null : [colMin, rowMin, colMax, rowMax];
+}
+
+function unionBounds(a, b) {
+  if (!a) return b;
+  if (!b) return a;
+  return [Math.min(a[0], b[0]), Math.min(a[1], b[1]), Math.max(a[2], b[2]), Math.max(a[3], b[3])];
+}
+
 /** Write int8 cells (row 0 = lowest y) into RGBA pixels (row 0 = top), flipping rows. */
-function paintCells(cells, width, height, pixels32) {
+export function paintCells(cells, width, height, pixels32) {
   for (let row = 0; row < height; row++) {
     const src = row * width;
     const dst = (height - 1 - row) * width;
@@ -66,6 +97,7 @@ export class MapView {
     this.onViewChange = onViewChange || (() => {});
     this.meta = null; // {width, height, resolution, origin:[x,y], version}
     this.cells = null; // Int8Array copy of the grid, for cursor read-out
+    this.known = null; // bounds of the explored cells, for fitting the view
     this.offscreen = document.createElement("canvas");
     this.scale = 20; // screen px per metre
     this.center = [0, 0];
@@ -94,6 +126,7 @@ export class MapView {
 
   reset() {
     this.meta = null;
+    this.known = null;
     this.autoFit = true;
     this.cells = null;
     this.pose = null;
@@ -109,6 +142,7 @@ export class MapView {
     const first = !this.meta || this.autoFit;
     this.meta = { width, height, resolution, origin: [origin[0], origin[1]], version: message.version };
     this.cells = cells;
+    this.known = knownBounds(cells, width, height);
     this.offscreen.width = width;
     this.offscreen.height = height;
     const context = this.offscreen.getContext("2d");
@@ -129,12 +163,18 @@ export class MapView {
       const image = context.createImageData(width, height);
       paintCells(cells, width, height, new Uint32Array(image.data.buffer));
       context.putImageData(image, col, meta.height - row - height);
+      const inTile = knownBounds(cells, width, height);
+      if (inTile) {
+        const bounds = [col + inTile[0], row + inTile[1], col + inTile[2], row + inTile[3]];
+        this.known = unionBounds(this.known, bounds);
+      }
       for (let r = 0; r < height; r++) {
         this.cells.set(cells.subarray(r * width, (r + 1) * width), (row + r) * meta.width + col);
       }
     }
     meta.version = message.version;
     this.baseDirty = true;
+    if (this.autoFit) this.fitIfOutgrown();
     return true;
   }
 
@@ -185,13 +225,29 @@ export class MapView {
       return;
     }
     this.needsFit = false;
+    // Fit the explored part of the grid (the engine pads the map with unknown margins).
     const { width, height, resolution, origin } = this.meta;
+    const [colMin, rowMin, colMax, rowMax] = this.known ?? [0, 0, width - 1, height - 1];
     const [w, h] = this.cssSize;
-    const extentX = width * resolution;
-    const extentY = height * resolution;
-    this.scale = Math.max(0.5, Math.min((w - 40) / extentX, (h - 40) / extentY));
-    this.center = [origin[0] + extentX / 2, origin[1] + extentY / 2];
+    const extentX = Math.max(2, (colMax - colMin + 1) * resolution);
+    const extentY = Math.max(2, (rowMax - rowMin + 1) * resolution);
+    this.scale = Math.max(0.5, Math.min((w - 60) / extentX, (h - 90) / extentY, 200));
+    this.center = [
+      origin[0] + colMin * resolution + extentX / 2,
+      origin[1] + rowMin * resolution + extentY / 2,
+    ];
     this.viewChanged();
+  }
+
+  /** While auto-fitting, refit when the explored area reaches the edge of the view. */
+  fitIfOutgrown() {
+    if (!this.known || !this.meta) return;
+    const { resolution, origin } = this.meta;
+    const [colMin, rowMin, colMax, rowMax] = this.known;
+    const [left, bottom] = this.worldToScreen(origin[0] + colMin * resolution, origin[1] + rowMin * resolution);
+    const [right, top] = this.worldToScreen(origin[0] + (colMax + 1) * resolution, origin[1] + (rowMax + 1) * resolution);
+    const [w, h] = this.cssSize;
+    if (left < 10 || top < 10 || right > w - 10 || bottom > h - 40) this.fit();
   }
 
   keepInView(x, y) {

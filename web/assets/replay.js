@@ -82,6 +82,7 @@ export class ReplayPanel {
         form.append("file", file);
         form.append("options", JSON.stringify(options));
         job = await api("jobs/upload", { method: "POST", form });
+        $("#replay-upload").value = "";
       } else {
         const truth = $("#replay-truth").value.trim();
         if (truth) {

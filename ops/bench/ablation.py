@@ -1,0 +1,220 @@
+"""Ablation of the seed papers' filter variants (issue 5).
+
+Runs the baseline filter, each method alone and all together over worlds, particle counts and
+seeds; appends one JSON line per run to ``--results`` (a run already there is skipped, so an
+interrupted study resumes), and ``--report`` turns the lines into markdown tables and plots.
+
+Simulated worlds: ATE RMSE (SE(2)-aligned, translation, m) against the simulator's truth and the
+map error of the best particle's map against the true walls (after the same alignment).
+Real logs: the relations error of Kuemmerle et al. 2009 (``intel``: the rawodom file with exact
+stamps; ``fr079``: the GMapping-corrected log, which carries no raw odometry).
+
+Run (the reduced matrix of docs/bench/ablation.md):
+  NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/ablation.py \
+      --worlds corridor loop --particles 30 --seeds 0 --methods all
+  ... --report   # tables and plots from the results file
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from slamcore.engine.variants import VariantsConfig
+
+SIM_WORLDS = ("hospital", "corridor", "loop")
+REAL_LOGS = {
+    "intel": ("intel/intel-910-rawodom.clf", "intel/intel.relations", 0.0, 0.0),
+    "fr079": ("fr079/fr079-corrected.log", "fr079/fr079.relations", 1211.40, 0.12),
+}
+METHODS: dict[str, dict] = {
+    "baseline": {},
+    "truncated": {"resampling": "truncated"},
+    "truncated_faithful": {"resampling": "truncated_faithful"},
+    "apso": {"apso": {"enabled": True}},
+    "mlp_phi": {"degradation": "mlp", "compensation": "faithful"},
+    "mlp_faithful_phi": {"degradation": "mlp_faithful", "compensation": "faithful"},
+    "mlp_tempered": {"degradation": "mlp", "compensation": "tempered"},
+    "mlp_odom": {"degradation": "mlp", "compensation": "corrected"},
+    "hessian_odom": {"degradation": "hessian", "compensation": "corrected"},
+    "all_faithful": {
+        "resampling": "truncated_faithful",
+        "apso": {"enabled": True},
+        "degradation": "mlp_faithful",
+        "compensation": "faithful",
+    },
+    "all_corrected": {
+        "resampling": "truncated",
+        "apso": {"enabled": True},
+        "degradation": "hessian",
+        "compensation": "corrected",
+    },
+}
+CONSISTENT_MAP_MEAN_M = 0.10
+"""A map is called consistent when its occupied cells lie on average within this of a wall."""
+
+
+def _engine_config(particles: int):
+    from slamcore.engine.config import EngineConfig
+
+    config = EngineConfig()
+    config.filter.particles = particles
+    return config
+
+
+def run_sim(
+    world_name: str, method: str, particles: int, seed: int, maps_dir: Path | None = None
+) -> dict:
+    from slamcore.engine.variants import make_engine
+    from slamcore.eval import ate
+    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+
+    world = make_world(world_name, seed=seed)
+    sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=seed)
+    variants = VariantsConfig.model_validate(METHODS[method])
+    engine = make_engine(_engine_config(particles), variants, sim.laser_spec, seed)
+    truth = []
+    wall = 0.0
+    for event in sim.stream():
+        started = time.perf_counter()
+        if event.kind == "odom":
+            engine.add_odometry(event.message)
+        elif event.kind == "imu":
+            engine.add_imu(event.message)
+        else:
+            engine.add_scan(event.message)
+            pose = event.true_pose
+            truth.append((event.message.timestamp, pose.x, pose.y, pose.theta))
+        wall += time.perf_counter() - started
+    result = ate(engine.trajectory(), np.array(truth))
+    grid = engine.occupancy_grid()
+    map_result = _map_error(grid, result.alignment, world)
+    if maps_dir is not None:
+        from slamcore.grid.image import save_png
+
+        maps_dir.mkdir(parents=True, exist_ok=True)
+        save_png(grid, maps_dir / f"{world_name}_{method}_{particles}_{seed}.png", crop=True)
+    out = {
+        "ate_rmse_m": float(result.translation.rmse),
+        "ate_max_m": float(result.translation.max),
+        "map_mean_m": float(map_result.mean),
+        "map_coverage": float(map_result.coverage),
+        "consistent": bool(map_result.mean <= CONSISTENT_MAP_MEAN_M),
+    }
+    return out | _common(engine, wall)
+
+
+def _map_error(grid, alignment, world):
+    """Map error of ``grid`` moved into the world frame by ``alignment``, on the world's grid."""
+    from slamcore.eval import map_error
+
+    rows, cols = np.nonzero(grid.occupied())
+    x = grid.origin[0] + (cols + 0.5) * grid.resolution
+    y = grid.origin[1] + (rows + 0.5) * grid.resolution
+    c, s = np.cos(alignment.theta), np.sin(alignment.theta)
+    wx, wy = c * x - s * y + alignment.x, s * x + c * y + alignment.y
+    h, w = world.occupied.shape
+    col = np.floor((wx - world.origin[0]) / world.resolution).astype(np.int64)
+    row = np.floor((wy - world.origin[1]) / world.resolution).astype(np.int64)
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    estimated = np.zeros((h, w), dtype=bool)
+    estimated[row[inside], col[inside]] = True
+    origin = tuple(world.origin)
+    return map_error(estimated, world.resolution, origin, world.occupied, world.resolution, origin)
+
+
+def run_log(log: str, method: str, particles: int, seed: int, maps_dir=None) -> dict:
+    from slamcore.datasets import datasets_dir
+    from slamcore.engine.replay import replay_log
+    from slamcore.engine.variants import make_engine
+    from slamcore.eval import score_relations
+
+    root = datasets_dir()
+    if root is None:
+        raise SystemExit("datasets not found (set SLAM_DATASETS)")
+    log_path, relations, offset, tolerance = REAL_LOGS[log]
+    variants = VariantsConfig.model_validate(METHODS[method])
+    engine = make_engine(_engine_config(particles), variants, None, seed)
+    stats = replay_log(engine, root / log_path)
+    scored = score_relations(engine.trajectory(), root / relations, offset, tolerance)
+    return {
+        "relations_trans_mean_m": float(scored.trans_mean),
+        "relations_trans_std_m": float(scored.trans_std),
+        "relations_rot_mean_deg": float(scored.rot_mean_deg),
+        "relations_matched": int(scored.n_matched),
+    } | _common(engine, stats.wall_s)
+
+
+def _common(engine, wall: float) -> dict:
+    monitor = engine.degradation_monitor
+    latencies = np.array(monitor.latencies) * 1e3
+    refine = engine.proposal.refine
+    refiners = getattr(refine, "refiners", [refine])
+    gains = [g for r in refiners for g in getattr(r, "gains", [])]
+    return {
+        "wall_s": round(wall, 2),
+        "updates": int(engine.step),
+        "resamples": int(engine.n_resamples),
+        "detector_ms_median": float(np.median(latencies)) if latencies.size else None,
+        "degree_mean": float(np.mean(monitor.history)) if monitor.history else None,
+        "apso_gain_mean": float(np.mean(gains)) if gains else None,
+    }
+
+
+def _done(path: Path) -> set[tuple]:
+    if not path.exists():
+        return set()
+    keys = set()
+    for line in path.read_text().splitlines():
+        row = json.loads(line)
+        keys.add((row["world"], row["method"], row["particles"], row["seed"]))
+    return keys
+
+
+def run_matrix(args) -> None:
+    done = _done(args.results)
+    args.results.parent.mkdir(parents=True, exist_ok=True)
+    methods = list(METHODS) if args.methods == ["all"] else args.methods
+    for seed in args.seeds:
+        for particles in args.particles:
+            for world in args.worlds:
+                for method in methods:
+                    key = (world, method, particles, seed)
+                    if key in done:
+                        continue
+                    runner = run_log if world in REAL_LOGS else run_sim
+                    row = {"world": world, "method": method, "particles": particles, "seed": seed}
+                    row |= runner(world, method, particles, seed, args.results.parent / "maps")
+                    print(json.dumps(row), flush=True)
+                    with args.results.open("a") as out:
+                        out.write(json.dumps(row) + "\n")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--worlds", nargs="+", default=list(SIM_WORLDS) + list(REAL_LOGS))
+    parser.add_argument("--particles", type=int, nargs="+", default=[10, 15, 30, 80])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--methods", nargs="+", default=["all"], help=f"of {list(METHODS)}")
+    parser.add_argument("--quick", action="store_true", help="corridor, 30 particles, seed 0")
+    parser.add_argument("--results", type=Path, default=Path("artifacts/ablation/results.jsonl"))
+    parser.add_argument("--report", action="store_true", help="tables + plots from --results")
+    args = parser.parse_args()
+    if args.report:
+        from ablation_report import write_report
+
+        write_report(args.results)
+        return
+    if args.quick:
+        args.worlds, args.particles, args.seeds = ["corridor"], [30], [0]
+    print(f"# {time.strftime('%Y-%m-%d %H:%M:%S %Z')} on {platform.machine()}", flush=True)
+    run_matrix(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,12 @@
+#!/bin/sh
+# The reduced ablation matrix that docs/bench/ablation.md reports (2 shared cores, ~1.5 h).
+# Priority order: baseline and all-corrected first, then each method alone, then Intel.
+set -e
+export NUMBA_CACHE_DIR=.venv/numba-cache
+A="ops/bench/ablation.py --seeds 0"
+.venv/bin/python $A --worlds corridor loop --particles 30 --methods baseline all_corrected
+.venv/bin/python $A --worlds intel --particles 30 --methods baseline
+.venv/bin/python $A --worlds intel --particles 15 --methods all_corrected baseline
+.venv/bin/python $A --worlds corridor loop --particles 30 --methods hessian_odom mlp_odom truncated apso
+.venv/bin/python $A --worlds corridor loop --particles 30 --methods mlp_phi truncated_faithful all_faithful
+.venv/bin/python $A --worlds corridor --particles 15 --methods baseline all_corrected

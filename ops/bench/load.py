@@ -1,0 +1,201 @@
+"""Load benchmark of the SLAM server: N simulated robots on loopback, one viewer.
+
+Each robot has its own session and sends, in real time through the ingest WebSocket, wheel
+odometry at 50 Hz and LiDAR scans at 10 Hz (the simulator's ``hospital`` world with the TiM781
+model: 811 beams, 270 degrees), and measures the scan-to-pose latency it sees (send to reply).
+One viewer watches robot 0's live stream. The server runs as a separate process (``slam
+serve``), whose CPU and peak RSS are read from /proc.
+
+    NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/load.py --robots 1 2 4 8
+
+Prints one JSON line per N, and the largest N with zero dropped scans and p99 < 100 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import websockets
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from server.demo import message_json  # noqa: E402
+from server.engine_io import laser_to_dict  # noqa: E402
+from tests.server_fixtures import free_port  # noqa: E402
+
+P99_LIMIT_S = 0.100
+
+
+def simulate(duration_s: float, scan_hz: float, odom_hz: float, imu: bool):
+    """Pre-built ingest messages ``(t, text, is_scan)`` and the laser description."""
+    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+
+    lidar = dataclasses.replace(LIDAR_PRESETS["tim781"], rate_hz=scan_hz)
+    simulator = Simulator(make_world("hospital", seed=0), lidar=lidar, seed=1, odom_rate_hz=odom_hz)
+    messages = []
+    for event in simulator.stream(duration_s=duration_s):
+        if event.kind == "imu" and not imu:
+            continue
+        text = json.dumps(message_json(event.kind, event.message))
+        messages.append((event.message.timestamp, text, event.kind == "scan"))
+    return messages, laser_to_dict(simulator.laser_spec)
+
+
+def proc_cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def proc_rss_mib(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return 0.0
+
+
+async def robot(url: str, session_id: str, messages, latencies: list, start: float) -> None:
+    pending: dict[int, float] = {}
+    async with websockets.connect(f"{url}/api/v1/sessions/{session_id}/ingest") as socket:
+
+        async def read() -> None:
+            async for text in socket:
+                reply = json.loads(text)
+                sent = pending.pop(reply.get("id"), None)
+                if sent is not None and reply["type"] == "pose":
+                    latencies.append(time.perf_counter() - sent)
+
+        reader = asyncio.create_task(read())
+        t0 = messages[0][0]
+        for index, (t, text, is_scan) in enumerate(messages):
+            delay = start + (t - t0) - time.perf_counter()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            if is_scan:
+                text = text[:-1] + f', "id": {index}}}'
+                pending[index] = time.perf_counter()
+            await socket.send(text)
+        await asyncio.sleep(1.0)
+        reader.cancel()
+
+
+async def viewer(url: str, session_id: str, counter: dict, until: float) -> None:
+    async with websockets.connect(
+        f"{url}/api/v1/sessions/{session_id}/stream", max_size=None
+    ) as socket:
+        while time.perf_counter() < until:
+            try:
+                text = await asyncio.wait_for(socket.recv(), timeout=1.0)
+            except TimeoutError:
+                continue
+            counter["bytes"] += len(text)
+            counter["messages"] += 1
+
+
+async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> dict:
+    async with httpx.AsyncClient(base_url=url, timeout=120) as client:
+        sessions = []
+        for index in range(n_robots):
+            body = {"robot_id": f"bench-{index}", "laser": laser, "seed": index,
+                    "config": {"filter": {"particles": particles}}}  # fmt: skip
+            response = await client.post("/api/v1/sessions", json=body)
+            response.raise_for_status()
+            sessions.append(response.json()["id"])
+        latencies: list[list[float]] = [[] for _ in range(n_robots)]
+        duration = messages[-1][0] - messages[0][0]
+        start = time.perf_counter() + 0.5
+        counter = {"bytes": 0, "messages": 0}
+        tasks = [robot(url.replace("http", "ws", 1), s, messages, latencies[i], start)
+                 for i, s in enumerate(sessions)]  # fmt: skip
+        tasks.append(viewer(url.replace("http", "ws", 1), sessions[0], counter, start + duration))
+        await asyncio.gather(*tasks)
+        stats = [(await client.get(f"/api/v1/sessions/{s}")).json()["stats"] for s in sessions]
+        for s in sessions:
+            await client.delete(f"/api/v1/sessions/{s}")
+    every = np.concatenate([np.asarray(x) for x in latencies]) if latencies else np.zeros(0)
+    scans_sent = sum(1 for m in messages if m[2]) * n_robots
+    return {
+        "robots": n_robots,
+        "duration_s": round(duration, 1),
+        "scans_sent": scans_sent,
+        "poses_received": int(every.size),
+        "dropped": int(sum(s["scans_dropped"] for s in stats)),
+        "p50_ms": round(1000 * float(np.percentile(every, 50)), 1) if every.size else None,
+        "p99_ms": round(1000 * float(np.percentile(every, 99)), 1) if every.size else None,
+        "max_ms": round(1000 * float(every.max()), 1) if every.size else None,
+        "viewer_kib_per_s": round(counter["bytes"] / 1024 / duration, 1),
+        "viewer_messages_per_s": round(counter["messages"] / duration, 1),
+    }
+
+
+def start_server(data_dir: Path, port: int, queue_size: int) -> subprocess.Popen:
+    env = dict(os.environ, SLAM_QUEUE_SIZE=str(queue_size), SLAM_CHECKPOINT_INTERVAL_S="0")
+    env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".venv" / "numba-cache"))
+    command = [sys.executable, "-c", "from server.cli import main; main()", "serve",
+               "--port", str(port), "--data-dir", str(data_dir), "--no-viser",
+               "--log-level", "warning"]  # fmt: skip
+    process = subprocess.Popen(command, env=env, cwd=ROOT, stdout=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=2).status_code == 200:
+                return process
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.5)
+    process.kill()
+    raise RuntimeError("server did not become ready")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", type=int, nargs="+", default=[1, 2, 4, 8])
+    parser.add_argument("--duration", type=float, default=20.0, help="seconds of driving per N")
+    parser.add_argument("--particles", type=int, default=30)
+    parser.add_argument("--scan-hz", type=float, default=10.0)
+    parser.add_argument("--odom-hz", type=float, default=50.0)
+    parser.add_argument("--imu", action="store_true", help="also send the 100 Hz IMU")
+    parser.add_argument("--queue-size", type=int, default=32)
+    args = parser.parse_args()
+    messages, laser = simulate(args.duration, args.scan_hz, args.odom_hz, args.imu)
+    best = 0
+    with tempfile.TemporaryDirectory() as data_dir:
+        port = free_port()
+        process = start_server(Path(data_dir), port, args.queue_size)
+        try:
+            for n_robots in args.robots:
+                cpu0, wall0 = proc_cpu_seconds(process.pid), time.perf_counter()
+                result = asyncio.run(
+                    run_load(f"http://127.0.0.1:{port}", n_robots, args.particles, messages, laser)
+                )
+                wall = time.perf_counter() - wall0
+                result["server_cpu_percent"] = round(
+                    100 * (proc_cpu_seconds(process.pid) - cpu0) / wall, 1
+                )
+                result["server_rss_mib"] = round(proc_rss_mib(process.pid), 1)
+                result["particles"] = args.particles
+                ok = result["dropped"] == 0 and (result["p99_ms"] or 1e9) < 1000 * P99_LIMIT_S
+                ok = ok and result["poses_received"] == result["scans_sent"]
+                result["sustained"] = ok
+                print(json.dumps(result), flush=True)
+                if ok:
+                    best = max(best, n_robots)
+        finally:
+            process.terminate()
+            process.wait(30)
+    print(json.dumps({"largest_sustained_robots": best, "criterion": "0 drops, p99 < 100 ms"}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,199 @@
+"""Benchmark of the engine's tiled maps and scan matchers: accuracy and speed.
+
+Accuracy: a simulated hospital run with exact ground truth (sick_lms, 180 beams, 1 cm range
+noise). Scans are taken every 0.3 m or 0.2 rad; each one is matched against the map of the
+earlier scans (inserted at their true poses) from a start perturbed uniformly by +-0.15 m and
++-4 deg ("small") and by +-0.3 m, +-8 deg ("large"); the error is the distance to the truth.
+Real data: the same on Intel with GMapping's corrected poses as the reference.
+
+Speed (single thread, JIT excluded): one match (tracking), 30 particles matched in one call,
+30 x K log-likelihoods, and inserting one scan into 30 particle maps; p50 and p99.
+
+    .venv/bin/python ops/bench/matcher.py [--scans 150] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+
+from slamcore.datasets import dataset_file
+from slamcore.engine.matcher import ScanMatcher
+from slamcore.engine.tilemap import TiledMapSet
+from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+
+METHODS = {
+    "gauss_newton": dict(method="gauss_newton"),
+    "hill_climb": dict(method="hill_climb"),
+}
+
+
+def simulated_scans(max_scans: int, seed: int = 0):
+    """(true laser poses (n, 3), ranges (n, 180), angles, range_max) of a hospital run."""
+    world = make_world("hospital", seed=seed)
+    lidar = LIDAR_PRESETS["sick_lms"]
+    sim = Simulator(world, lidar=lidar, seed=seed)
+    poses, scans, last = [], [], None
+    for event in sim.stream():
+        if event.kind != "scan":
+            continue
+        pose = event.true_pose.as_array()
+        if last is not None:
+            moved = math.hypot(*(pose[:2] - last[:2]))
+            turned = abs((pose[2] - last[2] + math.pi) % (2 * math.pi) - math.pi)
+            if moved < 0.3 and turned < 0.2:
+                continue
+        last = pose
+        poses.append(pose)  # the sick_lms mount is the identity: base pose = laser pose
+        scans.append(np.asarray(event.message.ranges, np.float32))
+        if len(poses) >= max_scans:
+            break
+    return np.array(poses), np.array(scans), lidar.spec.angles(), lidar.range_max
+
+
+def intel_scans(max_scans: int):
+    path = dataset_file("intel/intel-910-rawodom.clf")
+    if path is None:
+        return None
+    poses, scans = [], []
+    with open(path) as log:
+        for line in log:
+            fields = line.split()
+            if fields and fields[0] == "FLASER":
+                n = int(fields[1])
+                scans.append(np.array(fields[2 : 2 + n], np.float32))
+                poses.append(np.array(fields[2 + n : 5 + n], np.float64))
+                if len(poses) >= max_scans:
+                    break
+    ranges = np.array(scans)
+    ranges[ranges >= 81.0] = np.inf
+    return np.array(poses), ranges, np.linspace(-math.pi / 2, math.pi / 2, ranges.shape[1]), 81.9
+
+
+def points_of(ranges, angles, range_max):
+    ok = np.isfinite(ranges) & (ranges > 0.05) & (ranges < range_max)
+    r = ranges[ok].astype(np.float64)
+    return np.column_stack((r * np.cos(angles[ok]), r * np.sin(angles[ok])))
+
+
+def accuracy(data, warmup: int, seed: int = 1) -> dict:
+    poses, ranges, angles, range_max = data
+    rng = np.random.default_rng(seed)
+    maps = TiledMapSet(1)
+    matchers = {name: ScanMatcher(**kw) for name, kw in METHODS.items()}
+    errors = {(name, size): [] for name in METHODS for size in ("small", "large")}
+    for k in range(len(poses)):
+        if k >= warmup:
+            points = points_of(ranges[k], angles, range_max)
+            for size, (lin, ang) in {"small": (0.15, 4.0), "large": (0.3, 8.0)}.items():
+                start = poses[k] + rng.uniform(-1, 1, 3) * [lin, lin, math.radians(ang)]
+                for name, matcher in matchers.items():
+                    result = matcher.match(maps, 0, start, points)
+                    dt = math.remainder(result.pose[2] - poses[k, 2], 2 * math.pi)
+                    errors[(name, size)].append(
+                        (math.hypot(*(result.pose[:2] - poses[k, :2])), abs(dt), result.ok)
+                    )
+        maps.insert_scans(poses[k : k + 1], ranges[k], angles, 0.0, range_max, 0.0, None, 30.0)
+    report = {}
+    for (name, size), rows in errors.items():
+        e = np.array(rows)
+        report[f"{name}/{size}"] = {
+            "n": len(rows),
+            "trans_median_m": float(np.median(e[:, 0])),
+            "trans_p90_m": float(np.percentile(e[:, 0], 90)),
+            "rot_median_deg": float(np.degrees(np.median(e[:, 1]))),
+            "failures_over_10cm": int(np.sum(e[:, 0] > 0.10)),
+            "ok_rate": float(np.mean(e[:, 2])),
+        }
+    return report
+
+
+def percentiles(samples) -> dict:
+    ms = np.array(samples) * 1e3
+    return {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99))}
+
+
+def speed(data, n_particles: int = 30, k_samples: int = 10, seed: int = 2) -> dict:
+    """Particle maps that really differ (each particle inserts at its own jittered pose)."""
+    poses, ranges, angles, range_max = data
+    rng = np.random.default_rng(seed)
+    maps = TiledMapSet(n_particles)
+    timings = {"insert_30": [], "tracking_match": []}
+    timings.update({f"match_all_30/{name}": [] for name in METHODS})
+    timings[f"log_likelihood_30x{k_samples}"] = []
+    matchers = {name: ScanMatcher(**kw) for name, kw in METHODS.items()}
+    tracking = ScanMatcher()
+    for k in range(len(poses)):
+        jitter = rng.normal(0, [0.01, 0.01, 0.003], (n_particles, 3))
+        particle_poses = poses[k] + jitter
+        if k >= 10:
+            points = points_of(ranges[k], angles, range_max)
+            starts = particle_poses + rng.normal(0, [0.05, 0.05, 0.02], (n_particles, 3))
+            for name, matcher in matchers.items():
+                t0 = time.perf_counter()
+                matcher.match_all(maps, starts, points)
+                timings[f"match_all_30/{name}"].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            tracking.match(maps, 0, starts[0], points)
+            timings["tracking_match"].append(time.perf_counter() - t0)
+            candidates = starts[:, None, :] + rng.normal(0, 0.01, (n_particles, k_samples, 3))
+            t0 = time.perf_counter()
+            for p in range(n_particles):
+                tracking.log_likelihood(maps, p, candidates[p], points)
+            timings[f"log_likelihood_30x{k_samples}"].append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        maps.insert_scans(particle_poses, ranges[k], angles, 0.0, range_max, 0.0, None, 30.0)
+        timings["insert_30"].append(time.perf_counter() - t0)
+        if k % 10 == 9:  # resample now and then, as the filter would
+            maps.resample(np.sort(rng.integers(0, n_particles, n_particles)))
+    report = {name: percentiles(samples) for name, samples in timings.items()}
+    single = TiledMapSet(1)
+    for k in range(len(poses)):
+        single.insert_scans(poses[k : k + 1], ranges[k], angles, 0.0, range_max, 0.0, None, 30.0)
+    report["memory"] = {
+        "one_particle_bytes": single.memory_bytes(),
+        f"{n_particles}_particles_bytes": maps.memory_bytes(),
+        "one_particle_live_tiles": single.n_live_tiles,
+        f"{n_particles}_particles_live_tiles": maps.n_live_tiles,
+    }
+    return report
+
+
+def warm_up() -> None:
+    """Compile every kernel once so that timings exclude JIT."""
+    maps = TiledMapSet(2)
+    angles = np.linspace(-1.5, 1.5, 30)
+    maps.insert_scans(np.zeros((2, 3)), np.full(30, 2.0, np.float32), angles, 0, 30, 5)
+    points = np.column_stack((2 * np.cos(angles), 2 * np.sin(angles)))
+    for kw in METHODS.values():
+        ScanMatcher(**kw).match_all(maps, np.zeros((2, 3)), points)
+    ScanMatcher().log_likelihood(maps, 0, np.zeros((3, 3)), points)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scans", type=int, default=150)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    warm_up()
+    results = {"jit_s": time.perf_counter() - t0}
+    sim = simulated_scans(args.scans)
+    results["sim_accuracy"] = accuracy(sim, warmup=10)
+    results["sim_speed"] = speed(sim)
+    intel = intel_scans(args.scans)
+    if intel is not None:
+        results["intel_accuracy"] = accuracy(intel, warmup=10)
+    text = json.dumps(results, indent=2)
+    print(text)
+    if args.json:
+        with open(args.json, "w") as out:
+            out.write(text)
+
+
+if __name__ == "__main__":
+    main()

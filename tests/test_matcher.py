@@ -1,0 +1,293 @@
+"""Scan matcher: kernels against slow numpy references, recovery of known offsets on a
+synthetic room and on real Intel scans, degenerate inputs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from slamcore.engine import _match_kernels as kernels
+from slamcore.engine.matcher import ScanMatcher
+from slamcore.engine.tilemap import TiledMapSet
+
+RES = 0.05
+
+
+def room_segments() -> np.ndarray:
+    """A 8 m x 6 m room, off the cell grid, with a box, a pillar and a slanted wall."""
+    ox, oy = 0.013, -0.021
+    walls = [
+        (-4, -3, 4, -3), (4, -3, 4, 3), (4, 3, -4, 3), (-4, 3, -4, -3),
+        (1, 0.5, 2, 0.5), (2, 0.5, 2, 1.5), (2, 1.5, 1, 1.5), (1, 1.5, 1, 0.5),
+        (-2.5, -1.5, -2.0, -1.5), (-2.0, -1.5, -2.0, -1.0), (-2.0, -1.0, -2.5, -1.0),
+        (-2.5, -1.0, -2.5, -1.5), (-1, 2, 0.5, 2.6),
+    ]  # fmt: skip
+    return np.array(walls, float) + np.array([ox, oy, ox, oy])
+
+
+def cast(pose, angles, segments, max_range=30.0) -> np.ndarray:
+    """Exact ranges of beams from ``pose`` against wall segments (inf: no return)."""
+    x, y, th = pose
+    a = th + angles
+    dx, dy = np.cos(a)[:, None], np.sin(a)[:, None]
+    x0, y0, x1, y1 = (segments[:, i][None, :] for i in range(4))
+    ex, ey = x1 - x0, y1 - y0
+    den = dx * ey - dy * ex
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = ((x0 - x) * ey - (y0 - y) * ex) / den
+        u = ((x0 - x) * dy - (y0 - y) * dx) / den
+    hit = (np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
+    r = np.where(hit, t, np.inf).min(axis=1)
+    r[r >= max_range] = np.inf
+    return r.astype(np.float32)
+
+
+def end_points(ranges, angles) -> np.ndarray:
+    ok = np.isfinite(ranges)
+    r = ranges[ok].astype(np.float64)
+    return np.column_stack((r * np.cos(angles[ok]), r * np.sin(angles[ok])))
+
+
+@pytest.fixture(scope="module")
+def room():
+    """A map of the room from 25 scans at known poses, and a test pose with its points."""
+    rng = np.random.default_rng(0)
+    segments = room_segments()
+    angles = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    maps = TiledMapSet(1, RES, 64)
+    for _ in range(25):
+        pose = np.array([rng.uniform(-3, 3), rng.uniform(-2, 2), rng.uniform(-3, 3)])
+        maps.insert_scans(pose[None], cast(pose, angles, segments), angles, 0.05, 30, 10)
+    truth = np.array([0.3, -0.5, 0.4])
+    # a 180-beam, 180-degree scan as from the hospital robot's LiDAR
+    front = np.linspace(-np.pi / 2, np.pi / 2, 180)
+    return maps, truth, end_points(cast(truth, front, segments), front)
+
+
+def reference_surface(dense, base_x, base_y, level, wx, wy):
+    """Slow reference of the occupancy surface: block max, tanh(l/2), bilinear."""
+    block = 1 << level
+    h, w = dense.shape
+    blocks = dense.reshape(h // block, block, w // block, block).max(axis=(1, 3))
+    occupancy = np.where(blocks > 0, np.tanh(0.5 * blocks), 0.0)
+    size = block * RES
+    u = wx / size - 0.5 - base_x / block
+    v = wy / size - 0.5 - base_y / block
+    i0, j0 = math.floor(u), math.floor(v)
+    fu, fv = u - i0, v - j0
+
+    def at(i, j):
+        inside = 0 <= i < occupancy.shape[1] and 0 <= j < occupancy.shape[0]
+        return occupancy[j, i] if inside else 0.0
+
+    return (1 - fv) * ((1 - fu) * at(i0, j0) + fu * at(i0 + 1, j0)) + fv * (
+        (1 - fu) * at(i0, j0 + 1) + fu * at(i0 + 1, j0 + 1)
+    )
+
+
+def test_occupancy_surface_equals_numpy_reference_on_every_level(room):
+    maps = room[0]
+    pool, pyramid, tables, base_x, base_y, shift = maps.kernel_view()
+    dense = maps.dense_log_odds(0)
+    rng = np.random.default_rng(1)
+    for level in range(4):
+        for wx, wy in zip(rng.uniform(-7, 7, 300), rng.uniform(-6, 6, 300), strict=True):
+            value, gx, gy = kernels.occupancy_surface(
+                pool, pyramid, tables[0], base_x, base_y, shift, RES, level, wx, wy
+            )
+            expected = reference_surface(dense, base_x, base_y, level, wx, wy)
+            # the kernel's Pade tanh is within 2.5 % of the reference's libm tanh
+            assert value == pytest.approx(expected, abs=0.025)
+            h = 1e-6
+            ahead = reference_surface(dense, base_x, base_y, level, wx + h, wy)
+            behind = reference_surface(dense, base_x, base_y, level, wx - h, wy)
+            assert gx == pytest.approx((ahead - behind) / (2 * h), abs=0.6 / (RES * (1 << level)))
+
+
+def test_pade_occupancy_is_close_to_tanh_and_monotone():
+    log_odds = np.linspace(-1, 8, 2001)
+    values = np.array([kernels._occupancy(v) for v in log_odds])
+    np.testing.assert_allclose(values, np.where(log_odds > 0, np.tanh(0.5 * log_odds), 0), atol=0.025)
+    assert np.all(np.diff(values) >= 0)
+
+
+def reference_log_likelihood(dense, base_x, base_y, pose, points, model, sigma, window, cap):
+    """Slow reference of the endpoint log-likelihood (surface via the reference surface)."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    total = 0.0
+    for px, py in points:
+        wx, wy = pose[0] + c * px - s * py, pose[1] + s * px + c * py
+        if model == "surface":
+            d2 = ((1 - reference_surface(dense, base_x, base_y, 0, wx, wy)) * RES) ** 2
+        else:
+            ix, iy = math.floor(wx / RES), math.floor(wy / RES)
+            d2 = np.inf
+            for dy in range(-window, window + 1):
+                for dx in range(-window, window + 1):
+                    col, row = ix + dx - base_x, iy + dy - base_y
+                    inside = 0 <= row < dense.shape[0] and 0 <= col < dense.shape[1]
+                    if inside and dense[row, col] > 0:
+                        ex, ey = (ix + dx + 0.5) * RES - wx, (iy + dy + 0.5) * RES - wy
+                        d2 = min(d2, ex * ex + ey * ey)
+        total -= min(d2, cap * cap) / (2 * sigma * sigma)
+    return total
+
+
+@pytest.mark.parametrize("model", ["surface", "field"])
+def test_log_likelihood_equals_numpy_reference(room, model):
+    maps, truth, points = room
+    matcher = ScanMatcher(likelihood_model=model, max_score_points=0)
+    rng = np.random.default_rng(2)
+    poses = truth + rng.normal(0, [0.05, 0.05, 0.03], (6, 3))
+    got = matcher.log_likelihood(maps, 0, poses, points)
+    _, _, _, base_x, base_y, _ = maps.kernel_view()
+    dense = maps.dense_log_odds(0)
+    cap = matcher._max_distance(maps)
+    for pose, value in zip(poses, got, strict=True):
+        expected = reference_log_likelihood(
+            dense, base_x, base_y, pose, points, model, matcher.likelihood_sigma, 1, cap
+        )
+        # surface: the reference uses libm tanh, the kernel its Pade approximant
+        tolerance = 0.03 * abs(expected) + 0.5 if model == "surface" else 1e-6 * abs(expected)
+        assert value == pytest.approx(expected, abs=tolerance)
+
+
+def test_log_likelihood_peaks_at_the_true_pose(room):
+    maps, truth, points = room
+    matcher = ScanMatcher()
+    offsets = np.array([[0, 0, 0], [0.03, 0, 0], [0, -0.03, 0], [0, 0, 0.02], [0.08, 0.08, 0]])
+    values = matcher.log_likelihood(maps, 0, truth + offsets, points)
+    assert np.argmax(values) == 0
+    assert values[4] < values[1]
+
+
+@pytest.mark.parametrize(
+    "offset", [(0.2, 0.0, 0.0), (0.0, -0.2, 0.0), (0.0, 0.0, math.radians(5)),
+               (0.15, 0.1, math.radians(-5)), (-0.2, 0.15, math.radians(3))],
+)  # fmt: skip
+def test_gauss_newton_recovers_known_offsets(room, offset):
+    maps, truth, points = room
+    result = ScanMatcher().match(maps, 0, truth + np.array(offset), points)
+    assert result.ok
+    # walls off the cell grid: the occupancy ridge sits at cell centres, up to half a cell
+    # from the wall, so the optimum carries about a centimetre of discretization bias
+    assert np.hypot(*(result.pose[:2] - truth[:2])) < 0.02
+    assert abs(result.pose[2] - truth[2]) < math.radians(0.3)
+    assert result.score > 0.6
+    assert result.n_used == 120
+    assert np.all(np.linalg.eigvalsh(result.hessian) > 0)
+
+
+@pytest.mark.parametrize("offset", [(0.1, 0.0, 0.0), (0.0, 0.08, 0.05)])
+def test_hill_climbing_recovers_offsets_to_within_a_cell(room, offset):
+    maps, truth, points = room
+    result = ScanMatcher(method="hill_climb").match(maps, 0, truth + np.array(offset), points)
+    assert result.ok
+    assert np.hypot(*(result.pose[:2] - truth[:2])) < RES
+    assert abs(result.pose[2] - truth[2]) < math.radians(1.0)
+
+
+def test_match_all_equals_single_matches_serial_and_parallel(room):
+    maps, truth, points = room
+    many = TiledMapSet.from_state_dict(maps.state_dict())
+    many.resample(np.zeros(5, dtype=int))
+    rng = np.random.default_rng(3)
+    starts = truth + rng.normal(0, [0.08, 0.08, 0.04], (5, 3))
+    serial = ScanMatcher().match_all(many, starts, points)
+    parallel = ScanMatcher(parallel=True).match_all(many, starts, points)
+    np.testing.assert_array_equal(serial.poses, parallel.poses)
+    np.testing.assert_array_equal(serial.scores, parallel.scores)
+    assert len(serial) == 5
+    for i, result in enumerate(serial):
+        single = ScanMatcher().match(many, i, starts[i], points)
+        np.testing.assert_array_equal(single.pose, result.pose)
+        assert single.score == result.score
+
+
+def test_no_valid_points_is_not_ok_and_keeps_the_pose(room):
+    maps, truth, _ = room
+    matcher = ScanMatcher()
+    for points in (np.zeros((0, 2)), np.full((50, 2), np.nan), np.ones((3, 2))):
+        result = matcher.match(maps, 0, truth, points)
+        assert not result.ok
+        np.testing.assert_array_equal(result.pose, truth)
+    assert np.all(matcher.log_likelihood(maps, 0, truth[None], np.zeros((0, 2))) == 0)
+
+
+def test_nan_points_are_dropped_not_matched(room):
+    maps, truth, points = room
+    noisy = points.copy()
+    noisy[::7] = np.nan
+    result = ScanMatcher().match(maps, 0, truth + np.array([0.1, 0, 0]), noisy)
+    assert result.ok
+    assert np.hypot(*(result.pose[:2] - truth[:2])) < 0.02
+
+
+def test_match_against_an_empty_map_is_not_ok(room):
+    _, truth, points = room
+    empty = TiledMapSet(1, RES, 64)
+    result = ScanMatcher().match(empty, 0, truth, points)
+    assert not result.ok
+    assert result.score == 0.0
+    assert result.n_known == 0
+    np.testing.assert_allclose(result.pose, truth, atol=1e-12)
+
+
+def test_a_correction_beyond_max_correction_is_not_ok(room):
+    maps, truth, points = room
+    result = ScanMatcher(max_correction=(0.05, 0.5)).match(
+        maps, 0, truth + np.array([0.2, 0, 0]), points
+    )
+    assert not result.ok
+    assert result.score > 0.6  # the match itself succeeded
+
+
+def test_one_point_and_zero_motion(room):
+    maps, truth, points = room
+    one = ScanMatcher(min_valid_beams=1).match(maps, 0, truth, points[:1])
+    assert np.all(np.isfinite(one.pose))
+    still = ScanMatcher().match(maps, 0, truth, points)
+    assert np.hypot(*(still.pose[:2] - truth[:2])) < 0.02
+
+
+def read_flaser(path, count):
+    """(poses (count, 3), ranges (count, n)) of the first FLASER lines of a CARMEN log."""
+    poses, scans = [], []
+    with open(path) as log:
+        for line in log:
+            fields = line.split()
+            if not fields or fields[0] != "FLASER":
+                continue
+            n = int(fields[1])
+            scans.append(np.array(fields[2 : 2 + n], np.float32))
+            poses.append(np.array(fields[2 + n : 5 + n], np.float64))
+            if len(poses) == count:
+                break
+    return np.array(poses), np.array(scans)
+
+
+def test_recovers_perturbed_poses_of_real_intel_scans(datasets):
+    poses, ranges = read_flaser(datasets / "intel" / "intel-910-rawodom.clf", 60)
+    angles = np.linspace(-np.pi / 2, np.pi / 2, ranges.shape[1])
+    ranges[ranges >= 81.0] = np.inf
+    maps = TiledMapSet(1, RES, 64)
+    matcher = ScanMatcher()
+    rng = np.random.default_rng(4)
+    errors = []
+    for k in range(len(poses)):
+        if k >= 10:  # match scan k against the map of scans 0..k-1 from a perturbed pose
+            r = ranges[k]
+            ok = np.isfinite(r) & (r > 0.05)
+            points = np.column_stack((r[ok] * np.cos(angles[ok]), r[ok] * np.sin(angles[ok])))
+            start = poses[k] + rng.uniform(-1, 1, 3) * [0.1, 0.1, math.radians(3)]
+            result = matcher.match(maps, 0, start, points)
+            turn = math.remainder(result.pose[2] - poses[k, 2], 2 * math.pi)
+            errors.append((math.hypot(*(result.pose[:2] - poses[k, :2])), abs(turn)))
+        maps.insert_scans(poses[k : k + 1], ranges[k], angles, 0.05, 81.0, 0.0, usable_range=30)
+    errors = np.array(errors)
+    # GMapping's corrected poses are the reference, itself a few cm off the truth
+    assert np.median(errors[:, 0]) < 0.05
+    assert np.median(errors[:, 1]) < math.radians(0.6)
+    assert np.mean(errors[:, 0] < 0.10) > 0.85

@@ -1,0 +1,260 @@
+"""The seed papers' variants as engine options: configuration, hooks, detectors, dataset."""
+
+from __future__ import annotations
+
+import numpy as np
+import pydantic
+import pytest
+
+from slamcore.degradation import hessian_degradation, phi
+from slamcore.degradation.mlp import DegradationMLP, default_weights_path
+from slamcore.engine.truncated_resampling import TruncatedResampler
+from slamcore.engine.variants import (
+    ApsoRefiner,
+    DegradationMonitor,
+    MatchRecorder,
+    OdometryAcceptance,
+    OdometryPreference,
+    PhiWeighting,
+    VariantsConfig,
+    _hessian_degrees,
+    build_hooks,
+    hessian_confidence,
+    load_mlp,
+    make_engine,
+)
+
+
+def test_default_variants_are_the_gmapping_baseline_with_no_hooks():
+    variants = VariantsConfig()
+    assert variants.is_baseline
+    assert build_hooks(variants) == {"refine": None, "score_weighting": None, "resampler": None}
+
+
+@pytest.mark.parametrize(
+    ("name", "variant"), [("truncated", "corrected"), ("truncated_faithful", "faithful")]
+)
+def test_resampling_option_selects_the_truncated_variant(name, variant):
+    resampler = build_hooks(VariantsConfig(resampling=name))["resampler"]
+    assert isinstance(resampler, TruncatedResampler)
+    assert resampler.variant == variant
+
+
+def test_unknown_options_are_rejected():
+    with pytest.raises(pydantic.ValidationError):
+        VariantsConfig(resampling="stratified")
+    with pytest.raises(pydantic.ValidationError):
+        VariantsConfig(degradation="lidar_magic")
+    with pytest.raises(pydantic.ValidationError):
+        VariantsConfig(apso={"iterations": 0})
+
+
+def test_degradation_needs_a_monitor_fed_by_the_matcher():
+    with pytest.raises(ValueError, match="DegradationMonitor"):
+        build_hooks(VariantsConfig(degradation="hessian"))
+
+
+def test_compensation_option_picks_acceptance_tempering_or_odometry_preference():
+    monitor = DegradationMonitor("hessian")
+    faithful = build_hooks(VariantsConfig(degradation="hessian", compensation="faithful"), monitor)
+    assert isinstance(faithful["refine"], OdometryAcceptance)
+    assert faithful["score_weighting"] is None
+    tempered = build_hooks(VariantsConfig(degradation="hessian", compensation="tempered"), monitor)
+    assert isinstance(tempered["score_weighting"], PhiWeighting) and tempered["refine"] is None
+    corrected = build_hooks(VariantsConfig(degradation="hessian"), monitor)
+    assert isinstance(corrected["refine"], OdometryPreference)
+    assert corrected["score_weighting"] is None
+    both = build_hooks(VariantsConfig(degradation="hessian", apso={"enabled": True}), monitor)
+    assert [type(r) for r in both["refine"].refiners] == [ApsoRefiner, OdometryPreference]
+
+
+def _monitor_with(degrees, axes, starts) -> DegradationMonitor:
+    monitor = DegradationMonitor("hessian")
+    monitor.degrees = np.asarray(degrees, dtype=np.float64)
+    monitor.axes = np.asarray(axes, dtype=np.float64)
+    monitor.starts = np.asarray(starts, dtype=np.float64)
+    return monitor
+
+
+def test_odometry_preference_shrinks_only_the_correction_along_the_weak_axis():
+    starts = np.array([[1.0, 2.0, 0.1], [1.0, 2.0, 0.1], [0.0, 0.0, 3.1]])
+    modes = starts + np.array([[0.2, 0.1, 0.05], [0.2, 0.1, 0.05], [0.1, 0.0, 0.1]])
+    axes = [[1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]
+    refined = OdometryPreference(_monitor_with([1.0, 0.2, 1.0], axes, starts))(modes, None, None)
+    np.testing.assert_allclose(refined[0, :2], [1.0 + 0.2 * phi(1.0), 2.1])  # along x shrunk
+    np.testing.assert_allclose(refined[1], modes[1])  # c < 0.5: phi > 1 is clipped, no change
+    np.testing.assert_allclose(refined[2, :2], modes[2, :2])  # correction is across the axis
+    assert refined[2, 2] == pytest.approx(3.2 - 2 * np.pi)  # heading wrapped, kept from match
+
+
+def test_odometry_preference_passes_modes_through_before_any_match():
+    modes = np.zeros((4, 3))
+    assert OdometryPreference(DegradationMonitor("hessian"))(modes, None, None) is modes
+
+
+def test_faithful_acceptance_keeps_a_match_only_when_phi_times_its_score_beats_odometry():
+    starts = np.zeros((3, 3))
+    modes = np.array([[0.1, 0.0, 0.0], [0.1, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    count = 10
+
+    def fitness(poses):  # log-likelihood over 10 points: per-point score 0.5 at odometry,
+        return np.where(poses[:, 0] > 0.05, np.log(0.6), np.log(0.5)) * count  # 0.6 matched
+
+    monitor = _monitor_with([0.2, 0.5, 1.0], np.zeros((3, 2)), starts)
+    monitor.n_score_points = count
+    acceptance = OdometryAcceptance(monitor)
+    chosen = acceptance(modes, fitness, None)
+    # phi(0.2) > 1 and phi(0.5) = 1 keep the better match; phi(1) * 0.6 = 0.24 < 0.5 does not
+    np.testing.assert_allclose(chosen, [modes[0], modes[1], starts[2]])
+    assert acceptance.accepted == [pytest.approx(2 / 3)]
+
+
+def test_tempered_phi_weighting_keeps_every_rows_best_candidate():
+    rng = np.random.default_rng(0)
+    log_likelihood = -rng.random((5, 27)) * 50.0
+    weighting = PhiWeighting(_monitor_with([0.0, 0.3, 0.5, 0.8, 1.0], np.zeros((5, 2)), None))
+    weighed = weighting(log_likelihood, None)
+    np.testing.assert_array_equal(weighed.argmax(axis=1), log_likelihood.argmax(axis=1))
+    np.testing.assert_allclose(weighed[2], log_likelihood[2])  # phi(0.5) = 1
+    spread = np.ptp(weighed, axis=1) / np.ptp(log_likelihood, axis=1)
+    assert spread[4] < 1.0 < spread[0]  # a temperature: flatter when degraded
+
+
+def test_vectorized_hessian_degrees_equal_the_scalar_detector():
+    rng = np.random.default_rng(1)
+    roots = rng.normal(size=(20, 3, 3))
+    hessians = np.einsum("nij,nkj->nik", roots, roots)
+    hessians[3] = np.diag([100.0, 1e-4, 5.0])
+    hessians[4] = np.nan
+    hessians[5] = 0.0
+    degrees, axes = _hessian_degrees(hessians)
+    np.testing.assert_allclose(degrees, [hessian_degradation(h) for h in hessians], atol=1e-12)
+    np.testing.assert_allclose(np.abs(axes[3]), [0.0, 1.0], atol=1e-9)  # weak axis is y
+    np.testing.assert_allclose(np.linalg.norm(axes, axis=1), 1.0)
+
+
+def test_mlp_monitor_gives_one_degree_and_the_cloud_major_axis(tmp_path):
+    model = DegradationMLP.initialize(np.random.default_rng(2))
+    monitor = DegradationMonitor("mlp", model)
+    rng = np.random.default_rng(3)
+    modes = np.column_stack([rng.normal(0, 0.5, 30), rng.normal(0, 0.01, 30), np.zeros(30)])
+
+    class Batch:  # the fields of a MatchBatch that the monitor reads
+        poses = modes
+        hessians = np.broadcast_to(np.eye(3), (30, 3, 3))
+
+    monitor.observe(modes, Batch)
+    assert np.all(monitor.degrees == monitor.degrees[0])
+    assert monitor.degrees[0] == pytest.approx(model.degree(modes))
+    np.testing.assert_allclose(np.abs(monitor.axes[0]), [1.0, 0.0], atol=0.01)
+    assert len(monitor.latencies) == 1
+
+
+def test_load_mlp_reads_the_faithful_and_corrected_networks(tmp_path):
+    corrected = DegradationMLP.initialize(np.random.default_rng(4), "corrected")
+    faithful = DegradationMLP.initialize(np.random.default_rng(5), "faithful")
+    arrays = {}
+    for prefix, model in (("corrected_", corrected), ("faithful_", faithful)):
+        for i, (w, b) in enumerate(zip(model.weights, model.biases, strict=True)):
+            arrays[f"{prefix}w{i}"], arrays[f"{prefix}b{i}"] = w, b
+    path = tmp_path / "weights.npz"
+    np.savez(path, **arrays)
+    cloud = np.random.default_rng(6).normal(size=(30, 3))
+    for kind, model in (("mlp", corrected), ("mlp_faithful", faithful)):
+        loaded = load_mlp(kind, str(path))
+        assert loaded.normalization == model.normalization
+        assert loaded.degree(cloud) == pytest.approx(model.degree(cloud))
+
+
+@pytest.fixture(scope="module")
+def corridor_events():
+    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+
+    sim = Simulator(make_world("corridor", seed=0), lidar=LIDAR_PRESETS["sick_lms"], seed=0)
+    return sim.laser_spec, list(sim.stream(duration_s=8.0))
+
+
+def _run(engine, events) -> None:
+    for event in events:
+        if event.kind == "odom":
+            engine.add_odometry(event.message)
+        elif event.kind == "imu":
+            engine.add_imu(event.message)
+        else:
+            engine.add_scan(event.message)
+
+
+@pytest.mark.parametrize(
+    "variants",
+    [
+        {},
+        {"resampling": "truncated_faithful", "apso": {"enabled": True}},
+        {"resampling": "truncated", "degradation": "hessian", "apso": {"enabled": True}},
+        {"degradation": "hessian", "compensation": "faithful"},
+        {"degradation": "hessian", "compensation": "tempered"},
+    ],
+    ids=["baseline", "truncated_faithful+apso", "all_corrected", "alg2", "tempered"],
+)
+def test_make_engine_runs_each_variant_and_the_detector_sees_every_update(
+    corridor_events, variants
+):
+    from slamcore.engine.config import EngineConfig
+
+    laser, events = corridor_events
+    config = EngineConfig()
+    config.filter.particles = 8
+    config.tracking.enabled = False
+    engine = make_engine(config, VariantsConfig.model_validate(variants), laser, seed=0)
+    assert isinstance(engine.proposal.matcher, MatchRecorder)
+    _run(engine, events)
+    assert engine.step >= 3
+    trajectory = engine.trajectory()
+    assert np.all(np.isfinite(trajectory))
+    monitor = engine.degradation_monitor
+    if variants.get("degradation"):
+        assert len(monitor.history) == engine.step
+        assert 0.0 <= min(monitor.history) <= max(monitor.history) <= 1.0
+
+
+def test_same_seed_gives_the_same_trajectory_with_all_variants(corridor_events):
+    from slamcore.engine.config import EngineConfig
+
+    laser, events = corridor_events
+    config = EngineConfig()
+    config.filter.particles = 6
+    config.tracking.enabled = False
+    variants = VariantsConfig(resampling="truncated", degradation="hessian", apso={"enabled": True})
+    runs = []
+    for _ in range(2):
+        engine = make_engine(config, variants, laser, seed=3)
+        _run(engine, events)
+        runs.append(engine.trajectory())
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_simulated_clouds_have_one_cloud_and_hessian_per_filter_update():
+    from slamcore.degradation.dataset import CloudSet, simulate_clouds
+
+    corridor = simulate_clouds("corridor", seed=0, particles=6, duration_s=8.0, lidar="sick_lms")
+    office = simulate_clouds("office", seed=0, particles=6, duration_s=8.0, lidar="sick_lms")
+    assert len(corridor) >= 2 and len(office) >= 2
+    assert corridor.clouds.shape[1:] == (6, 3) and corridor.hessians.shape[1:] == (3, 3)
+    assert set(corridor.labels) == {1} and set(office.labels) == {0}
+    both = CloudSet.concatenate([corridor, office])
+    assert both.names == ["corridor:0", "office:0"]
+    assert set(both.groups) == {0, 1}
+
+
+def test_shipped_weights_hold_both_networks():
+    if not default_weights_path().exists():
+        pytest.skip("mlp_weights.npz has not been trained yet (ops/bench/train_degradation.py)")
+    assert load_mlp("mlp").normalization == "corrected"
+    assert load_mlp("mlp_faithful").normalization == "faithful"
+
+
+def test_hessian_confidence_is_one_half_at_the_threshold_and_rises_with_the_degree():
+    raw = np.array([0.0, 0.3, 0.45, 0.6, 1.0])
+    confidence = hessian_confidence(raw, threshold=0.45)
+    assert confidence[2] == pytest.approx(0.5)
+    assert np.all(np.diff(confidence) > 0.0)
+    assert confidence[0] < 0.01 and confidence[-1] > 0.99
