@@ -61,6 +61,12 @@ def serve_forever(settings: Settings, demo: bool = False, log_level: str = "info
             file=sys.stderr,
             flush=True,
         )
+    print(
+        "Warming up the SLAM kernels (the first start compiles them: up to a minute); "
+        "the dashboard URL follows when ready.",
+        file=sys.stderr,
+        flush=True,
+    )
     app = create_app(settings, on_ready=on_ready)
     config = uvicorn.Config(
         app,

@@ -331,6 +331,8 @@ class Session:
     def _publish_map(self) -> None:
         previous = self._map
         snapshot = engine_io.export_map(self.engine, self._map_seq + 1)
+        if snapshot.cells.size == 0:
+            return  # nothing mapped yet
         mask = None
         if previous is not None and previous.geometry == snapshot.geometry:
             mask = changed_tiles(previous.cells, snapshot.cells, snapshot.tile_size)

@@ -75,8 +75,11 @@ def stream(n_steps: int = 60, seed: int = 0, noise: float = 1.0, dt: float = 0.5
         yield "odom", Odometry.create(t, *odom[i])
         ranges = cast(truth[i], segments)
         ranges = ranges + rng.normal(0, 0.01, ranges.shape)
-        yield "scan", LaserScan.create(
-            t, ranges, LASER.angle_min, LASER.angle_increment, 0.0, LASER.range_max
+        yield (
+            "scan",
+            LaserScan.create(
+                t, ranges, LASER.angle_min, LASER.angle_increment, 0.0, LASER.range_max
+            ),
         )
 
 

@@ -394,6 +394,27 @@ def test_viser_page_answers_and_its_scene_has_the_map(page, server):
     page.click(".tab[data-view=live]")
 
 
+DEGRADED_POSES_JS = """() => {
+  const live = window.wardslam.live;
+  const pose = live.view.pose;
+  for (let i = 0; i < 6; i++) {
+    live.stream.dispatch(JSON.stringify({ type: "pose", timestamp: i, x: pose.x + 0.1 * i,
+      y: pose.y, theta: pose.theta, covariance: [0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.001],
+      n_effective: 5, match_score: 0.5, elapsed_s: 0.01, sensor_weights: {},
+      degradation: { degree: 0.8, corridor: true } }));
+  }
+  return live.view.degradedSpans.filter((span) => span[2]).length;
+}"""
+
+
+def test_degradation_degree_from_the_stream_shows_a_plot_and_amber_trail(page):
+    page.click(".tab[data-view=live]")
+    degraded = page.evaluate(DEGRADED_POSES_JS)
+    assert degraded == 6
+    page.wait_for_selector("#card-degradation:not(.hidden)", timeout=2_000)
+    assert page.locator("#val-degradation").inner_text() == "0.80 · corridor"
+
+
 def test_api_errors_appear_as_readable_messages(page):
     page.click(".tab[data-view=replay]")
     page.select_option("#replay-log", "ward-short.clf")
@@ -469,7 +490,7 @@ def test_page_asks_for_a_token_keeps_it_and_streams_with_it(browser, locked_serv
 
 DECODE_AND_PAINT_JS = """async ([data, width, height]) => {
   const { inflateCells } = await import("/assets/stream.js");
-  const { paintCells, knownBounds } = await import("/assets/mapview.js");
+  const { paintCells, knownBounds } = await import("/assets/gridimage.js");
   const cells = await inflateCells(data);
   const pixels = new Uint8ClampedArray(width * height * 4);
   paintCells(cells, width, height, new Uint32Array(pixels.buffer));

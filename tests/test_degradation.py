@@ -117,3 +117,61 @@ def test_shipped_weights_load_when_present():
         pytest.skip("mlp_weights.npz has not been trained yet (ops/bench/train_degradation.py)")
     model = DegradationMLP.load(path)
     assert 0.0 <= model.degree(np.zeros((30, 3))) <= 1.0
+
+
+def test_hessian_kernel_equals_the_scalar_detector_and_finds_the_weak_axis():
+    from slamcore.degradation import _kernels
+
+    rng = np.random.default_rng(7)
+    roots = rng.normal(size=(25, 3, 3))
+    hessians = np.einsum("nij,nkj->nik", roots, roots)
+    hessians[0] = np.diag([50.0, 1e-3, 1.0])  # corridor along y
+    hessians[1] = np.diag([1e-3, 50.0, 1.0])  # corridor along x
+    hessians[2] = np.nan
+    hessians[3] = 0.0
+    hessians[4] = np.diag([4.0, 4.0, 1.0])  # isotropic, b = 0
+    degrees, axes = np.empty(25), np.empty((25, 2))
+    _kernels.hessian_degrees(np.ascontiguousarray(hessians), degrees, axes)
+    np.testing.assert_allclose(degrees, [hessian_degradation(h) for h in hessians], atol=1e-12)
+    np.testing.assert_allclose(np.abs(axes[0]), [0.0, 1.0])
+    np.testing.assert_allclose(np.abs(axes[1]), [1.0, 0.0])
+    for h, axis in zip(hessians[5:], axes[5:], strict=True):  # axis = smallest eigenvector
+        values, vectors = np.linalg.eigh(h[:2, :2])
+        assert abs(vectors[:, 0] @ axis) == pytest.approx(1.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["faithful", "corrected"])
+def test_cloud_normalization_kernels_equal_the_numpy_reference(mode):
+    from slamcore.degradation import _kernels
+    from slamcore.degradation.mlp import CLOUD_CLIP, CLOUD_SCALE_M
+
+    rng = np.random.default_rng(8)
+    for scale in ([0.5, 0.01], [0.02, 0.3], [1.0, 1.0], [3.0, 0.1]):
+        angle = rng.uniform(-np.pi, np.pi)
+        rotation = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+        xy = np.ascontiguousarray(rng.normal(size=(30, 2)) * scale @ rotation.T + [5.0, -2.0])
+        out = np.empty(60)
+        if mode == "faithful":
+            _kernels.normalize_cloud_faithful(xy, out)
+        else:
+            _kernels.normalize_cloud_corrected(xy, CLOUD_SCALE_M, CLOUD_CLIP, out)
+        np.testing.assert_allclose(out, normalize_cloud(xy, mode), atol=1e-9)
+
+
+def test_corrected_normalization_is_the_same_for_a_rotated_or_shuffled_cloud():
+    rng = np.random.default_rng(9)
+    xy = rng.normal(size=(30, 2)) * [0.4, 0.02]
+    angle = 1.1
+    rotation = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    moved = (xy @ rotation.T + [3.0, 4.0])[rng.permutation(30)]
+    np.testing.assert_allclose(normalize_cloud(moved), normalize_cloud(xy), atol=1e-9)
+
+
+def test_mlp_kernel_degree_equals_the_numpy_forward():
+    rng = np.random.default_rng(10)
+    for normalization in ("faithful", "corrected"):
+        model = DegradationMLP.initialize(rng, normalization)
+        for _ in range(5):
+            poses = rng.normal(size=(30, 3)) * [0.3, 0.05, 0.01]
+            reference = model.forward(normalize_cloud(poses[:, :2], normalization)[None])[0, 1]
+            assert model.degree(poses) == pytest.approx(reference, abs=1e-12)

@@ -184,7 +184,9 @@ def test_one_beam_laser_runs_without_crashing():
     engine = SlamEngine(EngineConfig().with_overrides(SMALL), laser=laser)
     for i in range(5):
         engine.add_odometry(Odometry.create(float(i), 0.4 * i, 0.0, 0.0))
-        estimate = engine.add_scan(LaserScan.create(float(i), [5.0 - 0.4 * i], 0.0, 0.01, 0.0, 10.0))
+        estimate = engine.add_scan(
+            LaserScan.create(float(i), [5.0 - 0.4 * i], 0.0, 0.01, 0.0, 10.0)
+        )
         assert estimate.diagnostics["skipped"] == "too_few_valid_beams"
 
 

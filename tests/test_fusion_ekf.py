@@ -47,7 +47,7 @@ def test_ekf_prediction_matches_the_numpy_reference() -> None:
     cov = cov0.copy()
     params = _params()
     K.ekf_predict(state, cov, 0.05, params)
-    x, y, th, v, w = 0.3, -1.0, 2.5, 0.8, -0.4
+    th, v = 2.5, 0.8
     dt = 0.05
     f = np.eye(5)
     f[0, 2], f[0, 3] = -v * math.sin(th) * dt, math.cos(th) * dt
@@ -161,9 +161,10 @@ def test_gyro_bias_is_learnt_from_scan_matching_while_driving() -> None:
     from test_fusion_helpers import make_laser, scan_at
 
     laser = make_laser(360)
-    front = make_frontend(FusionConfig(mode="ekf"), laser)
-    times, poses, v, w = drive(20.0, 100.0, lambda t: 0.3, lambda t: 0.2 * math.sin(0.5 * t),
-                               start=(-3.0, -1.5, 0.0))
+    front = make_frontend(FusionConfig(mode="ekf", ekf={"icp_bias_gain": 0.05}), laser)
+    times, poses, v, w = drive(
+        20.0, 100.0, lambda t: 0.3, lambda t: 0.2 * math.sin(0.5 * t), start=(-3.0, -1.5, 0.0)
+    )
     rng = np.random.default_rng(4)
     for k, t in enumerate(times):
         if k % 2 == 0:

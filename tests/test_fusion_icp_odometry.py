@@ -14,8 +14,14 @@ from slamcore.types import ImuSample, LaserScan, Odometry
 LASER = make_laser(540)
 
 
-def _drive(mode, segments=None, turn=lambda t: 0.3 * math.sin(0.5 * t), start=(-3.5, -1.5, 0.0),
-           duration=12.0, blind=None):
+def _drive(
+    mode,
+    segments=None,
+    turn=lambda t: 0.3 * math.sin(0.5 * t),
+    start=(-3.5, -1.5, 0.0),
+    duration=12.0,
+    blind=None,
+):
     front = make_frontend(FusionConfig(mode=mode), LASER)
     times, poses, v, w = drive(duration, 100.0, lambda t: 0.4, turn, start=start)
     rng = np.random.default_rng(0)
@@ -29,13 +35,18 @@ def _drive(mode, segments=None, turn=lambda t: 0.3 * math.sin(0.5 * t), start=(-
             scan = scan_at(poses[k], LASER, t, noise=0.01, rng=rng, **kwargs)
             if blind and blind[0] <= t < blind[1]:
                 nan = np.full(LASER.n_beams, np.nan)
-                scan = LaserScan.create(t, nan, LASER.angle_min, LASER.angle_increment,
-                                        LASER.range_min, LASER.range_max)
+                scan = LaserScan.create(
+                    t, nan, LASER.angle_min, LASER.angle_increment, LASER.range_min, LASER.range_max
+                )
             front.observe_scan(scan, LASER)
             estimate = front.pose_at(t).as_array()
             truth = between(poses[0], poses[k])
-            errors.append((np.hypot(*(estimate[:2] - truth[:2])),
-                           abs(math.remainder(estimate[2] - truth[2], 2 * math.pi))))
+            errors.append(
+                (
+                    np.hypot(*(estimate[:2] - truth[:2])),
+                    abs(math.remainder(estimate[2] - truth[2], 2 * math.pi)),
+                )
+            )
     return front, np.array(errors)
 
 

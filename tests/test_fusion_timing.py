@@ -159,7 +159,7 @@ def test_rate_history_integral_matches_the_trapezoid_reference() -> None:
     t0, t1 = 0.5, 1.5
     grid = np.concatenate(([t0], times[(times > t0) & (times < t1)], [t1]))
     values = np.interp(grid, times, rates)
-    expected = np.trapezoid(values, grid) if hasattr(np, "trapezoid") else np.trapz(values, grid)
+    expected = np.trapezoid(values, grid)
     assert history.integrate(t0, t1, max_gap_s=1.0) == pytest.approx(expected)
     assert history.integrate(-1.0, 0.5, max_gap_s=1.0) is None  # not covered
 
@@ -175,3 +175,19 @@ def test_message_buffer_keeps_time_order_and_trims_old_rows() -> None:
     assert np.all(np.diff(times) >= 0)
     assert times[-1] - times[0] < 2.5 and buffer.count < 300
     np.testing.assert_array_equal(buffer.values[: buffer.count, 0], times)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_front_end_state_survives_a_pickle_round_trip_for_engine_checkpoints(mode) -> None:
+    import pickle
+
+    front = make_frontend(FusionConfig(mode=mode))
+    for k in range(20):
+        front.add_odometry(Odometry.create(0.05 * k, 0.02 * k, 0.0, 0.0))
+        front.add_imu(ImuSample.create(0.05 * k + 0.01, 0.0))
+    copy = pickle.loads(pickle.dumps(front))
+    if mode.startswith("icp"):
+        assert copy.pose_at(0.5) is None and front.pose_at(0.5) is None  # no scans yet
+    else:
+        assert copy.pose_at(0.5).as_array() == pytest.approx(front.pose_at(0.5).as_array())
+    assert copy.diagnostics()["time"] == front.diagnostics()["time"]

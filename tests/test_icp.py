@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_fusion_helpers import CORRIDOR, make_laser, scan_at
 
-from slamcore.fusion import _kernels as K
+from slamcore.fusion import _icp_kernels as K
 from slamcore.fusion.config import IcpConfig
 from slamcore.fusion.icp import prepare_points, prepare_scan, register
 from slamcore.geometry import compose, inverse, transform_points

@@ -109,7 +109,9 @@ def test_occupancy_surface_equals_numpy_reference_on_every_level(room):
 def test_pade_occupancy_is_close_to_tanh_and_monotone():
     log_odds = np.linspace(-1, 8, 2001)
     values = np.array([kernels._occupancy(v) for v in log_odds])
-    np.testing.assert_allclose(values, np.where(log_odds > 0, np.tanh(0.5 * log_odds), 0), atol=0.025)
+    np.testing.assert_allclose(
+        values, np.where(log_odds > 0, np.tanh(0.5 * log_odds), 0), atol=0.025
+    )
     assert np.all(np.diff(values) >= 0)
 
 
@@ -152,6 +154,24 @@ def test_log_likelihood_equals_numpy_reference(room, model):
         # surface: the reference uses libm tanh, the kernel its Pade approximant
         tolerance = 0.03 * abs(expected) + 0.5 if model == "surface" else 1e-6 * abs(expected)
         assert value == pytest.approx(expected, abs=tolerance)
+
+
+def test_log_likelihood_all_equals_per_particle_calls(room):
+    maps, truth, points = room
+    many = TiledMapSet.from_state_dict(maps.state_dict())
+    many.resample(np.zeros(3, dtype=int))
+    many.insert_scans(np.array([truth, truth, truth]) + 0.01, np.array([1.0], np.float32),
+                      np.zeros(1), 0, 30, 0, particles=np.array([1]))  # fmt: skip
+    rng = np.random.default_rng(7)
+    poses = truth + rng.normal(0, 0.03, (3, 4, 3))
+    matcher = ScanMatcher()
+    together = matcher.log_likelihood_all(many, poses, points)
+    assert together.shape == (3, 4)
+    for i in range(3):
+        np.testing.assert_array_equal(
+            together[i], matcher.log_likelihood(many, i, poses[i], points)
+        )
+    assert np.all(matcher.log_likelihood_all(many, poses, np.zeros((0, 2))) == 0)
 
 
 def test_log_likelihood_peaks_at_the_true_pose(room):

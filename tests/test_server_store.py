@@ -106,6 +106,11 @@ def test_saved_map_files_download_and_import_back(tmp_path):
         assert names == ["ward-3-copy", "ward-3"]
         assert client.delete(f"/api/v1/maps/{copy['id']}").status_code == 204
         assert client.get(copy["files"]["yaml"]).status_code == 404
+        stopped = client.delete(f"/api/v1/sessions/{session_id}?save_map_as=ward-3-final")
+        assert stopped.status_code == 200 and stopped.json()["status"] == "stopped"
+        assert client.get(f"/api/v1/sessions/{session_id}").status_code == 404
+        names = [m["name"] for m in client.get("/api/v1/maps").json()["maps"]]
+        assert names[0] == "ward-3-final"
 
 
 def test_replay_job_runs_to_completion_with_progress_and_restart_keeps_it(tmp_path):

@@ -215,6 +215,39 @@ def test_geodesic_distance_matches_dijkstra_and_descent_reaches_the_start():
     assert np.all(np.abs(np.diff(path, axis=0)) <= 1)
 
 
+def test_flood_fill_matches_a_breadth_first_reference():
+    from collections import deque
+
+    from slamcore.sim._kernels import flood_fill
+
+    rng = np.random.default_rng(15)
+    passable = rng.random((30, 40)) > 0.35
+    passable[0, 0] = True
+    reached = flood_fill(passable, np.array([0]), np.array([0]))
+    expected = np.zeros_like(passable)
+    expected[0, 0] = True
+    queue = deque([(0, 0)])
+    while queue:
+        r, c = queue.popleft()
+        for rr, cc in ((r + 1, c), (r - 1, c), (r, c + 1), (r, c - 1)):
+            if 0 <= rr < 30 and 0 <= cc < 40 and passable[rr, cc] and not expected[rr, cc]:
+                expected[rr, cc] = True
+                queue.append((rr, cc))
+    np.testing.assert_array_equal(reached, expected)
+    diagonal = np.ones((3, 3), dtype=bool)
+    diagonal[[0, 1, 2], [2, 1, 0]] = False  # a diagonal wall is not crossed
+    assert not flood_fill(diagonal, np.array([0]), np.array([0]))[2, 2]
+
+
+def test_true_map_of_a_built_in_world_shows_the_outside_as_unknown():
+    world = make_world("office")
+    data = world.to_ros()
+    assert data[0, 0] == -1 and data[-1, -1] == -1  # beyond the exterior walls
+    cols, rows = world.world_to_cell(np.array([[15.0, 7.0], [0.1 - 0.2, 10.0]]))
+    assert data[rows[0], cols[0]] == 0 and data[rows[1], cols[1]] == 100  # inside; a wall
+    assert set(np.unique(data)) == {-1, 0, 100}
+
+
 # -- LiDAR ---------------------------------------------------------------------------------
 
 
@@ -259,6 +292,15 @@ def test_no_hit_is_inf_too_close_is_nan_and_both_are_not_valid_returns():
     assert math.isinf(ranges[3])
     scan = LaserScan.create(0.0, ranges, 0.0, 0.1, 0.5, 10.0)
     np.testing.assert_array_equal(scan.valid_mask(), [False, False, True, False])
+
+
+def test_scans_in_an_empty_world_have_no_returns():
+    world = World("open", np.zeros((200, 200), bool), 0.05, (0.0, 0.0), [(2.0, 5.0), (8.0, 5.0)])
+    scans = [e.message for e in Simulator(world, seed=0).stream(duration_s=1.0) if e.kind == "scan"]
+    assert len(scans) == 16
+    for scan in scans:
+        assert np.isinf(scan.ranges[~np.isnan(scan.ranges)]).all()  # dropouts stay NaN
+        assert not scan.valid_mask().any() and scan.points().shape == (0, 2)
 
 
 def test_lidar_model_rejects_bad_settings():
@@ -636,6 +678,52 @@ def test_slam_sim_writes_log_ground_truth_and_map(tmp_path):
     world = World.from_ros_map(tmp_path / "corridor_map.yaml", route=np.zeros((0, 2)))
     np.testing.assert_array_equal(world.occupied, make_world("corridor", seed=3).occupied)
     assert (tmp_path / "corridor.png").is_file() and (tmp_path / "corridor.json").is_file()
+
+
+def test_slam_sim_perfect_odometry_logs_the_true_motion(tmp_path):
+    from typer.testing import CliRunner
+
+    from slamcore.cli import app
+    from slamcore.io.carmen import read_log
+
+    result = CliRunner().invoke(
+        app, ["sim", "loop", "-o", str(tmp_path), "-d", "1", "--odometry", "perfect", "--no-png"]
+    )
+    assert result.exit_code == 0, result.output
+    lasers = [r for r in read_log(tmp_path / "loop.clf") if r.kind == "laser"]
+    for record in lasers:  # the logged laser pose is the base odometry pose plus the mount
+        assert record.logged_pose.x == pytest.approx(record.odom_pose.x + 0.2, abs=1e-9)
+    assert not (tmp_path / "loop.png").exists()
+
+
+def test_odometry_drift_of_the_presets_is_ordered():
+    world = make_world("loop")
+
+    def final_error(noise):
+        events = drive(world, odometry=noise)
+        last = [e for e in events if e.kind == "odom"][-1]
+        return math.hypot(last.message.x - last.true_pose.x, last.message.y - last.true_pose.y)
+
+    calibrated = final_error(OdometryNoise())
+    assert 0.5 < calibrated < final_error(OdometryNoise.uncalibrated())
+
+
+def test_slam_sim_drives_a_route_file_and_refuses_one_through_a_wall(tmp_path):
+    from typer.testing import CliRunner
+
+    from slamcore.cli import app
+
+    good, bad = tmp_path / "good.txt", tmp_path / "bad.txt"
+    good.write_text("# x y\n3.0 6.8\n8.0 6.8\n")
+    bad.write_text("3.0 6.8\n3.0 20.0\n")
+    result = CliRunner().invoke(
+        app, ["sim", "office", "-o", str(tmp_path), "--route", str(good), "--no-png"]
+    )
+    assert result.exit_code == 0, result.output
+    truth = np.loadtxt(tmp_path / "office.tum", usecols=(1, 2))
+    assert truth[-1] == pytest.approx([8.0, 6.8], abs=0.02)
+    result = CliRunner().invoke(app, ["sim", "office", "-o", str(tmp_path), "--route", str(bad)])
+    assert result.exit_code == 1 and "from a wall" in result.output
 
 
 def test_sick_lms_runs_are_written_as_flaser(tmp_path):

@@ -74,7 +74,9 @@ def world_cells(maps: TiledMapSet, particle: int) -> dict:
     base_x, base_y = (np.array(maps.tile_origin) * maps.tile_size).tolist()
     log_odds = maps.dense_log_odds(particle)
     rows, cols = np.nonzero(log_odds)
-    return {(c + base_x, r + base_y): float(log_odds[r, c]) for r, c in zip(rows, cols, strict=True)}
+    return {
+        (c + base_x, r + base_y): float(log_odds[r, c]) for r, c in zip(rows, cols, strict=True)
+    }
 
 
 def random_scan(rng, n_beams=40, bad_fraction=0.2):

@@ -258,3 +258,5 @@ def test_hessian_confidence_is_one_half_at_the_threshold_and_rises_with_the_degr
     assert confidence[2] == pytest.approx(0.5)
     assert np.all(np.diff(confidence) > 0.0)
     assert confidence[0] < 0.01 and confidence[-1] > 0.99
+    reference = 1.0 / (1.0 + np.exp(-(raw - 0.45) / 0.05))  # the kernel against numpy
+    np.testing.assert_allclose(confidence, reference, rtol=1e-12)

@@ -208,7 +208,7 @@ MEASURE_JS = """(seconds) => new Promise((resolve) => {
 
 DECODE_JS = """async ([data, side]) => {
   const { inflateCells } = await import("/assets/stream.js");
-  const { paintCells } = await import("/assets/mapview.js");
+  const { paintCells } = await import("/assets/gridimage.js");
   const t0 = performance.now();
   const cells = await inflateCells(data);
   const t1 = performance.now();

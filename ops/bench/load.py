@@ -74,7 +74,9 @@ async def robot(url: str, session_id: str, messages, latencies: list, start: flo
                 reply = json.loads(text)
                 sent = pending.pop(reply.get("id"), None)
                 if sent is not None and reply["type"] == "pose":
-                    latencies.append(time.perf_counter() - sent)
+                    latencies.append(
+                        (time.perf_counter() - sent, reply["latency_s"], reply["elapsed_s"])
+                    )
 
         reader = asyncio.create_task(read())
         t0 = messages[0][0]
@@ -86,7 +88,10 @@ async def robot(url: str, session_id: str, messages, latencies: list, start: flo
                 text = text[:-1] + f', "id": {index}}}'
                 pending[index] = time.perf_counter()
             await socket.send(text)
-        await asyncio.sleep(1.0)
+        for _ in range(50):  # let the last replies arrive
+            if not pending:
+                break
+            await asyncio.sleep(0.1)
         reader.cancel()
 
 
@@ -123,17 +128,27 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         stats = [(await client.get(f"/api/v1/sessions/{s}")).json()["stats"] for s in sessions]
         for s in sessions:
             await client.delete(f"/api/v1/sessions/{s}")
-    every = np.concatenate([np.asarray(x) for x in latencies]) if latencies else np.zeros(0)
+    rows = [row for robot_rows in latencies for row in robot_rows]
+    table = np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+    every, in_server, engine = table[:, 0], table[:, 1], table[:, 2]
     scans_sent = sum(1 for m in messages if m[2]) * n_robots
+
+    def ms(values, q):
+        return round(1000 * float(np.percentile(values, q)), 1) if values.size else None
+
     return {
         "robots": n_robots,
         "duration_s": round(duration, 1),
         "scans_sent": scans_sent,
         "poses_received": int(every.size),
         "dropped": int(sum(s["scans_dropped"] for s in stats)),
-        "p50_ms": round(1000 * float(np.percentile(every, 50)), 1) if every.size else None,
-        "p99_ms": round(1000 * float(np.percentile(every, 99)), 1) if every.size else None,
+        "p50_ms": ms(every, 50),
+        "p99_ms": ms(every, 99),
         "max_ms": round(1000 * float(every.max()), 1) if every.size else None,
+        "in_server_p50_ms": ms(in_server, 50),
+        "in_server_p99_ms": ms(in_server, 99),
+        "engine_p50_ms": ms(engine, 50),
+        "engine_p99_ms": ms(engine, 99),
         "viewer_kib_per_s": round(counter["bytes"] / 1024 / duration, 1),
         "viewer_messages_per_s": round(counter["messages"] / duration, 1),
     }

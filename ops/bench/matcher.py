@@ -7,7 +7,9 @@ earlier scans (inserted at their true poses) from a start perturbed uniformly by
 Real data: the same on Intel with GMapping's corrected poses as the reference.
 
 Speed (single thread, JIT excluded): one match (tracking), 30 particles matched in one call,
-30 x K log-likelihoods, and inserting one scan into 30 particle maps; p50 and p99.
+30 x 27 log-likelihoods in one call, and inserting one scan into 30 particle maps (whose maps
+really differ: each inserts at its own jittered pose, with a resampling every 10 scans);
+p50 and p99 of wall and thread CPU time, for tiles of 16, 32 and 64 cells.
 
     .venv/bin/python ops/bench/matcher.py [--scans 150] [--json out.json]
 """
@@ -113,18 +115,42 @@ def accuracy(data, warmup: int, seed: int = 1) -> dict:
 
 
 def percentiles(samples) -> dict:
-    ms = np.array(samples) * 1e3
-    return {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99))}
+    """p50/p99 of wall time and of this thread's CPU time (ms).
+
+    The CPU time leaves out the time the thread waited for a core, which on a shared machine
+    is most of the wall-time tail.
+    """
+    wall = np.array([w for w, _ in samples]) * 1e3
+    cpu = np.array([c for _, c in samples]) * 1e3
+    return {
+        "wall_p50_ms": float(np.percentile(wall, 50)),
+        "wall_p99_ms": float(np.percentile(wall, 99)),
+        "cpu_p50_ms": float(np.percentile(cpu, 50)),
+        "cpu_p99_ms": float(np.percentile(cpu, 99)),
+    }
 
 
-def speed(data, n_particles: int = 30, k_samples: int = 10, seed: int = 2) -> dict:
+class Timer:
+    """Context manager appending (wall s, thread CPU s) to a list."""
+
+    def __init__(self, samples: list) -> None:
+        self.samples = samples
+
+    def __enter__(self):
+        self.wall, self.cpu = time.perf_counter(), time.thread_time()
+
+    def __exit__(self, *exc):
+        self.samples.append((time.perf_counter() - self.wall, time.thread_time() - self.cpu))
+
+
+def speed(data, tile_size: int = 32, n_particles: int = 30, k_samples: int = 27, seed: int = 2):
     """Particle maps that really differ (each particle inserts at its own jittered pose)."""
     poses, ranges, angles, range_max = data
     rng = np.random.default_rng(seed)
-    maps = TiledMapSet(n_particles)
+    maps = TiledMapSet(n_particles, tile_size=tile_size)
     timings = {"insert_30": [], "tracking_match": []}
     timings.update({f"match_all_30/{name}": [] for name in METHODS})
-    timings[f"log_likelihood_30x{k_samples}"] = []
+    timings[f"log_likelihood_all_30x{k_samples}"] = []
     matchers = {name: ScanMatcher(**kw) for name, kw in METHODS.items()}
     tracking = ScanMatcher()
     for k in range(len(poses)):
@@ -134,24 +160,19 @@ def speed(data, n_particles: int = 30, k_samples: int = 10, seed: int = 2) -> di
             points = points_of(ranges[k], angles, range_max)
             starts = particle_poses + rng.normal(0, [0.05, 0.05, 0.02], (n_particles, 3))
             for name, matcher in matchers.items():
-                t0 = time.perf_counter()
-                matcher.match_all(maps, starts, points)
-                timings[f"match_all_30/{name}"].append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            tracking.match(maps, 0, starts[0], points)
-            timings["tracking_match"].append(time.perf_counter() - t0)
+                with Timer(timings[f"match_all_30/{name}"]):
+                    matcher.match_all(maps, starts, points)
+            with Timer(timings["tracking_match"]):
+                tracking.match(maps, 0, starts[0], points)
             candidates = starts[:, None, :] + rng.normal(0, 0.01, (n_particles, k_samples, 3))
-            t0 = time.perf_counter()
-            for p in range(n_particles):
-                tracking.log_likelihood(maps, p, candidates[p], points)
-            timings[f"log_likelihood_30x{k_samples}"].append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        maps.insert_scans(particle_poses, ranges[k], angles, 0.0, range_max, 0.0, None, 30.0)
-        timings["insert_30"].append(time.perf_counter() - t0)
+            with Timer(timings[f"log_likelihood_all_30x{k_samples}"]):
+                tracking.log_likelihood_all(maps, candidates, points)
+        with Timer(timings["insert_30"]):
+            maps.insert_scans(particle_poses, ranges[k], angles, 0.0, range_max, 0.0, None, 30.0)
         if k % 10 == 9:  # resample now and then, as the filter would
             maps.resample(np.sort(rng.integers(0, n_particles, n_particles)))
     report = {name: percentiles(samples) for name, samples in timings.items()}
-    single = TiledMapSet(1)
+    single = TiledMapSet(1, tile_size=tile_size)
     for k in range(len(poses)):
         single.insert_scans(poses[k : k + 1], ranges[k], angles, 0.0, range_max, 0.0, None, 30.0)
     report["memory"] = {
@@ -184,7 +205,8 @@ def main() -> None:
     results = {"jit_s": time.perf_counter() - t0}
     sim = simulated_scans(args.scans)
     results["sim_accuracy"] = accuracy(sim, warmup=10)
-    results["sim_speed"] = speed(sim)
+    for tile_size in (16, 32, 64):
+        results[f"sim_speed_T{tile_size}"] = speed(sim, tile_size)
     intel = intel_scans(args.scans)
     if intel is not None:
         results["intel_accuracy"] = accuracy(intel, warmup=10)

@@ -156,8 +156,20 @@ def _print_relations(trajectory, relations: Path, offset: float, tol: float) -> 
 
 
 def _print_ate(trajectory, gt: Path) -> None:
+    from rich.table import Table
+
     from slamcore.eval.ate import ate
     from slamcore.io.tum import read_tum
 
     result = ate(trajectory, read_tum(gt))
-    console.print(f"ATE: {result}")
+    table = Table(title=f"ATE after SE(2) alignment ({result.n_matched} poses matched)")
+    for column in ("error", "rmse", "mean", "median", "std", "max"):
+        table.add_column(column, justify="right")
+    for name, stats in (
+        ("translation [m]", result.translation),
+        ("rotation [deg]", result.rotation_deg),
+    ):
+        table.add_row(
+            name, *(f"{getattr(stats, k):.4f}" for k in ("rmse", "mean", "median", "std", "max"))
+        )
+    console.print(table)

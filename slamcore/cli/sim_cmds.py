@@ -16,6 +16,12 @@ class LidarChoice(StrEnum):
     sick_lms = "sick_lms"
 
 
+class OdometryChoice(StrEnum):
+    calibrated = "calibrated"
+    uncalibrated = "uncalibrated"
+    perfect = "perfect"
+
+
 class YawChoice(StrEnum):
     none = "none"
     integrated = "integrated"
@@ -29,30 +35,41 @@ def sim_command(
     ),
     out: Path = typer.Option(Path("sim_out"), "--out", "-o", help="Output folder."),
     duration: float | None = typer.Option(
-        None, "--duration", "-d", min=0.0, help="Simulated seconds [default: until the route ends]."
+        None, "--duration", "-d", min=0.0, help="Simulated seconds (default: until the route ends)."
     ),
     lidar: LidarChoice = typer.Option(LidarChoice.tim781, "--lidar", help="LiDAR preset."),
     seed: int = typer.Option(0, "--seed", help="Seed of the world details and all noise."),
     slip: bool = typer.Option(False, "--slip/--no-slip", help="Wheel-slip events (1 per min)."),
     odom_rate: float = typer.Option(50.0, "--odom-rate", min=1.0, help="Odometry rate (Hz)."),
     range_noise: float | None = typer.Option(
-        None, "--range-noise", min=0.0, help="LiDAR range noise std (m) [default: preset]."
+        None, "--range-noise", min=0.0, help="LiDAR range noise std (m) (default: the preset's)."
     ),
     dropout: float | None = typer.Option(
-        None, "--dropout", min=0.0, max=1.0, help="LiDAR dropout probability [default: preset]."
+        None,
+        "--dropout",
+        min=0.0,
+        max=1.0,
+        help="LiDAR dropout probability (default: the preset's).",
     ),
     sweep_motion: bool = typer.Option(
         False, "--sweep-motion", help="Beams measured during the sweep (motion distortion)."
     ),
-    perfect_odometry: bool = typer.Option(
-        False, "--perfect-odometry", help="Odometry without systematic or random error."
+    odometry_model: OdometryChoice = typer.Option(
+        OdometryChoice.calibrated, "--odometry", help="Wheel odometry error model."
     ),
     imu_yaw: YawChoice = typer.Option(YawChoice.none, "--imu-yaw", help="IMU yaw output."),
     repeat: bool = typer.Option(False, "--repeat", help="Drive the route again until --duration."),
     people: int = typer.Option(
         0, "--people", min=0, help="People walking beside the route (seen, not in the map)."
     ),
-    name: str | None = typer.Option(None, "--name", help="File name stem [default: world name]."),
+    route: Path | None = typer.Option(
+        None,
+        "--route",
+        help="Waypoints file, one 'x y' (m) per line, instead of the world's route.",
+    ),
+    name: str | None = typer.Option(
+        None, "--name", help="File name stem (default: the world's name)."
+    ),
     png: bool = typer.Option(True, "--png/--no-png", help="Also write a PNG of world and route."),
 ) -> None:
     """Simulate a robot driving WORLD's route; write NAME.clf, NAME.tum, NAME_map.yaml/.pgm."""
@@ -70,6 +87,20 @@ def sim_command(
     from slamcore.sim.render import render_world
 
     sim_world = make_world(world, seed=seed)
+    if route is not None:
+        from slamcore.sim import ROUTE_CLEARANCE_M
+
+        waypoints = np.loadtxt(route, ndmin=2, comments="#")
+        if waypoints.shape[1] != 2 or waypoints.shape[0] < 2:
+            raise ValueError(f"{route}: need at least two lines of 'x y', got {waypoints.shape}")
+        clearance = sim_world.path_clearance(waypoints)
+        if clearance < ROUTE_CLEARANCE_M:
+            raise ValueError(
+                f"{route}: the route passes {clearance:.2f} m from a wall or unknown space "
+                f"(needs {ROUTE_CLEARANCE_M} m)"
+            )
+        sim_world.route = waypoints
+        sim_world.start_heading = None
     lidar_model = LIDAR_PRESETS[lidar.value]
     if range_noise is not None:
         lidar_model = lidar_model.with_(range_noise_std=range_noise, range_noise_fraction=0.0)
@@ -77,7 +108,11 @@ def sim_command(
         lidar_model = lidar_model.with_(dropout_probability=dropout)
     if sweep_motion:
         lidar_model = lidar_model.with_(sweep_motion=True)
-    odometry = OdometryNoise.perfect() if perfect_odometry else OdometryNoise()
+    odometry = {
+        OdometryChoice.calibrated: OdometryNoise,
+        OdometryChoice.uncalibrated: OdometryNoise.uncalibrated,
+        OdometryChoice.perfect: OdometryNoise.perfect,
+    }[odometry_model]()
     if slip:
         odometry = dataclasses.replace(odometry, slip_rate_per_min=1.0)
     sim = Simulator(

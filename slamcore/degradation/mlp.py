@@ -24,6 +24,8 @@ from typing import Literal
 
 import numpy as np
 
+from slamcore.degradation import _kernels as kernels
+
 __all__ = [
     "CLOUD_SIZE",
     "CLOUD_SCALE_M",
@@ -36,6 +38,7 @@ __all__ = [
 
 CLOUD_SIZE = 30
 CLOUD_SCALE_M = 0.05
+CLOUD_CLIP = 50.0
 LAYER_SIZES = (2 * CLOUD_SIZE, 20, 14, 4, 2)
 Normalization = Literal["faithful", "corrected"]
 
@@ -67,9 +70,16 @@ def normalize_cloud(xy: np.ndarray, mode: Normalization = "corrected") -> np.nda
         raise ValueError(f"mode: must be 'faithful' or 'corrected' (got {mode!r})")
     covariance = centred.T @ centred / max(len(centred), 1)
     _, vectors = np.linalg.eigh(covariance)
-    rotated = centred @ vectors[:, ::-1]
+    major = (
+        vectors[:, 1]
+        if vectors[0, 1] > 0 or (vectors[0, 1] == 0 and vectors[1, 1] > 0)
+        else -vectors[:, 1]
+    )
+    # signs fixed (major axis points to +x, minor is it turned by +90 deg) so that a cloud has
+    # one normalized form, the same as the numba kernel's
+    rotated = centred @ np.column_stack((major, [-major[1], major[0]]))
     rotated = rotated[np.argsort(rotated[:, 0], kind="stable")]
-    return np.clip(rotated / CLOUD_SCALE_M, -50.0, 50.0).ravel()
+    return np.clip(rotated / CLOUD_SCALE_M, -CLOUD_CLIP, CLOUD_CLIP).ravel()
 
 
 @dataclass
@@ -108,9 +118,31 @@ class DegradationMLP:
         return exp / exp.sum(axis=1, keepdims=True)
 
     def degree(self, poses: np.ndarray, weights: np.ndarray | None = None) -> float:
-        """Degradation degree ``c`` in [0, 1] of a particle cloud (N, >=2)."""
-        cloud = normalize_cloud(subsample_cloud(poses, weights), self.normalization)
-        return float(self.forward(cloud[None, :])[0, 1])
+        """Degradation degree ``c`` in [0, 1] of a particle cloud (N, >=2).
+
+        Numba kernels (:mod:`slamcore.degradation._kernels`) for the four-layer network; the
+        numpy :func:`normalize_cloud` and :meth:`forward` are the reference.
+        """
+        xy = np.ascontiguousarray(subsample_cloud(poses, weights), dtype=np.float64)
+        if len(self.weights) != 4:
+            return float(self.forward(normalize_cloud(xy, self.normalization)[None, :])[0, 1])
+        inputs = np.empty(2 * xy.shape[0])
+        if self.normalization == "faithful":
+            kernels.normalize_cloud_faithful(xy, inputs)
+        else:
+            kernels.normalize_cloud_corrected(xy, CLOUD_SCALE_M, CLOUD_CLIP, inputs)
+        return float(kernels.mlp_forward(inputs, *self._contiguous())[1])
+
+    def _contiguous(self) -> tuple[np.ndarray, ...]:
+        cached = getattr(self, "_kernel_arrays", None)
+        if cached is None:
+            cached = tuple(
+                np.ascontiguousarray(a, dtype=np.float64)
+                for pair in zip(self.weights, self.biases, strict=True)
+                for a in pair
+            )
+            self._kernel_arrays = cached
+        return cached
 
     def save(self, path: str | Path) -> None:
         arrays = {f"w{i}": w for i, w in enumerate(self.weights)}

@@ -9,8 +9,8 @@ float64 (m, 2) beam end points in the laser frame.
 Two map functions:
 
 - The *occupancy surface* of pyramid level ``level``: blocks of 2^level x 2^level cells
-  valued by their maximum log-odds ``l`` as ``tanh(l / 2)`` (0 for free or unknown, -> 1 for certain walls),
-  bilinearly interpolated between block centres. It is continuous with a gradient, which
+  valued by their maximum log-odds ``l`` as ``tanh(l / 2)`` (0 for free or unknown, -> 1 for
+  certain walls), bilinearly interpolated between block centres. It is continuous with a gradient, which
   Gauss-Newton needs (Kohlbrecher et al. 2011, Hector SLAM, eqs. 4-13). The block maxima come
   from the tiles' max-pyramid, so every level costs four lookups per point.
 - The *likelihood field*: per end point the distance to the nearest occupied cell centre
@@ -185,8 +185,9 @@ def surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
     """
     c = math.cos(pose[2])
     s = math.sin(pose[2])
-    hessian[:, :] = 0.0
-    gradient[:] = 0.0
+    # scalar accumulators stay in registers; array updates per point cost twice as much
+    h00 = h01 = h02 = h11 = h12 = h22 = 0.0
+    g0 = g1 = g2 = 0.0
     cost = 0.0
     for k in range(points.shape[0]):
         px = points[k, 0]
@@ -199,18 +200,24 @@ def surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
         residual = 1.0 - value
         cost += residual * residual
         gt = gx * (-s * px - c * py) + gy * (c * px - s * py)
-        gradient[0] += gx * residual
-        gradient[1] += gy * residual
-        gradient[2] += gt * residual
-        hessian[0, 0] += gx * gx
-        hessian[0, 1] += gx * gy
-        hessian[0, 2] += gx * gt
-        hessian[1, 1] += gy * gy
-        hessian[1, 2] += gy * gt
-        hessian[2, 2] += gt * gt
-    hessian[1, 0] = hessian[0, 1]
-    hessian[2, 0] = hessian[0, 2]
-    hessian[2, 1] = hessian[1, 2]
+        g0 += gx * residual
+        g1 += gy * residual
+        g2 += gt * residual
+        h00 += gx * gx
+        h01 += gx * gy
+        h02 += gx * gt
+        h11 += gy * gy
+        h12 += gy * gt
+        h22 += gt * gt
+    hessian[0, 0] = h00
+    hessian[0, 1] = hessian[1, 0] = h01
+    hessian[0, 2] = hessian[2, 0] = h02
+    hessian[1, 1] = h11
+    hessian[1, 2] = hessian[2, 1] = h12
+    hessian[2, 2] = h22
+    gradient[0] = g0
+    gradient[1] = g1
+    gradient[2] = g2
     return cost
 
 
@@ -405,6 +412,21 @@ def log_likelihoods(pool, pyramid, table, base_x, base_y, tile_shift, resolution
         _, out[k] = endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
                                    poses[k], points, model, level, window, occupied_log_odds,
                                    sigma, max_distance)  # fmt: skip
+    return out
+
+
+@njit(cache=True, nogil=True)
+def log_likelihoods_all(pool, pyramid, tables, particles, base_x, base_y, tile_shift, resolution,
+                        poses, points, model, level, window, occupied_log_odds, sigma,
+                        max_distance):  # fmt: skip
+    """Float64 (N, K) log-likelihood of ``poses[i, k]`` against the map of ``particles[i]``."""
+    out = np.empty((poses.shape[0], poses.shape[1]))
+    for i in range(poses.shape[0]):
+        table = tables[particles[i]]
+        for k in range(poses.shape[1]):
+            _, out[i, k] = endpoint_terms(pool, pyramid, table, base_x, base_y, tile_shift,
+                                          resolution, poses[i, k], points, model, level, window,
+                                          occupied_log_odds, sigma, max_distance)  # fmt: skip
     return out
 
 

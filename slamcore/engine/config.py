@@ -101,7 +101,9 @@ class LaserConfig(_Section):
         80.0, gt=0, description="beams longer than this are not used for matching, m (maxUrange)"
     )
     max_clear_range: float = Field(
-        0.0, ge=0, description="free space is cleared along no-return beams up to this, m (0 = off, as GMapping)"
+        0.0,
+        ge=0,
+        description="clear free space along no-return beams up to this, m (0 = off, GMapping)",
     )
     min_valid_beams: int = Field(
         10, ge=1, description="a scan with fewer usable beams is not matched or integrated"

@@ -21,6 +21,7 @@ the laser frame (``LaserScan.points()``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -201,10 +202,10 @@ class ScanMatcher:
         if n and (particles.min() < 0 or particles.max() >= maps.n_particles):
             raise ValueError("particle index out of range")
         valid = self._valid_points(points)
-        identity = np.broadcast_to(np.eye(3) * 1e6, (n, 3, 3)).copy()
         if valid.shape[0] < max(self.min_valid_beams, 1) or n == 0:
+            unknown = np.tile(np.eye(3) * 1e6, (n, 1, 1))
             return MatchBatch(
-                poses0.copy(), np.zeros(n), np.zeros((n, 3, 3)), identity, int(valid.shape[0]),
+                poses0.copy(), np.zeros(n), np.zeros((n, 3, 3)), unknown, int(valid.shape[0]),
                 np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
             )  # fmt: skip
         match_points = _subsample(valid, self.max_match_points)
@@ -259,8 +260,39 @@ class ScanMatcher:
         pool, pyramid, tables, base_x, base_y, tile_shift = maps.kernel_view()
         return kernels.log_likelihoods(
             pool, pyramid, tables[particle], base_x, base_y, tile_shift, maps.resolution, poses,
-            score_points, self._model, self.likelihood_level, self.likelihood_window, self.occupied_log_odds,
-            self.likelihood_sigma, self._max_distance(maps),
+            score_points, self._model, self.likelihood_level, self.likelihood_window,
+            self.occupied_log_odds, self.likelihood_sigma, self._max_distance(maps),
+        )  # fmt: skip
+
+    def log_likelihood_all(
+        self,
+        maps: TiledMapSet,
+        poses: np.ndarray,
+        points: np.ndarray,
+        particles: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Float64 (N, K) :meth:`log_likelihood` of ``poses[i]`` (N, K, 3) against the map of
+        particle ``particles[i]`` (default i), in one numba call."""
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        if poses.ndim != 3 or poses.shape[2] != 3:
+            raise ValueError(f"poses must be (N, K, 3), got {poses.shape}")
+        n = poses.shape[0]
+        if particles is None:
+            particles = np.arange(n, dtype=np.int64)
+        particles = np.ascontiguousarray(particles, dtype=np.int64).ravel()
+        if particles.shape[0] != n:
+            raise ValueError("particles and poses differ in length")
+        if n and (particles.min() < 0 or particles.max() >= maps.n_particles):
+            raise ValueError("particle index out of range")
+        valid = self._valid_points(points)
+        if valid.shape[0] == 0 or n == 0:
+            return np.zeros(poses.shape[:2])
+        score_points = _subsample(valid, self.max_score_points)
+        pool, pyramid, tables, base_x, base_y, tile_shift = maps.kernel_view()
+        return kernels.log_likelihoods_all(
+            pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution, poses,
+            score_points, self._model, self.likelihood_level, self.likelihood_window,
+            self.occupied_log_odds, self.likelihood_sigma, self._max_distance(maps),
         )  # fmt: skip
 
     # ------------------------------------------------------------------ internals
@@ -278,16 +310,21 @@ class ScanMatcher:
             return np.zeros((0, 2))
         if points.ndim != 2 or points.shape[1] != 2:
             raise ValueError(f"points must be (m, 2), got {points.shape}")
-        finite = np.all(np.isfinite(points), axis=1)
-        return np.ascontiguousarray(points[finite])
+        if np.isfinite(points).all():
+            return np.ascontiguousarray(points)
+        return np.ascontiguousarray(points[np.isfinite(points).all(axis=1)])
+
+
+@lru_cache(maxsize=256)
+def _subsample_index(count: int, limit: int) -> np.ndarray:
+    return np.linspace(0, count - 1, limit).round().astype(np.int64)
 
 
 def _subsample(points: np.ndarray, limit: int) -> np.ndarray:
     """At most ``limit`` points, evenly spread over the scan order (0 = all)."""
     if limit <= 0 or points.shape[0] <= limit:
         return points
-    index = np.linspace(0, points.shape[0] - 1, limit).round().astype(np.int64)
-    return np.ascontiguousarray(points[index])
+    return points[_subsample_index(points.shape[0], limit)]
 
 
 def _laplace_covariances(hessians: np.ndarray, n_points: int) -> np.ndarray:

@@ -12,8 +12,8 @@ For every particle ``i`` with previous pose ``x_{t-1}`` and odometry increment `
    (eqs. 12 and 20), here ``* dV`` so that ``eta`` approximates the integral it stands for.
 
 When the match fails (too few usable beams, or a score below ``min_score``) the particle takes
-a sample of the motion model ``p(x_t | x_{t-1}, u)`` instead and is weighed by the observation likelihood there (the plain SIR
-step); the count and reasons are reported in the diagnostics.
+a sample of the motion model ``p(x_t | x_{t-1}, u)`` instead and is weighed by the observation
+likelihood there (the plain SIR step); the count and reasons are reported in the diagnostics.
 """
 
 from __future__ import annotations
@@ -175,9 +175,12 @@ class ImprovedProposal:
         candidates = modes[:, None, :] + self.offsets[None, :, :]
         candidates[..., 2] = wrap_angles(candidates[..., 2])
         scan_term = self.log_likelihood(maps, candidates, points)
-        predicted_ll = None
-        if self.score_weighting is not None or not ok.all():
+        predicted_ll = np.zeros(n)
+        if self.score_weighting is not None:
             predicted_ll = self.log_likelihood(maps, predicted[:, None, :], points)[:, 0]
+        elif not ok.all():
+            failed = np.flatnonzero(~ok)
+            predicted_ll[failed] = self._log_likelihood_of(maps, failed, predicted, points)
         if self.score_weighting is not None:
             context = ScoreContext(points, predicted, predicted_ll, modes)
             scan_term = np.asarray(self.score_weighting(scan_term, context), dtype=np.float64)
@@ -212,6 +215,15 @@ class ImprovedProposal:
         return np.stack(
             [self.matcher.log_likelihood(maps, i, poses[i], points) for i in range(poses.shape[0])]
         ).astype(np.float64)
+
+    def _log_likelihood_of(self, maps, particles: np.ndarray, poses: np.ndarray, points):
+        """Log-likelihood (len(particles),) of ``poses[i]`` against the map of each listed i."""
+        return np.array(
+            [
+                self.matcher.log_likelihood(maps, int(i), poses[i : i + 1], points)[0]
+                for i in particles
+            ]
+        )
 
     def _match(self, maps, predicted: np.ndarray, points: np.ndarray):
         results = self.matcher.match_all(maps, predicted, points)

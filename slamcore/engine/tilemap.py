@@ -37,7 +37,12 @@ DEFAULT_L_OCC = L_OCC
 DEFAULT_L_FREE = L_FREE
 DEFAULT_L_MIN = L_MIN
 DEFAULT_L_MAX = L_MAX
-_INITIAL_CAPACITY = 64
+# Slots reserved up front: 256 + 48 per particle (30 particles: 1,696 slots, 36 MB of address
+# space at T = 64). np.empty memory is only resident once touched, and slots are handed out
+# lowest first, so the reservation costs no RSS; it saves copying the whole pool when it grows
+# (17 MB for 30 particles on the hospital world, a 10 ms spike).
+_RESERVED_SLOTS = 256
+_RESERVED_SLOTS_PER_PARTICLE = 48
 _STATE_FORMAT = 1
 
 
@@ -62,7 +67,7 @@ class TiledMapSet:
         self,
         n_particles: int,
         resolution: float = 0.05,
-        tile_size: int = 64,
+        tile_size: int = 32,
         l_occ: float = DEFAULT_L_OCC,
         l_free: float = DEFAULT_L_FREE,
         l_min: float = DEFAULT_L_MIN,
@@ -90,7 +95,8 @@ class TiledMapSet:
         self._stamps = np.zeros((n_particles, 0, 0), dtype=np.int64)
         self._rebased = np.zeros(n_particles, dtype=np.int64)
         self._tile_origin = np.zeros(2, dtype=np.int64)  # world tile (otx, oty) of entry (0, 0)
-        self._grow_pool(_INITIAL_CAPACITY)
+        self._high_water = 0  # slots below this have been used (are resident)
+        self._grow_pool(_RESERVED_SLOTS + _RESERVED_SLOTS_PER_PARTICLE * n_particles)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -119,12 +125,15 @@ class TiledMapSet:
         return int(self._pool.shape[0] - self._free_top[0])
 
     def memory_bytes(self) -> int:
-        """Bytes held by the tile pool, the reference counts and the per-particle tables."""
-        arrays = (
-            self._pool, self._pyramid, self._refcount, self._free_stack, self._tables,
-            self._stamps,
-        )  # fmt: skip
-        return int(sum(a.nbytes for a in arrays))
+        """Bytes held: the pool slots ever used (with their pyramids), the reference counts,
+        the free-slot stack and the per-particle tables and stamps.
+
+        Reserved but never used slots are left out: they are untouched ``np.empty`` pages,
+        which the OS does not back with memory.
+        """
+        slot_bytes = (self._pool.nbytes + self._pyramid.nbytes) // max(self._pool.shape[0], 1)
+        arrays = (self._refcount, self._free_stack, self._tables, self._stamps)
+        return int(self._high_water * slot_bytes + sum(a.nbytes for a in arrays))
 
     def kernel_view(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, int]:
         """``(pool, pyramid, tables, base_x, base_y, tile_shift)`` for read-only kernels.
@@ -194,14 +203,15 @@ class TiledMapSet:
         position = 0
         while position < selected.size:
             position, need = kernels.insert_rays(
-                self._pool, self._pyramid, self._refcount, self._free_stack, self._free_top, self._tables,
-                self._stamps, self.version, int(base[0]), int(base[1]), self.tile_size,
+                self._pool, self._pyramid, self._refcount, self._free_stack, self._free_top,
+                self._tables, self._stamps, self.version, int(base[0]), int(base[1]), self.tile_size,
                 start, end, kind, selected, position,
                 self.l_occ, self.l_free, self.l_min, self.l_max,
             )  # fmt: skip
             if position < selected.size:
                 capacity = self._pool.shape[0]
                 self._grow_pool(max(2 * capacity, capacity + 2 * need))
+        self._update_high_water()
 
     def resample(self, parents: np.ndarray) -> None:
         """Particle ``i`` of the new set takes the map of old particle ``parents[i]``.
@@ -294,15 +304,16 @@ class TiledMapSet:
         tables = np.ascontiguousarray(state["tables"], dtype=np.int32)
         maps = cls(tables.shape[0], resolution, int(tile_size), l_occ, l_free, l_min, l_max)
         tiles = np.ascontiguousarray(state["tiles"], dtype=np.float32)
-        maps._pool = tiles.copy() if tiles.shape[0] else maps._pool
+        if tiles.shape[0] > maps._pool.shape[0]:
+            maps._grow_pool(tiles.shape[0] + _RESERVED_SLOTS)
+        maps._pool[: tiles.shape[0]] = tiles
         maps._tables = tables.copy()
         maps._stamps = np.ascontiguousarray(state["stamps"], dtype=np.int64).copy()
         maps._rebased = np.ascontiguousarray(state["rebased"], dtype=np.int64).copy()
         maps._tile_origin = np.ascontiguousarray(state["tile_origin"], dtype=np.int64).copy()
         maps.version = int(state["version"])
-        maps._pyramid = np.zeros((maps._pool.shape[0], _pyramid_size(maps.tile_size)), np.float32)
-        maps._refcount = np.zeros(maps._pool.shape[0], dtype=np.int32)
         maps._recount()
+        maps._update_high_water()
         kernels.rebuild_pyramids(maps._pool, maps._pyramid, maps._refcount)
         return maps
 
@@ -319,6 +330,11 @@ class TiledMapSet:
         self._free_stack = np.zeros(self._pool.shape[0], dtype=np.int32)
         self._free_stack[: free.size] = free
         self._free_top[0] = free.size
+
+    def _update_high_water(self) -> None:
+        used = np.flatnonzero(self._refcount)
+        if used.size:
+            self._high_water = max(self._high_water, int(used[-1]) + 1)
 
     def _grow_pool(self, capacity: int) -> None:
         old = self._pool.shape[0]

@@ -43,6 +43,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from slamcore.degradation import _kernels as degradation_kernels
 from slamcore.degradation.compensation import phi
 from slamcore.degradation.mlp import DegradationMLP
 from slamcore.engine.apso import ApsoSettings, apso_refine
@@ -129,8 +130,10 @@ def hessian_confidence(raw: np.ndarray, threshold: float = HESSIAN_THRESHOLD) ->
     barely tell apart (``phi(0.6) = 0.90``); the MLP's ``c`` is a class probability, so the
     Hessian degree is mapped to one by a logistic around the calibrated threshold.
     """
-    z = (np.asarray(raw, dtype=np.float64) - threshold) / HESSIAN_SOFTNESS
-    return 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+    raw = np.ascontiguousarray(raw, dtype=np.float64).ravel()
+    out = np.empty_like(raw)
+    degradation_kernels.logistic_confidence(raw, threshold, HESSIAN_SOFTNESS, out)
+    return out
 
 
 class DegradationMonitor:
@@ -207,18 +210,14 @@ def _cloud_major_axis(xy: np.ndarray) -> np.ndarray:
 def _hessian_degrees(hessians: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-particle degree (N,) and weak axis (N, 2) of the translational Hessian blocks.
 
-    Vectorized :func:`slamcore.degradation.hessian_degradation` (non-finite or non-positive
-    blocks give degree 1).
+    :func:`slamcore.degradation.hessian_degradation` for every particle in one numba call
+    (non-finite or non-positive blocks give degree 1).
     """
-    block = np.asarray(hessians, dtype=np.float64)[:, :2, :2]
-    block = 0.5 * (block + np.swapaxes(block, 1, 2))
-    finite = np.all(np.isfinite(block), axis=(1, 2))
-    block = np.where(finite[:, None, None], block, np.eye(2))
-    values, vectors = np.linalg.eigh(block)
-    largest = values[:, 1]
-    ratio = np.maximum(values[:, 0], 0.0) / np.where(largest > 0.0, largest, 1.0)
-    degrees = np.where(finite & (largest > 0.0), 1.0 - np.sqrt(ratio), 1.0)
-    return degrees, vectors[:, :, 0]
+    hessians = np.ascontiguousarray(hessians, dtype=np.float64).reshape(-1, 3, 3)
+    degrees = np.empty(hessians.shape[0])
+    axes = np.empty((hessians.shape[0], 2))
+    degradation_kernels.hessian_degrees(hessians, degrees, axes)
+    return degrees, axes
 
 
 class ApsoRefiner:

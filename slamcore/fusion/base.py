@@ -1,7 +1,9 @@
 """The motion front-end protocol: what feeds the particle filter its motion input.
 
 A front-end takes odometry, IMU (and optionally scans, for ICP odometry) and answers
-``pose_at(t)``: the base pose at time ``t`` in the front-end's own odometry frame. The filter
+``pose_at(t)``: the base pose at time ``t`` (the scan's stamp, laser clock) in the front-end's
+own odometry frame. ``diagnostics()`` reports its state (slip flag, time-alignment counts,
+ICP quality, extrinsics) as JSON-ready values, ``sensor_weights()`` its sources' reliability. The filter
 uses the difference of two such poses as its odometry motion ``u`` (Probabilistic Robotics 5.4).
 """
 
@@ -43,6 +45,10 @@ class MotionFrontEnd(Protocol):
 
 class RawOdometry:
     """Wheel odometry only: poses interpolated in SE(2) between the two bracketing readings.
+
+    The minimal front-end without time alignment or slip checks (no numba, no config); the
+    ``raw`` mode of :func:`slamcore.fusion.make_frontend` builds the full
+    :class:`slamcore.fusion.raw.OdometryFrontEnd` instead.
 
     A time after the newest reading is extrapolated at constant velocity for at most
     ``max_extrapolation_s``; beyond that ``pose_at`` returns the newest pose.

@@ -69,11 +69,12 @@ class EkfConfig(_Section):
         True, description="estimate the gyro bias while the wheels report standing still"
     )
     icp_bias_gain: float = Field(
-        0.05,
+        0.0,
         ge=0,
         le=1,
         description="share of each scan interval's gyro-vs-ICP rate difference that moves the "
-        "gyro bias estimate (0 = off)",
+        "gyro bias estimate (0 = off; off by default: on the simulator's sweeping LiDAR the "
+        "scan-to-scan rotation carries a ~0.005 rad/s bias of its own)",
     )
     initial_pose_sigma: float = Field(1e-3, gt=0, description="initial x, y sigma, m")
     initial_heading_sigma: float = Field(1e-3, gt=0, description="initial heading sigma, rad")
@@ -157,8 +158,8 @@ class IcpConfig(_Section):
         True,
         description="match to the closest point on the target's scan polyline, not its samples",
     )
-    voxel_size: float = Field(
-        0.05, ge=0, description="downsampling voxel edge of the source scan, m (0 = off)"
+    source_points: int = Field(
+        500, ge=0, description="ICP source points: every k-th valid return, at most this many"
     )
     grid_cell: float = Field(0.25, gt=0, description="nearest-neighbour hash cell edge, m")
     feature_initial_guess: bool = Field(

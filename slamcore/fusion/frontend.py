@@ -304,7 +304,10 @@ class FusionFrontEnd:
         self.slip = wheel_innovation > 1.0
         if self.slip:
             self.counts["slip_scans"] += 1
-        if fused_innovation > 1.0 and self.corrects_slip and self.config.slip.correct_with_icp:
+        # While the wheels slip their translation is not trusted either, even when the fused
+        # increment (heading fixed by the IMU) stays inside the thresholds.
+        disagrees = self.slip or fused_innovation > 1.0
+        if disagrees and self.corrects_slip and self.config.slip.correct_with_icp:
             self._add_correction(t_prev, t_now, pose_prev, pose_now, corrected)
         elif not self.slip and self.mount_estimator is not None and not check.degenerate:
             self._update_mount(wheels, result.pose)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slamcore.fusion import _kernels as K
+from slamcore.fusion import _icp_kernels as K
 from slamcore.fusion.config import IcpConfig
 from slamcore.geometry import transform_points
 from slamcore.types import LaserScan, Pose2D
@@ -24,6 +24,7 @@ __all__ = ["PreparedScan", "IcpResult", "prepare_scan", "prepare_points", "regis
 
 NORMAL_SPAN = 0.1  # m between the neighbours that define a point's normal
 MAX_JUMP = 0.3  # m between consecutive returns beyond which a surface is broken
+SMOOTHING_HALF_WIDTH = 0  # scan-order neighbours each side averaged into a surface point
 CORNER_SPAN = 0.25  # m of straight wall on each side of a corner
 CORNER_MIN_ANGLE = math.radians(45.0)
 CORNER_MAX_ANGLE = math.radians(135.0)
@@ -39,8 +40,9 @@ DEGENERACY_RATIO = 0.05  # smaller/larger eigenvalue of the normal matrix below 
 class PreparedScan:
     """Scan end points ready for ICP, in the base frame (m).
 
-    ``points`` (m, 2) in scan order; ``sample`` (k, 2) the voxel-downsampled source points;
-    ``normals`` (m, 2); ``corners`` (c, 3) as x, y, bisector angle; ``valid_ratio`` the share of
+    ``points`` (m, 2) in scan order, smoothed along each surface (ICP's target polyline);
+    ``sample`` (k, 2) every k-th raw point (ICP's source); ``normals`` (m, 2) of
+    ``points``; ``corners`` (c, 3) as x, y, bisector angle; ``valid_ratio`` the share of
     beams with a return.
     """
 
@@ -74,14 +76,39 @@ class IcpResult:
         return self.inliers > 0 and self.inlier_ratio >= MIN_INLIER_RATIO
 
 
-def voxel_sample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """One point (the first) per ``voxel``-sized square cell; ``voxel <= 0`` keeps all."""
-    if voxel <= 0.0 or points.shape[0] == 0:
+def smooth_along_scan(points: np.ndarray, half_width: int, max_jump: float) -> np.ndarray:
+    """Moving average of ``2 half_width + 1`` scan-order neighbours within one surface.
+
+    Points whose window crosses a range jump (consecutive points over ``max_jump`` apart) or
+    the scan ends are kept as they are. Averaging along the surface shrinks the range noise
+    that makes the target polyline zig-zag, which would otherwise bias ICP.
+    """
+    n = points.shape[0]
+    if half_width <= 0 or n < 2 * half_width + 1:
         return points
-    keys = np.floor(points / voxel).astype(np.int64)
-    packed = keys[:, 0] * 1_000_003 + keys[:, 1]
-    _, first = np.unique(packed, return_index=True)
-    return np.ascontiguousarray(points[np.sort(first)])
+    gaps = np.hypot(*np.diff(points, axis=0).T) > max_jump
+    breaks = np.concatenate(([0], np.cumsum(gaps)))  # surface id per point
+    width = 2 * half_width + 1
+    csum = np.vstack((np.zeros((1, 2)), np.cumsum(points, axis=0)))
+    out = points.copy()
+    centre = np.arange(half_width, n - half_width)
+    same = breaks[centre - half_width] == breaks[centre + half_width]
+    mean = (csum[centre + half_width + 1] - csum[centre - half_width]) / width
+    out[centre[same]] = mean[same]
+    return np.ascontiguousarray(out)
+
+
+def stride_sample(points: np.ndarray, max_points: int) -> np.ndarray:
+    """Every k-th point in scan order so that at most ``max_points`` remain (0 keeps all).
+
+    A fixed stride, unlike picking one point per voxel, does not depend on the range noise,
+    which would bias the registration (measured: 2.5e-4 rad per scan pair at 2 cm noise).
+    """
+    n = points.shape[0]
+    if max_points <= 0 or n <= max_points:
+        return points
+    stride = -(-n // max_points)
+    return np.ascontiguousarray(points[::stride])
 
 
 def prepare_points(
@@ -89,14 +116,15 @@ def prepare_points(
 ) -> PreparedScan:
     """Prepare scan-ordered base-frame points (m, 2) for registration."""
     points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
-    normals = K.scan_normals(points, NORMAL_SPAN, MAX_JUMP)
+    surface = smooth_along_scan(points, SMOOTHING_HALF_WIDTH, MAX_JUMP)
+    normals = K.scan_normals(surface, NORMAL_SPAN, MAX_JUMP)
     corners = None
     if config.feature_initial_guess:
         corners = K.scan_corners(
             points, CORNER_SPAN, MAX_JUMP, CORNER_MIN_ANGLE, CORNER_MAX_ANGLE, CORNER_STRAIGHTNESS
         )
-    sample = voxel_sample(points, config.voxel_size)
-    return PreparedScan(timestamp, points, sample, normals, corners, valid_ratio)
+    sample = stride_sample(points, config.source_points)
+    return PreparedScan(timestamp, surface, sample, normals, corners, valid_ratio)
 
 
 def prepare_scan(scan: LaserScan, mount: Pose2D, config: IcpConfig) -> PreparedScan:

@@ -12,10 +12,9 @@ the fusion time before fusion.
 
 from __future__ import annotations
 
+import bisect
 from collections import Counter
 from dataclasses import dataclass
-
-import bisect
 
 import numpy as np
 

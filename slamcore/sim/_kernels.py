@@ -412,3 +412,34 @@ def descend(field, row, col):
             break
         r, c = best_r, best_c
     return path[:n].copy()
+
+
+@njit(cache=True, nogil=True)
+def flood_fill(passable, start_rows, start_cols):
+    """bool (H, W): cells reachable over 4-connected ``passable`` cells from the start cells.
+
+    4-connectivity, so a diagonal line of wall cells is never crossed.
+    """
+    height, width = passable.shape
+    reached = np.zeros((height, width), dtype=np.bool_)
+    stack = np.empty(height * width + start_rows.shape[0], dtype=np.int64)
+    size = 0
+    for s in range(start_rows.shape[0]):
+        r, c = start_rows[s], start_cols[s]
+        if passable[r, c] and not reached[r, c]:
+            reached[r, c] = True
+            stack[size] = r * width + c
+            size += 1
+    while size > 0:
+        size -= 1
+        index = stack[size]
+        r = index // width
+        c = index - r * width
+        for k in range(4):
+            rr = r + (1 if k == 0 else -1 if k == 1 else 0)
+            cc = c + (1 if k == 2 else -1 if k == 3 else 0)
+            if 0 <= rr < height and 0 <= cc < width and passable[rr, cc] and not reached[rr, cc]:
+                reached[rr, cc] = True
+                stack[size] = rr * width + cc
+                size += 1
+    return reached

@@ -149,37 +149,18 @@ class Simulator:
             raise ValueError(f"duration_s must be >= 0, got {duration_s}")
         if duration_s is None and self.repeat:
             raise ValueError("repeat=True needs a duration_s")
-        odom_seq, imu_seq, lidar_seq = np.random.SeedSequence(self.seed).spawn(3)
-        lidar_rng = np.random.default_rng(lidar_seq)
-        start = self.world.start_pose()
-        wheels = WheelOdometry(
-            self.odometry, start, np.random.default_rng(odom_seq), self.start_time
-        )
-        self.slip_events = wheels.slip_events
-        imu = Imu(self.imu, start[2], np.random.default_rng(imu_seq))
-        follower = RouteFollower(self.world.route, self.limits)
+        run = _Run(self)
+        self.slip_events = run.wheels.slip_events
         dt = 1.0 / CONTROL_RATE_HZ
         periods = (1.0 / self.odom_rate_hz, 1.0 / self.imu.rate_hz, 1.0 / self.lidar.rate_hz)
         counts = [0, 0, 0]  # readings so far of odom, imu, scan
         next_times = [0.0, 0.0, 0.0]  # time (s from the start) of each sensor's next reading
         end_time = math.inf if duration_s is None else duration_s
-        pose, v, omega = start, 0.0, 0.0
-        distance = turn = 0.0  # true travel along the path (m) and heading change (rad)
-        last_odom = (0.0, 0.0, 0.0)  # (time, distance, turn) at the previous odometry reading
-        sweep_s = (self.lidar.n_beams - 1) * self.lidar.time_increment
-        # (step start time, pose, v, omega) of recent control steps, for sweeping scans.
-        history: deque = deque(maxlen=int(math.ceil(sweep_s / dt)) + 2)
         step = 0
         while True:
             step_start = step * dt
             step_end = step_start + dt
-            if follower.finished and self.repeat:
-                follower = RouteFollower(self.world.route, self.limits)
-            v_next, omega_next = follower.command(pose, v, omega, dt)
-            accel = (v_next - v) / dt
-            v, omega = v_next, omega_next
-            if self.lidar.sweep_motion:
-                history.append((step_start, *pose, v, omega))
+            run.control(step_start, dt)
             # Sensor events in [step_start, step_end), in time order; ties go odom, imu, scan.
             while True:
                 t_odom, t_imu, t_scan = next_times
@@ -190,71 +171,25 @@ class Simulator:
                 counts[kind] += 1
                 next_times[kind] = counts[kind] * periods[kind]
                 tau = max(t_rel - step_start, 0.0)
-                true = integrate_arc(pose, v, omega, tau) if tau > 0.0 else pose
-                timestamp = self.start_time + t_rel
-                true_pose = Pose2D(*true)
                 if kind == 0:
-                    d_now, th_now = distance + v * tau, turn + omega * tau
-                    t_last, d_last, th_last = last_odom
-                    moved, turned = wheels.advance(
-                        d_now - d_last, th_now - th_last, self.start_time + t_last, timestamp
-                    )
-                    span = t_rel - t_last
-                    x, y, theta = wheels.pose
-                    # Trusted values: the plain constructors skip the edge validation.
-                    message = Odometry(
-                        timestamp,
-                        x,
-                        y,
-                        theta,
-                        moved / span if span > 0.0 else 0.0,
-                        turned / span if span > 0.0 else 0.0,
-                    )
-                    last_odom = (t_rel, d_now, th_now)
-                    yield SimEvent("odom", message, true_pose, message.pose)
+                    yield run.odometry(t_rel, tau)
                 elif kind == 1:
-                    gyro, ax, ay, yaw = imu.measure(omega, accel, v, true[2])
-                    yield SimEvent("imu", ImuSample(timestamp, gyro, ax, ay, yaw), true_pose)
+                    yield run.imu_sample(t_rel, tau)
                 else:
-                    lid = self.lidar
-                    beam_poses = _sweep_poses(history, t_rel, lid) if lid.sweep_motion else true
-                    discs = (positions(self.people, t_rel), self._radii) if self.people else None
-                    exact = lid.true_ranges(self.world, beam_poses, discs)
-                    ranges = lid.measure(exact, lidar_rng)
-                    ranges.setflags(write=False)
-                    message = LaserScan(
-                        timestamp,
-                        lid.angle_min,
-                        lid.angle_increment,
-                        lid.range_min,
-                        lid.range_max,
-                        ranges,
-                    )
-                    moved = distance + v * tau - last_odom[1]
-                    turned = turn + omega * tau - last_odom[2]
-                    x, y, theta = wheels.pose
-                    odom_pose = Pose2D(
-                        x + moved * math.cos(theta + turned / 2.0),
-                        y + moved * math.sin(theta + turned / 2.0),
-                        (theta + turned + math.pi) % (2.0 * math.pi) - math.pi,
-                    )
-                    yield SimEvent("scan", message, true_pose, odom_pose)
+                    yield run.scan(t_rel, tau)
             if step_end > end_time + _EPS:
                 return
-            if duration_s is None and follower.finished and v == 0.0 and omega == 0.0:
+            if duration_s is None and run.finished:
                 return
-            pose = integrate_arc(pose, v, omega, dt)
-            distance += v * dt
-            turn += omega * dt
+            run.advance(dt)
             step += 1
 
     def truth(self, duration_s: float | None = None) -> np.ndarray:
         """The true trajectory (n, 4) ``[t, x, y, theta]`` at every odometry and scan time."""
-        rows = [
-            (e.timestamp, e.true_pose.x, e.true_pose.y, e.true_pose.theta)
-            for e in self.stream(duration_s)
-            if e.kind != "imu"
-        ]
+        rows: list[tuple[float, float, float, float]] = []
+        for e in self.stream(duration_s):
+            if e.kind != "imu" and (not rows or rows[-1][0] != e.timestamp):
+                rows.append((e.timestamp, e.true_pose.x, e.true_pose.y, e.true_pose.theta))
         return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
     def write(
@@ -272,3 +207,105 @@ class Simulator:
         from slamcore.sim.output import write_run
 
         return write_run(self, Path(out_dir), duration_s, name or self.world.name, progress)
+
+
+class _Run:
+    """The state of one pass of :meth:`Simulator.stream`: robot, controller and sensors.
+
+    Between control steps the robot drives at constant ``(v, omega)``; ``tau`` arguments are
+    seconds since the start of the current step, ``t_rel`` seconds since the simulation start.
+    """
+
+    def __init__(self, sim: Simulator) -> None:
+        self.sim = sim
+        odom_seq, imu_seq, lidar_seq = np.random.SeedSequence(sim.seed).spawn(3)
+        self.lidar_rng = np.random.default_rng(lidar_seq)
+        self.pose = sim.world.start_pose()
+        self.wheels = WheelOdometry(
+            sim.odometry, self.pose, np.random.default_rng(odom_seq), sim.start_time
+        )
+        self.imu = Imu(sim.imu, self.pose[2], np.random.default_rng(imu_seq))
+        self.follower = RouteFollower(sim.world.route, sim.limits)
+        self.v = self.omega = self.accel = 0.0
+        self.distance = self.turn = 0.0  # true travel along the path (m), heading change (rad)
+        self.last_odom = (0.0, 0.0, 0.0)  # (t_rel, distance, turn) at the last odometry reading
+        lidar = sim.lidar
+        sweep_s = (lidar.n_beams - 1) * lidar.time_increment
+        # (step start, x, y, theta, v, omega) of recent control steps, for sweeping scans.
+        self.history: deque = deque(maxlen=int(math.ceil(sweep_s * CONTROL_RATE_HZ)) + 2)
+
+    @property
+    def finished(self) -> bool:
+        return self.follower.finished and self.v == 0.0 and self.omega == 0.0
+
+    def control(self, step_start: float, dt: float) -> None:
+        """Choose the velocities of the step that starts now."""
+        if self.follower.finished and self.sim.repeat:
+            self.follower = RouteFollower(self.sim.world.route, self.sim.limits)
+        v, omega = self.follower.command(self.pose, self.v, self.omega, dt)
+        self.accel = (v - self.v) / dt
+        self.v, self.omega = v, omega
+        if self.sim.lidar.sweep_motion:
+            self.history.append((step_start, *self.pose, v, omega))
+
+    def advance(self, dt: float) -> None:
+        """Move to the end of the step."""
+        self.pose = integrate_arc(self.pose, self.v, self.omega, dt)
+        self.distance += self.v * dt
+        self.turn += self.omega * dt
+
+    def _true(self, tau: float) -> tuple[float, float, float]:
+        return integrate_arc(self.pose, self.v, self.omega, tau) if tau > 0.0 else self.pose
+
+    def odometry(self, t_rel: float, tau: float) -> SimEvent:
+        distance, turn = self.distance + self.v * tau, self.turn + self.omega * tau
+        t_last, distance_last, turn_last = self.last_odom
+        start_time = self.sim.start_time
+        moved, turned = self.wheels.advance(
+            distance - distance_last, turn - turn_last, start_time + t_last, start_time + t_rel
+        )
+        span = t_rel - t_last
+        x, y, theta = self.wheels.pose
+        # Trusted values: the plain constructors skip the edge validation.
+        message = Odometry(
+            start_time + t_rel,
+            x,
+            y,
+            theta,
+            moved / span if span > 0.0 else 0.0,
+            turned / span if span > 0.0 else 0.0,
+        )
+        self.last_odom = (t_rel, distance, turn)
+        return SimEvent("odom", message, Pose2D(*self._true(tau)), message.pose)
+
+    def imu_sample(self, t_rel: float, tau: float) -> SimEvent:
+        true = self._true(tau)
+        gyro, ax, ay, yaw = self.imu.measure(self.omega, self.accel, self.v, true[2])
+        message = ImuSample(self.sim.start_time + t_rel, gyro, ax, ay, yaw)
+        return SimEvent("imu", message, Pose2D(*true))
+
+    def scan(self, t_rel: float, tau: float) -> SimEvent:
+        sim, lidar = self.sim, self.sim.lidar
+        true = self._true(tau)
+        beam_poses = _sweep_poses(self.history, t_rel, lidar) if lidar.sweep_motion else true
+        discs = (positions(sim.people, t_rel), sim._radii) if sim.people else None
+        ranges = lidar.measure(lidar.true_ranges(sim.world, beam_poses, discs), self.lidar_rng)
+        ranges.setflags(write=False)
+        message = LaserScan(
+            sim.start_time + t_rel,
+            lidar.angle_min,
+            lidar.angle_increment,
+            lidar.range_min,
+            lidar.range_max,
+            ranges,
+        )
+        # The odometry pose at the scan: the last reading advanced by the true motion since.
+        moved = self.distance + self.v * tau - self.last_odom[1]
+        turned = self.turn + self.omega * tau - self.last_odom[2]
+        x, y, theta = self.wheels.pose
+        odom_pose = Pose2D(
+            x + moved * math.cos(theta + turned / 2.0),
+            y + moved * math.sin(theta + turned / 2.0),
+            (theta + turned + math.pi) % (2.0 * math.pi) - math.pi,
+        )
+        return SimEvent("scan", message, Pose2D(*true), odom_pose)

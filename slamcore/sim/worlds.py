@@ -1,8 +1,10 @@
 """Built-in worlds: ``hospital``, ``corridor``, ``loop`` and ``office``.
 
 Built-in worlds are drawn at ``DEFAULT_RESOLUTION_M`` (0.025 m), finer than the 0.05 m SLAM
-grid, so that simulated ranges are not quantised to the map's cells. Every route keeps at least
-``ROUTE_CLEARANCE_M`` from walls (checked by the tests on the driven trajectory).
+grid, so that simulated ranges are not quantised to the map's cells. The space outside the
+building is marked untraversable, so the true map (``World.to_ros``) shows it as unknown.
+Every route keeps at least ``ROUTE_CLEARANCE_M`` from walls (the tests check the driven
+trajectory).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from slamcore.sim._kernels import flood_fill
 from slamcore.sim.floorplan import EXTERIOR_WALL_M, INTERIOR_WALL_M, FloorPlan
 from slamcore.sim.hospital import build_hospital
 from slamcore.sim.world import World
@@ -38,7 +41,19 @@ def make_world(name: str, seed: int = 0, resolution: float = DEFAULT_RESOLUTION_
             f"unknown world {name!r}: choose one of {', '.join(WORLD_NAMES)} "
             "or give a ROS map .yaml path"
         )
-    return builders[name](seed, resolution)
+    return _mark_outside(builders[name](seed, resolution))
+
+
+def _mark_outside(world: World) -> World:
+    """Make the space outside the building (free cells connected to the grid's border)
+    untraversable, so that the true map shows it as unknown, as a real map would."""
+    free = ~world.occupied
+    h, w = free.shape
+    border_rows = np.concatenate((np.zeros(w), np.full(w, h - 1), np.arange(h), np.arange(h)))
+    border_cols = np.concatenate((np.arange(w), np.arange(w), np.zeros(h), np.full(h, w - 1)))
+    outside = flood_fill(free, border_rows.astype(np.int64), border_cols.astype(np.int64))
+    world.traversable = ~outside
+    return world
 
 
 def _hospital(seed: int, resolution: float) -> World:

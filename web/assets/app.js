@@ -160,10 +160,17 @@ class Dashboard {
       return;
     }
     this.clearReport("sessions");
+    if (this.selectedId && !this.sessions.some((s) => s.id === this.selectedId)) {
+      // The watched session was stopped: fall back to another one, or to the empty view.
+      this.selectedId = null;
+      this.live.close();
+      this.writeHash();
+    }
     if (!this.selectedId && this.sessions.length) {
       const running = this.sessions.find((s) => s.status === "running") || this.sessions[0];
-      this.select(running.id);
+      this.selectedId = running.id;
     }
+    if (this.selectedId && this.live.sessionId !== this.selectedId) this.select(this.selectedId);
     this.renderSessions();
     const current = this.sessions.find((s) => s.id === this.selectedId);
     if (current) this.live.updateSession(current);
@@ -180,7 +187,10 @@ class Dashboard {
       list.append(empty);
       return;
     }
-    for (const session of this.sessions) list.append(sessionItem(session, session.id === this.selectedId, () => this.select(session.id)));
+    for (const session of this.sessions) {
+      const selected = session.id === this.selectedId;
+      list.append(sessionItem(session, selected, () => this.select(session.id)));
+    }
   }
 
   select(sessionId) {

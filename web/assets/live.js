@@ -11,6 +11,7 @@ const STATE_LABELS = {
   live: ["Live", "ok"],
   reconnecting: ["Reconnecting…", "warn"],
   ended: ["Session ended", ""],
+  unauthorized: ["Token refused", "bad"],
   closed: ["No session", ""],
 };
 
@@ -80,6 +81,17 @@ export class LivePanel {
     });
   }
 
+  close() {
+    if (this.stream) this.stream.close();
+    this.stream = null;
+    this.sessionId = null;
+    this.view.reset();
+    $("#map-title-name").textContent = "No robot selected";
+    $("#map-title-meta").textContent = "";
+    $("#map-empty").innerHTML = "<strong>No robot selected</strong><span>Choose a robot on the left to watch its map grow.</span>";
+    $("#map-empty").classList.remove("hidden");
+  }
+
   open(sessionId, session) {
     if (this.stream) this.stream.close();
     this.sessionId = sessionId;
@@ -111,6 +123,7 @@ export class LivePanel {
   }
 
   showState(state) {
+    if (state === "unauthorized") this.dashboard.askToken();
     const [label, kind] = STATE_LABELS[state] || [state, ""];
     const pill = $("#stream-state");
     pill.textContent = label;

@@ -3,90 +3,15 @@
 // metric grid) redraws only when the view or the map changes; the overlay layer (pose, covariance,
 // trail, scan, particles) redraws per pose. Nothing decodes or repaints the whole grid per pose.
 
-export const COLORS = {
-  outside: [214, 220, 227],
-  unknown: [230, 234, 239],
-  free: [255, 255, 255],
-  occupied: [31, 44, 58],
-  grid: "rgba(90, 110, 130, 0.16)",
-  gridMajor: "rgba(90, 110, 130, 0.30)",
-  gridLabel: "rgba(70, 85, 100, 0.75)",
-  trail: "#0891b2",
-  degraded: "#d97706",
-  scan: "rgba(225, 29, 72, 0.85)",
-  particle: "rgba(109, 40, 217, 0.55)",
-  pose: "#0b5f76",
-  ellipse: "rgba(14, 116, 144, 0.16)",
-  ellipseEdge: "rgba(14, 116, 144, 0.75)",
+import { MAP_COLORS, knownBounds, paintCells, unionBounds } from "./gridimage.js";
+import { OVERLAY_COLORS, drawParticles, drawPoints, drawPose, drawTrail } from "./overlay.js";
+
+const GRID_COLORS = {
+  line: "rgba(90, 110, 130, 0.16)",
+  major: "rgba(90, 110, 130, 0.30)",
+  label: "rgba(70, 85, 100, 0.75)",
 };
-
-// 95 % confidence region of a 2-D Gaussian: sqrt(chi2(2 dof, 0.95)).
-const ELLIPSE_SIGMA = Math.sqrt(5.991);
 const NICE_STEPS = [0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100, 200, 500];
-
-/** RGBA (little-endian uint32) for each ROS cell value -1..100, indexed by value & 0xff. */
-function buildPalette() {
-  const palette = new Uint32Array(256);
-  const pack = ([r, g, b]) => (255 << 24) | (b << 16) | (g << 8) | r;
-  for (let index = 0; index < 256; index++) {
-    const value = index > 127 ? index - 256 : index;
-    if (value < 0 || value > 100) {
-      palette[index] = pack(COLORS.unknown);
-      continue;
-    }
-    // Probability ramp from free to occupied; values near 50 stay close to unknown grey.
-    const p = value / 100;
-    const mix = (a, b) => Math.round(a + (b - a) * p);
-    palette[index] = pack([
-      mix(COLORS.free[0], COLORS.occupied[0]),
-      mix(COLORS.free[1], COLORS.occupied[1]),
-      mix(COLORS.free[2], COLORS.occupied[2]),
-    ]);
-  }
-  return palette;
-}
-
-const PALETTE = buildPalette();
-
-/** [colMin, rowMin, colMax, rowMax] (inclusive) of known cells (0..100), or null if none. */
-export function knownBounds(cells, width, height) {
-  let colMin = width;
-  let colMax = -1;
-  let rowMin = height;
-  let rowMax = -1;
-  for (let row = 0; row < height; row++) {
-    const offset = row * width;
-    let first = -1;
-    let last = -1;
-    for (let col = 0; col < width; col++) {
-      if (cells[offset + col] >= 0) {
-        if (first < 0) first = col;
-        last = col;
-      }
-    }
-    if (first < 0) continue;
-    if (row < rowMin) rowMin = row;
-    rowMax = row;
-    if (first < colMin) colMin = first;
-    if (last > colMax) colMax = last;
-  }
-  return colMax < 0 ? null : [colMin, rowMin, colMax, rowMax];
-}
-
-function unionBounds(a, b) {
-  if (!a) return b;
-  if (!b) return a;
-  return [Math.min(a[0], b[0]), Math.min(a[1], b[1]), Math.max(a[2], b[2]), Math.max(a[3], b[3])];
-}
-
-/** Write int8 cells (row 0 = lowest y) into RGBA pixels (row 0 = top), flipping rows. */
-export function paintCells(cells, width, height, pixels32) {
-  for (let row = 0; row < height; row++) {
-    const src = row * width;
-    const dst = (height - 1 - row) * width;
-    for (let col = 0; col < width; col++) pixels32[dst + col] = PALETTE[cells[src + col] & 0xff];
-  }
-}
 
 export class MapView {
   constructor(wrap, baseCanvas, overlayCanvas, { onCursor, onViewChange } = {}) {
@@ -352,7 +277,7 @@ export class MapView {
     const context = this.base.getContext("2d");
     const [w, h] = this.cssSize;
     context.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
-    context.fillStyle = `rgb(${COLORS.outside.join(",")})`;
+    context.fillStyle = `rgb(${MAP_COLORS.outside.join(",")})`;
     context.fillRect(0, 0, w, h);
     this.stats.baseFrames += 1;
     if (!this.meta) return;
@@ -374,12 +299,12 @@ export class MapView {
     const [x1, y0] = this.screenToWorld(w, h);
     context.lineWidth = 1;
     context.font = "11px system-ui, sans-serif";
-    context.fillStyle = COLORS.gridLabel;
+    context.fillStyle = GRID_COLORS.label;
     const major = step * 5;
     const isMajor = (value) => Math.abs(value / major - Math.round(value / major)) < 1e-6;
     for (let x = Math.ceil(x0 / step) * step; x <= x1; x += step) {
       const [sx] = this.worldToScreen(x, 0);
-      context.strokeStyle = isMajor(x) ? COLORS.gridMajor : COLORS.grid;
+      context.strokeStyle = isMajor(x) ? GRID_COLORS.major : GRID_COLORS.line;
       context.beginPath();
       context.moveTo(Math.round(sx) + 0.5, 0);
       context.lineTo(Math.round(sx) + 0.5, h);
@@ -388,7 +313,7 @@ export class MapView {
     }
     for (let y = Math.ceil(y0 / step) * step; y <= y1; y += step) {
       const [, sy] = this.worldToScreen(0, y);
-      context.strokeStyle = isMajor(y) ? COLORS.gridMajor : COLORS.grid;
+      context.strokeStyle = isMajor(y) ? GRID_COLORS.major : GRID_COLORS.line;
       context.beginPath();
       context.moveTo(0, Math.round(sy) + 0.5);
       context.lineTo(w, Math.round(sy) + 0.5);
@@ -404,112 +329,12 @@ export class MapView {
     context.clearRect(0, 0, w, h);
     this.stats.overlayFrames += 1;
     const scene = this.scene;
-    if (this.layers.trail) this.drawTrail(context, scene);
-    if (this.layers.particles && scene?.particles) this.drawParticles(context, scene.particles);
-    if (this.layers.scan && scene?.scan) this.drawPoints(context, scene.scan, COLORS.scan, 1.8);
-    if (this.pose) this.drawPose(context, this.pose);
-  }
-
-  drawTrail(context, scene) {
-    const points = [];
-    for (const point of scene?.trajectory || []) points.push(point);
-    for (const point of this.trailTail) points.push(point);
-    if (points.length < 2) return;
-    context.lineJoin = "round";
-    context.lineCap = "round";
-    context.lineWidth = 2;
-    context.strokeStyle = COLORS.trail;
-    context.beginPath();
-    points.forEach(([x, y], index) => {
-      const [sx, sy] = this.worldToScreen(x, y);
-      if (index === 0) context.moveTo(sx, sy);
-      else context.lineTo(sx, sy);
-    });
-    context.stroke();
-    // Corridor-like (degenerate) stretches: from the scene's per-point flags when the server sends
-    // them, else from the degradation degree carried by the pose messages.
-    const flags = scene?.trajectory_degraded;
-    const spans = flags && flags.length === scene.trajectory.length
-      ? scene.trajectory.map(([x, y], i) => [x, y, flags[i] >= 0.5 || flags[i] === true])
-      : this.degradedSpans;
-    context.strokeStyle = COLORS.degraded;
-    context.lineWidth = 4;
-    context.beginPath();
-    for (let i = 1; i < spans.length; i++) {
-      if (!spans[i][2] || !spans[i - 1][2]) continue;
-      const [ax, ay] = this.worldToScreen(spans[i - 1][0], spans[i - 1][1]);
-      const [bx, by] = this.worldToScreen(spans[i][0], spans[i][1]);
-      context.moveTo(ax, ay);
-      context.lineTo(bx, by);
+    if (this.layers.trail) drawTrail(this, context, scene);
+    if (this.layers.particles && scene?.particles) drawParticles(this, context, scene.particles);
+    if (this.layers.scan && scene?.scan) {
+      drawPoints(this, context, scene.scan, OVERLAY_COLORS.scan, 1.8);
     }
-    context.stroke();
-  }
-
-  drawPoints(context, points, color, size) {
-    context.fillStyle = color;
-    const half = size / 2;
-    for (const [x, y] of points) {
-      const [sx, sy] = this.worldToScreen(x, y);
-      context.fillRect(sx - half, sy - half, size, size);
-    }
-  }
-
-  drawParticles(context, particles) {
-    context.strokeStyle = COLORS.particle;
-    context.fillStyle = COLORS.particle;
-    context.lineWidth = 1;
-    context.beginPath();
-    for (const [x, y, theta] of particles) {
-      const [sx, sy] = this.worldToScreen(x, y);
-      context.moveTo(sx + 1.6, sy);
-      context.arc(sx, sy, 1.6, 0, 2 * Math.PI);
-      context.moveTo(sx, sy);
-      context.lineTo(sx + 7 * Math.cos(theta), sy - 7 * Math.sin(theta));
-    }
-    context.fill();
-    context.stroke();
-  }
-
-  drawPose(context, pose) {
-    const [sx, sy] = this.worldToScreen(pose.x, pose.y);
-    const cov = pose.covariance;
-    if (cov && cov.length >= 5 && Number.isFinite(cov[0])) {
-      const [a, b, d] = [cov[0], cov[1], cov[4]];
-      // Eigen-decomposition of the 2x2 position covariance.
-      const trace = (a + d) / 2;
-      const disc = Math.sqrt(Math.max(0, ((a - d) / 2) ** 2 + b * b));
-      const major = Math.sqrt(Math.max(0, trace + disc)) * ELLIPSE_SIGMA * this.scale;
-      const minor = Math.sqrt(Math.max(0, trace - disc)) * ELLIPSE_SIGMA * this.scale;
-      const angle = 0.5 * Math.atan2(2 * b, a - d);
-      if (major > 0.5) {
-        context.beginPath();
-        context.ellipse(sx, sy, major, Math.max(minor, 0.5), -angle, 0, 2 * Math.PI);
-        context.fillStyle = COLORS.ellipse;
-        context.fill();
-        context.strokeStyle = COLORS.ellipseEdge;
-        context.lineWidth = 1.2;
-        context.stroke();
-      }
-    }
-    // Oriented marker, constant size on screen.
-    const c = Math.cos(pose.theta);
-    const s = Math.sin(pose.theta);
-    const shape = [
-      [13, 0],
-      [-8, 7.5],
-      [-4, 0],
-      [-8, -7.5],
-    ].map(([u, v]) => [sx + u * c - v * s, sy - (u * s + v * c)]);
-    context.beginPath();
-    shape.forEach(([x, y], index) => (index ? context.lineTo(x, y) : context.moveTo(x, y)));
-    context.closePath();
-    context.fillStyle = COLORS.pose;
-    context.strokeStyle = "#ffffff";
-    context.lineWidth = 2;
-    context.lineJoin = "round";
-    context.stroke();
-    context.fill();
-    this.stats.markerScreen = [sx, sy];
+    if (this.pose) drawPose(this, context, this.pose);
   }
 }
 

@@ -168,14 +168,22 @@ export class ReplayPanel {
       row.insertCell().textContent = label;
       const cell = row.insertCell();
       cell.className = "num";
-      cell.textContent = typeof value === "number" ? `${formatMetric(value)}${unit}` : String(value);
+      const text = typeof value === "number" ? `${formatMetric(value)}${unit}` : String(value);
+      cell.textContent = key === "metric" ? text.toUpperCase() : text;
     }
     if (job.result?.map_id) {
       const row = body.insertRow();
-      row.insertCell().textContent = "saved map";
+      row.insertCell().textContent = "Saved map";
       const cell = row.insertCell();
       cell.className = "num";
-      cell.textContent = job.result.map_id;
+      const link = document.createElement("a");
+      link.href = "#view=maps";
+      link.textContent = "open in Maps";
+      link.addEventListener("click", (event) => {
+        event.preventDefault();
+        this.dashboard.showView("maps");
+      });
+      cell.append(link);
     }
   }
 
@@ -219,10 +227,12 @@ const UNIT_SUFFIXES = [
   ["_m", " m"],
   ["_s", " s"],
 ];
+const LABELS = { metric: ["Evaluation", ""], n_matched: ["Poses matched", ""] };
 const WORDS = { ate: "ATE", rpe: "RPE", rmse: "RMSE", trans: "translation", rot: "rotation", n: "number of" };
 
 /** "trans_rmse_m" -> ["Translation RMSE", " m"]; nested keys keep their parent as a prefix. */
 function metricLabel(key) {
+  if (LABELS[key]) return LABELS[key];
   let unit = "";
   let name = key;
   for (const [suffix, text] of UNIT_SUFFIXES) {

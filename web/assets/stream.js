@@ -53,9 +53,13 @@ export class SessionStream {
     socket.onmessage = (event) => this.dispatch(event.data);
     socket.onclose = (event) => {
       if (this.socket !== socket || this.closed) return;
-      // 4404/1008: the session is gone or the token was refused; stop retrying on 4404.
+      // 4404: the session is gone; 1008: the token was refused. Neither is worth retrying.
       if (event.code === 4404) {
         this.emit("onState", "ended");
+        return;
+      }
+      if (event.code === 1008) {
+        this.emit("onState", "unauthorized"); // the token was refused; a new one reconnects
         return;
       }
       this.emit("onState", "reconnecting");

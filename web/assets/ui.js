@@ -1,5 +1,7 @@
 // Small DOM helpers shared by the panels: query, number formatting, toasts.
 
+const MAX_TOASTS = 3;
+
 export const $ = (selector, root = document) => root.querySelector(selector);
 
 export function formatNumber(value, digits = 2) {
@@ -40,6 +42,8 @@ export function toast(title, message = "", kind = "info") {
   heading.textContent = title;
   box.append(heading);
   if (message) box.append(document.createTextNode(message));
-  $("#toasts").append(box);
+  const stack = $("#toasts");
+  stack.append(box);
+  while (stack.children.length > MAX_TOASTS) stack.firstElementChild.remove();
   setTimeout(() => box.remove(), kind === "error" ? 9000 : 4000);
 }
