@@ -10,9 +10,9 @@ Two map functions:
 
 - The *occupancy surface* of pyramid level ``level``: blocks of 2^level x 2^level cells
   valued by their maximum log-odds ``l`` as ``tanh(l / 2)`` (0 for free or unknown, -> 1 for
-  certain walls), bilinearly interpolated between block centres. It is continuous with a gradient, which
-  Gauss-Newton needs (Kohlbrecher et al. 2011, Hector SLAM, eqs. 4-13). The block maxima come
-  from the tiles' max-pyramid, so every level costs four lookups per point.
+  certain walls), bilinearly interpolated between block centres. It is continuous with a
+  gradient, which Gauss-Newton needs (Kohlbrecher et al. 2011, Hector SLAM, eqs. 4-13). The
+  block maxima come from the tiles' max-pyramid, so every level costs four lookups per point.
 - The *likelihood field*: per end point the distance to the nearest occupied cell centre
   within ``window`` cells, scored ``exp(-d^2 / (2 sigma^2))`` (GMapping's endpoint model,
   Grisetti et al. 2007, section IV; Thrun et al., Probabilistic Robotics, 6.4). Snaps to cell

@@ -130,6 +130,12 @@ class MatcherConfig(_Section):
     max_score_points: int = Field(
         90, ge=0, description="end points used for score and likelihood (0 = all) [lskip]"
     )
+    likelihood_model: Literal["surface", "field"] = Field(
+        "surface", description="scan likelihood: surface (occupancy surface) or field (distance)"
+    )
+    likelihood_level: int = Field(
+        0, ge=0, le=3, description="pyramid level of the surface likelihood (blocks of 2^level)"
+    )
     sigma: float = Field(0.05, gt=0, description="endpoint likelihood sigma, m [sigma, lsigma]")
     kernel_size: int = Field(
         1, ge=0, le=5, description="nearest-occupied search half window, cells [kernelSize]"

@@ -9,13 +9,20 @@ Two matchers, selected by ``method``:
 - ``"hill_climb"``: GMapping's greedy search on the likelihood-field score (steps along +-x,
   +-y, +-theta, halved when nothing improves). Grisetti et al. (2007), section IV.
 
-Both report the same ``score``: the mean endpoint likelihood ``exp(-d^2 / (2 sigma^2))`` over
-the scoring points, ``d`` the distance to the nearest occupied cell within ``window`` cells, in
-[0, 1]. :meth:`ScanMatcher.log_likelihood` gives ``log p(z | x, m)`` of candidate poses with the
-same endpoint model, for the improved proposal (Grisetti et al. 2007, eqs. 9-12).
+Both report the same ``score`` in [0, 1]: the mean occupancy at the scoring end points that
+land on mapped ground (points in unknown space are left out: new territory says nothing about
+the match). :meth:`ScanMatcher.log_likelihood` (and ``log_likelihood_all`` for all particles at
+once) gives the endpoint log-likelihood ``log p(z | x, m)`` of candidate poses for the improved
+proposal (Grisetti et al. 2007, eqs. 9-12); by default on the same smooth occupancy surface
+(``likelihood_model="surface"``), or with GMapping's nearest-occupied-cell field.
 
 Poses are world poses of the laser (m, rad); ``points`` are (m, 2) end points of valid beams in
 the laser frame (``LaserScan.points()``).
+
+API notes (additions to the contract of docs/architecture.md, "Engine internals"):
+``match_all`` returns a :class:`MatchBatch` of arrays (indexing gives a :class:`MatchResult`)
+and takes an optional ``particles`` map index per pose; ``MatchResult.n_known`` counts the
+scoring points on mapped ground; ``log_likelihood_all(maps, poses (N, K, 3), points)``.
 """
 
 from __future__ import annotations

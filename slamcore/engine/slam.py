@@ -405,6 +405,8 @@ def _make_matcher(config: EngineConfig):
         max_iterations=m.max_iterations,
         max_match_points=m.max_match_points,
         max_score_points=m.max_score_points,
+        likelihood_model=m.likelihood_model,
+        likelihood_level=m.likelihood_level,
         likelihood_sigma=m.sigma,
         likelihood_window=m.kernel_size,
         occupied_log_odds=m.occupied_log_odds,

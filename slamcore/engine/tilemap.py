@@ -17,6 +17,15 @@ Change tracking: ``version`` increases with every insertion and resampling; each
 stamps the version at which it was last written, inherited through resampling, so
 ``changed_tiles`` can answer which tiles of a particle's map changed since a version.
 
+Each slot also carries a max-pyramid of its positive log-odds (blocks of 2, 4, 8 cells), kept
+exact on every write, so that the matcher reads coarse levels in one lookup.
+
+API notes (additions to the contract of docs/architecture.md, "Engine internals"):
+``insert_scans(..., usable_range=None)`` (GMapping's maxUrange), ``dense_log_odds``,
+``tile_origin``/``origin``/``shape_tiles``, ``n_live_tiles``, ``tile_slots`` and
+``kernel_view`` (for the matcher's kernels). The default ``tile_size`` is 32 (measured against
+16 and 64 in docs/bench/matcher.md).
+
 Notes
 -----
 Grisetti, Stachniss, Burgard (2007), "Improved techniques for grid mapping with
@@ -37,10 +46,10 @@ DEFAULT_L_OCC = L_OCC
 DEFAULT_L_FREE = L_FREE
 DEFAULT_L_MIN = L_MIN
 DEFAULT_L_MAX = L_MAX
-# Slots reserved up front: 256 + 48 per particle (30 particles: 1,696 slots, 36 MB of address
-# space at T = 64). np.empty memory is only resident once touched, and slots are handed out
+# Slots reserved up front: 256 + 48 per particle (30 particles: 1,696 slots, 9 MB of address
+# space at T = 32). np.empty memory is only resident once touched, and slots are handed out
 # lowest first, so the reservation costs no RSS; it saves copying the whole pool when it grows
-# (17 MB for 30 particles on the hospital world, a 10 ms spike).
+# (a 10 ms spike for 30 particles on the hospital world at T = 64).
 _RESERVED_SLOTS = 256
 _RESERVED_SLOTS_PER_PARTICLE = 48
 _STATE_FORMAT = 1
@@ -204,8 +213,8 @@ class TiledMapSet:
         while position < selected.size:
             position, need = kernels.insert_rays(
                 self._pool, self._pyramid, self._refcount, self._free_stack, self._free_top,
-                self._tables, self._stamps, self.version, int(base[0]), int(base[1]), self.tile_size,
-                start, end, kind, selected, position,
+                self._tables, self._stamps, self.version, int(base[0]), int(base[1]),
+                self.tile_size, start, end, kind, selected, position,
                 self.l_occ, self.l_free, self.l_min, self.l_max,
             )  # fmt: skip
             if position < selected.size:

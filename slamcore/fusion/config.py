@@ -69,12 +69,11 @@ class EkfConfig(_Section):
         True, description="estimate the gyro bias while the wheels report standing still"
     )
     icp_bias_gain: float = Field(
-        0.0,
+        0.005,
         ge=0,
         le=1,
-        description="share of each scan interval's gyro-vs-ICP rate difference that moves the "
-        "gyro bias estimate (0 = off; off by default: on the simulator's sweeping LiDAR the "
-        "scan-to-scan rotation carries a ~0.005 rad/s bias of its own)",
+        description="share of each slow-turning scan interval's gyro-vs-ICP rate difference "
+        "that moves the gyro bias estimate (0 = off)",
     )
     initial_pose_sigma: float = Field(1e-3, gt=0, description="initial x, y sigma, m")
     initial_heading_sigma: float = Field(1e-3, gt=0, description="initial heading sigma, rad")

@@ -24,6 +24,7 @@ from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, Pose2D, wr
 __all__ = ["FusionFrontEnd", "SlipCheck", "compare_motion"]
 
 MOUNT_UPDATE_EVERY = 10  # informative increment pairs between two mount re-estimates
+BIAS_MAX_RATE = 0.05  # rad/s: scan pairs turning faster do not update the gyro bias
 
 
 def compare_motion(
@@ -300,7 +301,7 @@ class FusionFrontEnd:
         fused_innovation, corrected = compare_motion(odometry, result, self.config)
         check.innovation = wheel_innovation
         self.weights.observe("odometry", t_now, wheel_innovation)
-        self._observe_gyro_against(result.pose[2], t_prev, t_now)
+        self._observe_gyro_against(result.pose[2], t_prev, t_now, learn_bias=not check.degenerate)
         self.slip = wheel_innovation > 1.0
         if self.slip:
             self.counts["slip_scans"] += 1
@@ -312,7 +313,9 @@ class FusionFrontEnd:
         elif not self.slip and self.mount_estimator is not None and not check.degenerate:
             self._update_mount(wheels, result.pose)
 
-    def _observe_gyro_against(self, rotation: float, t0: float, t1: float) -> None:
+    def _observe_gyro_against(
+        self, rotation: float, t0: float, t1: float, learn_bias: bool = True
+    ) -> None:
         turned = self.gyro.integrate(t0, t1, self.config.time.max_gap_s)
         if turned is None or t1 <= t0:
             return
@@ -320,8 +323,10 @@ class FusionFrontEnd:
         disagreement = wrap_angle(turned - rotation)
         self.weights.observe("imu", t1, abs(disagreement - self.gyro_bias * (t1 - t0)) / tolerance)
         gain = self.config.ekf.icp_bias_gain
-        if gain > 0.0 and abs(disagreement) < tolerance:
-            # The scan match turns far more precisely than the gyro drifts: track its bias.
+        slow = abs(rotation) < BIAS_MAX_RATE * (t1 - t0)
+        if gain > 0.0 and learn_bias and slow and abs(disagreement) < tolerance:
+            # Scan matching measures slow turns without drift (a sweeping LiDAR skews fast
+            # ones): track the gyro bias from it.
             self.gyro_bias += gain * (disagreement / (t1 - t0) - self.gyro_bias)
 
     def _add_correction(
