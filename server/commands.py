@@ -9,7 +9,9 @@ import typer
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``serve`` to the ``slam`` app."""
+    """Add ``serve`` to the ``slam`` app (once)."""
+    if any(command.name == "serve" for command in app.registered_commands):
+        return
 
     @app.command("serve")
     def serve(

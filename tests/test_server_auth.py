@@ -114,3 +114,16 @@ def test_settings_read_slam_environment_variables(monkeypatch, tmp_path):
     monkeypatch.setenv("SLAM_ROBOT_TOKENS", "no-equals-sign")
     with pytest.raises(ValueError):
         Settings()
+
+
+def test_slam_serve_refuses_a_public_address_without_tokens(monkeypatch, tmp_path):
+    from typer.testing import CliRunner
+
+    from server.cli import _register_server_commands
+    from slamcore.cli import app
+
+    for name in ("SLAM_VIEWER_TOKENS", "SLAM_OPERATOR_TOKENS", "SLAM_ROBOT_TOKENS"):
+        monkeypatch.delenv(name, raising=False)
+    _register_server_commands()
+    result = CliRunner().invoke(app, ["serve", "--host", "0.0.0.0", "--data-dir", str(tmp_path)])
+    assert result.exit_code == 1 and "refusing" in result.output

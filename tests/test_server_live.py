@@ -143,14 +143,29 @@ def test_a_stalled_viewer_does_not_delay_ingest_or_other_viewers(chatty_server):
     healthy = connect(f"{server.ws_url}/api/v1/sessions/{session_id}/stream", max_size=None)
     latencies = []
     healthy_poses = []
+    stuck_at = None  # scan index when the stalled viewer was seen blocked
+
+    def sent_bytes():
+        clients = sorted(server.app.state.stream_clients, key=lambda c: c.bytes_sent)
+        return [c.bytes_sent for c in clients]
+
     with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
-        for kind, body in simulated_drive(120):
+        scans = 0
+        # Drive until the stalled viewer has been stuck for 60 scans (its socket buffers are
+        # full, so its sender is blocked), at most 600 scans.
+        for kind, body in simulated_drive(600):
             sent = time.perf_counter()
             robot.send(json.dumps({"type": kind, **body}))
             if kind == "scan":
                 assert json.loads(robot.recv(timeout=30))["type"] == "pose"
                 latencies.append(time.perf_counter() - sent)
-                time.sleep(0.03)
+                scans += 1
+                low, high = sent_bytes()
+                if stuck_at is None and high - low > 100_000:
+                    stuck_at = scans
+                if stuck_at is not None and scans - stuck_at >= 60:
+                    break
+                time.sleep(0.01)
             while True:
                 try:
                     message = json.loads(healthy.recv(timeout=0))
@@ -158,19 +173,17 @@ def test_a_stalled_viewer_does_not_delay_ingest_or_other_viewers(chatty_server):
                     break
                 if message["type"] == "pose":
                     healthy_poses.append(message["timestamp"])
-    clients = sorted(server.app.state.stream_clients, key=lambda c: c.bytes_sent)
     with server.client() as client:
         stats = client.get(f"/api/v1/sessions/{session_id}").json()["stats"]
     stalled.close()
     healthy.close()
-    assert stats["scans_dropped"] == 0 and stats["scans_processed"] == 120
-    assert np.percentile(latencies, 95) < 0.5, np.percentile(latencies, [50, 95, 100])
-    # The healthy viewer kept up (it saw poses up to the end of the drive) ...
-    assert len(healthy_poses) > 20 and healthy_poses[-1] > 100.0 + 0.1 * 100
-    # ... while the stalled one got stuck: the server sent it less than the healthy viewer.
-    assert len(clients) == 2 and clients[0].bytes_sent < clients[1].bytes_sent, [
-        c.bytes_sent for c in clients
-    ]
+    assert stuck_at is not None, f"the stalled viewer never blocked: {sent_bytes()}"
+    assert stats["scans_dropped"] == 0 and stats["scans_processed"] == scans
+    # Ingest while the viewer was stuck was as quick as before.
+    after = np.asarray(latencies[stuck_at:])
+    assert np.percentile(after, 95) < 0.5, np.percentile(after, [50, 95, 100])
+    # The healthy viewer kept up: it saw poses up to the end of the drive.
+    assert len(healthy_poses) > 20 and healthy_poses[-1] >= 100.0 + 0.1 * (scans - 5)
 
 
 def test_metrics_count_messages_and_latency(server):

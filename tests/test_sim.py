@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import math
-from itertools import islice
 
 import numpy as np
 import pytest
@@ -434,19 +433,25 @@ def test_wheel_slip_events_are_recorded_and_make_one_wheel_over_read():
 
 
 def test_imu_at_rest_shows_its_bias_and_noise():
-    world = box_world()
-    imu = ImuNoise(gyro_bias=0.01, gyro_bias_walk=0.0, gyro_noise_density=1e-3)
-    sim = Simulator(
-        world,
-        lidar=CHEAP_LIDAR,
-        imu=imu,
-        seed=8,
-        limits=dataclasses.replace(Simulator(world).limits, max_speed=1e-6),
-    )
-    samples = [e.message for e in islice(sim.stream(duration_s=10.0), 10000) if e.kind == "imu"]
-    gyro = np.array([s.gyro_z for s in samples])
-    assert np.mean(gyro) == pytest.approx(0.01, abs=3e-4)
+    from slamcore.sim.sensors import Imu
+
+    noise = ImuNoise(gyro_bias=0.01, gyro_bias_walk=0.0, gyro_noise_density=1e-3)
+    imu = Imu(noise, 0.0, np.random.default_rng(8))
+    gyro = np.array([imu.measure(0.0, 0.0, 0.0, 0.0)[0] for _ in range(10000)])
+    assert np.mean(gyro) == pytest.approx(0.01, abs=4e-4)  # 4 standard errors
     assert np.std(gyro) == pytest.approx(1e-3 * math.sqrt(100.0), rel=0.08)
+
+
+def test_gyro_bias_random_walk_grows_with_the_square_root_of_time():
+    from slamcore.sim.sensors import Imu
+
+    noise = ImuNoise(gyro_bias=0.0, gyro_bias_walk=0.01, gyro_noise_density=0.0)
+    rng = np.random.default_rng(9)
+    final = [Imu(noise, 0.0, rng) for _ in range(400)]
+    for imu in final:
+        for _ in range(400):  # 4 s at 100 Hz
+            imu.measure(0.0, 0.0, 0.0, 0.0)
+    assert np.std([imu.bias for imu in final]) == pytest.approx(0.01 * 2.0, rel=0.1)
 
 
 def test_gyro_scale_error_scales_the_measured_yaw_rate():
@@ -531,6 +536,23 @@ def test_true_poses_follow_exact_arcs_between_events():
     assert np.abs(np.diff(speeds)).max() <= sim.limits.max_accel * 2 * 0.01 + 1e-6
 
 
+def test_clock_offsets_shift_the_stamps_but_not_the_truth(tmp_path):
+    world = make_world("corridor")
+    plain = list(Simulator(world, seed=1).stream(duration_s=2.0))
+    offsets = {"scan": 0.035, "imu": -0.004}
+    shifted = list(Simulator(world, seed=1, clock_offsets=offsets).stream(duration_s=2.0))
+    assert [e.kind for e in plain] == [e.kind for e in shifted]
+    for a, b in zip(plain, shifted, strict=True):
+        assert b.true_time == a.true_time == a.timestamp and b.true_pose == a.true_pose
+        assert b.timestamp + offsets.get(b.kind, 0.0) == pytest.approx(a.timestamp, abs=1e-6)
+    sim = Simulator(world, seed=1, clock_offsets=offsets)
+    paths = sim.write(tmp_path, duration_s=1.0)
+    truth = np.loadtxt(paths["truth"], usecols=0)
+    assert truth[0] == SIM_EPOCH_S and np.all(np.diff(truth) > 0)  # true clock, no duplicates
+    with pytest.raises(ValueError, match="unknown sensor"):
+        Simulator(world, clock_offsets={"gps": 1.0})
+
+
 def test_zero_duration_gives_one_reading_of_each_sensor():
     events = list(Simulator(make_world("corridor"), seed=0).stream(duration_s=0.0))
     assert [e.kind for e in events] == ["odom", "imu", "scan"]
@@ -549,6 +571,22 @@ def test_bad_arguments_are_rejected():
     one_point = World("p", np.zeros((5, 5), bool), 0.1, (0, 0), np.array([[0.2, 0.2]]))
     with pytest.raises(ValueError):
         Simulator(one_point)
+
+
+def test_after_the_route_the_robot_stands_still_until_the_duration():
+    world = box_world(route=((2.0, 3.0), (3.0, 3.0)))
+    events = list(Simulator(world, lidar=CHEAP_LIDAR, seed=0).stream(duration_s=20.0))
+    assert events[-1].timestamp == pytest.approx(SIM_EPOCH_S + 20.0)
+    late = [e for e in events if e.kind == "odom" and e.timestamp > SIM_EPOCH_S + 15.0]
+    assert {e.true_pose for e in late} == {late[0].true_pose}
+    assert late[0].true_pose.x == pytest.approx(3.0, abs=0.02)
+
+
+def test_truth_has_one_row_per_odometry_or_scan_time():
+    sim = Simulator(make_world("corridor"), seed=0)
+    truth = sim.truth(duration_s=2.0)
+    assert truth.shape == (101 + 31 - 11, 4)  # 11 scans share their time with an odometry reading
+    assert np.all(np.diff(truth[:, 0]) > 0)
 
 
 def test_repeat_needs_a_closed_route():
@@ -782,7 +820,7 @@ def test_exploration_route_starts_where_asked_and_rejects_a_start_in_a_wall():
 
 
 def test_disc_occlusion_matches_the_analytic_first_intersection():
-    from slamcore.sim.people import occlude_with_discs
+    from slamcore.sim._kernels import occlude_with_discs
 
     rng = np.random.default_rng(13)
     n, p = 2000, 6

@@ -80,8 +80,9 @@ def run_sim(
     engine = make_engine(_engine_config(particles), variants, sim.laser_spec, seed)
     truth = []
     wall = 0.0
+    cpu = 0.0
     for event in sim.stream():
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         if event.kind == "odom":
             engine.add_odometry(event.message)
         elif event.kind == "imu":
@@ -91,6 +92,7 @@ def run_sim(
             pose = event.true_pose
             truth.append((event.message.timestamp, pose.x, pose.y, pose.theta))
         wall += time.perf_counter() - started
+        cpu += time.process_time() - cpu_started
     result = ate(engine.trajectory(), np.array(truth))
     grid = engine.occupancy_grid()
     map_result = _map_error(grid, result.alignment, world)
@@ -106,7 +108,7 @@ def run_sim(
         "map_coverage": float(map_result.coverage),
         "consistent": bool(map_result.mean <= CONSISTENT_MAP_MEAN_M),
     }
-    return out | _common(engine, wall)
+    return out | _common(engine, wall) | {"cpu_s": round(cpu, 2)}
 
 
 def _map_error(grid, alignment, world):
@@ -140,14 +142,20 @@ def run_log(log: str, method: str, particles: int, seed: int, maps_dir=None) -> 
     log_path, relations, offset, tolerance = REAL_LOGS[log]
     variants = VariantsConfig.model_validate(METHODS[method])
     engine = make_engine(_engine_config(particles), variants, None, seed)
+    cpu_started = time.process_time()
     stats = replay_log(engine, root / log_path)
+    cpu = time.process_time() - cpu_started
     scored = score_relations(engine.trajectory(), root / relations, offset, tolerance)
-    return {
-        "relations_trans_mean_m": float(scored.trans_mean),
-        "relations_trans_std_m": float(scored.trans_std),
-        "relations_rot_mean_deg": float(scored.rot_mean_deg),
-        "relations_matched": int(scored.n_matched),
-    } | _common(engine, stats.wall_s)
+    return (
+        {
+            "relations_trans_mean_m": float(scored.trans_mean),
+            "relations_trans_std_m": float(scored.trans_std),
+            "relations_rot_mean_deg": float(scored.rot_mean_deg),
+            "relations_matched": int(scored.n_matched),
+        }
+        | _common(engine, stats.wall_s)
+        | {"cpu_s": round(cpu, 2)}
+    )
 
 
 def _common(engine, wall: float) -> dict:

@@ -216,6 +216,36 @@ def timing_check(rec: Recording, mode: str = "ekf", seed: int = 0) -> dict:
     }
 
 
+def mount_check(world_name: str, seed: int, duration: float | None) -> dict:
+    """Online laser-mount estimation: the laser really sits 5 cm further left and turned 3 deg
+    from its nominal mount; the front-end is told the nominal mount."""
+    from slamcore.fusion.config import ExtrinsicsConfig
+    from slamcore.types import Pose2D
+
+    nominal = LIDAR_PRESETS["tim781"]
+    true_mount = Pose2D(nominal.mount.x, nominal.mount.y + 0.05, math.radians(3.0))
+    lidar = nominal.with_(mount=true_mount)
+    sim = Simulator(make_world(world_name, seed=0), lidar=lidar, seed=seed)
+    config = FusionConfig(mode="ekf", extrinsics=ExtrinsicsConfig(online_estimation=True))
+    front = make_frontend(config, nominal.spec)
+    for event in sim.stream(duration):
+        if event.kind == "odom":
+            front.add_odometry(event.message)
+        elif event.kind == "imu":
+            front.add_imu(event.message)
+        else:
+            front.observe_scan(event.message, nominal.spec)
+            front.pose_at(event.message.timestamp)
+    estimate = front.mount
+    return {
+        "true_mount": [true_mount.x, true_mount.y, math.degrees(true_mount.theta)],
+        "estimate": [estimate.x, estimate.y, math.degrees(estimate.theta)],
+        "yaw_error_deg": abs(math.degrees(estimate.theta - true_mount.theta)),
+        "offset_error_m": math.hypot(estimate.x - true_mount.x, estimate.y - true_mount.y),
+        "pairs": front.diagnostics().get("mount_pairs"),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--world", default="hospital")
@@ -226,6 +256,8 @@ def main() -> None:
     parser.add_argument("--engine", action="store_true", help="also run SlamEngine per mode")
     parser.add_argument("--icp-timing", action="store_true")
     parser.add_argument("--timing", action="store_true", help="time-alignment check")
+    parser.add_argument("--mount", action="store_true", help="online mount estimation check")
+    parser.add_argument("--skip-runs", action="store_true", help="only the selected checks")
     parser.add_argument("--out", default=None, help="write all results as JSON here")
     args = parser.parse_args()
 
@@ -235,7 +267,11 @@ def main() -> None:
         run_frontend(warm, mode)
 
     results: dict = {"args": vars(args), "runs": []}
-    for scenario in args.scenarios:
+    if args.mount:
+        results["mount_check"] = [mount_check(args.world, s, args.duration) for s in args.seeds]
+        for row in results["mount_check"]:
+            print("mount", json.dumps(row), flush=True)
+    for scenario in [] if args.skip_runs else args.scenarios:
         for seed in args.seeds:
             rec = record(args.world, scenario, seed, args.duration)
             for mode in args.modes:
@@ -245,7 +281,7 @@ def main() -> None:
                 results["runs"].append(row)
                 print(json.dumps({k: v for k, v in row.items() if k != "weights_end"}), flush=True)
     summary = {}
-    for scenario in args.scenarios:
+    for scenario in [] if args.skip_runs else args.scenarios:
         for mode in args.modes:
             rows = [r for r in results["runs"] if r["scenario"] == scenario and r["mode"] == mode]
             keys = ["ate_rmse", "slip_correct_share", "us_per_message", "ms_per_scan"]
@@ -253,7 +289,8 @@ def main() -> None:
                 keys.append("slam_ate_rmse")
             summary[f"{scenario}/{mode}"] = {k: float(np.mean([r[k] for r in rows])) for k in keys}
     results["summary"] = summary
-    print("\nscenario/mode  " + "  ".join(next(iter(summary.values())).keys()))
+    if summary:
+        print("\nscenario/mode  " + "  ".join(next(iter(summary.values())).keys()))
     for key, row in summary.items():
         print(f"{key:28s} " + "  ".join(f"{v:9.4f}" for v in row.values()))
     if args.icp_timing:

@@ -62,6 +62,12 @@ def sim_command(
     people: int = typer.Option(
         0, "--people", min=0, help="People walking beside the route (seen, not in the map)."
     ),
+    scan_clock_offset: float = typer.Option(
+        0.0, "--scan-clock-offset", help="LiDAR clock offset (s): stamp + offset = true time."
+    ),
+    imu_clock_offset: float = typer.Option(
+        0.0, "--imu-clock-offset", help="IMU clock offset (s): stamp + offset = true time."
+    ),
     route: Path | None = typer.Option(
         None,
         "--route",
@@ -124,6 +130,7 @@ def sim_command(
         odom_rate_hz=odom_rate,
         repeat=repeat,
         people=people,
+        clock_offsets={"scan": scan_clock_offset, "imu": imu_clock_offset},
     )
     if repeat and duration is None:
         raise ValueError("--repeat needs --duration")

@@ -79,8 +79,8 @@ def train_mlp(
                 second[index] = beta2 * second[index] + (1 - beta2) * grad * grad
                 corrected_first = first[index] / (1 - beta1**step)
                 corrected_second = second[index] / (1 - beta2**step)
-                params[index] -= learning_rate * corrected_first / (
-                    np.sqrt(corrected_second) + 1e-8
+                params[index] -= (
+                    learning_rate * corrected_first / (np.sqrt(corrected_second) + 1e-8)
                 )
         losses.append(epoch_loss / len(inputs))
     return TrainingResult(model, losses)

@@ -256,15 +256,37 @@ def solve3(matrix, rhs, out):
 
 
 @njit(cache=True, nogil=True)
+def _add_prior(cost, hessian, gradient, pose, pose0, weight_xy, weight_theta):
+    """Add ``weight_xy |t - t0|^2 + weight_theta (theta - theta0)^2`` to a Gauss-Newton system."""
+    dx = pose[0] - pose0[0]
+    dy = pose[1] - pose0[1]
+    dt = pose[2] - pose0[2]
+    hessian[0, 0] += weight_xy
+    hessian[1, 1] += weight_xy
+    hessian[2, 2] += weight_theta
+    gradient[0] -= weight_xy * dx
+    gradient[1] -= weight_xy * dy
+    gradient[2] -= weight_theta * dt
+    return cost + weight_xy * (dx * dx + dy * dy) + weight_theta * dt * dt
+
+
+@njit(cache=True, nogil=True)
 def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0,
-                       points, levels, max_iterations, out_pose, out_hessian):  # fmt: skip
+                       points, levels, max_iterations, prior_sigma_xy, prior_sigma_theta,
+                       out_pose, out_hessian):  # fmt: skip
     """Coarse-to-fine Levenberg-Marquardt on the occupancy surface, one pass per ``levels``.
 
     ``levels`` int64 (L,) pyramid levels, coarse first (e.g. [3, 2, 1, 0]). Writes the optimum
-    to ``out_pose`` (3,) and the finest level's ``sum a a^T`` there to ``out_hessian`` (3, 3);
-    returns the number of cost evaluations. A step is taken only when it lowers the cost of
-    its level; a level ends when the step is below 1 % of its block size (0.001 rad per
-    block cell in heading), after ``max_iterations`` steps or after three rejected steps.
+    to ``out_pose`` (3,) and the finest level's data ``sum a a^T`` there to ``out_hessian``
+    (3, 3); returns the number of cost evaluations. A step is taken only when it lowers the
+    cost of its level; a level ends when the step is below 0.2 % of its block size (0.0002 rad
+    per block cell in heading), after ``max_iterations`` steps or after three rejected steps.
+
+    A weak prior toward the start pose (std. devs. ``prior_sigma_xy`` m, ``prior_sigma_theta``
+    rad per point and block cell; <= 0 disables it) keeps directions that the scan does not
+    constrain (a corridor's axis) where odometry put them, as Cartographer's translation and
+    rotation weights do. Its weight per point is ``(block sigma)^-2``, the same fraction of a
+    sharp wall's ``(block res)^-2`` on every level.
     """
     pose = pose0.copy()
     candidate = np.empty(3)
@@ -275,13 +297,19 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
     trial_gradient = np.empty(3)
     damped = np.empty((3, 3))
     evaluations = 0
+    weight_xy = 0.0
+    weight_theta = 0.0
     for index in range(levels.shape[0]):
         level = levels[index]
         block = 1 << level
         damping = 1e-3
         rejections = 0
+        if prior_sigma_xy > 0.0 and prior_sigma_theta > 0.0:
+            weight_xy = points.shape[0] / (prior_sigma_xy * block) ** 2
+            weight_theta = points.shape[0] / (prior_sigma_theta * block) ** 2
         cost = surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level,
                               pose, points, hessian, gradient)  # fmt: skip
+        cost = _add_prior(cost, hessian, gradient, pose, pose0, weight_xy, weight_theta)
         evaluations += 1
         for _ in range(max_iterations):
             damped[:, :] = hessian
@@ -301,6 +329,8 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
             trial_cost = surface_system(pool, pyramid, table, base_x, base_y, tile_shift,
                                         resolution, level, candidate, points, trial_hessian,
                                         trial_gradient)  # fmt: skip
+            trial_cost = _add_prior(trial_cost, trial_hessian, trial_gradient, candidate, pose0,
+                                    weight_xy, weight_theta)  # fmt: skip
             evaluations += 1
             if trial_cost < cost:
                 pose[:] = candidate
@@ -314,6 +344,9 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
                 if rejections > 2:
                     break
     out_hessian[:, :] = hessian
+    out_hessian[0, 0] -= weight_xy
+    out_hessian[1, 1] -= weight_xy
+    out_hessian[2, 2] -= weight_theta
     pose[2] = (pose[2] + math.pi) % (2.0 * math.pi) - math.pi
     out_pose[:] = pose
     return evaluations
@@ -478,9 +511,9 @@ def hill_climb_match(pool, pyramid, table, base_x, base_y, tile_shift, resolutio
 
 @njit(cache=True, nogil=True)
 def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, match_points,
-              score_points, method, levels, max_iterations, model, window, occupied_log_odds,
-              sigma, max_distance, linear_step, angular_step, refinements, out_pose,
-              out_hessian):  # fmt: skip
+              score_points, method, levels, max_iterations, prior_sigma_xy, prior_sigma_theta,
+              model, window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
+              refinements, out_pose, out_hessian):  # fmt: skip
     """Match one pose against one map; returns ``(iterations, score, known points)``.
 
     ``method`` ``METHOD_GAUSS_NEWTON`` or ``METHOD_HILL_CLIMB``. The score is the mean
@@ -490,7 +523,7 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
     if method == METHOD_GAUSS_NEWTON:
         iterations = gauss_newton_match(
             pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, match_points,
-            levels, max_iterations, out_pose, out_hessian,
+            levels, max_iterations, prior_sigma_xy, prior_sigma_theta, out_pose, out_hessian,
         )  # fmt: skip
     else:
         iterations = hill_climb_match(
@@ -508,32 +541,32 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
 
 @njit(cache=True, nogil=True)
 def match_particles(pool, pyramid, tables, particles, base_x, base_y, tile_shift, resolution,
-                    poses0, match_points, score_points, method, levels, max_iterations, model,
-                    window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
-                    refinements, out_poses, out_hessians, out_scores, out_iterations,
-                    out_known):  # fmt: skip
+                    poses0, match_points, score_points, method, levels, max_iterations,
+                    prior_sigma_xy, prior_sigma_theta, model, window, occupied_log_odds, sigma,
+                    max_distance, linear_step, angular_step, refinements, out_poses,
+                    out_hessians, out_scores, out_iterations, out_known):  # fmt: skip
     """:func:`match_one` of ``poses0[i]`` against the map of ``particles[i]`` for every i."""
     for i in range(particles.shape[0]):
         out_iterations[i], out_scores[i], out_known[i] = match_one(
             pool, pyramid, tables[particles[i]], base_x, base_y, tile_shift, resolution,
-            poses0[i], match_points, score_points, method, levels, max_iterations, model,
-            window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
-            refinements, out_poses[i], out_hessians[i],
+            poses0[i], match_points, score_points, method, levels, max_iterations,
+            prior_sigma_xy, prior_sigma_theta, model, window, occupied_log_odds, sigma,
+            max_distance, linear_step, angular_step, refinements, out_poses[i], out_hessians[i],
         )  # fmt: skip
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def match_particles_parallel(pool, pyramid, tables, particles, base_x, base_y, tile_shift,
                              resolution, poses0, match_points, score_points, method, levels,
-                             max_iterations, model, window, occupied_log_odds, sigma,
-                             max_distance, linear_step, angular_step, refinements, out_poses,
-                             out_hessians, out_scores, out_iterations,
+                             max_iterations, prior_sigma_xy, prior_sigma_theta, model, window,
+                             occupied_log_odds, sigma, max_distance, linear_step, angular_step,
+                             refinements, out_poses, out_hessians, out_scores, out_iterations,
                              out_known):  # fmt: skip
     """:func:`match_particles` with a prange over particles (each writes its own slot)."""
     for i in prange(particles.shape[0]):
         out_iterations[i], out_scores[i], out_known[i] = match_one(
             pool, pyramid, tables[particles[i]], base_x, base_y, tile_shift, resolution,
-            poses0[i], match_points, score_points, method, levels, max_iterations, model,
-            window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
-            refinements, out_poses[i], out_hessians[i],
+            poses0[i], match_points, score_points, method, levels, max_iterations,
+            prior_sigma_xy, prior_sigma_theta, model, window, occupied_log_odds, sigma,
+            max_distance, linear_step, angular_step, refinements, out_poses[i], out_hessians[i],
         )  # fmt: skip

@@ -61,6 +61,13 @@ class FilterConfig(_Section):
             "smooths the weights (1 = plain Bayes)"
         ),
     )
+    trajectory: Literal["mean", "sample"] = Field(
+        "mean",
+        description=(
+            "what the trajectory holds at filter updates: the proposal mean of each step "
+            "(mean) or the drawn particle pose (sample)"
+        ),
+    )
     huge_jump_translation: float = Field(
         5.0, gt=0, description="an odometry step longer than this is a jump: not trusted, m"
     )

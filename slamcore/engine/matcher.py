@@ -118,6 +118,10 @@ class ScanMatcher:
         map score 0.12 / 0.31 (5th percentile / median), wrong ones overlap that range, so the
         threshold only rejects clear failures (see docs/bench/matcher.md).
     max_correction : (m, rad) a match moving farther than this from the start is not ``ok``.
+    prior_sigma : (m, rad) weak Gauss-Newton prior toward the start pose, per point and block
+        cell: keeps directions the scan does not constrain (a corridor's axis) near the
+        odometry guess. Sigmas of 0.5 or less cost accuracy (docs/bench/matcher.md); (0, 0)
+        disables it.
     hill_linear_step, hill_angular_step : first step of the hill climber (m, rad).
     hill_refinements : step halvings of the hill climber; hill_max_iterations caps its moves.
     parallel : match particles on numba's threads (prange). Off by default: on a shared
@@ -140,6 +144,7 @@ class ScanMatcher:
         min_valid_beams: int = 10,
         min_score: float = 0.1,
         max_correction: tuple[float, float] = (1.0, 0.5),
+        prior_sigma: tuple[float, float] = (2.0, 2.0),
         hill_linear_step: float = 0.05,
         hill_angular_step: float = 0.05,
         hill_refinements: int = 6,
@@ -170,6 +175,7 @@ class ScanMatcher:
         self.min_valid_beams = int(min_valid_beams)
         self.min_score = float(min_score)
         self.max_correction = (float(max_correction[0]), float(max_correction[1]))
+        self.prior_sigma = (float(prior_sigma[0]), float(prior_sigma[1]))
         self.hill_linear_step = float(hill_linear_step)
         self.hill_angular_step = float(hill_angular_step)
         self.hill_refinements = int(hill_refinements)
@@ -229,7 +235,8 @@ class ScanMatcher:
             pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution,
             poses0, match_points, score_points,
             kernels.METHOD_GAUSS_NEWTON if is_gn else kernels.METHOD_HILL_CLIMB, self._levels,
-            self.max_iterations if is_gn else self.hill_max_iterations, self._model,
+            self.max_iterations if is_gn else self.hill_max_iterations, self.prior_sigma[0],
+            self.prior_sigma[1], self._model,
             self.likelihood_window, self.occupied_log_odds, self.likelihood_sigma,
             self._max_distance(maps), self.hill_linear_step, self.hill_angular_step,
             self.hill_refinements, out_poses, out_hessians, out_scores, out_iterations, out_known,

@@ -110,9 +110,14 @@ class ParticleSet:
         """Index of the heaviest particle (the lowest index on ties)."""
         return int(np.argmax(self.log_weights))
 
-    def record(self, step: int) -> None:
-        """Add every particle's current pose as a tree node (child of its previous node)."""
-        self.nodes = self.tree.add(self.nodes, self.poses, step)
+    def record(self, step: int, poses: np.ndarray | None = None) -> None:
+        """Add a tree node per particle (child of its previous node) holding ``poses`` (N, 3).
+
+        By default the nodes hold the particles' current poses; the engine stores the proposal
+        means there, the best estimate of where each particle's path was.
+        """
+        poses = self.poses if poses is None else poses
+        self.nodes = self.tree.add(self.nodes, poses, step)
 
     def resample(self, parents: np.ndarray) -> None:
         """Replace the set by copies of ``parents``; weights become uniform."""

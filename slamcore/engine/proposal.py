@@ -65,6 +65,7 @@ class ProposalResult:
     match_scores: np.ndarray  # (N,) matcher scores
     matched: np.ndarray  # (N,) bool: improved proposal used (False = motion fallback)
     covariances: np.ndarray  # (N, 3, 3) fitted proposal covariances
+    means: np.ndarray  # (N, 3) proposal means mu_i (= poses where the motion model was used)
     diagnostics: dict[str, object] = field(default_factory=dict)
 
 
@@ -201,6 +202,7 @@ class ImprovedProposal:
             match_scores=scores,
             matched=ok,
             covariances=cov,
+            means=np.where(ok[:, None], mean, predicted),
             diagnostics={
                 "proposal_fallbacks": int(n - ok.sum()),
                 "fallback_reason": None if ok.all() else "match_failed",
@@ -252,6 +254,7 @@ class ImprovedProposal:
             match_scores=np.zeros(n),
             matched=np.zeros(n, dtype=bool),
             covariances=cov,
+            means=predicted,
             diagnostics={"proposal_fallbacks": n, "fallback_reason": reason},
         )
 

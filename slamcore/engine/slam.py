@@ -108,6 +108,7 @@ class SlamEngine:
         self._last_scan_world = np.zeros((0, 2))
         self._pose = np.zeros(3)
         self._grid_cache: tuple[int, int, object] | None = None
+        self._record_means = self.config.filter.trajectory == "mean"
 
     # ------------------------------------------------------------------ sensor input
     def add_odometry(self, odom: Odometry) -> None:
@@ -168,7 +169,7 @@ class SlamEngine:
         particles.log_weights = particles.log_weights + proposal.log_weight_increment
         particles.log_weights -= particles.log_weights.max()
         self.step += 1
-        particles.record(self.step)
+        particles.record(self.step, proposal.means if self._record_means else None)
         diagnostics.update(proposal.diagnostics)
         # adaptive resampling (section IV): only when N_eff drops below the threshold
         n_eff = particles.n_effective()
@@ -186,7 +187,7 @@ class SlamEngine:
         particles.prune_tree()
         self._follow_best(parents)
         self._start_update_interval(odom, scan.timestamp)
-        self._record(scan.timestamp, particles.poses[self._best], points)
+        self._record(scan.timestamp, particles.tree.pose[particles.nodes[self._best]], points)
         return float(proposal.match_scores[parents[self._best]])
 
     def _track(self, timestamp: float, u: OdometryIncrement, points, diagnostics) -> float:
@@ -286,7 +287,8 @@ class SlamEngine:
     # ------------------------------------------------------------------ outputs
     def _record(self, timestamp: float, pose: np.ndarray, points: np.ndarray) -> None:
         """Remember the scan's pose relative to the best particle's node of this update."""
-        offset = between(self.particle_set.poses[self._best], pose)
+        particles = self.particle_set
+        offset = between(particles.tree.pose[particles.nodes[self._best]], pose)
         self._records_t.append(float(timestamp))
         self._records_step.append(self.step)
         self._records_offset.append((float(offset[0]), float(offset[1]), float(offset[2])))

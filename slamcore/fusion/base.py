@@ -3,8 +3,9 @@
 A front-end takes odometry, IMU (and optionally scans, for ICP odometry) and answers
 ``pose_at(t)``: the base pose at time ``t`` (the scan's stamp, laser clock) in the front-end's
 own odometry frame. ``diagnostics()`` reports its state (slip flag, time-alignment counts,
-ICP quality, extrinsics) as JSON-ready values, ``sensor_weights()`` its sources' reliability. The filter
-uses the difference of two such poses as its odometry motion ``u`` (Probabilistic Robotics 5.4).
+ICP quality, extrinsics) as JSON-ready values, ``sensor_weights()`` its sources' reliability.
+The filter uses the difference of two such poses as its odometry motion ``u`` (Probabilistic
+Robotics 5.4).
 """
 
 from __future__ import annotations

@@ -26,16 +26,16 @@ class ImuNoise:
     noise of std ``yaw_noise`` (rad), like a magnetometer-aided AHRS.
     """
 
-    rate_hz: float = 100.0
-    gyro_bias: float = 0.002
-    gyro_bias_walk: float = 1.0e-4
-    gyro_noise_density: float = 2.0e-4
+    rate_hz: float = 100.0  # Hz, > 0
+    gyro_bias: float = 0.002  # rad/s at the start
+    gyro_bias_walk: float = 1.0e-4  # rad/s/sqrt(s)
+    gyro_noise_density: float = 2.0e-4  # rad/s/sqrt(Hz)
     accelerometer: bool = True
-    accel_bias: tuple[float, float] = (0.02, -0.01)
-    accel_noise_density: float = 2.0e-3
-    yaw: str = "none"
-    yaw_noise: float = 0.01
-    gyro_scale_error: float = 0.0
+    accel_bias: tuple[float, float] = (0.02, -0.01)  # m/s^2, (x, y)
+    accel_noise_density: float = 2.0e-3  # m/s^2/sqrt(Hz)
+    yaw: str = "none"  # "none" | "integrated" | "absolute"
+    yaw_noise: float = 0.01  # rad, for "absolute"
+    gyro_scale_error: float = 0.0  # fraction
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0.0:

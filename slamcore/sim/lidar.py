@@ -12,8 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from slamcore.sim._kernels import cast_rays_skipping, noisy_readings
-from slamcore.sim.people import occlude_with_discs
+from slamcore.sim._kernels import cast_rays_skipping, noisy_readings, occlude_with_discs
 from slamcore.sim.world import World
 from slamcore.types import LaserSpec, Pose2D
 
@@ -34,16 +33,16 @@ class LidarModel:
     """
 
     name: str
-    n_beams: int
-    angle_min: float
-    angle_increment: float
-    range_min: float
-    range_max: float
-    rate_hz: float
-    range_noise_std: float = 0.0
-    range_noise_fraction: float = 0.0
-    dropout_probability: float = 0.0
-    mount: Pose2D = field(default_factory=Pose2D)
+    n_beams: int  # >= 1
+    angle_min: float  # rad, first beam, laser frame (CCW from the laser's x axis)
+    angle_increment: float  # rad between beams, non-zero
+    range_min: float  # m; closer readings are NaN
+    range_max: float  # m, > range_min; nothing within it reads +inf
+    rate_hz: float  # scans per second, > 0
+    range_noise_std: float = 0.0  # m, >= 0
+    range_noise_fraction: float = 0.0  # of the range, >= 0
+    dropout_probability: float = 0.0  # per beam, in [0, 1]
+    mount: Pose2D = field(default_factory=Pose2D)  # laser pose in the base frame (m, rad)
     sweep_motion: bool = False
 
     def __post_init__(self) -> None:

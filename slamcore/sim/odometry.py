@@ -34,16 +34,16 @@ class OdometryNoise:
     ``slip_fraction``. ``slip_rate_per_min = 0`` (the default) means no slip.
     """
 
-    wheel_radius_error: float = 0.005
-    wheel_radius_mismatch: float = 0.0005
-    track_width_error: float = 0.01
-    track_width: float = 0.45
-    translation_noise: float = 0.01
-    rotation_noise: float = 0.02
-    rotation_per_distance: float = 0.005
-    slip_rate_per_min: float = 0.0
-    slip_duration_s: tuple[float, float] = (0.3, 1.0)
-    slip_fraction: tuple[float, float] = (0.1, 0.4)
+    wheel_radius_error: float = 0.005  # fraction
+    wheel_radius_mismatch: float = 0.0005  # fraction, right minus left
+    track_width_error: float = 0.01  # fraction
+    track_width: float = 0.45  # m, the true distance between the wheels
+    translation_noise: float = 0.01  # m / sqrt(m)
+    rotation_noise: float = 0.02  # rad / sqrt(rad)
+    rotation_per_distance: float = 0.005  # rad / sqrt(m)
+    slip_rate_per_min: float = 0.0  # events per minute, >= 0
+    slip_duration_s: tuple[float, float] = (0.3, 1.0)  # s, uniform range
+    slip_fraction: tuple[float, float] = (0.1, 0.4)  # over-read of the slipping wheel
 
     @classmethod
     def perfect(cls) -> OdometryNoise:

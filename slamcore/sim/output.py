@@ -53,6 +53,7 @@ def _metadata(sim, name: str, paths: dict[str, Path]) -> dict:
         "drive_limits": dataclasses.asdict(sim.limits),
         "slip_events": [dataclasses.asdict(e) for e in sim.slip_events],
         "people": [dataclasses.asdict(p) for p in sim.people],
+        "clock_offsets": dict(sim.clock_offsets),
         "world_resolution": world.resolution,
         "world_origin": list(world.origin),
         "route": world.route.tolist(),
@@ -93,6 +94,9 @@ def write_run(
         " / ROBOTLASER1 laser_pose: the TRUE laser pose (use only odometry fields for SLAM).",
         f"ground truth: {paths['truth'].name} (TUM); true map: {paths['map'].name}",
     ]
+    if any(sim.clock_offsets.values()):
+        offsets = ", ".join(f"{k} {v:+.4f} s" for k, v in sim.clock_offsets.items())
+        header.append(f"sensor clock offsets (stamp + offset = true time): {offsets}")
     truth: list[tuple[float, float, float, float]] = []
     next_report = 1.0
     with CarmenWriter(paths["log"], header_comments=header) as writer:
@@ -113,11 +117,11 @@ def write_run(
                 sensor = sensor or _laser_sensor(scan)
                 laser_pose = event.true_pose.compose(mount)
                 writer.write_laser(scan, laser_pose, event.odom_pose, sensor=sensor)
-            if event.kind != "imu" and (not truth or truth[-1][0] != message.timestamp):
+            if event.kind != "imu" and (not truth or truth[-1][0] != event.true_time):
                 pose = event.true_pose
-                truth.append((message.timestamp, pose.x, pose.y, pose.theta))
-            if progress is not None and message.timestamp - sim.start_time >= next_report:
-                progress(message.timestamp - sim.start_time)
+                truth.append((event.true_time, pose.x, pose.y, pose.theta))
+            if progress is not None and event.true_time - sim.start_time >= next_report:
+                progress(event.true_time - sim.start_time)
                 next_report += 1.0
     write_tum(
         paths["truth"],

@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from slamcore.sim.world import World
 
@@ -100,28 +99,3 @@ def place_people(world: World, count: int, seed: int) -> list[Person]:
 def positions(people: list[Person], t: float) -> np.ndarray:
     """Centres (m, float64 (P, 2)) of all people at time ``t``."""
     return np.array([p.position(t) for p in people], dtype=np.float64).reshape(-1, 2)
-
-
-@njit(cache=True, nogil=True)
-def occlude_with_discs(xs, ys, angles, centres, radii, ranges):
-    """Shorten ``ranges`` (m, in place) where a beam meets a disc before its current range.
-
-    Beams start at ``(xs, ys)`` (m) along ``angles`` (rad); discs have ``centres`` (P, 2) and
-    ``radii`` (P,). A beam that starts inside a disc ignores that disc.
-    """
-    for i in range(angles.shape[0]):
-        dx = math.cos(angles[i])
-        dy = math.sin(angles[i])
-        for k in range(centres.shape[0]):
-            ox = xs[i] - centres[k, 0]
-            oy = ys[i] - centres[k, 1]
-            c = ox * ox + oy * oy - radii[k] * radii[k]
-            if c <= 0.0:
-                continue
-            b = ox * dx + oy * dy
-            disc = b * b - c
-            if b >= 0.0 or disc < 0.0:
-                continue
-            t = -b - math.sqrt(disc)
-            if t < ranges[i]:
-                ranges[i] = t

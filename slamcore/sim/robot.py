@@ -23,12 +23,12 @@ _HEADING_TOLERANCE_RAD = math.radians(0.3)
 class DriveLimits:
     """Motion limits (m/s, m/s^2, rad/s, rad/s^2) and path-tracking settings (m, rad)."""
 
-    max_speed: float = 0.8
-    max_accel: float = 0.5
-    max_yaw_rate: float = 0.9
-    max_yaw_accel: float = 1.5
-    lookahead: float = 0.6
-    sharp_turn: float = math.radians(60.0)
+    max_speed: float = 0.8  # m/s (hospital delivery robots drive 0.5 to 1.0 m/s)
+    max_accel: float = 0.5  # m/s^2; braking up to twice this
+    max_yaw_rate: float = 0.9  # rad/s
+    max_yaw_accel: float = 1.5  # rad/s^2
+    lookahead: float = 0.6  # m, pure pursuit lookahead distance
+    sharp_turn: float = math.radians(60.0)  # rad: sharper corners stop and turn in place
 
 
 def _wrap(angle: float) -> float:

@@ -54,9 +54,13 @@ class SimEvent:
     #: For odom and scan events: the wheel-odometry pose at the event time (for a scan, the
     #: latest reading advanced by the motion since, as a CARMEN logger interpolates it).
     odom_pose: Pose2D | None = None
+    #: When the reading was taken, on the true clock (s); differs from the message's stamp
+    #: only when the sensor has a clock offset.
+    true_time: float = 0.0
 
     @property
     def timestamp(self) -> float:
+        """The message's stamp (s), on the sensor's clock."""
         return self.message.timestamp
 
 
@@ -97,6 +101,11 @@ class Simulator:
     start_time : timestamp (s) of the first event (default ``SIM_EPOCH_S``).
     people : number of people walking beside the route (:mod:`slamcore.sim.people`); the
         LiDAR sees them, the true map does not hold them.
+    clock_offsets : per sensor (``"odom"``, ``"imu"``, ``"scan"``), the offset (s) of its clock:
+        a reading taken at true time ``t`` is stamped ``t - offset``, so ``stamp + offset`` is
+        the true time (the sign of ``slamcore.fusion``'s ``*_clock_offset_s``). Events still
+        come in the order they were taken, so stamps of different sensors may then disagree
+        with that order by up to the offsets.
     """
 
     def __init__(
@@ -111,6 +120,7 @@ class Simulator:
         repeat: bool = False,
         start_time: float = SIM_EPOCH_S,
         people: int = 0,
+        clock_offsets: dict[str, float] | None = None,
     ) -> None:
         if not odom_rate_hz > 0.0:
             raise ValueError(f"odom_rate_hz must be positive, got {odom_rate_hz}")
@@ -128,6 +138,13 @@ class Simulator:
         self.slip_events: list[SlipEvent] = []
         if repeat and np.hypot(*(world.route[-1] - world.route[0])) > 0.5:
             raise ValueError("repeat=True needs a route that ends where it starts")
+        self.clock_offsets = {"odom": 0.0, "imu": 0.0, "scan": 0.0}
+        for sensor, offset in (clock_offsets or {}).items():
+            if sensor not in self.clock_offsets:
+                raise ValueError(f"clock_offsets: unknown sensor {sensor!r} (odom, imu, scan)")
+            if not math.isfinite(offset):
+                raise ValueError(f"clock_offsets[{sensor!r}] must be finite, got {offset}")
+            self.clock_offsets[sensor] = float(offset)
         self.people = place_people(world, people, self.seed)
         self._radii = np.array([p.radius for p in self.people], dtype=np.float64)
 
@@ -143,7 +160,9 @@ class Simulator:
     def stream(self, duration_s: float | None = None) -> Iterator[SimEvent]:
         """Yield events in time order, lazily; ``None`` runs until the route ends.
 
-        Each call starts over from the beginning with the same seed.
+        A ``duration_s`` longer than the route keeps the robot standing at the route's end
+        (sensors still report) unless ``repeat`` drives the route again. Each call starts over
+        from the beginning with the same seed.
         """
         if duration_s is not None and not duration_s >= 0.0:
             raise ValueError(f"duration_s must be >= 0, got {duration_s}")
@@ -185,11 +204,12 @@ class Simulator:
             step += 1
 
     def truth(self, duration_s: float | None = None) -> np.ndarray:
-        """The true trajectory (n, 4) ``[t, x, y, theta]`` at every odometry and scan time."""
+        """The true trajectory (n, 4) ``[t, x, y, theta]`` at every odometry and scan time
+        (true clock)."""
         rows: list[tuple[float, float, float, float]] = []
         for e in self.stream(duration_s):
-            if e.kind != "imu" and (not rows or rows[-1][0] != e.timestamp):
-                rows.append((e.timestamp, e.true_pose.x, e.true_pose.y, e.true_pose.theta))
+            if e.kind != "imu" and (not rows or rows[-1][0] != e.true_time):
+                rows.append((e.true_time, e.true_pose.x, e.true_pose.y, e.true_pose.theta))
         return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
     def write(
@@ -268,7 +288,7 @@ class _Run:
         x, y, theta = self.wheels.pose
         # Trusted values: the plain constructors skip the edge validation.
         message = Odometry(
-            start_time + t_rel,
+            start_time + t_rel - self.sim.clock_offsets["odom"],
             x,
             y,
             theta,
@@ -276,13 +296,15 @@ class _Run:
             turned / span if span > 0.0 else 0.0,
         )
         self.last_odom = (t_rel, distance, turn)
-        return SimEvent("odom", message, Pose2D(*self._true(tau)), message.pose)
+        true_pose = Pose2D(*self._true(tau))
+        return SimEvent("odom", message, true_pose, message.pose, start_time + t_rel)
 
     def imu_sample(self, t_rel: float, tau: float) -> SimEvent:
         true = self._true(tau)
         gyro, ax, ay, yaw = self.imu.measure(self.omega, self.accel, self.v, true[2])
-        message = ImuSample(self.sim.start_time + t_rel, gyro, ax, ay, yaw)
-        return SimEvent("imu", message, Pose2D(*true))
+        true_time = self.sim.start_time + t_rel
+        message = ImuSample(true_time - self.sim.clock_offsets["imu"], gyro, ax, ay, yaw)
+        return SimEvent("imu", message, Pose2D(*true), None, true_time)
 
     def scan(self, t_rel: float, tau: float) -> SimEvent:
         sim, lidar = self.sim, self.sim.lidar
@@ -292,7 +314,7 @@ class _Run:
         ranges = lidar.measure(lidar.true_ranges(sim.world, beam_poses, discs), self.lidar_rng)
         ranges.setflags(write=False)
         message = LaserScan(
-            sim.start_time + t_rel,
+            sim.start_time + t_rel - sim.clock_offsets["scan"],
             lidar.angle_min,
             lidar.angle_increment,
             lidar.range_min,
@@ -308,4 +330,4 @@ class _Run:
             y + moved * math.sin(theta + turned / 2.0),
             (theta + turned + math.pi) % (2.0 * math.pi) - math.pi,
         )
-        return SimEvent("scan", message, Pose2D(*true), odom_pose)
+        return SimEvent("scan", message, Pose2D(*true), odom_pose, sim.start_time + t_rel)
