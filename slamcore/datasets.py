@@ -13,7 +13,10 @@ def datasets_dir() -> Path | None:
     candidates = []
     if os.environ.get("SLAM_DATASETS"):
         candidates.append(Path(os.environ["SLAM_DATASETS"]))
-    candidates += [_REPO_ROOT.parent / "shared" / "datasets", Path.cwd().parent / "shared" / "datasets"]
+    candidates += [
+        _REPO_ROOT.parent / "shared" / "datasets",
+        Path.cwd().parent / "shared" / "datasets",
+    ]
     for candidate in candidates:
         if candidate.is_dir():
             return candidate.resolve()

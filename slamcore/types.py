@@ -74,7 +74,7 @@ class Pose2D:
         return cls(float(values[0]), float(values[1]), float(values[2]))
 
     def compose(self, other: Pose2D) -> Pose2D:
-        """Return ``self (+) other``: ``other`` expressed in ``self``'s frame, mapped to the parent."""
+        """Return ``self (+) other``: ``other`` (given in ``self``'s frame) in the parent frame."""
         c, s = math.cos(self.theta), math.sin(self.theta)
         return Pose2D(
             self.x + c * other.x - s * other.y,
@@ -87,7 +87,7 @@ class Pose2D:
         return Pose2D(-c * self.x - s * self.y, s * self.x - c * self.y, wrap_angle(-self.theta))
 
     def between(self, other: Pose2D) -> Pose2D:
-        """Return the motion from ``self`` to ``other`` in ``self``'s frame (``self^-1 (+) other``)."""
+        """Return the motion from ``self`` to ``other``, in ``self``'s frame."""
         return self.inverse().compose(other)
 
 

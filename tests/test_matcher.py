@@ -313,17 +313,22 @@ def test_recovers_perturbed_poses_of_real_intel_scans(datasets):
     assert np.mean(errors[:, 0] < 0.10) > 0.85
 
 
-def test_prior_keeps_the_unconstrained_corridor_axis_at_the_guess():
+def test_prior_keeps_the_weakly_constrained_corridor_axis_near_the_guess():
     walls = np.array([(-30.0, -1.013, 30.0, -1.013), (-30.0, 1.012, 30.0, 1.012)])
     angles = np.linspace(-np.pi / 2, np.pi / 2, 180)
     maps = TiledMapSet(1, RES, 32)
     for x in np.arange(-3.0, 3.01, 0.5):
         pose = np.array([x, 0.0, 0.0])
         maps.insert_scans(pose[None], cast(pose, angles, walls, 8.0), angles, 0.05, 8.0, 0.0)
-    truth = np.array([0.0, 0.0, 0.0])
-    ranges = cast(truth, angles, walls, 8.0)
-    start = truth + np.array([0.3, 0.1, 0.02])
-    result = ScanMatcher().match(maps, 0, start, end_points(ranges, angles))
-    assert abs(result.pose[1] - truth[1]) < 0.02  # across the corridor: matched
-    assert abs(result.pose[2] - truth[2]) < math.radians(0.5)
-    assert abs(result.pose[0] - start[0]) < 0.05  # along it: nothing to match, the guess stays
+    truth = np.zeros(3)
+    points = end_points(cast(truth, angles, walls, 8.0), angles)
+    start = truth + np.array([1.0, 0.1, 0.02])
+    with_prior = ScanMatcher().match(maps, 0, start, points)
+    without = ScanMatcher(prior_sigma=(0, 0)).match(maps, 0, start, points)
+    for result in (with_prior, without):  # across the corridor both match
+        assert abs(result.pose[1] - truth[1]) < 0.02
+        assert abs(result.pose[2] - truth[2]) < math.radians(0.5)
+    # along it only the uneven hit counts of the wall cells pull: without the prior the pose
+    # slides metres, with it it stays near the odometry guess
+    assert abs(with_prior.pose[0] - start[0]) < 0.5
+    assert abs(without.pose[0] - start[0]) > 2 * abs(with_prior.pose[0] - start[0])

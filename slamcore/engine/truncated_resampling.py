@@ -36,6 +36,7 @@ def systematic_resample(weights: np.ndarray, count: int, rng: np.random.Generato
     cumulative[-1] = 1.0
     return np.searchsorted(cumulative, positions, side="right")
 
+
 TOP_KEPT = 3
 
 
