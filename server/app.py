@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import threading
 from contextlib import asynccontextmanager
@@ -21,7 +22,8 @@ from server.limits import BodyLimitMiddleware
 from server.manager import SessionManager
 from server.maps import MapStore
 from server.metrics import Metrics
-from server.routes import jobs, live, maps, ops, sessions
+from server.orders import TRACK_PERIOD_S, OrderBook
+from server.routes import jobs, live, maps, ops, orders, sessions
 from server.settings import Settings
 from server.store import Store
 from server.warmup import warm_up
@@ -82,6 +84,8 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         job_manager.reconcile()
         app.state.store, app.state.metrics, app.state.manager = store, metrics, manager
         app.state.maps, app.state.jobs = map_store, job_manager
+        app.state.orders = OrderBook(store, manager)
+        tracker = asyncio.create_task(_track_orders(app.state.orders))
         app.state.viser_url = None
         viewer = _start_viewer(app, settings, manager)
 
@@ -100,6 +104,7 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         try:
             yield
         finally:
+            tracker.cancel()
             job_manager.shutdown()
             manager.shutdown()
             if viewer is not None:
@@ -127,10 +132,19 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         upload_limit=settings.upload_limit_bytes,
     )
     _add_error_handlers(app)
-    for module in (sessions, live, maps, jobs, ops):
+    for module in (sessions, live, maps, jobs, orders, ops):
         app.include_router(module.router)
     _add_dashboard(app)
     return app
+
+
+async def _track_orders(book: OrderBook) -> None:
+    while True:
+        await asyncio.sleep(TRACK_PERIOD_S)
+        try:
+            book.track()
+        except Exception as exc:  # tracking must outlive any bad record
+            log.warning("order tracking failed: %r", exc)
 
 
 def _add_error_handlers(app: FastAPI) -> None:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from server.engine_io import finite_or_none
-from server.errors import BadInput, Conflict, NotFound
+from server.errors import BadInput, Conflict, NotFound, ServiceError
 from server.files import atomic_write_bytes
 from server.manager import SessionManager
 from server.maps import MapStore, _write_tum
@@ -28,6 +28,7 @@ log = logging.getLogger("slam.server")
 PERSIST_EVERY_S = 2.0
 FINAL_WAIT_S = 600.0
 FINISHED = ("done", "failed", "cancelled", "interrupted")
+MAX_REPORTED_SKIPS = 10
 
 
 class JobManager:
@@ -44,6 +45,7 @@ class JobManager:
         self._cancel: dict[str, threading.Event] = {}
         self._threads: dict[str, threading.Thread] = {}
         self._lock = threading.Lock()
+        self._stopping = False
         self.metrics = None
 
     def reconcile(self) -> None:
@@ -125,6 +127,7 @@ class JobManager:
             thread.join(timeout)
 
     def shutdown(self) -> None:
+        self._stopping = True
         for event in list(self._cancel.values()):
             event.set()
         for thread in list(self._threads.values()):
@@ -157,7 +160,7 @@ class JobManager:
     def _replay(self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel):
         from slamcore.io.carmen import read_log
 
-        reader = read_log(log_path, lenient=True)
+        reader = read_log(log_path, lenient=True, out_of_order="drop")
         total = sum(1 for item in reader if item.kind == "laser")
         if max_scans is not None:
             total = min(total, max_scans)
@@ -176,7 +179,8 @@ class JobManager:
         try:
             done = self._feed(record, reader, session, factor, total, started, cancel)
             if cancel.is_set():
-                self._update(record, persist=True, status="cancelled", finished_at=time.time())
+                status = "interrupted" if self._stopping else "cancelled"
+                self._update(record, persist=True, status=status, finished_at=time.time())
                 return
             grid, trajectory = session.call(
                 lambda engine: (engine.occupancy_grid(), np.asarray(engine.trajectory()))
@@ -191,7 +195,7 @@ class JobManager:
         )  # fmt: skip
 
     def _feed(self, record, reader, session, factor, total, started, cancel) -> int:
-        done = 0
+        done = skipped = 0
         first_stamp = None
         wall_start = time.monotonic()
         last_persist = 0.0
@@ -206,14 +210,19 @@ class JobManager:
                 delay = due - time.monotonic()
                 if delay > 0:
                     cancel.wait(delay)
-            if item.kind == "odom":
-                session.submit_odometry(message, block=True)
-            elif item.kind == "imu":
-                session.submit_imu(message, block=True)
-            elif item.kind == "laser":
-                session.submit_scan(_scan_fields(message), block=True)
-                done += 1
-            processed = session.stats()["scans_processed"]
+            try:
+                if item.kind == "odom":
+                    session.submit_odometry(message, block=True)
+                elif item.kind == "imu":
+                    session.submit_imu(message, block=True)
+                elif item.kind == "laser":
+                    done += 1
+                    session.submit_scan(_scan_fields(message), block=True)
+            except ServiceError as exc:  # one bad record in a log does not end the replay
+                skipped += 1
+                if skipped <= MAX_REPORTED_SKIPS:
+                    log.warning("job %s: skipped line %d: %s", record["id"], item.line, exc)
+            processed = session.scans_processed
             now = time.monotonic()
             elapsed = max(time.time() - started, 1e-9)
             rate = processed / elapsed
@@ -227,7 +236,7 @@ class JobManager:
             )  # fmt: skip
         if not cancel.is_set():
             session.call(lambda engine: None).result(FINAL_WAIT_S)
-        return session.stats()["scans_processed"]
+        return session.scans_processed
 
     def _results(self, record, grid, trajectory, ground_truth) -> dict[str, Any]:
         folder = self.root / record["id"]

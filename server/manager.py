@@ -13,7 +13,8 @@ from typing import Any
 from server import engine_io
 from server.errors import BadInput, NotFound, Unavailable
 from server.files import atomic_directory
-from server.session import Rates, Session
+from server.publisher import Rates
+from server.session import Session
 from server.settings import Settings
 from server.store import Store
 from slamcore.types import LaserSpec

@@ -250,6 +250,51 @@ class JobsPublic(BaseModel):
     jobs: list[JobPublic]
 
 
+# --- delivery orders -------------------------------------------------------------------
+
+
+class OrderNodeIn(Strict):
+    """A place in the map frame (m, rad)."""
+
+    name: Name
+    x: Finite
+    y: Finite
+    theta: OptionalFinite = None
+
+
+class OrderCreate(Strict):
+    robot_id: RobotId
+    pickup: OrderNodeIn
+    dropoff: OrderNodeIn
+    tolerance_m: Finite = Field(0.5, gt=0, le=10, description="'Reached' radius around a node.")
+
+
+class OrderNodePublic(BaseModel):
+    name: str
+    kind: Literal["pickup", "dropoff"]
+    x: float
+    y: float
+    theta: float | None = None
+    reached_at: float | None = None
+
+
+class OrderPublic(BaseModel):
+    id: str
+    robot_id: str
+    status: Literal["queued", "waiting", "to_pickup", "to_dropoff", "delivered", "cancelled"]
+    created_at: float
+    updated_at: float
+    tolerance_m: float
+    nodes: list[OrderNodePublic]
+    last_node: str | None = None
+    distance_to_next_m: float | None = None
+    session_id: str | None = None
+
+
+class OrdersPublic(BaseModel):
+    orders: list[OrderPublic]
+
+
 # --- misc ----------------------------------------------------------------------------------
 
 

@@ -20,9 +20,9 @@ import numpy as np
 
 from server import engine_io
 from server.engine_io import MapSnapshot, Scene
+from server.publisher import Publisher, Rates
 from server.errors import BadInput, Conflict, Unavailable
 from server.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
-from server.tiles import changed_tiles
 from slamcore.types import (
     ImuSample,
     LaserScan,
@@ -35,9 +35,7 @@ from slamcore.types import (
 
 log = logging.getLogger("slam.server")
 
-TILE_HISTORY = 32
 LATENCY_WINDOW = 2048
-VIEW_INTEREST_S = 5.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,15 +57,6 @@ class SessionView:
     particle_poses: np.ndarray
     particle_weights: np.ndarray
     scan_world: np.ndarray
-
-
-@dataclass(frozen=True, slots=True)
-class Rates:
-    map_hz: float = 2.0
-    scene_hz: float = 5.0
-    max_particles: int = 300
-    max_trajectory: int = 5000
-    checkpoint_interval_s: float = 0.0
 
 
 class Session:
@@ -117,19 +106,9 @@ class Session:
         self._estimate_latency: float | None = None
         self.pose_seq = 0
         self.map_version = 0
-        self._map: MapSnapshot | None = None
-        self._map_seq = 0
-        self._tile_history: deque[tuple[int, tuple, np.ndarray | None]] = deque(maxlen=TILE_HISTORY)
-        self._scene: Scene | None = None
-        self._scene_seq = 0
-        self._last_map_publish = 0.0
-        self._last_scene_publish = 0.0
+        self.publisher = Publisher(rates)
         self._last_checkpoint = time.monotonic()
         self._processed_since_checkpoint = 0
-        self.watchers = 0
-        self._view_interest = 0.0
-        self._view_cache: tuple[int, Any] | None = None
-        self.message_cache: dict[tuple, str] = {}
         self._thread = threading.Thread(target=self._run, name=f"session-{session_id}", daemon=True)
 
     # --- lifecycle ----------------------------------------------------------------------
@@ -257,8 +236,7 @@ class Session:
             if item is None:
                 if self.queue.closed:
                     return
-                self._publish(force_map=False)
-                self._maybe_checkpoint()
+                self._after_message()
                 continue
             try:
                 result = self._process(item)
@@ -276,8 +254,18 @@ class Session:
             if item.future is not None and not item.future.done():
                 item.future.set_result(result)
             if item.kind == SCAN:
-                self._publish(force_map=False)
-                self._maybe_checkpoint()
+                self._after_message()
+
+    def _after_message(self) -> None:
+        """Publish snapshots and checkpoint when due; a failure here must not stop the worker."""
+        try:
+            self.publisher.publish(self.engine, self.pose_seq)
+            self._maybe_checkpoint()
+        except Exception as exc:
+            with self._lock:
+                self._counts["engine_errors"] += 1
+                self.last_error = f"publish: {exc}"
+            log.warning("session %s: publishing failed: %r", self.id, exc)
 
     def _process(self, item: Item) -> Any:
         if item.kind == ODOMETRY:
@@ -308,41 +296,6 @@ class Session:
             self._metrics.engine_time.observe(engine_s)
         return estimate, latency
 
-    def _interested(self) -> bool:
-        return self.watchers > 0 or time.monotonic() - self._view_interest < VIEW_INTEREST_S
-
-    def _publish(self, force_map: bool) -> None:
-        now = time.monotonic()
-        if not (self._interested() or force_map):
-            return
-        if force_map or now - self._last_map_publish >= 1.0 / self.rates.map_hz:
-            self._last_map_publish = now
-            if self._map is None or self.engine.map_version != self._map.version:
-                self._publish_map()
-        if now - self._last_scene_publish >= 1.0 / self.rates.scene_hz:
-            self._last_scene_publish = now
-            if self._scene is None or self._scene_seq != self.pose_seq:
-                self._scene_seq = self.pose_seq
-                scene = engine_io.export_scene(
-                    self.engine, self.pose_seq, self.rates.max_particles, self.rates.max_trajectory
-                )
-                self._scene = scene
-
-    def _publish_map(self) -> None:
-        previous = self._map
-        snapshot = engine_io.export_map(self.engine, self._map_seq + 1)
-        if snapshot.cells.size == 0:
-            return  # nothing mapped yet
-        mask = None
-        if previous is not None and previous.geometry == snapshot.geometry:
-            mask = changed_tiles(previous.cells, snapshot.cells, snapshot.tile_size)
-        with self._lock:
-            self._map_seq = snapshot.seq
-            self._tile_history.append((snapshot.seq, snapshot.geometry, mask))
-            self._map = snapshot
-            if len(self.message_cache) > 16:
-                self.message_cache.clear()
-
     def _maybe_checkpoint(self) -> None:
         interval = self.rates.checkpoint_interval_s
         if self._checkpoint is None or interval <= 0 or self._processed_since_checkpoint == 0:
@@ -367,8 +320,7 @@ class Session:
     # --- read side (any thread) ---------------------------------------------------------
 
     def watch(self, delta: int) -> None:
-        with self._lock:
-            self.watchers = max(0, self.watchers + delta)
+        self.publisher.watch(delta)
 
     @property
     def estimate(self) -> PoseEstimate | None:
@@ -380,29 +332,24 @@ class Session:
         return None if estimate is None else engine_io.pose_to_dict(estimate, latency)
 
     def map_snapshot(self) -> MapSnapshot | None:
-        self._view_interest = time.monotonic()
-        return self._map
+        return self.publisher.map_snapshot()
 
     def tiles_since(self, seq: int) -> np.ndarray | None:
-        """Union of changed-tile masks after ``seq`` up to the newest map; None = send full."""
-        with self._lock:
-            history = list(self._tile_history)
-            current = self._map
-        if current is None:
-            return None
-        newer = [entry for entry in history if entry[0] > seq]
-        if not newer or newer[0][0] != seq + 1:
-            return None
-        union = None
-        for _, geometry, mask in newer:
-            if mask is None or geometry != current.geometry:
-                return None
-            union = mask.copy() if union is None else union | mask
-        return union
+        return self.publisher.tiles_since(seq)
 
     def scene(self) -> Scene | None:
-        self._view_interest = time.monotonic()
-        return self._scene
+        return self.publisher.scene()
+
+    def cache_message(self, key: tuple, text: str) -> None:
+        self.publisher.cache_message(key, text)
+
+    @property
+    def message_cache(self) -> dict[tuple, str]:
+        return self.publisher.message_cache
+
+    @property
+    def scans_processed(self) -> int:
+        return self._counts["scans_processed"]
 
     def stats(self) -> dict[str, Any]:
         with self._lock:
@@ -440,18 +387,8 @@ class Session:
 
     def view(self) -> SessionView:
         """Snapshot for the 3-D view; marks the session as watched for a few seconds."""
-        self._view_interest = time.monotonic()
-        snapshot, scene = self._map, self._scene
-        grid = None
-        if snapshot is not None:
-            cached = self._view_cache
-            if cached is not None and cached[0] == snapshot.seq:
-                grid = cached[1]
-            else:
-                from slamcore.grid import OccupancyGrid
-
-                grid = OccupancyGrid.from_ros(snapshot.cells, snapshot.resolution, snapshot.origin)
-                self._view_cache = (snapshot.seq, grid)
+        grid = self.publisher.grid()
+        snapshot, scene = self.publisher.map_snapshot(), self.publisher.scene()
         empty2 = np.zeros((0, 2))
         return SessionView(
             id=self.id,

@@ -1,4 +1,4 @@
-"""SQLite index (WAL mode) of saved maps, replay jobs and checkpointed sessions.
+"""SQLite index (WAL mode) of saved maps, replay jobs, delivery orders and stored sessions.
 
 The files themselves live in the data folder and are written atomically (:mod:`server.files`);
 the index only points at them, so a restart finds every map and job that was committed.
@@ -24,6 +24,11 @@ CREATE TABLE IF NOT EXISTS jobs (
     id TEXT PRIMARY KEY,
     created_at REAL NOT NULL,
     status TEXT NOT NULL,
+    record TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS orders (
+    id TEXT PRIMARY KEY,
+    created_at REAL NOT NULL,
     record TEXT NOT NULL
 );
 CREATE TABLE IF NOT EXISTS sessions (
@@ -101,6 +106,20 @@ class Store:
     def list_jobs(self) -> list[dict[str, Any]]:
         with self._lock:
             rows = self._db.execute("SELECT record FROM jobs ORDER BY created_at DESC").fetchall()
+        return [json.loads(row[0]) for row in rows]
+
+    # --- delivery orders ----------------------------------------------------------------
+
+    def put_order(self, record: dict[str, Any]) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT OR REPLACE INTO orders (id, created_at, record) VALUES (?, ?, ?)",
+                (record["id"], record["created_at"], json.dumps(record)),
+            )
+
+    def list_orders(self) -> list[dict[str, Any]]:
+        with self._lock:
+            rows = self._db.execute("SELECT record FROM orders ORDER BY created_at").fetchall()
         return [json.loads(row[0]) for row in rows]
 
     # --- sessions (checkpoints) ---------------------------------------------------------

@@ -54,7 +54,7 @@ def map_message(session: Session, have_seq: int | None) -> tuple[str | None, int
         tiles = encode_tiles(snapshot.cells, mask, snapshot.tile_size)
         body = {"type": "map_delta", **_map_header(snapshot), "tiles": tiles}
     text = json.dumps(body, separators=(",", ":"))
-    session.message_cache[key] = text
+    session.cache_message(key, text)
     return text, snapshot.seq
 
 
@@ -73,7 +73,7 @@ def scene_message(session: Session, have_seq: int | None) -> tuple[str | None, i
             "scan": scene.scan_world.round(3).tolist(),
         }
         cached = json.dumps(body, separators=(",", ":"), allow_nan=False)
-        session.message_cache[key] = cached
+        session.cache_message(key, cached)
     return cached, scene.seq
 
 

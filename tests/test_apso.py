@@ -34,3 +34,12 @@ def test_apso_steps_are_clamped():
     result = apso_refine(start, _peak_fitness, rng, settings)
     assert np.all(np.abs(result.poses[:, :2]) <= 0.01 + 1e-12)
     assert np.all(np.abs(result.poses[:, 2]) <= 0.005 + 1e-12)
+
+
+def test_a_move_must_beat_min_gain_to_become_a_personal_best():
+    rng = np.random.default_rng(4)
+    poses = rng.normal(0.0, 0.05, size=(12, 3))
+    flat = ApsoSettings(iterations=6, min_gain=1e9)  # nothing can beat this margin
+    result = apso_refine(poses, _peak_fitness, rng, flat)
+    np.testing.assert_array_equal(result.poses, poses)
+    assert np.all(np.diff(result.best_history) == 0.0)

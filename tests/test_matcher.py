@@ -66,12 +66,18 @@ def room():
     return maps, truth, end_points(cast(truth, front, segments), front)
 
 
+def reference_occupancy(log_odds):
+    """tanh(l / 2) for l > 0 by the same [3/2] Pade approximant as the kernel, in numpy."""
+    x = np.minimum(0.5 * np.maximum(log_odds, 0.0), 3.0)
+    return np.where(log_odds > 0, x * (27 + x * x) / (27 + 9 * x * x), 0.0)
+
+
 def reference_surface(dense, base_x, base_y, level, wx, wy):
-    """Slow reference of the occupancy surface: block max, tanh(l/2), bilinear."""
+    """Slow reference of the occupancy surface: block max, occupancy, bilinear."""
     block = 1 << level
     h, w = dense.shape
     blocks = dense.reshape(h // block, block, w // block, block).max(axis=(1, 3))
-    occupancy = np.where(blocks > 0, np.tanh(0.5 * blocks), 0.0)
+    occupancy = reference_occupancy(blocks.astype(np.float64))
     size = block * RES
     u = wx / size - 0.5 - base_x / block
     v = wy / size - 0.5 - base_y / block
@@ -98,17 +104,19 @@ def test_occupancy_surface_equals_numpy_reference_on_every_level(room):
                 pool, pyramid, tables[0], base_x, base_y, shift, RES, level, wx, wy
             )
             expected = reference_surface(dense, base_x, base_y, level, wx, wy)
-            # the kernel's Pade tanh is within 2.5 % of the reference's libm tanh
-            assert value == pytest.approx(expected, abs=0.025)
+            assert value == pytest.approx(expected, abs=1e-9)
             h = 1e-6
             ahead = reference_surface(dense, base_x, base_y, level, wx + h, wy)
             behind = reference_surface(dense, base_x, base_y, level, wx - h, wy)
-            assert gx == pytest.approx((ahead - behind) / (2 * h), abs=0.6 / (RES * (1 << level)))
+            # away from block centre lines the surface is smooth: the gradient is the slope
+            if abs(ahead - behind) < 0.5:
+                assert gx == pytest.approx((ahead - behind) / (2 * h), rel=1e-4, abs=1e-4)
 
 
 def test_pade_occupancy_is_close_to_tanh_and_monotone():
     log_odds = np.linspace(-1, 8, 2001)
     values = np.array([kernels._occupancy(v) for v in log_odds])
+    np.testing.assert_allclose(values, reference_occupancy(log_odds), atol=1e-12)
     np.testing.assert_allclose(
         values, np.where(log_odds > 0, np.tanh(0.5 * log_odds), 0), atol=0.025
     )
@@ -151,9 +159,7 @@ def test_log_likelihood_equals_numpy_reference(room, model):
         expected = reference_log_likelihood(
             dense, base_x, base_y, pose, points, model, matcher.likelihood_sigma, 1, cap
         )
-        # surface: the reference uses libm tanh, the kernel its Pade approximant
-        tolerance = 0.03 * abs(expected) + 0.5 if model == "surface" else 1e-6 * abs(expected)
-        assert value == pytest.approx(expected, abs=tolerance)
+        assert value == pytest.approx(expected, rel=1e-9, abs=1e-9)
 
 
 def test_log_likelihood_all_equals_per_particle_calls(room):
@@ -332,3 +338,115 @@ def test_prior_keeps_the_weakly_constrained_corridor_axis_near_the_guess():
     # slides metres, with it it stays near the odometry guess
     assert abs(with_prior.pose[0] - start[0]) < 0.5
     assert abs(without.pose[0] - start[0]) > 2 * abs(with_prior.pose[0] - start[0])
+
+
+def test_correlative_search_finds_the_grid_pose_of_least_cost_like_numpy(room):
+    maps, truth, points = room
+    pool, pyramid, tables, base_x, base_y, shift = maps.kernel_view()
+    dense = maps.dense_log_odds(0)
+    subset = np.ascontiguousarray(points[::9])
+    start = truth + np.array([0.07, -0.04, 0.03])
+    best = np.empty(3)
+    scored = kernels.correlative_search(
+        pool, pyramid, tables[0], base_x, base_y, shift, RES, start, subset, 2, 0.1,
+        math.radians(2), 0.05, math.radians(1), best,
+    )  # fmt: skip
+    assert scored == 5 * 5 * 5
+    costs = {}
+    for ia in range(-2, 3):
+        th = start[2] + ia * math.radians(1)
+        c, s = math.cos(th), math.sin(th)
+        for ix in range(-2, 3):
+            for iy in range(-2, 3):
+                x, y = start[0] + ix * 0.05, start[1] + iy * 0.05
+                costs[(x, y, th)] = sum(
+                    (1 - reference_surface(dense, base_x, base_y, 2, x + c * px - s * py,
+                                           y + s * px + c * py)) ** 2
+                    for px, py in subset
+                )  # fmt: skip
+    expected = min(costs, key=costs.get)
+    assert costs[tuple(best)] == pytest.approx(costs[expected], rel=1e-9)
+    assert np.hypot(*(best[:2] - truth[:2])) < 0.1  # coarse: the refinement follows
+
+
+def test_correlative_method_recovers_known_offsets(room):
+    maps, truth, points = room
+    for offset in [(0.12, -0.1, math.radians(3.5)), (-0.14, 0.05, math.radians(-2))]:
+        result = ScanMatcher(method="correlative").match(maps, 0, truth + np.array(offset), points)
+        assert result.ok
+        assert np.hypot(*(result.pose[:2] - truth[:2])) < 0.02
+        assert abs(result.pose[2] - truth[2]) < math.radians(0.3)
+
+
+def reference_point_values(dense, base_x, base_y, level, pose, points):
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.array(
+        [
+            reference_surface(dense, base_x, base_y, level, pose[0] + c * px - s * py,
+                              pose[1] + s * px + c * py)
+            for px, py in points
+        ]
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("level", [0, 2])
+def test_gauss_newton_system_equals_numpy_finite_differences(room, level):
+    maps, truth, points = room
+    pool, pyramid, tables, base_x, base_y, shift = maps.kernel_view()
+    dense = maps.dense_log_odds(0)
+    subset = points[::6]
+    pose = truth + np.array([0.013, -0.008, 0.004])
+    hessian, gradient = np.empty((3, 3)), np.empty(3)
+    cost = kernels.surface_system(
+        pool, pyramid, tables[0], base_x, base_y, shift, RES, level, pose, subset, hessian, gradient
+    )
+    values = reference_point_values(dense, base_x, base_y, level, pose, subset)
+    assert cost == pytest.approx(np.sum((1 - values) ** 2), rel=1e-9)
+    # a_i = dM_i / dpose by central differences of the reference surface
+    step = 1e-6
+    jacobian = np.empty((subset.shape[0], 3))
+    for axis in range(3):
+        delta = np.zeros(3)
+        delta[axis] = step
+        ahead = reference_point_values(dense, base_x, base_y, level, pose + delta, subset)
+        behind = reference_point_values(dense, base_x, base_y, level, pose - delta, subset)
+        jacobian[:, axis] = (ahead - behind) / (2 * step)
+    expected_h = jacobian.T @ jacobian
+    expected_g = jacobian.T @ (1 - values)
+    np.testing.assert_allclose(hessian, expected_h, rtol=1e-4, atol=1e-4 * np.abs(expected_h).max())
+    np.testing.assert_allclose(
+        gradient, expected_g, rtol=1e-4, atol=1e-4 * np.abs(expected_g).max()
+    )
+
+
+def test_solve3_matches_numpy_and_reports_singular_systems():
+    rng = np.random.default_rng(8)
+    out = np.empty(3)
+    for _ in range(50):
+        a = rng.normal(size=(3, 3)) + 3 * np.eye(3)
+        b = rng.normal(size=3)
+        assert kernels.solve3(a, b, out)
+        np.testing.assert_allclose(out, np.linalg.solve(a, b), rtol=1e-9, atol=1e-12)
+    singular = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]])
+    assert not kernels.solve3(singular, np.ones(3), out)
+    assert not kernels.solve3(np.zeros((3, 3)), np.ones(3), out)
+
+
+def test_overlap_score_counts_only_points_on_mapped_ground(room):
+    maps, truth, points = room
+    pool, pyramid, tables, base_x, base_y, shift = maps.kernel_view()
+    dense = maps.dense_log_odds(0)
+    far = np.vstack((points[:20], points[:10] + 50.0))  # ten points 50 m out, in the unknown
+    total, known = kernels.overlap_score(
+        pool, pyramid, tables[0], base_x, base_y, shift, RES, truth, far
+    )
+    values = reference_point_values(dense, base_x, base_y, 0, truth, far)
+    c, s = math.cos(truth[2]), math.sin(truth[2])
+    observed = []
+    for (px, py), value in zip(far, values, strict=True):
+        col = math.floor((truth[0] + c * px - s * py) / RES) - base_x
+        row = math.floor((truth[1] + s * px + c * py) / RES) - base_y
+        inside = 0 <= row < dense.shape[0] and 0 <= col < dense.shape[1]
+        observed.append(value > 0 or (inside and dense[row, col] != 0))
+    assert known == sum(observed) <= 20
+    assert total == pytest.approx(values[np.array(observed)].sum(), rel=1e-9)

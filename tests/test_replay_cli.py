@@ -57,3 +57,30 @@ def test_replay_writes_map_and_trajectory_and_scores_relations(datasets, tmp_pat
 def test_replay_of_a_missing_file_fails_cleanly(tmp_path):
     result = runner.invoke(app, ["replay", str(tmp_path / "nope.clf")])
     assert result.exit_code != 0
+
+
+def test_short_intel_replay_stays_close_to_the_reference_trajectory(datasets):
+    from slamcore.engine import SlamEngine
+    from slamcore.engine.replay import replay_log
+    from slamcore.geometry import between
+    from slamcore.io.carmen import read_log
+
+    log = datasets / "intel" / "intel-910-rawodom.clf"
+    engine = SlamEngine(EngineConfig().with_overrides({"filter": {"particles": 5}}), seed=1)
+    replay_log(engine, log, max_scans=150)
+    estimate = engine.trajectory()[:, 1:]
+    # GMapping's corrected poses, used here only to judge the result (never as input)
+    reference = np.array(
+        [r.logged_pose.as_array() for r in read_log(log) if r.kind == "laser"][:150]
+    )
+    odometry = np.array([r.odom_pose.as_array() for r in read_log(log) if r.kind == "laser"][:150])
+
+    def step_error(poses):
+        error = between(between(poses[:-1], poses[1:]), between(reference[:-1], reference[1:]))
+        return np.hypot(error[:, 0], error[:, 1]), np.abs(error[:, 2])
+
+    trans, rot = step_error(estimate)
+    odom_trans, odom_rot = step_error(odometry)
+    assert trans.mean() < 0.04 and rot.mean() < 0.01
+    assert trans.mean() < 0.7 * odom_trans.mean()
+    assert rot.mean() < 0.7 * odom_rot.mean()

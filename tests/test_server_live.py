@@ -186,6 +186,37 @@ def test_a_stalled_viewer_does_not_delay_ingest_or_other_viewers(chatty_server):
     assert len(healthy_poses) > 20 and healthy_poses[-1] >= 100.0 + 0.1 * (scans - 5)
 
 
+def test_a_flooded_session_drops_its_own_oldest_scans_and_does_not_starve_another(server):
+    flooded = _create(server, robot_id="flood-robot")
+    calm = _create(server, robot_id="calm-robot")
+    drive = list(simulated_drive(150))
+    odometry = [body for kind, body in drive if kind == "odometry"]
+    scans = [body for kind, body in drive if kind == "scan"]
+    latencies = []
+    with server.client() as client:
+        assert client.post(f"/api/v1/sessions/{flooded}/odometry", json=odometry).status_code == 200
+        # 150 scans at once into a queue of 32: the oldest waiting ones must go.
+        assert client.post(f"/api/v1/sessions/{flooded}/scans", json=scans).status_code == 200
+        with connect(f"{server.ws_url}/api/v1/sessions/{calm}/ingest") as robot:
+            for kind, body in drive[:120]:
+                sent = time.perf_counter()
+                robot.send(json.dumps({"type": kind, **body}))
+                if kind == "scan":
+                    assert json.loads(robot.recv(timeout=30))["type"] == "pose"
+                    latencies.append(time.perf_counter() - sent)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            stats = client.get(f"/api/v1/sessions/{flooded}").json()["stats"]
+            if stats["queue_depth"] == 0:
+                break
+            time.sleep(0.2)
+        calm_stats = client.get(f"/api/v1/sessions/{calm}").json()["stats"]
+    assert stats["scans_dropped"] > 0
+    assert stats["scans_dropped"] + stats["scans_processed"] == 150
+    assert calm_stats["scans_dropped"] == 0 and calm_stats["scans_processed"] == len(latencies)
+    assert np.percentile(latencies, 90) < 1.0, np.percentile(latencies, [50, 90, 100])
+
+
 def test_metrics_count_messages_and_latency(server):
     with server.client() as client:
         text = client.get("/metrics").text
@@ -199,6 +230,9 @@ def test_health_ready_and_dashboard_routes_answer(server):
         assert client.get("/readyz").json()["ready"] is True
         config = client.get("/api/v1/config").json()
         assert config == {"auth_required": False, "viser_url": None, "version": "0.1.0"}
-        assert client.get("/").status_code in (200, 404)
+        page = client.get("/")
+        assert page.status_code == 200 and "text/html" in page.headers["content-type"]
+        assert client.get("/assets/app.css").status_code == 200
+        assert client.get("/assets/../server/app.py").status_code == 404
         assert client.get("/docs").status_code == 200
         assert "/api/v1/sessions" in client.get("/openapi.json").json()["paths"]

@@ -106,3 +106,48 @@ def test_map_names_are_plain_file_names():
     for bad in ("../x", "a/b", ".hidden", "a..b", "", "x" * 65, "naïve"):
         with pytest.raises(ValueError):
             check_name(bad)
+
+
+def test_a_session_survives_an_engine_that_raises():
+    from server import engine_io
+    from server.session import Rates, Session
+    from slamcore.engine import SlamEngine
+    from slamcore.types import LaserSpec, Odometry
+    from tests.server_fixtures import ANGLE_INCREMENT, ANGLE_MIN, N_BEAMS, simulated_drive
+
+    class FaultyEngine(SlamEngine):
+        """The real engine, made to fail on one scan and on every map export."""
+
+        def add_scan(self, scan):
+            if abs(scan.timestamp - 100.3) < 1e-9:
+                raise RuntimeError("engine bug on this scan")
+            return super().add_scan(scan)
+
+        def occupancy_grid(self):
+            raise RuntimeError("export bug")
+
+    laser = LaserSpec(N_BEAMS, ANGLE_MIN, ANGLE_INCREMENT, 0.0, 30.0)
+    config = engine_io.build_config({"filter": {"particles": 3}})
+    session = Session("s1", "r1", "mapping", FaultyEngine(config, laser=laser), laser, {}, 8,
+                      Rates())  # fmt: skip
+    session.watch(+1)  # so that the worker exports (and fails to export) the map
+    session.start()
+    try:
+        futures = []
+        for kind, body in simulated_drive(6):
+            if kind == "odometry":
+                session.submit_odometry(Odometry.create(**body))
+            else:
+                futures.append(session.submit_scan(body))
+        outcomes = []
+        for future in futures:
+            try:
+                outcomes.append(future.result(timeout=300) is not None)
+            except RuntimeError:
+                outcomes.append("raised")
+        assert outcomes == [True, True, "raised", True, True, True]
+        stats = session.stats()
+        assert stats["scans_processed"] == 5 and stats["engine_errors"] >= 2
+        assert session.alive and session.last_error is not None
+    finally:
+        session.stop()

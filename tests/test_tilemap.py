@@ -248,6 +248,19 @@ def test_world_growth_in_every_direction_keeps_content():
     assert ox <= -20.0 and oy <= -12.0
 
 
+def test_a_wildly_wrong_pose_raises_instead_of_exhausting_memory():
+    maps = make_maps(30, tile_size=32)
+    beam = np.array([1.0], np.float32), np.zeros(1)
+    maps.insert_scans(np.zeros((30, 3)), *beam, 0, 30, 0)
+    far = np.zeros((30, 3))
+    far[0, 0] = 1e7
+    with pytest.raises(ValueError, match="almost surely wrong"):
+        maps.insert_scans(far, *beam, 0, 30, 0)
+    assert maps.n_live_tiles == 30  # nothing was written
+    maps.insert_scans(np.zeros((30, 3)) + 100.0, *beam, 0, 30, 0)  # a big but sane jump
+    assert maps.n_live_tiles == 30 + 30 * 2  # the beam at x = 100 m crosses a tile border
+
+
 def test_max_pyramid_equals_block_maxima_of_the_cells():
     rng = np.random.default_rng(5)
     maps = make_maps(2, tile_size=16)

@@ -37,6 +37,12 @@ METHODS: dict[str, dict] = {
     "truncated": {"resampling": "truncated"},
     "truncated_faithful": {"resampling": "truncated_faithful"},
     "apso": {"apso": {"enabled": True}},
+    "apso_corrected": {"apso": {"enabled": True, "c2": 0.0, "min_gain": 1.0}},
+    "hessian_odom_truncated": {
+        "resampling": "truncated",
+        "degradation": "hessian",
+        "compensation": "corrected",
+    },
     "mlp_phi": {"degradation": "mlp", "compensation": "faithful"},
     "mlp_faithful_phi": {"degradation": "mlp_faithful", "compensation": "faithful"},
     "mlp_tempered": {"degradation": "mlp", "compensation": "tempered"},
@@ -174,6 +180,27 @@ def _common(engine, wall: float) -> dict:
     }
 
 
+ENGINE_FILES = (
+    "slam.py", "proposal.py", "resampling.py", "config.py", "matcher.py", "motion.py",
+    "tracking.py", "particles.py", "tilemap.py", "_match_kernels.py", "_map_kernels.py",
+)  # fmt: skip
+
+
+def engine_version() -> str:
+    """Short hash of the engine's source (the engine changed while this study ran)."""
+    import hashlib
+
+    import slamcore.engine
+
+    root = Path(slamcore.engine.__file__).parent
+    digest = hashlib.sha1()
+    for name in ENGINE_FILES:
+        path = root / name
+        if path.exists():
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:8]
+
+
 def _done(path: Path) -> set[tuple]:
     if not path.exists():
         return set()
@@ -197,6 +224,7 @@ def run_matrix(args) -> None:
                         continue
                     runner = run_log if world in REAL_LOGS else run_sim
                     row = {"world": world, "method": method, "particles": particles, "seed": seed}
+                    row["engine"] = engine_version()
                     row |= runner(world, method, particles, seed, args.results.parent / "maps")
                     print(json.dumps(row), flush=True)
                     with args.results.open("a") as out:

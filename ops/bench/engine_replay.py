@@ -8,9 +8,11 @@ Usage (from the repository root)::
 Paths are relative to the datasets folder (``slamcore.datasets.datasets_dir()``) unless they
 exist as given. JIT compilation is excluded from the timed run: a short warm-up replay (first
 ``--warmup`` scans, its own engine) compiles every kernel first and its time is reported as
-``compile_s``. ``cpu_s`` is the process CPU time of the timed run: on a shared machine it is
-the better estimate of the uncontended wall time (the engine is single-threaded). Peak RSS is the process maximum (``ru_maxrss``), so run one configuration per
-process when comparing memory. Prints one JSON line per seed and a summary line.
+``compile_s``. ``cpu_s`` and the ``*_cpu_*`` percentiles are process CPU time: on a shared,
+oversubscribed machine they estimate the uncontended wall time better than the wall clock
+(they count every thread, so they over- rather than under-estimate). Peak RSS is the process
+maximum (``ru_maxrss``): run one configuration per process when comparing memory.
+Prints one JSON line per seed and a summary line.
 """
 
 from __future__ import annotations
@@ -87,6 +89,10 @@ def main() -> None:
             "update_p99_ms": round(stats.percentile_ms("update", 99), 2),
             "tracking_p50_ms": round(stats.percentile_ms("tracking", 50), 2),
             "tracking_p99_ms": round(stats.percentile_ms("tracking", 99), 2),
+            "update_cpu_p50_ms": round(stats.percentile_ms("update", 50, cpu=True), 2),
+            "update_cpu_p99_ms": round(stats.percentile_ms("update", 99, cpu=True), 2),
+            "tracking_cpu_p50_ms": round(stats.percentile_ms("tracking", 50, cpu=True), 2),
+            "tracking_cpu_p99_ms": round(stats.percentile_ms("tracking", 99, cpu=True), 2),
             "map_mib": round(engine.maps.memory_bytes() / 2**20, 1),
             "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         }

@@ -31,6 +31,8 @@ from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 METHODS = {
     "gauss_newton": dict(method="gauss_newton"),
     "hill_climb": dict(method="hill_climb"),
+    "correlative": dict(method="correlative"),
+    "gauss_newton_no_prior": dict(method="gauss_newton", prior_sigma=(0.0, 0.0)),
 }
 
 
@@ -149,9 +151,9 @@ def speed(data, tile_size: int = 32, n_particles: int = 30, k_samples: int = 27,
     rng = np.random.default_rng(seed)
     maps = TiledMapSet(n_particles, tile_size=tile_size)
     timings = {"insert_30": [], "tracking_match": []}
-    timings.update({f"match_all_30/{name}": [] for name in METHODS})
+    timings.update({f"match_all_30/{name}": [] for name in METHODS if name != "correlative"})
     timings[f"log_likelihood_all_30x{k_samples}"] = []
-    matchers = {name: ScanMatcher(**kw) for name, kw in METHODS.items()}
+    matchers = {name: ScanMatcher(**kw) for name, kw in METHODS.items() if name != "correlative"}
     tracking = ScanMatcher()
     for k in range(len(poses)):
         jitter = rng.normal(0, [0.01, 0.01, 0.003], (n_particles, 3))
@@ -184,6 +186,24 @@ def speed(data, tile_size: int = 32, n_particles: int = 30, k_samples: int = 27,
     return report
 
 
+def tracking_speed(data, seed: int = 3) -> dict:
+    """One match per scan against a single map, per method (the tracking case)."""
+    poses, ranges, angles, range_max = data
+    rng = np.random.default_rng(seed)
+    maps = TiledMapSet(1)
+    matchers = {name: ScanMatcher(**kw) for name, kw in METHODS.items()}
+    timings = {name: [] for name in METHODS}
+    for k in range(len(poses)):
+        if k >= 10:
+            points = points_of(ranges[k], angles, range_max)
+            start = poses[k] + rng.normal(0, [0.05, 0.05, 0.02])
+            for name, matcher in matchers.items():
+                with Timer(timings[name]):
+                    matcher.match(maps, 0, start, points)
+        maps.insert_scans(poses[k : k + 1], ranges[k], angles, 0.0, range_max, 0.0, None, 30.0)
+    return {name: percentiles(samples) for name, samples in timings.items()}
+
+
 def warm_up() -> None:
     """Compile every kernel once so that timings exclude JIT."""
     maps = TiledMapSet(2)
@@ -207,6 +227,7 @@ def main() -> None:
     results["sim_accuracy"] = accuracy(sim, warmup=10)
     for tile_size in (16, 32, 64):
         results[f"sim_speed_T{tile_size}"] = speed(sim, tile_size)
+    results["tracking_methods"] = tracking_speed(sim)
     intel = intel_scans(args.scans)
     if intel is not None:
         results["intel_accuracy"] = accuracy(intel, warmup=10)

@@ -173,6 +173,7 @@ MODEL_FIELD = 1  # d = distance to the nearest occupied cell centre within the w
 
 METHOD_GAUSS_NEWTON = 0
 METHOD_HILL_CLIMB = 1
+METHOD_CORRELATIVE = 2
 
 
 @njit(cache=True, nogil=True)
@@ -271,6 +272,71 @@ def _add_prior(cost, hessian, gradient, pose, pose0, weight_xy, weight_theta):
 
 
 @njit(cache=True, nogil=True)
+def _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level, pose,
+                  pose0, points, max_iterations, prior_sigma_xy, prior_sigma_theta, hessian,
+                  work):  # fmt: skip
+    """Levenberg-Marquardt on one pyramid level from ``pose`` (updated in place).
+
+    Returns ``(cost, evaluations)``; ``hessian`` holds the data ``J^T J`` at the final pose.
+    ``work`` is scratch, float64 (5, 3).
+    """
+    block = 1 << level
+    weight_xy = 0.0
+    weight_theta = 0.0
+    if prior_sigma_xy > 0.0 and prior_sigma_theta > 0.0:
+        weight_xy = points.shape[0] / (prior_sigma_xy * block) ** 2
+        weight_theta = points.shape[0] / (prior_sigma_theta * block) ** 2
+    gradient = work[0]
+    trial_gradient = work[1]
+    step = work[2]
+    candidate = work[3]
+    trial_hessian = np.empty((3, 3))
+    damped = np.empty((3, 3))
+    cost = surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level,
+                          pose, points, hessian, gradient)  # fmt: skip
+    cost = _add_prior(cost, hessian, gradient, pose, pose0, weight_xy, weight_theta)
+    evaluations = 1
+    damping = 1e-3
+    rejections = 0
+    for _ in range(max_iterations):
+        damped[:, :] = hessian
+        for i in range(3):
+            damped[i, i] += damping * hessian[i, i] + 1e-9
+        if not solve3(damped, gradient, step):
+            break
+        # Converged: the step is far below the level's cell size.
+        if (
+            math.hypot(step[0], step[1]) < 0.002 * block * resolution
+            and abs(step[2]) < 0.0002 * block
+        ):
+            break
+        candidate[0] = pose[0] + step[0]
+        candidate[1] = pose[1] + step[1]
+        candidate[2] = pose[2] + step[2]
+        trial_cost = surface_system(pool, pyramid, table, base_x, base_y, tile_shift,
+                                    resolution, level, candidate, points, trial_hessian,
+                                    trial_gradient)  # fmt: skip
+        trial_cost = _add_prior(trial_cost, trial_hessian, trial_gradient, candidate, pose0,
+                                weight_xy, weight_theta)  # fmt: skip
+        evaluations += 1
+        if trial_cost < cost:
+            pose[:] = candidate
+            cost = trial_cost
+            hessian[:, :] = trial_hessian
+            gradient[:] = trial_gradient
+            damping = max(damping * 0.3, 1e-6)
+        else:
+            damping *= 10.0
+            rejections += 1
+            if rejections > 2:
+                break
+    hessian[0, 0] -= weight_xy
+    hessian[1, 1] -= weight_xy
+    hessian[2, 2] -= weight_theta
+    return cost, evaluations
+
+
+@njit(cache=True, nogil=True)
 def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0,
                        points, levels, max_iterations, prior_sigma_xy, prior_sigma_theta,
                        out_pose, out_hessian):  # fmt: skip
@@ -282,6 +348,11 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
     cost of its level; a level ends when the step is below 0.2 % of its block size (0.0002 rad
     per block cell in heading), after ``max_iterations`` steps or after three rejected steps.
 
+    The blurred coarse levels can pull a match out of the right basin in clutter; so when the
+    finest level scores the start better than the coarse-to-fine result, the finest level is
+    also refined from the start and the better of the two is kept. The result is never worse
+    than the start on the finest level.
+
     A weak prior toward the start pose (std. devs. ``prior_sigma_xy`` m, ``prior_sigma_theta``
     rad per point and block cell; <= 0 disables it) keeps directions that the scan does not
     constrain (a corridor's axis) where odometry put them, as Cartographer's translation and
@@ -289,67 +360,82 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
     sharp wall's ``(block res)^-2`` on every level.
     """
     pose = pose0.copy()
-    candidate = np.empty(3)
-    step = np.empty(3)
-    hessian = np.empty((3, 3))
-    gradient = np.empty(3)
-    trial_hessian = np.empty((3, 3))
-    trial_gradient = np.empty(3)
-    damped = np.empty((3, 3))
+    work = np.empty((5, 3))
     evaluations = 0
-    weight_xy = 0.0
-    weight_theta = 0.0
+    cost = 0.0
     for index in range(levels.shape[0]):
-        level = levels[index]
-        block = 1 << level
-        damping = 1e-3
-        rejections = 0
-        if prior_sigma_xy > 0.0 and prior_sigma_theta > 0.0:
-            weight_xy = points.shape[0] / (prior_sigma_xy * block) ** 2
-            weight_theta = points.shape[0] / (prior_sigma_theta * block) ** 2
-        cost = surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level,
-                              pose, points, hessian, gradient)  # fmt: skip
-        cost = _add_prior(cost, hessian, gradient, pose, pose0, weight_xy, weight_theta)
+        cost, used = _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
+                                   levels[index], pose, pose0, points, max_iterations,
+                                   prior_sigma_xy, prior_sigma_theta, out_hessian,
+                                   work)  # fmt: skip
+        evaluations += used
+    finest = levels[-1]
+    if levels.shape[0] > 1:
+        start_cost = surface_cost(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
+                                  finest, pose0, points)  # fmt: skip
         evaluations += 1
-        for _ in range(max_iterations):
-            damped[:, :] = hessian
-            for i in range(3):
-                damped[i, i] += damping * hessian[i, i] + 1e-9
-            if not solve3(damped, gradient, step):
-                break
-            # Converged: the step is far below the level's cell size.
-            if (
-                math.hypot(step[0], step[1]) < 0.002 * block * resolution
-                and abs(step[2]) < 0.0002 * block
-            ):
-                break
-            candidate[0] = pose[0] + step[0]
-            candidate[1] = pose[1] + step[1]
-            candidate[2] = pose[2] + step[2]
-            trial_cost = surface_system(pool, pyramid, table, base_x, base_y, tile_shift,
-                                        resolution, level, candidate, points, trial_hessian,
-                                        trial_gradient)  # fmt: skip
-            trial_cost = _add_prior(trial_cost, trial_hessian, trial_gradient, candidate, pose0,
-                                    weight_xy, weight_theta)  # fmt: skip
-            evaluations += 1
-            if trial_cost < cost:
-                pose[:] = candidate
-                cost = trial_cost
-                hessian[:, :] = trial_hessian
-                gradient[:] = trial_gradient
-                damping = max(damping * 0.3, 1e-6)
-            else:
-                damping *= 10.0
-                rejections += 1
-                if rejections > 2:
-                    break
-    out_hessian[:, :] = hessian
-    out_hessian[0, 0] -= weight_xy
-    out_hessian[1, 1] -= weight_xy
-    out_hessian[2, 2] -= weight_theta
+        if start_cost < cost:
+            other = pose0.copy()
+            other_hessian = np.empty((3, 3))
+            other_cost, used = _refine_level(pool, pyramid, table, base_x, base_y, tile_shift,
+                                             resolution, finest, other, pose0, points,
+                                             max_iterations, prior_sigma_xy, prior_sigma_theta,
+                                             other_hessian, work)  # fmt: skip
+            evaluations += used
+            if other_cost < cost:
+                pose[:] = other
+                out_hessian[:, :] = other_hessian
     pose[2] = (pose[2] + math.pi) % (2.0 * math.pi) - math.pi
     out_pose[:] = pose
     return evaluations
+
+
+@njit(cache=True, nogil=True)
+def correlative_search(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0,
+                       points, level, linear_window, angular_window, linear_step, angular_step,
+                       out_pose):  # fmt: skip
+    """Exhaustive search of the pose grid around ``pose0`` on the occupancy surface of
+    ``level``: translations within +-``linear_window`` (m) every ``linear_step``, headings
+    within +-``angular_window`` (rad) every ``angular_step``. Writes the pose of least cost
+    ``sum (1 - M)^2`` to ``out_pose``; returns the number of poses scored.
+
+    The real-time correlative matcher of Olson (2009), section III, without its lookup-table
+    rasterization: the max-pyramid level plays the part of the blurred cost map. Points are
+    rotated once per heading, so a pose costs one bilinear lookup per point.
+    """
+    n_lin = int(linear_window / linear_step + 1e-9)
+    n_ang = int(angular_window / angular_step + 1e-9)
+    rotated = np.empty_like(points)
+    best = np.inf
+    out_pose[:] = pose0
+    scored = 0
+    for ia in range(-n_ang, n_ang + 1):
+        theta = pose0[2] + ia * angular_step
+        c = math.cos(theta)
+        s = math.sin(theta)
+        for k in range(points.shape[0]):
+            rotated[k, 0] = c * points[k, 0] - s * points[k, 1]
+            rotated[k, 1] = s * points[k, 0] + c * points[k, 1]
+        for ix in range(-n_lin, n_lin + 1):
+            x = pose0[0] + ix * linear_step
+            for iy in range(-n_lin, n_lin + 1):
+                y = pose0[1] + iy * linear_step
+                cost = 0.0
+                for k in range(points.shape[0]):
+                    value, _, _ = occupancy_surface(
+                        pool, pyramid, table, base_x, base_y, tile_shift, resolution, level,
+                        x + rotated[k, 0], y + rotated[k, 1],
+                    )  # fmt: skip
+                    cost += (1.0 - value) * (1.0 - value)
+                    if cost >= best:
+                        break
+                scored += 1
+                if cost < best:  # a partial sum at or above the best was cut short above
+                    best = cost
+                    out_pose[0] = x
+                    out_pose[1] = y
+                    out_pose[2] = theta
+    return scored
 
 
 @njit(cache=True, nogil=True)
@@ -516,7 +602,9 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
               refinements, out_pose, out_hessian):  # fmt: skip
     """Match one pose against one map; returns ``(iterations, score, known points)``.
 
-    ``method`` ``METHOD_GAUSS_NEWTON`` or ``METHOD_HILL_CLIMB``. The score is the mean
+    ``method`` ``METHOD_GAUSS_NEWTON``, ``METHOD_HILL_CLIMB`` or ``METHOD_CORRELATIVE``.
+    ``linear_step``/``angular_step`` are the hill climber's first steps, or the correlative
+    search's half windows (m, rad). The score is the mean
     occupancy at the end points of ``score_points`` that land on mapped ground
     (:func:`overlap_score`), in [0, 1].
     """
@@ -524,6 +612,20 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
         iterations = gauss_newton_match(
             pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, match_points,
             levels, max_iterations, prior_sigma_xy, prior_sigma_theta, out_pose, out_hessian,
+        )  # fmt: skip
+    elif method == METHOD_CORRELATIVE:
+        # search on level 2 (blocks of 4 cells) with a subset of the points, then refine
+        start = np.empty(3)
+        stride = max(1, match_points.shape[0] // 60)
+        iterations = correlative_search(
+            pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0,
+            np.ascontiguousarray(match_points[::stride]), min(2, levels[0]), linear_step,
+            angular_step, 0.05 * resolution / 0.05, math.radians(1.0), start,
+        )  # fmt: skip
+        iterations += gauss_newton_match(
+            pool, pyramid, table, base_x, base_y, tile_shift, resolution, start, match_points,
+            levels[levels <= 1], max_iterations, prior_sigma_xy, prior_sigma_theta, out_pose,
+            out_hessian,
         )  # fmt: skip
     else:
         iterations = hill_climb_match(

@@ -8,6 +8,13 @@ Notes
 is the scan-match score of each pose against the particle's own map. Velocities are clamped
 per axis so that the swarm stays inside the proposal's support (a particle's map is only
 consistent with poses near the one it was built from).
+
+In a Rao-Blackwellized filter every particle carries its own map, so the global best pose
+``g_best`` (particle ``j``'s pose in particle ``j``'s map) is not a point of particle ``i``'s
+map frame: the social term pulls particle ``i`` towards a pose that means nothing to it. Along a
+corridor the fitness is flat, so moves that raise it by noise-level amounts are accepted and the
+swarm random-walks along the corridor axis. The corrected setting used by the ablation is
+``c2 = 0`` (no social term) with ``min_gain > 0`` (a move must beat the noise of the score).
 """
 
 from __future__ import annotations
@@ -33,6 +40,8 @@ class ApsoSettings:
     max_step_theta: float = 0.02
     initial_spread_xy: float = 0.02
     initial_spread_theta: float = 0.01
+    min_gain: float = 0.0
+    """A move becomes a personal best only when it raises the fitness by more than this."""
 
 
 @dataclass
@@ -87,7 +96,7 @@ def apso_refine(
         x = x + velocity
         x[:, 2] = (x[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
         value = np.asarray(fitness(x), dtype=np.float64)
-        improved = value > personal_fitness
+        improved = value > personal_fitness + settings.min_gain
         personal_best[improved] = x[improved]
         personal_fitness[improved] = value[improved]
         best_index = int(np.argmax(personal_fitness))

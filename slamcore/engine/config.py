@@ -135,7 +135,7 @@ class MatcherConfig(_Section):
         120, ge=0, description="end points used to optimize, evenly subsampled (0 = all)"
     )
     max_score_points: int = Field(
-        90, ge=0, description="end points used for score and likelihood (0 = all) [lskip]"
+        180, ge=0, description="end points used for score and likelihood (0 = all) [lskip]"
     )
     likelihood_model: Literal["surface", "field"] = Field(
         "surface", description="scan likelihood: surface (occupancy surface) or field (distance)"

@@ -8,6 +8,10 @@ Two matchers, selected by ``method``:
   basin of convergence to a few decimetres. Kohlbrecher et al. (2011), Hector SLAM, eqs. 4-13.
 - ``"hill_climb"``: GMapping's greedy search on the likelihood-field score (steps along +-x,
   +-y, +-theta, halved when nothing improves). Grisetti et al. (2007), section IV.
+- ``"correlative"``: an exhaustive search of a pose grid (5 cm, 1 deg) within
+  ``search_window`` on the 4-cell pyramid level, then Gauss-Newton on levels 1 and 0. Olson
+  (2009), "Real-time correlative scan matching", section III. Slower; for recovery and
+  tracking when the start may be far off.
 
 Both report the same ``score`` in [0, 1]: the mean occupancy at the scoring end points that
 land on mapped ground (points in unknown space are left out: new territory says nothing about
@@ -37,7 +41,7 @@ from slamcore.engine.tilemap import TiledMapSet
 
 __all__ = ["MatchResult", "MatchBatch", "ScanMatcher", "METHODS"]
 
-METHODS = ("gauss_newton", "hill_climb")
+METHODS = ("gauss_newton", "hill_climb", "correlative")
 LIKELIHOOD_MODELS = {"surface": kernels.MODEL_SURFACE, "field": kernels.MODEL_FIELD}
 
 
@@ -95,7 +99,7 @@ class ScanMatcher:
 
     Parameters
     ----------
-    method : ``"gauss_newton"`` or ``"hill_climb"``.
+    method : ``"gauss_newton"``, ``"hill_climb"`` or ``"correlative"``.
     levels : Gauss-Newton pyramid levels; level k uses blocks of 2^k cells, coarse first.
     max_iterations : Gauss-Newton iterations per level.
     max_match_points : end points used to optimize (evenly subsampled; 0 = all).
@@ -124,6 +128,7 @@ class ScanMatcher:
         disables it.
     hill_linear_step, hill_angular_step : first step of the hill climber (m, rad).
     hill_refinements : step halvings of the hill climber; hill_max_iterations caps its moves.
+    search_window : (m, rad) half windows of the correlative search.
     parallel : match particles on numba's threads (prange). Off by default: on a shared
         2-core machine thread wake-ups cost more than they save (see docs/bench/matcher.md).
     """
@@ -149,6 +154,7 @@ class ScanMatcher:
         hill_angular_step: float = 0.05,
         hill_refinements: int = 6,
         hill_max_iterations: int = 100,
+        search_window: tuple[float, float] = (0.15, 0.07),
         parallel: bool = False,
     ) -> None:
         if method not in METHODS:
@@ -180,6 +186,7 @@ class ScanMatcher:
         self.hill_angular_step = float(hill_angular_step)
         self.hill_refinements = int(hill_refinements)
         self.hill_max_iterations = int(hill_max_iterations)
+        self.search_window = (float(search_window[0]), float(search_window[1]))
         self.parallel = bool(parallel)
         self._levels = np.arange(self.levels - 1, -1, -1, dtype=np.int64)
         self._model = LIKELIHOOD_MODELS[likelihood_model]
@@ -229,17 +236,22 @@ class ScanMatcher:
         out_scores = np.empty(n)
         out_iterations = np.empty(n, dtype=np.int64)
         out_known = np.empty(n, dtype=np.int64)
-        is_gn = self.method == "gauss_newton"
+        is_hill = self.method == "hill_climb"
+        method = {
+            "gauss_newton": kernels.METHOD_GAUSS_NEWTON,
+            "hill_climb": kernels.METHOD_HILL_CLIMB,
+            "correlative": kernels.METHOD_CORRELATIVE,
+        }[self.method]
+        steps = (self.hill_linear_step, self.hill_angular_step) if is_hill else self.search_window
         kernel = kernels.match_particles_parallel if self.parallel else kernels.match_particles
         kernel(
             pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution,
-            poses0, match_points, score_points,
-            kernels.METHOD_GAUSS_NEWTON if is_gn else kernels.METHOD_HILL_CLIMB, self._levels,
-            self.max_iterations if is_gn else self.hill_max_iterations, self.prior_sigma[0],
-            self.prior_sigma[1], self._model,
-            self.likelihood_window, self.occupied_log_odds, self.likelihood_sigma,
-            self._max_distance(maps), self.hill_linear_step, self.hill_angular_step,
-            self.hill_refinements, out_poses, out_hessians, out_scores, out_iterations, out_known,
+            poses0, match_points, score_points, method, self._levels,
+            self.hill_max_iterations if is_hill else self.max_iterations, self.prior_sigma[0],
+            self.prior_sigma[1], self._model, self.likelihood_window, self.occupied_log_odds,
+            self.likelihood_sigma, self._max_distance(maps), steps[0], steps[1],
+            self.hill_refinements, out_poses, out_hessians, out_scores, out_iterations,
+            out_known,
         )  # fmt: skip
         covariances = _laplace_covariances(out_hessians, match_points.shape[0])
         moved = out_poses - poses0

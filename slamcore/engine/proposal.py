@@ -163,7 +163,8 @@ class ImprovedProposal:
         if points.shape[0] < self.min_points:
             return self._fallback_all(maps, poses, predicted, u, points, "too_few_points")
         # 2. scan-match every particle against its own map
-        modes, scores, ok = self._match(maps, self.motion.predict(poses, u), points)
+        expected = self.motion.predict(poses, u)
+        modes, scores, ok = self._match(maps, expected, points)
         # 3. optional refinement of the modes (APSO hooks in here)
         if self.refine is not None:
             modes = np.asarray(
@@ -172,20 +173,15 @@ class ImprovedProposal:
                 )
             )
         ok &= scores >= self.min_score
-        # 4. K samples around each mode, weighed by likelihood x motion prior
-        candidates = modes[:, None, :] + self.offsets[None, :, :]
-        candidates[..., 2] = wrap_angles(candidates[..., 2])
-        scan_term = self.log_likelihood(maps, candidates, points)
         predicted_ll = np.zeros(n)
         if self.score_weighting is not None:
             predicted_ll = self.log_likelihood(maps, predicted[:, None, :], points)[:, 0]
         elif not ok.all():
             failed = np.flatnonzero(~ok)
             predicted_ll[failed] = self._log_likelihood_of(maps, failed, predicted, points)
-        if self.score_weighting is not None:
-            context = ScoreContext(points, predicted, predicted_ll, modes)
-            scan_term = np.asarray(self.score_weighting(scan_term, context), dtype=np.float64)
-        log_target = scan_term + self.motion.log_density(candidates, poses, u)
+        context = ScoreContext(points, predicted, predicted_ll, modes)
+        # 4. K samples around each mode, weighed by likelihood x motion prior
+        log_target = self._log_target(maps, modes, poses, u, points, context)
         # 5. fit the Gaussian and draw from it
         mean, cov = fit_gaussian(modes, self.offsets, log_target, self.min_sigma)
         drawn = mean + np.einsum("nij,nj->ni", np.linalg.cholesky(cov), rng.standard_normal((n, 3)))
@@ -209,14 +205,30 @@ class ImprovedProposal:
             },
         )
 
-    def log_likelihood(self, maps, poses: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """Scan log-likelihood of poses (N, K, 3), row ``i`` against particle ``i``'s map."""
+    def log_likelihood(self, maps, poses: np.ndarray, points: np.ndarray, particles=None):
+        """Scan log-likelihood (N, K) of poses (N, K, 3), row ``i`` against the map of particle
+        ``particles[i]`` (default ``i``)."""
+        particles = np.arange(poses.shape[0]) if particles is None else np.asarray(particles)
         batch = getattr(self.matcher, "log_likelihood_all", None)
         if batch is not None:
-            return np.asarray(batch(maps, poses, points), dtype=np.float64)
-        return np.stack(
-            [self.matcher.log_likelihood(maps, i, poses[i], points) for i in range(poses.shape[0])]
-        ).astype(np.float64)
+            return np.asarray(batch(maps, poses, points, particles=particles), dtype=np.float64)
+        rows = [
+            self.matcher.log_likelihood(maps, int(p), poses[i], points)
+            for i, p in enumerate(particles)
+        ]
+        return np.stack(rows).astype(np.float64)
+
+    def _log_target(self, maps, centres, poses, u, points, context, rows=None):
+        """``log p(z | m, x_j) + log p(x_j | x_{t-1}, u)`` (N or len(rows), K) of the sample grid
+        around ``centres`` (N, 3)."""
+        offsets = self.offsets
+        rows = np.arange(centres.shape[0]) if rows is None else rows
+        candidates = centres[rows][:, None, :] + offsets[None, :, :]
+        candidates[..., 2] = wrap_angles(candidates[..., 2])
+        scan_term = self.log_likelihood(maps, candidates, points, particles=rows)
+        if self.score_weighting is not None:
+            scan_term = np.asarray(self.score_weighting(scan_term, context), dtype=np.float64)
+        return scan_term + self.motion.log_density(candidates, poses[rows], u)
 
     def _log_likelihood_of(self, maps, particles: np.ndarray, poses: np.ndarray, points):
         """Log-likelihood (len(particles),) of ``poses[i]`` against the map of each listed i."""

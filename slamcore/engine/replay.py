@@ -27,8 +27,10 @@ class ReplayStats:
     updates: int = 0
     skipped_odometry: int = 0
     wall_s: float = 0.0
-    update_times: list[float] = field(default_factory=list)
+    update_times: list[float] = field(default_factory=list)  # wall, s
     tracking_times: list[float] = field(default_factory=list)
+    update_cpu_times: list[float] = field(default_factory=list)  # process CPU time, s
+    tracking_cpu_times: list[float] = field(default_factory=list)
     first_scan_time: float | None = None
     last_scan_time: float | None = None
 
@@ -38,8 +40,12 @@ class ReplayStats:
             return 0.0
         return self.last_scan_time - self.first_scan_time
 
-    def percentile_ms(self, which: str, q: float) -> float:
-        values = self.update_times if which == "update" else self.tracking_times
+    def percentile_ms(self, which: str, q: float, cpu: bool = False) -> float:
+        """Percentile ``q`` of the ``"update"`` or ``"tracking"`` times, ms (wall or CPU)."""
+        if cpu:
+            values = self.update_cpu_times if which == "update" else self.tracking_cpu_times
+        else:
+            values = self.update_times if which == "update" else self.tracking_times
         return float(np.percentile(values, q) * 1e3) if values else float("nan")
 
 
@@ -92,7 +98,9 @@ def replay_log(
         elif kind == "imu":
             engine.add_imu(message)
         else:
+            cpu_started = time.process_time()
             estimate = engine.add_scan(message)
+            cpu = time.process_time() - cpu_started
             stats.scans += 1
             if stats.first_scan_time is None:
                 stats.first_scan_time = message.timestamp
@@ -100,8 +108,10 @@ def replay_log(
             if estimate.updated:
                 stats.updates += 1
                 stats.update_times.append(estimate.elapsed_s)
+                stats.update_cpu_times.append(cpu)
             else:
                 stats.tracking_times.append(estimate.elapsed_s)
+                stats.tracking_cpu_times.append(cpu)
             if on_scan is not None:
                 on_scan(message, estimate)
             if max_scans is not None and stats.scans >= max_scans:

@@ -53,6 +53,9 @@ DEFAULT_L_MAX = L_MAX
 _RESERVED_SLOTS = 256
 _RESERVED_SLOTS_PER_PARTICLE = 48
 _STATE_FORMAT = 1
+_TABLE_ENTRY_BYTES = 12  # int32 slot + int64 stamp per particle and tile
+MAX_TABLE_BYTES = 1 << 30
+"""Largest tile tables growth may create (1 GiB; 30 particles at T = 32: 3.7 km x 3.7 km)."""
 
 
 def _pyramid_size(tile_size: int) -> int:
@@ -389,6 +392,15 @@ class TiledMapSet:
             old_high = self._tile_origin + np.array([ntx - 1, nty - 1])
             new_high = np.where(new_high > old_high, new_high + margin, new_high)
         shape_x, shape_y = (new_high - new_low + 1).astype(int)
+        table_bytes = self.n_particles * int(shape_x) * int(shape_y) * _TABLE_ENTRY_BYTES
+        if table_bytes > MAX_TABLE_BYTES:
+            side = self.tile_size * self.resolution
+            raise ValueError(
+                f"map would span {shape_x * side:.0f} m x {shape_y * side:.0f} m "
+                f"({table_bytes / 2**20:.0f} MiB of tile tables for {self.n_particles} "
+                f"particles, limit {MAX_TABLE_BYTES / 2**20:.0f} MiB): a pose is almost "
+                "surely wrong"
+            )
         shift_x, shift_y = (self._tile_origin - new_low).astype(int) if ntx else (0, 0)
         n = self.n_particles
         tables = np.full((n, shape_y, shape_x), -1, dtype=np.int32)

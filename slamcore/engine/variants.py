@@ -79,6 +79,9 @@ class ApsoOptions(_Section):
     c2: float = Field(1.5, ge=0, description="social (global best) gain")
     max_step_xy: float = Field(0.05, gt=0, description="velocity clamp in x and y, m")
     max_step_theta: float = Field(0.02, gt=0, description="velocity clamp in heading, rad")
+    min_gain: float = Field(
+        0.0, ge=0, description="log-likelihood gain a move needs to become a personal best"
+    )
 
     def settings(self) -> ApsoSettings:
         return ApsoSettings(
@@ -89,6 +92,7 @@ class ApsoOptions(_Section):
             c2=self.c2,
             max_step_xy=self.max_step_xy,
             max_step_theta=self.max_step_theta,
+            min_gain=self.min_gain,
         )
 
 

@@ -69,7 +69,7 @@ class EkfConfig(_Section):
         True, description="estimate the gyro bias while the wheels report standing still"
     )
     icp_bias_gain: float = Field(
-        0.02,
+        0.01,
         ge=0,
         le=1,
         description="share of each slow-turning scan interval's gyro-vs-ICP rate difference "

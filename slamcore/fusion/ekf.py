@@ -56,6 +56,7 @@ class EkfFrontEnd(FusionFrontEnd):
     cov_size = 5
     pose_rows_all = True
     uses_imu = True
+    bias_param_index = 8
 
     def __init__(self, config: FusionConfig | None = None, laser: LaserSpec | None = None) -> None:
         super().__init__(config, laser)

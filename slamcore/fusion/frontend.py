@@ -85,6 +85,7 @@ class FusionFrontEnd:
     pose_rows_all = False
     uses_imu = False
     corrects_slip = True  # replace the fused increment by ICP's while it disagrees
+    bias_param_index: int | None = None  # kernel parameter switching standstill bias learning
 
     def __init__(self, config: FusionConfig | None = None, laser: LaserSpec | None = None) -> None:
         self.config = config = config or FusionConfig()
@@ -161,6 +162,11 @@ class FusionFrontEnd:
             self.mount = laser.mount
             self._mount_fixed = True
         self.counts["scans"] += 1
+        learns_bias = self.config.ekf.icp_bias_gain > 0.0 and self.config.slip.enabled
+        if learns_bias and self.bias_param_index is not None:
+            # With scans the bias is learnt from ICP (standing still included); two learners
+            # of the same bias would each subtract it.
+            self._params[self.bias_param_index] = 0.0
         prepared = prepare_scan(scan, self.mount, self.config.icp)
         self.weights.observe_lidar(t, prepared.valid_ratio)
         self.slip = False

@@ -31,6 +31,7 @@ class HeadingThresholdFrontEnd(FusionFrontEnd):
     state_size = K.HD_STATE_SIZE
     pose_rows_all = False
     uses_imu = True
+    bias_param_index = 4
 
     def __init__(self, config: FusionConfig | None = None, laser: LaserSpec | None = None) -> None:
         super().__init__(config, laser)

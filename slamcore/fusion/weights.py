@@ -73,4 +73,4 @@ class AdaptiveWeights:
         return max(self.config.min_weight, min(1.0, 1.0 / (1.0 + e * e)))
 
     def weights(self) -> dict[str, float]:
-        return {source: round(self.weight(source), 4) for source in self.innovation}
+        return {source: round(float(self.weight(source)), 4) for source in self.innovation}
