@@ -81,10 +81,10 @@ ScanBody = ScanIn | Annotated[list[ScanIn], Field(min_length=1, max_length=MAX_B
 class PosePublic(BaseModel):
     """The pose a scan produced: map frame (m, rad), covariance row-major 3x3 over x, y, theta."""
 
-    timestamp: float
-    x: float
-    y: float
-    theta: float
+    timestamp: float | None
+    x: float | None = Field(description="null only if the engine produced a non-finite value")
+    y: float | None
+    theta: float | None
     covariance: list[float | None]
     n_effective: float | None = None
     updated: bool = False

@@ -20,9 +20,9 @@ import numpy as np
 
 from server import engine_io
 from server.engine_io import MapSnapshot, Scene
-from server.publisher import Publisher, Rates
 from server.errors import BadInput, Conflict, Unavailable
 from server.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
+from server.publisher import Publisher, Rates
 from slamcore.types import (
     ImuSample,
     LaserScan,
@@ -131,13 +131,13 @@ class Session:
 
     # --- ingest (any thread; cheap checks, then enqueue) -------------------------------
 
-    def submit_odometry(self, odom: Odometry, block: bool = False) -> Future:
+    def submit_odometry(self, odom: Odometry, block: bool = False) -> None:
         self._check_time(ODOMETRY, odom.timestamp)
-        return self._enqueue(Item(ODOMETRY, odom), "odometry_received", block)
+        self._enqueue(Item(ODOMETRY, odom), "odometry_received", block)
 
-    def submit_imu(self, imu: ImuSample, block: bool = False) -> Future:
+    def submit_imu(self, imu: ImuSample, block: bool = False) -> None:
         self._check_time(IMU, imu.timestamp)
-        return self._enqueue(Item(IMU, imu), "imu_received", block)
+        self._enqueue(Item(IMU, imu), "imu_received", block)
 
     def submit_scan(self, fields: dict[str, Any], block: bool = False) -> Future:
         """Validate a scan against the session's laser and queue it; the future gets the pose."""
@@ -205,8 +205,9 @@ class Session:
         if self._metrics is not None:
             self._metrics.rejected.labels(kind).inc()
 
-    def _enqueue(self, item: Item, counter: str | None, block: bool) -> Future:
-        item.future = Future()
+    def _enqueue(self, item: Item, counter: str | None, block: bool) -> Future | None:
+        # Only scans and calls have an answer; odometry and IMU need no future (and its lock).
+        item.future = Future() if item.kind in (SCAN, CALL) else None
         try:
             dropped = self.queue.put(item, block=block, timeout=None if block else 0)
         except QueueClosed:

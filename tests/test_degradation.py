@@ -175,3 +175,16 @@ def test_mlp_kernel_degree_equals_the_numpy_forward():
             poses = rng.normal(size=(30, 3)) * [0.3, 0.05, 0.01]
             reference = model.forward(normalize_cloud(poses[:, :2], normalization)[None])[0, 1]
             assert model.degree(poses) == pytest.approx(reference, abs=1e-12)
+
+
+def test_cloud_major_axis_kernel_equals_the_principal_eigenvector():
+    from slamcore.degradation import _kernels
+
+    rng = np.random.default_rng(11)
+    for scale in ([1.0, 0.1], [0.1, 1.0], [0.5, 0.4]):
+        xy = np.ascontiguousarray(rng.normal(size=(30, 2)) * scale @ [[0.8, -0.6], [0.6, 0.8]])
+        axis = np.empty(2)
+        _kernels.cloud_major_axis(xy, axis)
+        centred = xy - xy.mean(axis=0)
+        reference = np.linalg.eigh(centred.T @ centred)[1][:, 1]
+        assert abs(axis @ reference) == pytest.approx(1.0, abs=1e-9)

@@ -108,9 +108,8 @@ def test_occupancy_surface_equals_numpy_reference_on_every_level(room):
             h = 1e-6
             ahead = reference_surface(dense, base_x, base_y, level, wx + h, wy)
             behind = reference_surface(dense, base_x, base_y, level, wx - h, wy)
-            # away from block centre lines the surface is smooth: the gradient is the slope
-            if abs(ahead - behind) < 0.5:
-                assert gx == pytest.approx((ahead - behind) / (2 * h), rel=1e-4, abs=1e-4)
+            # bilinear: linear between block centres, so the gradient is the local slope
+            assert gx == pytest.approx((ahead - behind) / (2 * h), rel=1e-4, abs=1e-4)
 
 
 def test_pade_occupancy_is_close_to_tanh_and_monotone():
@@ -450,3 +449,19 @@ def test_overlap_score_counts_only_points_on_mapped_ground(room):
         observed.append(value > 0 or (inside and dense[row, col] != 0))
     assert known == sum(observed) <= 20
     assert total == pytest.approx(values[np.array(observed)].sum(), rel=1e-9)
+
+
+def test_match_all_uses_the_map_named_by_particles(room):
+    maps, truth, points = room
+    two = TiledMapSet.from_state_dict(maps.state_dict())
+    two.resample(np.array([0, 0]))
+    shifted = truth + np.array([0.5, 0.0, 0.0])  # particle 1's map: walls seen from elsewhere
+    two.insert_scans(np.array([truth, shifted]), np.full(60, 2.0, np.float32),
+                     np.linspace(-1, 1, 60), 0, 30, 0, particles=np.array([1]))  # fmt: skip
+    starts = np.array([truth, truth, truth]) + np.array([0.05, 0.0, 0.0])
+    batch = ScanMatcher().match_all(two, starts, points, particles=np.array([1, 1, 0]))
+    for i, p in enumerate([1, 1, 0]):
+        single = ScanMatcher().match(two, p, starts[i], points)
+        np.testing.assert_array_equal(batch.poses[i], single.pose)
+    with pytest.raises(ValueError):
+        ScanMatcher().match_all(two, starts, points, particles=np.array([0, 2, 0]))

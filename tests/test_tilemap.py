@@ -339,3 +339,30 @@ def test_to_grid_exports_the_particle_map():
     assert grid.origin[1] == pytest.approx(maps.origin[1])
     col, row = grid.world_to_cell(3.12, -0.3)  # the wall straight ahead
     assert grid.log_odds[row, col] > 0
+
+
+def test_an_empty_map_set_exports_an_empty_grid_and_no_changes():
+    maps = make_maps(2)
+    grid = maps.to_grid(1)
+    assert grid.log_odds.shape == (0, 0)
+    assert maps.changed_tiles(0, 0) == []
+    assert maps.n_live_tiles == 0
+    restored = TiledMapSet.from_state_dict(maps.state_dict())
+    assert restored.n_particles == 2 and restored.n_live_tiles == 0
+    with pytest.raises(IndexError):
+        maps.to_grid(2)
+
+
+def test_tile_size_changes_memory_layout_but_not_the_map():
+    rng = np.random.default_rng(9)
+    small, large = make_maps(2, tile_size=8), make_maps(2, tile_size=64)
+    for _ in range(5):
+        poses = np.column_stack(
+            (rng.uniform(-3, 3, 2), rng.uniform(-3, 3, 2), rng.uniform(-3, 3, 2))
+        )
+        scan = random_scan(rng, 50)
+        for maps in (small, large):
+            maps.insert_scans(poses, *scan, 0.1, 10.0, 3.0)
+            maps.resample(np.array([1, 0]))
+    for p in range(2):
+        assert world_cells(small, p) == world_cells(large, p)

@@ -7,7 +7,7 @@ set -e
 SNAP=$1; RESULTS=$2; PART=$3
 REPO=$(pwd)
 export NUMBA_CACHE_DIR=$REPO/.venv/numba-cache SLAM_DATASETS=${SLAM_DATASETS:-$REPO/../shared/datasets}
-run() { (cd "$SNAP" && "$REPO/.venv/bin/python" "$REPO/ops/bench/ablation.py" --seeds 0 --results "$RESULTS" "$@"); }
+run() { (cd "$SNAP" && PYTHONPATH="$SNAP" "$REPO/.venv/bin/python" "$REPO/ops/bench/ablation.py" --seeds 0 --results "$RESULTS" "$@"); }
 if [ "$PART" = a ]; then
   run --worlds corridor loop --particles 30 --methods baseline hessian_odom mlp_odom apso truncated
   run --worlds corridor loop --particles 30 --methods apso_corrected mlp_phi mlp_tempered all_corrected

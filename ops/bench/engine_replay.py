@@ -110,9 +110,9 @@ def main() -> None:
         results.append(row)
         print(json.dumps(row), flush=True)
     if args.png and engine is not None:
-        from slamcore.grid.mapio import save_png
+        from slamcore.grid.image import save_png
 
-        save_png(engine.occupancy_grid(), args.png)
+        save_png(engine.occupancy_grid(), args.png, crop=True)
     if args.relations and len(results) > 1:
         means = np.array([r["trans_mean"] for r in results])
         rots = np.array([r["rot_mean_deg"] for r in results])

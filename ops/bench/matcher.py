@@ -204,6 +204,48 @@ def tracking_speed(data, seed: int = 3) -> dict:
     return {name: percentiles(samples) for name, samples in timings.items()}
 
 
+def engine_share(max_scans: int = 200) -> dict:
+    """The engine (E2's SlamEngine) on Intel with tiles of 32 and 64: update CPU time and the
+    time spent in this part's kernels per update (cProfile, wall)."""
+    import cProfile
+    import pstats
+
+    from slamcore.engine.config import EngineConfig
+    from slamcore.engine.replay import replay_log
+    from slamcore.engine.slam import SlamEngine
+
+    path = dataset_file("intel/intel-910-rawodom.clf")
+    if path is None:
+        return {}
+    report = {}
+    for tile_size in (32, 64):
+        config = EngineConfig()
+        config = config.model_copy(
+            update={"map": config.map.model_copy(update={"tile_size": tile_size})}
+        )
+        replay_log(SlamEngine(config, seed=0), path, max_scans=20)  # compile
+        engine = SlamEngine(config, seed=0)
+        profiler = cProfile.Profile()
+        profiler.enable()
+        stats = replay_log(engine, path, max_scans=max_scans)
+        profiler.disable()
+        per_function = pstats.Stats(profiler).stats
+        kernels_ms = {}
+        for (_file, _line, name), (_, _, total, _, _) in per_function.items():
+            if name in ("match_particles", "log_likelihoods_all", "insert_rays"):
+                kernels_ms[name] = 1e3 * total / max(stats.updates, 1)
+        report[f"T{tile_size}"] = {
+            "updates": stats.updates,
+            "update_cpu_p50_ms": stats.percentile_ms("update", 50, cpu=True),
+            "update_cpu_p99_ms": stats.percentile_ms("update", 99, cpu=True),
+            "update_wall_p50_ms": stats.percentile_ms("update", 50),
+            "update_wall_p99_ms": stats.percentile_ms("update", 99),
+            "kernel_wall_ms_per_update": kernels_ms,
+            "memory_bytes": engine.maps.memory_bytes(),
+        }
+    return report
+
+
 def warm_up() -> None:
     """Compile every kernel once so that timings exclude JIT."""
     maps = TiledMapSet(2)
@@ -219,7 +261,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scans", type=int, default=150)
     parser.add_argument("--json", default=None)
+    parser.add_argument("--engine", action="store_true", help="only the engine share (Intel)")
     args = parser.parse_args()
+    if args.engine:
+        print(json.dumps(engine_share(), indent=2))
+        return
     t0 = time.perf_counter()
     warm_up()
     results = {"jit_s": time.perf_counter() - t0}

@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import uuid
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, BinaryIO
 
 from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
 from fastapi.responses import FileResponse
 from pydantic import ValidationError
 
 from server.errors import BadInput, NotFound, TooLarge
-from server.files import atomic_write_bytes, resolve_under
+from server.files import TEMP_PREFIX, resolve_under
 from server.routes.deps import JobsDep, Operator, SettingsDep, Viewer, config_error
 from server.schemas import JobCreate, JobPublic, JobsPublic
 from slamcore.engine import EngineConfig
@@ -21,6 +22,7 @@ from slamcore.engine import EngineConfig
 router = APIRouter(prefix="/api/v1", tags=["jobs"])
 
 LOG_SUFFIXES = (".log", ".clf", ".carmen", ".gz", ".txt")
+UPLOAD_CHUNK = 1 << 20
 
 
 def _check_config(config: dict) -> None:
@@ -73,18 +75,35 @@ async def upload_job(
             raise config_error(exc, ("body", "options")) from None
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"options: {exc}") from None
     _check_config(body.config)
-    limit = settings.upload_limit_bytes
-    data = await file.read(limit + 1)
-    if len(data) > limit:
-        raise TooLarge(f"upload larger than {limit} bytes", "file")
-    if not data:
-        raise BadInput("the uploaded file is empty", "file")
     name = Path(file.filename or "log").name
     safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in name)[:64] or "log"
     path = Path(settings.data_dir) / "uploads" / f"{uuid.uuid4().hex[:12]}-{safe}"
-    await asyncio.to_thread(atomic_write_bytes, path, data)
+    size = await asyncio.to_thread(_store_upload, file.file, path, settings.upload_limit_bytes)
+    if size == 0:
+        path.unlink(missing_ok=True)
+        raise BadInput("the uploaded file is empty", "file")
     return jobs.submit(path, f"upload:{safe}", body.config, body.speed, body.seed, None,
                        body.max_scans)  # fmt: skip
+
+
+def _store_upload(source: BinaryIO, path: Path, limit: int) -> int:
+    """Copy an upload (spooled by Starlette) to ``path`` atomically; return its size."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temp = path.with_name(f"{TEMP_PREFIX}{path.name}")
+    size = 0
+    try:
+        with open(temp, "wb") as target:
+            while chunk := source.read(UPLOAD_CHUNK):
+                size += len(chunk)
+                if size > limit:
+                    raise TooLarge(f"upload larger than {limit} bytes", "file")
+                target.write(chunk)
+            target.flush()
+            os.fsync(target.fileno())
+        os.replace(temp, path)
+    finally:
+        temp.unlink(missing_ok=True)
+    return size
 
 
 @router.get("/jobs", response_model=JobsPublic)

@@ -129,11 +129,12 @@ def _print_run(stats, engine) -> None:
 
 
 def _write_map(grid, out_map: Path) -> None:
-    from slamcore.grid.mapio import save_png, save_ros_map
+    from slamcore.grid.image import save_png
+    from slamcore.grid.mapio import save_ros_map
 
     yaml_path = out_map if out_map.suffix == ".yaml" else out_map.with_suffix(".yaml")
     save_ros_map(grid, yaml_path)
-    save_png(grid, yaml_path.with_suffix(".png"))
+    save_png(grid, yaml_path.with_suffix(".png"), crop=True)
     console.print(f"map: {yaml_path} (+ .pgm, .png), {grid.width} x {grid.height} cells")
 
 

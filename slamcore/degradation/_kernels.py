@@ -150,3 +150,35 @@ def logistic_confidence(raw, threshold, softness, out):
         z = (raw[i] - threshold) / softness
         z = min(max(z, -50.0), 50.0)
         out[i] = 1.0 / (1.0 + np.exp(-z))
+
+
+@njit(cache=True, nogil=True)
+def cloud_major_axis(xy, out):
+    """Unit vector ``out`` (2,) of the largest spread of the points ``xy`` (n, 2)."""
+    n = xy.shape[0]
+    mx = 0.0
+    my = 0.0
+    for k in range(n):
+        mx += xy[k, 0]
+        my += xy[k, 1]
+    mx /= max(n, 1)
+    my /= max(n, 1)
+    sxx = 0.0
+    sxy = 0.0
+    syy = 0.0
+    for k in range(n):
+        dx = xy[k, 0] - mx
+        dy = xy[k, 1] - my
+        sxx += dx * dx
+        sxy += dx * dy
+        syy += dy * dy
+    largest = 0.5 * (sxx + syy) + np.hypot(0.5 * (sxx - syy), sxy)
+    if abs(sxy) > 1e-300:
+        ux, uy = sxy, largest - sxx
+    elif sxx >= syy:
+        ux, uy = 1.0, 0.0
+    else:
+        ux, uy = 0.0, 1.0
+    norm = np.hypot(ux, uy)
+    out[0] = ux / norm
+    out[1] = uy / norm

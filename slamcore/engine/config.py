@@ -124,8 +124,9 @@ class MatcherConfig(_Section):
     ``hill_climb`` is GMapping's search. Both score with the endpoint likelihood field.
     """
 
-    method: Literal["gauss_newton", "hill_climb"] = Field(
-        "gauss_newton", description="matcher: gauss_newton (Hector-style) or hill_climb (GMapping)"
+    method: Literal["gauss_newton", "hill_climb", "correlative"] = Field(
+        "gauss_newton",
+        description="matcher: gauss_newton (Hector), hill_climb (GMapping), correlative (Olson)",
     )
     levels: int = Field(
         4, ge=1, le=4, description="Gauss-Newton pyramid levels (blocks 8..1 cells)"
@@ -135,7 +136,7 @@ class MatcherConfig(_Section):
         120, ge=0, description="end points used to optimize, evenly subsampled (0 = all)"
     )
     max_score_points: int = Field(
-        180, ge=0, description="end points used for score and likelihood (0 = all) [lskip]"
+        90, ge=0, description="end points used for score and likelihood (0 = all) [lskip]"
     )
     likelihood_model: Literal["surface", "field"] = Field(
         "surface", description="scan likelihood: surface (occupancy surface) or field (distance)"

@@ -129,8 +129,9 @@ class ScanMatcher:
     hill_linear_step, hill_angular_step : first step of the hill climber (m, rad).
     hill_refinements : step halvings of the hill climber; hill_max_iterations caps its moves.
     search_window : (m, rad) half windows of the correlative search.
-    parallel : match particles on numba's threads (prange). Off by default: on a shared
-        2-core machine thread wake-ups cost more than they save (see docs/bench/matcher.md).
+    parallel : match particles on numba's threads (prange); the results are identical. Off by
+        default: the engine runs one session per thread and the server several sessions, so
+        kernels stay single-threaded unless a deployment has cores to spare (not timed yet).
     """
 
     def __init__(
@@ -208,7 +209,7 @@ class ScanMatcher:
     ) -> MatchBatch:
         """Match ``initial_poses[i]`` against the map of particle ``particles[i]`` (default i).
 
-        One numba call for all particles (parallel over particles when numba has threads).
+        One numba call for all particles (a prange over them with ``parallel=True``).
         """
         poses0 = np.ascontiguousarray(initial_poses, dtype=np.float64)
         if poses0.ndim != 2 or poses0.shape[1] != 3:

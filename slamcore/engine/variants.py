@@ -176,14 +176,14 @@ class DegradationMonitor:
         modes = np.asarray(batch.poses, dtype=np.float64)
         n = modes.shape[0]
         if self.detector in ("mlp", "mlp_faithful"):
-            degree = self.mlp.degree(modes)
-            self.degrees = np.full(n, degree)
-            self.axes = np.broadcast_to(_cloud_major_axis(modes[:, :2]), (n, 2)).copy()
+            self.degrees = np.full(n, self.mlp.degree(modes))
+            self.axes = np.empty((n, 2))
+            self.axes[:] = _cloud_major_axis(modes[:, :2])
         else:
             raw, self.axes = _hessian_degrees(np.asarray(batch.hessians))
             self.degrees = hessian_confidence(raw, self.hessian_threshold)
         self.latencies.append(time.perf_counter() - started)
-        self.history.append(float(np.mean(self.degrees)))
+        self.history.append(float(self.degrees.sum()) / max(n, 1))
 
 
 class MatchRecorder:
@@ -206,9 +206,9 @@ class MatchRecorder:
 
 
 def _cloud_major_axis(xy: np.ndarray) -> np.ndarray:
-    centred = xy - xy.mean(axis=0)
-    _, vectors = np.linalg.eigh(centred.T @ centred + 1e-12 * np.eye(2))
-    return vectors[:, -1]
+    axis = np.empty(2)
+    degradation_kernels.cloud_major_axis(np.ascontiguousarray(xy, dtype=np.float64), axis)
+    return axis
 
 
 def _hessian_degrees(hessians: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
