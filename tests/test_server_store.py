@@ -214,3 +214,20 @@ def test_interrupted_writes_leave_no_half_files(tmp_path):
 def test_index_is_sqlite_in_wal_mode(tmp_path):
     with running_server(tmp_path) as server:
         assert server.app.state.store.journal_mode() == "wal"
+
+
+def test_restart_after_a_crash_mid_save_cleans_up_and_reindexes(tmp_path):
+    with running_server(tmp_path) as server, server.client() as client:
+        session_id = _drive(server, "crashy", 10)
+        saved = client.post("/api/v1/maps", json={"session_id": session_id, "name": "kept"}).json()
+        # A crash while writing another map leaves a temporary folder with half a file ...
+        half = tmp_path / "maps" / ".tmp-0123-deadbeef0000"
+        half.mkdir()
+        (half / "half.pgm").write_bytes(b"P5\n10 10\n255\n" + b"\x00" * 7)
+        # ... and a crash between the folder rename and the index insert loses the index row.
+        server.app.state.store.delete_map(saved["id"])
+    with running_server(tmp_path) as server, server.client() as client:
+        maps = client.get("/api/v1/maps").json()["maps"]
+        assert [m["id"] for m in maps] == [saved["id"]]
+        assert client.get(saved["files"]["pgm"]).status_code == 200
+        assert not half.exists()

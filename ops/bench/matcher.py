@@ -246,6 +246,51 @@ def engine_share(max_scans: int = 200) -> dict:
     return report
 
 
+def filter_accuracy(methods: list[str], seeds: list[int]) -> dict:
+    """Full Intel replay through the engine per matcher and seed: relations error and time.
+
+    The engine's default configuration with tiles of 32 cells; only ``matcher.method`` changes.
+    """
+    from slamcore.engine.config import EngineConfig
+    from slamcore.engine.replay import replay_log
+    from slamcore.engine.slam import SlamEngine
+    from slamcore.eval.relations import score_relations
+
+    path = dataset_file("intel/intel-910-rawodom.clf")
+    relations = dataset_file("intel/intel.relations")
+    if path is None or relations is None:
+        return {}
+    report = {}
+    for method in methods:
+        config = EngineConfig()
+        config = config.model_copy(
+            update={
+                "map": config.map.model_copy(update={"tile_size": 32}),
+                # model_copy does not validate: "correlative" is not in the config's Literal yet
+                "matcher": config.matcher.model_copy(update={"method": method}),
+            }
+        )
+        replay_log(SlamEngine(config, seed=0), path, max_scans=15)  # compile
+        for seed in seeds:
+            engine = SlamEngine(config, seed=seed)
+            wall, cpu = time.perf_counter(), time.process_time()
+            stats = replay_log(engine, path)
+            wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+            result = score_relations(engine.trajectory(), relations)
+            report[f"{method}/seed{seed}"] = {
+                "trans_mean_m": result.trans_mean,
+                "trans_std_m": result.trans_std,
+                "rot_mean_deg": result.rot_mean_deg,
+                "relations": result.n_matched,
+                "wall_s": wall,
+                "cpu_s": cpu,
+                "update_cpu_p50_ms": stats.percentile_ms("update", 50, cpu=True),
+                "update_cpu_p99_ms": stats.percentile_ms("update", 99, cpu=True),
+            }
+            print(method, seed, report[f"{method}/seed{seed}"], flush=True)
+    return report
+
+
 def warm_up() -> None:
     """Compile every kernel once so that timings exclude JIT."""
     maps = TiledMapSet(2)
@@ -262,9 +307,15 @@ def main() -> None:
     parser.add_argument("--scans", type=int, default=150)
     parser.add_argument("--json", default=None)
     parser.add_argument("--engine", action="store_true", help="only the engine share (Intel)")
+    parser.add_argument("--filter", action="store_true", help="only full Intel replays")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     args = parser.parse_args()
     if args.engine:
         print(json.dumps(engine_share(), indent=2))
+        return
+    if args.filter:
+        methods = ["gauss_newton", "correlative", "hill_climb"]
+        print(json.dumps(filter_accuracy(methods, args.seeds), indent=2))
         return
     t0 = time.perf_counter()
     warm_up()
