@@ -309,13 +309,15 @@ def main() -> None:
     parser.add_argument("--engine", action="store_true", help="only the engine share (Intel)")
     parser.add_argument("--filter", action="store_true", help="only full Intel replays")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument(
+        "--methods", nargs="+", default=["gauss_newton", "correlative", "hill_climb"]
+    )
     args = parser.parse_args()
     if args.engine:
         print(json.dumps(engine_share(), indent=2))
         return
     if args.filter:
-        methods = ["gauss_newton", "correlative", "hill_climb"]
-        print(json.dumps(filter_accuracy(methods, args.seeds), indent=2))
+        print(json.dumps(filter_accuracy(args.methods, args.seeds), indent=2))
         return
     t0 = time.perf_counter()
     warm_up()
