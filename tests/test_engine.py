@@ -203,7 +203,7 @@ def test_config_defaults_are_gmapping_and_round_trip_through_yaml(tmp_path):
     config = EngineConfig()
     assert config.filter.particles == 30
     assert config.filter.linear_update == 0.5 and config.filter.angular_update == 0.25
-    assert config.filter.resample_threshold == 0.5 and config.map.resolution == 0.05
+    assert config.filter.resample_threshold == 0.3 and config.map.resolution == 0.05
     text = defaults_yaml()
     assert "srr" in text and "str:" in text
     path = tmp_path / "engine.yaml"

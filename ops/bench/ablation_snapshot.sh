@@ -22,3 +22,12 @@ else
   run --worlds intel --particles 30 --seeds 1 --methods baseline
   run --worlds intel --particles 15 --seeds 1 --methods hessian_odom
 fi
+if [ "$PART" = c ]; then
+  run --worlds intel --particles 15 --seeds 0 1 --methods mlp_phi
+  run --worlds intel --particles 15 --seeds 1 --methods baseline
+  run --worlds corridor loop --particles 30 --seeds 1 --methods mlp_phi
+  run --worlds hospital --particles 30 --methods mlp_phi
+  run --worlds corridor loop --particles 15 --methods mlp_phi
+  run --worlds corridor loop --particles 30 --seeds 2 --methods baseline mlp_phi hessian_odom
+  run --worlds corridor --particles 80 --methods mlp_phi
+fi

@@ -167,13 +167,18 @@ def icp_timing(n_pairs: int = 200) -> dict:
     }
 
 
-def timing_check(rec: Recording, mode: str = "ekf", seed: int = 0) -> dict:
+def timing_check(
+    rec: Recording, mode: str = "ekf", seed: int = 0, icp_bias_gain: float | None = None
+) -> dict:
     """ATE of the streamed scan poses with a 40 ms odometry clock offset and 20 % late messages
     against the in-order run (poses read at scan time, as the engine does)."""
     rng = np.random.default_rng(seed)
-    config = FusionConfig(mode=mode)
+    reference = FusionConfig(mode=mode)
+    if icp_bias_gain is not None:
+        reference.ekf.icp_bias_gain = icp_bias_gain
+    config = reference.model_copy(deep=True)
     config.time.odom_clock_offset_s = 0.04
-    in_order = make_frontend(FusionConfig(mode=mode), rec.laser)
+    in_order = make_frontend(reference, rec.laser)
     shuffled = make_frontend(config, rec.laser)
     pending: list[tuple[float, object]] = []
     a, b = [], []
@@ -258,6 +263,7 @@ def main() -> None:
     parser.add_argument("--timing", action="store_true", help="time-alignment check")
     parser.add_argument("--mount", action="store_true", help="online mount estimation check")
     parser.add_argument("--skip-runs", action="store_true", help="only the selected checks")
+    parser.add_argument("--icp-bias-gain", type=float, default=None, help="for --timing only")
     parser.add_argument("--out", default=None, help="write all results as JSON here")
     args = parser.parse_args()
 
@@ -298,7 +304,7 @@ def main() -> None:
         print("icp", json.dumps(results["icp_timing"]))
     if args.timing:
         rec = record(args.world, "clean", args.seeds[0], args.duration)
-        results["timing_check"] = timing_check(rec)
+        results["timing_check"] = timing_check(rec, icp_bias_gain=args.icp_bias_gain)
         print("timing", json.dumps(results["timing_check"]))
     if args.out:
         with open(args.out, "w") as handle:

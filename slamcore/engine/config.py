@@ -47,7 +47,14 @@ class FilterConfig(_Section):
         -1.0, description="... or after this long without an update, s (<= 0 = off)"
     )
     resample_threshold: float = Field(
-        0.5, gt=0, le=1, description="resample when N_eff < threshold * N (Grisetti 2007, eq. 14)"
+        0.3,
+        gt=0,
+        le=1,
+        description=(
+            "resample when N_eff < threshold * N (Grisetti 2007, eq. 14); 0.3, not GMapping's "
+            "0.5, because weights here are tempered by likelihood_gain only (GMapping divides "
+            "by ogain * N): 0.5 resampled often enough to lose loop closures (docs/bench/engine.md)"
+        ),
     )
     resampling: str = Field(
         "systematic",

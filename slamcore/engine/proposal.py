@@ -48,9 +48,9 @@ class ScoreContext:
     """What a score-weighting hook may look at: the scan and the particles' predictions."""
 
     points: np.ndarray  # (m, 2) scan end points in the base frame, m
-    predicted_poses: np.ndarray  # (N, 3) motion-model samples
+    predicted_poses: np.ndarray  # (N, 3) odometry predictions x_{t-1} (+) u (match start)
     predicted_log_likelihood: np.ndarray  # (N,) scan log-likelihood at the predictions
-    modes: np.ndarray  # (N, 3) scan-match results
+    modes: np.ndarray  # (N, 3) scan-match results (after refinement)
 
 
 ScoreWeighting = Callable[[np.ndarray, ScoreContext], np.ndarray]
@@ -173,15 +173,12 @@ class ImprovedProposal:
                 )
             )
         ok &= scores >= self.min_score
-        predicted_ll = np.zeros(n)
-        if self.score_weighting is not None:
-            predicted_ll = self.log_likelihood(maps, predicted[:, None, :], points)[:, 0]
-        elif not ok.all():
+        predicted_ll = np.zeros(n)  # scan log-likelihood of the motion-model draws (fallback)
+        if not ok.all():
             failed = np.flatnonzero(~ok)
             predicted_ll[failed] = self._log_likelihood_of(maps, failed, predicted, points)
-        context = ScoreContext(points, predicted, predicted_ll, modes)
         # 4. K samples around each mode, weighed by likelihood x motion prior
-        log_target = self._log_target(maps, modes, poses, u, points, context)
+        log_target = self._log_target(maps, modes, expected, poses, u, points)
         # 5. fit the Gaussian and draw from it
         mean, cov = fit_gaussian(modes, self.offsets, log_target, self.min_sigma)
         drawn = mean + np.einsum("nij,nj->ni", np.linalg.cholesky(cov), rng.standard_normal((n, 3)))
@@ -218,17 +215,16 @@ class ImprovedProposal:
         ]
         return np.stack(rows).astype(np.float64)
 
-    def _log_target(self, maps, centres, poses, u, points, context, rows=None):
-        """``log p(z | m, x_j) + log p(x_j | x_{t-1}, u)`` (N or len(rows), K) of the sample grid
-        around ``centres`` (N, 3)."""
-        offsets = self.offsets
-        rows = np.arange(centres.shape[0]) if rows is None else rows
-        candidates = centres[rows][:, None, :] + offsets[None, :, :]
+    def _log_target(self, maps, modes, expected, poses, u, points) -> np.ndarray:
+        """``log p(z | m, x_j) + log p(x_j | x_{t-1}, u)`` (N, K) of the grid around ``modes``."""
+        candidates = modes[:, None, :] + self.offsets[None, :, :]
         candidates[..., 2] = wrap_angles(candidates[..., 2])
-        scan_term = self.log_likelihood(maps, candidates, points, particles=rows)
+        scan_term = self.log_likelihood(maps, candidates, points)
         if self.score_weighting is not None:
+            at_odometry = self.log_likelihood(maps, expected[:, None, :], points)[:, 0]
+            context = ScoreContext(points, expected, at_odometry, modes)
             scan_term = np.asarray(self.score_weighting(scan_term, context), dtype=np.float64)
-        return scan_term + self.motion.log_density(candidates, poses[rows], u)
+        return scan_term + self.motion.log_density(candidates, poses, u)
 
     def _log_likelihood_of(self, maps, particles: np.ndarray, poses: np.ndarray, points):
         """Log-likelihood (len(particles),) of ``poses[i]`` against the map of each listed i."""

@@ -20,7 +20,7 @@ from slamcore.engine.particles import ParticleSet
 from slamcore.engine.proposal import ImprovedProposal, Refiner, ScoreWeighting, sample_grid
 from slamcore.engine.resampling import Resampler, make_resampler
 from slamcore.engine.tracking import PoseTracker
-from slamcore.geometry import between, compose, transform_points, wrap_angles
+from slamcore.geometry import between, compose, inverse, transform_points, wrap_angles
 from slamcore.types import (
     ImuSample,
     LaserScan,
@@ -260,7 +260,7 @@ class SlamEngine:
             cfg = self.config.filter
             if distance > cfg.huge_jump_translation or turn > cfg.huge_jump_rotation:
                 diagnostics["odometry_jump"] = {"translation": distance, "rotation": turn}
-                self._odom_correction = compose(self._last_odom, _inverse(raw))
+                self._odom_correction = compose(self._last_odom, inverse(raw))
                 odom = self._last_odom.copy()
                 distance = turn = 0.0
             self._travel += (distance, turn)
@@ -382,12 +382,6 @@ def cloud_covariance(poses: np.ndarray, weights: np.ndarray) -> np.ndarray:
     mean = weights @ delta
     centred = delta - mean
     return (centred * weights[:, None]).T @ centred
-
-
-def _inverse(pose: np.ndarray) -> np.ndarray:
-    from slamcore.geometry import inverse
-
-    return inverse(pose)
 
 
 def _make_maps(config: EngineConfig, n: int):

@@ -162,7 +162,7 @@ def ekf_replay(times, kinds, values, states, covs, start, stop, params):
                 state[EKF_OW] = w_meas
             state[EKF_OX], state[EKF_OY], state[EKF_OTH], state[EKF_OT] = ox, oy, oth, t
         else:
-            gyro, yaw, weight = values[k, 0], values[k, 1], values[k, 2]
+            gyro, yaw, weight = values[k, 3], values[k, 1], values[k, 2]
             w2 = max(weight, 1e-3) ** 2
             last_t = state[EKF_OT]
             standing = (
@@ -213,7 +213,7 @@ def heading_replay(times, kinds, values, states, start, stop, params):
     for k in range(start, stop):
         t = times[k]
         if kinds[k] == KIND_IMU:
-            gyro, yaw, imu_weight = values[k, 0], values[k, 1], values[k, 2]
+            gyro, yaw, imu_weight = values[k, 3], values[k, 1], values[k, 2]
             last_odom = state[HD_OT]
             standing = (
                 not math.isnan(last_odom)

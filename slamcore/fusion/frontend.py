@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections import deque
 
 import numpy as np
 
@@ -25,6 +26,7 @@ __all__ = ["FusionFrontEnd", "SlipCheck", "compare_motion"]
 
 MOUNT_UPDATE_EVERY = 10  # informative increment pairs between two mount re-estimates
 BIAS_MAX_RATE = 0.05  # rad/s: scan pairs turning faster do not update the gyro bias
+BIAS_HISTORY = 4096  # bias updates kept (about 4.5 min at 15 Hz; the buffer holds 30 s)
 
 
 def compare_motion(
@@ -100,7 +102,13 @@ class FusionFrontEnd:
         )
         self._pairs_since_update = 0
         self.gyro_bias = 0.0  # rad/s, from gyro vs ICP rotation; removed before fusion
+        # ICP rotations waiting until every gyro sample of their interval can have arrived.
+        self._gyro_checks: deque[tuple[float, float, float, bool]] = deque()
+        # The bias in effect from each time on: applied by message time, not arrival time.
+        self._bias_times: list[float] = [-math.inf]
+        self._bias_values: list[float] = [0.0]
         self._previous_scan: PreparedScan | None = None
+        self._last_icp: tuple[np.ndarray, float] | None = None  # increment and its interval
         self._previous_scan_time = -math.inf
         self._correction_times: list[float] = [-math.inf]
         self._corrections: list[np.ndarray] = [np.zeros(3)]
@@ -149,8 +157,9 @@ class FusionFrontEnd:
             if imu.yaw is None
             else wrap_angle(imu.yaw - self.config.extrinsics.imu_yaw_offset)
         )
-        rate = imu.gyro_z - self.gyro_bias
-        if not self.buffer.insert(t, KIND_IMU, (rate, yaw, self.weights.weight("imu"))):
+        # Column 3 gets the bias-corrected rate at replay (see _apply_gyro_bias).
+        values = (imu.gyro_z, yaw, self.weights.weight("imu"), imu.gyro_z)
+        if not self.buffer.insert(t, KIND_IMU, values):
             self.aligner.reject("imu", "duplicate")
 
     def observe_scan(self, scan: LaserScan, laser: LaserSpec | None) -> None:
@@ -218,8 +227,18 @@ class FusionFrontEnd:
     def _process(self) -> None:
         buffer = self.buffer
         if buffer.valid_upto < buffer.count:
+            self._apply_gyro_bias(buffer.valid_upto, buffer.count)
             self._replay(buffer.valid_upto, buffer.count)
             buffer.valid_upto = buffer.count
+
+    def _apply_gyro_bias(self, start: int, stop: int) -> None:
+        """Write ``gyro - bias(t)`` into column 3 of the IMU rows ``start..stop``."""
+        b = self.buffer
+        rows = start + np.flatnonzero(b.kinds[start:stop] == KIND_IMU)
+        if rows.size == 0:
+            return
+        index = np.searchsorted(self._bias_times, b.times[rows], side="right") - 1
+        b.values[rows, 3] = b.values[rows, 0] - np.asarray(self._bias_values)[index]
 
     def _pose_rows(self) -> np.ndarray:
         n = self.buffer.count
@@ -291,14 +310,22 @@ class FusionFrontEnd:
             self.weights.observe("lidar", t_now, 3.0)
             return
         odometry = between(pose_prev, pose_now)
-        result = register(current, previous, odometry, self.config.icp)
+        # Seed ICP from its own last increment (constant velocity), not from the odometry: the
+        # result then depends on the scans only, not on which odometry had arrived in time.
+        dt = t_now - t_prev
+        prior = odometry
+        if self._last_icp is not None and self._last_icp[1] > 0.0:
+            prior = self._last_icp[0] * (dt / self._last_icp[1])
+        result = register(current, previous, prior, self.config.icp)
         check.rmse, check.inliers = result.rmse, result.inliers
         check.degenerate = result.degenerate_direction is not None
         if not result.ok or result.rmse > self.config.slip.max_icp_rmse:
             self.counts["icp_failures"] += 1
+            self._last_icp = None
             self.weights.observe("lidar", t_now, 2.0)
             return
         check.ok = True
+        self._last_icp = (result.pose.copy(), dt)
         self.weights.observe("lidar", t_now, result.rmse / self.config.slip.max_icp_rmse)
         # Slip is a property of the wheels: judge the raw wheel increment, but correct the
         # fused one (the IMU may already have fixed the heading part of a slip).
@@ -307,7 +334,8 @@ class FusionFrontEnd:
         fused_innovation, corrected = compare_motion(odometry, result, self.config)
         check.innovation = wheel_innovation
         self.weights.observe("odometry", t_now, wheel_innovation)
-        self._observe_gyro_against(result.pose[2], t_prev, t_now, learn_bias=not check.degenerate)
+        self._gyro_checks.append((t_prev, t_now, float(result.pose[2]), not check.degenerate))
+        self._drain_gyro_checks()
         self.slip = wheel_innovation > 1.0
         if self.slip:
             self.counts["slip_scans"] += 1
@@ -318,6 +346,20 @@ class FusionFrontEnd:
             self._add_correction(t_prev, t_now, pose_prev, pose_now, corrected)
         elif not self.slip and self.mount_estimator is not None and not check.degenerate:
             self._update_mount(wheels, result.pose)
+
+    def _drain_gyro_checks(self) -> None:
+        """Compare the gyro with ICP over intervals that late IMU data can no longer change.
+
+        Deferring by the out-of-order window keeps the bias estimate (and so the fused result)
+        independent of the order in which messages arrived.
+        """
+        newest = self.aligner.newest.get("imu")
+        if newest is None:
+            return
+        horizon = newest - self.config.time.out_of_order_window_s
+        while self._gyro_checks and self._gyro_checks[0][1] <= horizon:
+            t0, t1, rotation, learn = self._gyro_checks.popleft()
+            self._observe_gyro_against(rotation, t0, t1, learn_bias=learn)
 
     def _observe_gyro_against(
         self, rotation: float, t0: float, t1: float, learn_bias: bool = True
@@ -334,6 +376,13 @@ class FusionFrontEnd:
             # Scan matching measures slow turns without drift (a sweeping LiDAR skews fast
             # ones): track the gyro bias from it.
             self.gyro_bias += gain * (disagreement / (t1 - t0) - self.gyro_bias)
+            self._bias_times.append(t1)
+            self._bias_values.append(self.gyro_bias)
+            if len(self._bias_times) > BIAS_HISTORY:
+                del self._bias_times[1 : BIAS_HISTORY // 2]
+                del self._bias_values[1 : BIAS_HISTORY // 2]
+            later = int(np.searchsorted(self.buffer.times[: self.buffer.count], t1, side="right"))
+            self.buffer.valid_upto = min(self.buffer.valid_upto, later)
 
     def _add_correction(
         self,

@@ -34,7 +34,7 @@ KIND_ODOM = 0
 KIND_IMU = 1
 N_VALUES = 6
 """Columns of a buffered message: odometry ``x, y, theta, v, omega, weight``; IMU
-``gyro_z, yaw, weight, 0, 0, 0`` (NaN marks a missing value)."""
+``gyro_z, yaw, weight, gyro_z - bias, -, -`` (NaN marks a missing value)."""
 
 
 @dataclass(frozen=True, slots=True)
