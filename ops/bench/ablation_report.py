@@ -46,7 +46,7 @@ def _tables(rows: list[dict]) -> str:
     real = [k for k in groups if "relations_trans_mean_m" in groups[k][0]]
     lines = [
         "| world | N | method | seeds | ATE RMSE [m] | ATE max [m] | map mean [m] | coverage "
-        "| consistent | wall [s] | resamples | degree | detector [ms] |",
+        "| consistent | CPU [s] | resamples | degree | detector [ms] |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for key in sorted(sim):
@@ -55,7 +55,8 @@ def _tables(rows: list[dict]) -> str:
             f"| {key[0]} | {key[1]} | {key[2]} | {len(g)} | {_stat([r['ate_rmse_m'] for r in g])} "
             f"| {_stat([r['ate_max_m'] for r in g], 2)} | {_stat([r['map_mean_m'] for r in g])} "
             f"| {_stat([r['map_coverage'] for r in g], 2)} "
-            f"| {sum(r['consistent'] for r in g)}/{len(g)} | {_stat([r['wall_s'] for r in g], 1)} "
+            f"| {sum(r['consistent'] for r in g)}/{len(g)} "
+            f"| {_stat([r.get('cpu_s') for r in g], 1)} "
             f"| {_stat([r['resamples'] for r in g], 0)} "
             f"| {_stat([r['degree_mean'] for r in g], 2)} "
             f"| {_stat([r['detector_ms_median'] for r in g], 4)} |"
@@ -64,7 +65,7 @@ def _tables(rows: list[dict]) -> str:
         lines += [
             "",
             "| log | N | method | seeds | relations trans. [m] | relations rot. [deg] | matched "
-            "| wall [s] | resamples |",
+            "| CPU [s] | resamples |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         ]
         for key in sorted(real):
@@ -73,7 +74,7 @@ def _tables(rows: list[dict]) -> str:
                 f"| {key[0]} | {key[1]} | {key[2]} | {len(g)} "
                 f"| {_stat([r['relations_trans_mean_m'] for r in g])} "
                 f"| {_stat([r['relations_rot_mean_deg'] for r in g], 2)} "
-                f"| {g[0]['relations_matched']} | {_stat([r['wall_s'] for r in g], 1)} "
+                f"| {g[0]['relations_matched']} | {_stat([r.get('cpu_s') for r in g], 1)} "
                 f"| {_stat([r['resamples'] for r in g], 0)} |"
             )
     return "\n".join(lines)

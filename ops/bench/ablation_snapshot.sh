@@ -31,3 +31,8 @@ if [ "$PART" = c ]; then
   run --worlds corridor loop --particles 30 --seeds 2 --methods baseline mlp_phi hessian_odom
   run --worlds corridor --particles 80 --methods mlp_phi
 fi
+if [ "$PART" = d ]; then
+  run --worlds corridor loop --particles 30 --seeds 3 --methods baseline mlp_phi hessian_odom
+  run --worlds corridor loop --particles 30 --seeds 1 --methods apso truncated truncated_faithful
+  run --worlds corridor loop --particles 30 --seeds 1 --methods apso_corrected mlp_faithful_phi
+fi
