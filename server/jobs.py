@@ -158,17 +158,16 @@ class JobManager:
                     self._live.pop(record["id"], None)
 
     def _replay(self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel):
-        from slamcore.io.carmen import read_log
+        from slamcore.engine.replay import laser_spec_from_log, log_records
 
-        reader = read_log(log_path, lenient=True, out_of_order="drop")
-        total = sum(1 for item in reader if item.kind == "laser")
+        total = sum(1 for kind, _ in log_records(log_path, lenient=True) if kind == "scan")
         if max_scans is not None:
             total = min(total, max_scans)
         if total == 0:
             raise BadInput("the log has no laser scans", "log")
         session = self.sessions.create(
             robot_id=f"replay-{record['id']}", config=config, seed=seed, job_id=record["id"],
-            persist=False,
+            persist=False, laser=laser_spec_from_log(log_path, lenient=True),
         )  # fmt: skip
         started = time.time()
         self._update(
@@ -177,7 +176,9 @@ class JobManager:
         )  # fmt: skip
         factor = None if speed == "max" else (1.0 if speed == "realtime" else float(speed))
         try:
-            done = self._feed(record, reader, session, factor, total, started, cancel)
+            done = self._feed(
+                record, log_records(log_path, lenient=True), session, factor, total, started, cancel
+            )
             if cancel.is_set():
                 status = "interrupted" if self._stopping else "cancelled"
                 self._update(record, persist=True, status=status, finished_at=time.time())
@@ -194,15 +195,14 @@ class JobManager:
             scans_per_s=done / elapsed, eta_s=0.0, finished_at=time.time(), result=result,
         )  # fmt: skip
 
-    def _feed(self, record, reader, session, factor, total, started, cancel) -> int:
+    def _feed(self, record, records, session, factor, total, started, cancel) -> int:
         done = skipped = 0
         first_stamp = None
         wall_start = time.monotonic()
         last_persist = 0.0
-        for item in reader:
+        for kind, message in records:
             if cancel.is_set() or done >= total:
                 break
-            message = item.message
             if factor is not None:
                 if first_stamp is None:
                     first_stamp = message.timestamp
@@ -211,17 +211,17 @@ class JobManager:
                 if delay > 0:
                     cancel.wait(delay)
             try:
-                if item.kind == "odom":
+                if kind == "odom":
                     session.submit_odometry(message, block=True)
-                elif item.kind == "imu":
+                elif kind == "imu":
                     session.submit_imu(message, block=True)
-                elif item.kind == "laser":
+                else:
                     done += 1
                     session.submit_scan(_scan_fields(message), block=True)
             except ServiceError as exc:  # one bad record in a log does not end the replay
                 skipped += 1
                 if skipped <= MAX_REPORTED_SKIPS:
-                    log.warning("job %s: skipped line %d: %s", record["id"], item.line, exc)
+                    log.warning("job %s: skipped %s message: %s", record["id"], kind, exc)
             processed = session.scans_processed
             now = time.monotonic()
             elapsed = max(time.time() - started, 1e-9)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 from pathlib import Path
 from typing import Annotated
 
@@ -42,12 +43,12 @@ def replay(
 ) -> None:
     """Run the SLAM engine on a log (odometry fields only) and write map and trajectory."""
     from slamcore.engine import EngineConfig, SlamEngine
-    from slamcore.engine.replay import replay_log
+    from slamcore.engine.replay import laser_spec_from_log, replay_log
 
     cfg = EngineConfig.from_yaml(config_file) if config_file else EngineConfig()
     if particles is not None:
         cfg = cfg.with_overrides({"filter": {"particles": particles}})
-    engine = SlamEngine(cfg, seed=seed)
+    engine = SlamEngine(cfg, laser=laser_spec_from_log(log), seed=seed)
     total = _count_scans(log)
     if max_scans is not None:
         total = min(total, max_scans)
@@ -98,7 +99,8 @@ def config(
 
 def _count_scans(log: Path) -> int:
     prefixes = ("FLASER", "RLASER", "RAWLASER", "ROBOTLASER")
-    with open(log, encoding="utf-8", errors="replace") as handle:
+    opener = gzip.open if log.suffix == ".gz" else open
+    with opener(log, "rt", encoding="utf-8", errors="replace") as handle:
         return sum(1 for line in handle if line.startswith(prefixes))
 
 

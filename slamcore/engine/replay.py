@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from slamcore.types import LaserScan, Odometry, PoseEstimate
+from slamcore.types import LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
 
-__all__ = ["ReplayStats", "replay_log", "log_records"]
+__all__ = ["ReplayStats", "replay_log", "log_records", "laser_spec_from_log"]
 
 
 @dataclass
@@ -49,18 +49,19 @@ class ReplayStats:
         return float(np.percentile(values, q) * 1e3) if values else float("nan")
 
 
-def log_records(path: str | Path) -> Iterator[tuple[str, object]]:
+def log_records(path: str | Path, lenient: bool = False) -> Iterator[tuple[str, object]]:
     """``(kind, message)`` pairs of a CARMEN log in file order: odometry, imu, scan.
 
     When the laser lines carry odometry (FLASER ``odom_*``), that is the odometry used, one
     reading at each scan's timestamp, and ODOM lines are dropped: in the shared logs they are
     sparse and their stamps are rounded or zero. Otherwise ODOM lines are the odometry.
+    ``lenient`` skips malformed lines (counted by the reader) instead of raising.
     """
     from slamcore.io.carmen import read_log
 
     pending: list[tuple[str, object]] = []
     laser_odometry: bool | None = None  # unknown until the first laser line
-    for rec in read_log(path):
+    for rec in read_log(path, lenient=lenient, out_of_order="drop"):
         if rec.kind == "laser":
             if laser_odometry is None:
                 laser_odometry = rec.odom_pose is not None
@@ -76,6 +77,35 @@ def log_records(path: str | Path) -> Iterator[tuple[str, object]]:
             elif rec.kind == "imu" or not laser_odometry:
                 yield rec.kind, rec.message
     yield from pending
+
+
+def laser_spec_from_log(path: str | Path, lenient: bool = False) -> LaserSpec | None:
+    """The laser of a log: the first scan's geometry, mounted per ``robot_frontlaser_offset``.
+
+    CARMEN records the front laser's forward offset from the base (m) as the PARAM
+    ``robot_frontlaser_offset``; without it the laser sits at the base origin. None when the log
+    has no scans.
+    """
+    from slamcore.io.carmen import read_log
+
+    reader = read_log(path, lenient=lenient, out_of_order="drop")
+    for rec in reader:
+        if rec.kind != "laser":
+            continue
+        scan = rec.message
+        try:
+            offset = float(reader.params.get("robot_frontlaser_offset", 0.0))
+        except ValueError:
+            offset = 0.0
+        return LaserSpec(
+            n_beams=scan.n_beams,
+            angle_min=scan.angle_min,
+            angle_increment=scan.angle_increment,
+            range_min=scan.range_min,
+            range_max=scan.range_max,
+            mount=Pose2D(offset, 0.0, 0.0),
+        )
+    return None
 
 
 def replay_log(
