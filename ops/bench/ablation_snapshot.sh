@@ -36,3 +36,12 @@ if [ "$PART" = d ]; then
   run --worlds corridor loop --particles 30 --seeds 1 --methods apso truncated truncated_faithful
   run --worlds corridor loop --particles 30 --seeds 1 --methods apso_corrected mlp_faithful_phi
 fi
+if [ "$PART" = e ]; then
+  run --worlds intel --particles 30 --seeds 2 --methods baseline
+  run --worlds intel --particles 15 --seeds 2 --methods baseline hessian_odom
+  run --worlds corridor loop --particles 30 --seeds 4 --methods baseline mlp_phi hessian_odom
+fi
+if [ "$PART" = f ]; then
+  run --worlds corridor loop --particles 30 --seeds 2 --methods mlp_odom apso truncated
+  run --worlds corridor loop --particles 15 --seeds 0 --methods mlp_odom
+fi
