@@ -353,17 +353,23 @@ def _jsonable(value: object) -> object:
 class TimestampGuard:
     """Rejects timestamps that go backwards within one sensor stream.
 
-    ``check(sensor, t)`` raises :class:`SensorDataError` when ``t`` is earlier than the last
-    accepted timestamp of ``sensor`` by more than ``tolerance_s``; otherwise it records ``t``.
+    ``check(sensor, t)`` raises :class:`SensorDataError` when ``t`` is earlier than the newest
+    accepted timestamp of ``sensor`` by more than that sensor's tolerance (``tolerances``, else
+    ``tolerance_s``); otherwise it records ``t``. A tolerance lets a time-aligning consumer take
+    messages that arrive out of order within its window.
     """
 
-    def __init__(self, tolerance_s: float = 0.0) -> None:
+    def __init__(
+        self, tolerance_s: float = 0.0, tolerances: dict[str, float] | None = None
+    ) -> None:
         self.tolerance_s = tolerance_s
+        self.tolerances = dict(tolerances or {})
         self._last: dict[str, float] = {}
 
     def check(self, sensor: str, timestamp: float) -> None:
         last = self._last.get(sensor)
-        if last is not None and timestamp < last - self.tolerance_s:
+        tolerance = self.tolerances.get(sensor, self.tolerance_s)
+        if last is not None and timestamp < last - tolerance:
             raise SensorDataError(
                 "timestamp",
                 timestamp,

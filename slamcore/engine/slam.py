@@ -62,7 +62,10 @@ class SlamEngine:
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
         self.frontend = make_frontend(self.config.fusion, laser)
-        self.guard = TimestampGuard()
+        # Odometry and IMU may arrive out of order within the front-end's alignment window;
+        # the front-end itself rejects (and counts) anything older. Scans must be in order.
+        window = self.config.fusion.time.out_of_order_window_s
+        self.guard = TimestampGuard(tolerances={"odometry": window, "imu": window})
         n = self.config.filter.particles
         self.maps = _make_maps(self.config, n)
         self.matcher = _make_matcher(self.config)
