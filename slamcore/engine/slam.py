@@ -218,8 +218,7 @@ class SlamEngine:
 
     def _integrate(self, scan: LaserScan) -> None:
         """Insert the scan into every particle's map at its laser pose."""
-        laser = self.laser
-        sensor_poses = compose(self.particle_set.poses, laser.mount.as_array()[None, :])
+        sensor_poses = compose(self.particle_set.poses, self._laser_mount()[None, :])
         cfg = self.config.laser
         range_max = min(scan.range_max, cfg.max_range or np.inf)
         ranges = np.asarray(scan.ranges, dtype=np.float32)
@@ -232,7 +231,7 @@ class SlamEngine:
         self.maps.insert_scans(
             sensor_poses,
             ranges,
-            laser.angles(),
+            self.laser.angles(),
             scan.range_min,
             range_max,
             min(cfg.max_clear_range, cfg.max_usable_range),
@@ -284,8 +283,15 @@ class SlamEngine:
 
     def _scan_points(self, scan: LaserScan) -> tuple[np.ndarray, int]:
         """Usable end points in the base frame (m, 2) and their count."""
-        points = transform_points(self.laser.mount.as_array(), self._laser_points(scan))
+        points = transform_points(self._laser_mount(), self._laser_points(scan))
         return np.ascontiguousarray(points), int(points.shape[0])
+
+    def _laser_mount(self) -> np.ndarray:
+        """Laser pose in the base frame (3,): the front-end's online estimate when it has one."""
+        mount = self.laser.mount
+        if self.config.fusion.extrinsics.online_estimation:
+            mount = getattr(self.frontend, "mount", None) or mount
+        return mount.as_array() if hasattr(mount, "as_array") else np.asarray(mount, dtype=float)
 
     # ------------------------------------------------------------------ outputs
     def _record(self, timestamp: float, pose: np.ndarray, points: np.ndarray) -> None:
