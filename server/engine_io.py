@@ -129,7 +129,20 @@ def pose_to_dict(estimate: PoseEstimate, latency_s: float | None = None) -> dict
         "elapsed_s": finite_or_none(estimate.elapsed_s),
         "latency_s": finite_or_none(latency_s) if latency_s is not None else None,
         "sensor_weights": {str(k): finite_or_none(v) for k, v in estimate.sensor_weights.items()},
+        "degradation": _degradation(estimate.diagnostics),
+        "slip": bool(_frontend(estimate.diagnostics).get("slip", False)),
     }
+
+
+def _frontend(diagnostics: dict[str, Any]) -> dict[str, Any]:
+    frontend = diagnostics.get("frontend")
+    return frontend if isinstance(frontend, dict) else {}
+
+
+def _degradation(diagnostics: dict[str, Any]) -> float | None:
+    """Degradation degree in [0, 1] when the engine runs a detector, else None."""
+    value = diagnostics.get("degradation")
+    return None if value is None else finite_or_none(value)
 
 
 def export_map(engine, seq: int) -> MapSnapshot:
