@@ -1,5 +1,5 @@
 #!/bin/sh
-# The reduced ablation matrix that docs/bench/ablation.md reports (2 shared cores, ~1.5 h).
+# Pilot of the ablation on the working tree (docs/bench/ablation.md, "Pilot" section).
 # Priority order: baseline and all-corrected first, then each method alone, then Intel.
 set -e
 export NUMBA_CACHE_DIR=.venv/numba-cache

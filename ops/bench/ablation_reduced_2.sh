@@ -1,5 +1,5 @@
 #!/bin/sh
-# Second part of the reduced ablation (docs/bench/ablation.md): corrected APSO, tempered phi,
+# Pilot, second part (docs/bench/ablation.md, "Pilot" section): corrected APSO, tempered phi,
 # the Intel timing pair with CPU time in its own results file, a particle sweep, hospital.
 set -e
 export NUMBA_CACHE_DIR=.venv/numba-cache
