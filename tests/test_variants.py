@@ -260,3 +260,26 @@ def test_hessian_confidence_is_one_half_at_the_threshold_and_rises_with_the_degr
     assert confidence[0] < 0.01 and confidence[-1] > 0.99
     reference = 1.0 / (1.0 + np.exp(-(raw - 0.45) / 0.05))  # the kernel against numpy
     np.testing.assert_allclose(confidence, reference, rtol=1e-12)
+
+
+def test_variants_are_selectable_from_the_engine_config_and_survive_a_checkpoint(tmp_path):
+    from slamcore.engine import EngineConfig, SlamEngine
+    from slamcore.engine.truncated_resampling import TruncatedResampler
+    from slamcore.engine.variants import MatchRecorder
+
+    config = EngineConfig.model_validate(
+        {
+            "filter": {"particles": 4},
+            "variants": {"resampling": "truncated", "degradation": "hessian"},
+        }
+    )
+    engine = SlamEngine(config, seed=0)
+    assert isinstance(engine.resampler, TruncatedResampler)
+    assert isinstance(engine.proposal.matcher, MatchRecorder)
+    assert engine.degradation_monitor is not None
+    path = tmp_path / "variants.npz"
+    engine.save_checkpoint(path)
+    resumed = SlamEngine.load_checkpoint(path)
+    assert resumed.config.variants == config.variants
+    assert isinstance(resumed.resampler, TruncatedResampler)
+    assert SlamEngine(EngineConfig(), seed=0).degradation_monitor is None

@@ -14,6 +14,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
+from slamcore.engine.variants import VariantsConfig
 from slamcore.fusion.config import FusionConfig
 
 __all__ = [
@@ -222,6 +223,7 @@ class EngineConfig(_Section):
     map: MapConfig = Field(default_factory=MapConfig)
     tracking: TrackingConfig = Field(default_factory=TrackingConfig)
     fusion: FusionConfig = Field(default_factory=FusionConfig)
+    variants: VariantsConfig = Field(default_factory=VariantsConfig)
 
     @classmethod
     def from_yaml(cls, path: str | Path, overrides: dict[str, Any] | None = None) -> EngineConfig:

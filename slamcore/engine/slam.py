@@ -93,6 +93,12 @@ class SlamEngine:
             self.config.laser.min_valid_beams,
             self.config.matcher.min_score,
         )
+        self.degradation_monitor = None
+        if refine is None and score_weighting is None and resampler is None:
+            from slamcore.engine.variants import VariantsConfig, install_variants
+
+            if self.config.variants != VariantsConfig():
+                install_variants(self, self.config.variants)
         self.particle_set = ParticleSet(n)
         # Filter bookkeeping (all of it goes into checkpoints).
         self.step = -1  # filter updates so far; -1 = no scan integrated yet
@@ -311,6 +317,9 @@ class SlamEngine:
         front = getattr(self.frontend, "diagnostics", None)
         if front is not None:
             diagnostics["frontend"] = front()
+        monitor = self.degradation_monitor
+        if monitor is not None and monitor.history:
+            diagnostics["degradation"] = monitor.history[-1]
         sensor_weights = dict(self.frontend.sensor_weights())
         sensor_weights["lidar"] = float(diagnostics["usable_beams"]) / max(scan.n_beams, 1)
         pose = self._pose

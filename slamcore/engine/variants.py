@@ -372,15 +372,30 @@ def build_hooks(variants: VariantsConfig, monitor: DegradationMonitor | None = N
     return {"refine": refine, "score_weighting": score_weighting, "resampler": resampler}
 
 
-def make_engine(engine_config, variants: VariantsConfig | None, laser=None, seed: int = 0):
-    """A :class:`SlamEngine` with ``variants``; ``engine.degradation_monitor`` is attached."""
-    from slamcore.engine.slam import SlamEngine
+def install_variants(engine, variants: VariantsConfig) -> None:
+    """Fit ``engine`` with the hooks of ``variants`` (its own hooks, if any, are replaced).
 
-    variants = variants or VariantsConfig()
+    A :class:`MatchRecorder` goes around the engine's matcher so the detectors see every
+    ``match_all``; ``engine.degradation_monitor`` and ``engine.variants`` are set.
+    """
     monitor = make_detector(variants)
     hooks = build_hooks(variants, monitor)
-    engine = SlamEngine(engine_config, laser=laser, seed=seed, **hooks)
+    if hooks["resampler"] is not None:
+        engine.resampler = hooks["resampler"]
+    engine.proposal.refine = hooks["refine"]
+    engine.proposal.score_weighting = hooks["score_weighting"]
     engine.proposal.matcher = MatchRecorder(engine.proposal.matcher, monitor)
     engine.degradation_monitor = monitor
     engine.variants = variants
+
+
+def make_engine(engine_config, variants: VariantsConfig | None, laser=None, seed: int = 0):
+    """A :class:`SlamEngine` with ``variants`` (default: ``engine_config.variants``)."""
+    from slamcore.engine.slam import SlamEngine
+
+    if variants is not None:
+        engine_config = engine_config.model_copy(update={"variants": variants})
+    engine = SlamEngine(engine_config, laser=laser, seed=seed)
+    if engine.degradation_monitor is None:  # the baseline: still record matches for detectors
+        install_variants(engine, engine_config.variants)
     return engine
