@@ -195,7 +195,7 @@ def test_intel_map_from_logged_poses_is_consistent(datasets, tmp_path):
                                       pose.y + ranges * np.sin(angles))  # fmt: skip
         total += col.size
         on_wall += int(np.count_nonzero(occupied[row, col]))
-    # Measured 0.82 with the logged poses (0.14 with raw odometry): see docs/bench/grid.md.
+    # Measured 0.82 with the logged poses (0.14 with raw odometry): see docs/benchmarks.md.
     assert on_wall / total > 0.75
     yaml_path = tmp_path / "intel.yaml"
     result = run_map(str(log), "--out", str(yaml_path), "-q")

@@ -9,7 +9,7 @@ map error of the best particle's map against the true walls (after the same alig
 Real logs: the relations error of Kuemmerle et al. 2009 (``intel``: the rawodom file with exact
 stamps; ``fr079``: the GMapping-corrected log, which carries no raw odometry).
 
-Run (the reduced matrix of docs/bench/ablation.md):
+Run (the reduced matrix of docs/benchmarks.md):
   NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/ablation.py \
       --worlds corridor loop --particles 30 --seeds 0 --methods all
   ... --report   # tables and plots from the results file

@@ -54,7 +54,7 @@ class FilterConfig(_Section):
         description=(
             "resample when N_eff < threshold * N (Grisetti 2007, eq. 14); 0.3, not GMapping's "
             "0.5, because weights here are tempered by likelihood_gain only (GMapping divides "
-            "by ogain * N): 0.5 resampled often enough to lose loop closures (docs/bench/engine.md)"
+            "by ogain * N): 0.5 resampled often enough to lose loop closures (docs/benchmarks.md)"
         ),
     )
     resampling: str = Field(

@@ -120,11 +120,11 @@ class ScanMatcher:
     min_score : a match scoring below this is not ``ok``. The score is the mean occupancy
         (0..1) at the end points that land on mapped ground; right matches on Intel's young
         map score 0.12 / 0.31 (5th percentile / median), wrong ones overlap that range, so the
-        threshold only rejects clear failures (see docs/bench/matcher.md).
+        threshold only rejects clear failures (see docs/benchmarks.md).
     max_correction : (m, rad) a match moving farther than this from the start is not ``ok``.
     prior_sigma : (m, rad) weak Gauss-Newton prior toward the start pose, per point and block
         cell: keeps directions the scan does not constrain (a corridor's axis) near the
-        odometry guess. Sigmas of 0.5 or less cost accuracy (docs/bench/matcher.md); (0, 0)
+        odometry guess. Sigmas of 0.5 or less cost accuracy (docs/benchmarks.md); (0, 0)
         disables it.
     hill_linear_step, hill_angular_step : first step of the hill climber (m, rad).
     hill_refinements : step halvings of the hill climber; hill_max_iterations caps its moves.

@@ -24,7 +24,7 @@ API notes (additions to the contract of docs/architecture.md, "Engine internals"
 ``insert_scans(..., usable_range=None)`` (GMapping's maxUrange), ``dense_log_odds``,
 ``tile_origin``/``origin``/``shape_tiles``, ``n_live_tiles``, ``tile_slots`` and
 ``kernel_view`` (for the matcher's kernels). The default ``tile_size`` is 32 (measured against
-16 and 64 in docs/bench/matcher.md).
+16 and 64 in docs/benchmarks.md).
 
 Notes
 -----

@@ -30,7 +30,7 @@ along the weak eigenvector of the match (the corridor axis) the correction
 The score ``s`` of Algorithm 2 is the per-point endpoint likelihood; here it is the geometric
 mean ``exp(log p / m)`` of the ``m`` scored end points.
 
-Measured (docs/bench/ablation.md): ``faithful`` with the corrected MLP is the best variant in
+Measured (docs/benchmarks.md): ``faithful`` with the corrected MLP is the best variant in
 the simulated corridors and diverges on the real Intel log (poor raw odometry; every fallback
 spreads the cloud, which raises ``c``, a feedback loop); ``corrected`` is less brittle.
 
