@@ -26,18 +26,11 @@ from typing import Literal
 
 import numpy as np
 
+from slamcore.engine.resampling import systematic_resample
+
 __all__ = ["cumulative_share", "truncation_head", "TruncatedResampler"]
 
-
-def systematic_resample(weights: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
-    """Low-variance resampling: ``count`` indices with one uniform offset (normalized weights)."""
-    positions = (rng.random() + np.arange(count)) / count
-    cumulative = np.cumsum(weights)
-    cumulative[-1] = 1.0
-    return np.searchsorted(cumulative, positions, side="right")
-
-
-TOP_KEPT = 3
+TOP_KEPT = 3  # the paper keeps the three heaviest particles in any case
 
 
 def cumulative_share(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,5 +85,5 @@ class TruncatedResampler:
         window_weights = weights[window]
         if window_weights.sum() <= 0.0:
             window_weights = np.ones_like(window_weights)
-        drawn = window[systematic_resample(window_weights / window_weights.sum(), remaining, rng)]
+        drawn = window[systematic_resample(window_weights, rng, remaining)]
         return np.concatenate([top, drawn]).astype(np.int64)
