@@ -75,27 +75,9 @@ def normalize_cloud_corrected(xy, scale, limit, out):
         my += xy[k, 1]
     mx /= n
     my /= n
-    sxx = 0.0
-    sxy = 0.0
-    syy = 0.0
-    for k in range(n):
-        dx = xy[k, 0] - mx
-        dy = xy[k, 1] - my
-        sxx += dx * dx
-        sxy += dx * dy
-        syy += dy * dy
-    # major eigenvector of [[sxx, sxy], [sxy, syy]]
-    mean = 0.5 * (sxx + syy)
-    largest = mean + np.hypot(0.5 * (sxx - syy), sxy)
-    if abs(sxy) > 1e-300:
-        ux, uy = sxy, largest - sxx
-    elif sxx >= syy:
-        ux, uy = 1.0, 0.0
-    else:
-        ux, uy = 0.0, 1.0
-    norm = np.hypot(ux, uy)
-    ux /= norm
-    uy /= norm
+    axis = np.empty(2)
+    cloud_major_axis(xy, axis)
+    ux, uy = axis[0], axis[1]
     if ux < 0.0 or (ux == 0.0 and uy < 0.0):  # fix the sign: numpy's eigh is not unique either
         ux, uy = -ux, -uy
     major = np.empty(n)
