@@ -215,13 +215,7 @@ class ScanMatcher:
         if poses0.ndim != 2 or poses0.shape[1] != 3:
             raise ValueError(f"initial_poses must be (N, 3), got {poses0.shape}")
         n = poses0.shape[0]
-        if particles is None:
-            particles = np.arange(n, dtype=np.int64)
-        particles = np.ascontiguousarray(particles, dtype=np.int64).ravel()
-        if particles.shape[0] != n:
-            raise ValueError("particles and initial_poses differ in length")
-        if n and (particles.min() < 0 or particles.max() >= maps.n_particles):
-            raise ValueError("particle index out of range")
+        particles = _particle_indices(particles, n, maps, "initial_poses")
         valid = self._valid_points(points)
         if valid.shape[0] < max(self.min_valid_beams, 1) or n == 0:
             unknown = np.tile(np.eye(3) * 1e6, (n, 1, 1))
@@ -304,13 +298,7 @@ class ScanMatcher:
         if poses.ndim != 3 or poses.shape[2] != 3:
             raise ValueError(f"poses must be (N, K, 3), got {poses.shape}")
         n = poses.shape[0]
-        if particles is None:
-            particles = np.arange(n, dtype=np.int64)
-        particles = np.ascontiguousarray(particles, dtype=np.int64).ravel()
-        if particles.shape[0] != n:
-            raise ValueError("particles and poses differ in length")
-        if n and (particles.min() < 0 or particles.max() >= maps.n_particles):
-            raise ValueError("particle index out of range")
+        particles = _particle_indices(particles, n, maps, "poses")
         valid = self._valid_points(points)
         if valid.shape[0] == 0 or n == 0:
             return np.zeros(poses.shape[:2])
@@ -360,3 +348,15 @@ def _laplace_covariances(hessians: np.ndarray, n_points: int) -> np.ndarray:
     eps = 1e-6 * np.maximum(np.trace(hessians, axis1=1, axis2=2), 1.0)
     regular = hessians + eps[:, None, None] * np.eye(3)
     return residual_variance * np.linalg.inv(regular)
+
+
+def _particle_indices(particles, n: int, maps, poses_name: str) -> np.ndarray:
+    """Checked int64 (n,) particle indices: ``particles``, or 0..n-1 when None."""
+    if particles is None:
+        particles = np.arange(n, dtype=np.int64)
+    particles = np.ascontiguousarray(particles, dtype=np.int64).ravel()
+    if particles.shape[0] != n:
+        raise ValueError(f"particles and {poses_name} differ in length")
+    if n and (particles.min() < 0 or particles.max() >= maps.n_particles):
+        raise ValueError("particle index out of range")
+    return particles
