@@ -339,6 +339,59 @@ def test_prior_keeps_the_weakly_constrained_corridor_axis_near_the_guess():
     assert abs(without.pose[0] - start[0]) > 2 * abs(with_prior.pose[0] - start[0])
 
 
+def _corridor_map():
+    walls = np.array([(-30.0, -1.013, 30.0, -1.013), (-30.0, 1.012, 30.0, 1.012)])
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 180)
+    maps = TiledMapSet(1, RES, 32)
+    for x in np.arange(-3.0, 3.01, 0.5):
+        pose = np.array([x, 0.0, 0.0])
+        maps.insert_scans(pose[None], cast(pose, angles, walls, 8.0), angles, 0.05, 8.0, 0.0)
+    return maps, end_points(cast(np.zeros(3), angles, walls, 8.0), angles)
+
+
+@pytest.mark.parametrize("gate", [0.5, 1.0], ids=["weak_axis", "isotropic"])
+def test_motion_prior_holds_the_corridor_axis_at_the_guess_and_lets_the_scan_fix_the_rest(gate):
+    maps, points = _corridor_map()
+    start = np.array([0.3, 0.1, 0.02])
+    cov = np.diag([0.05**2, 0.05**2, 0.1**2])
+    matcher = ScanMatcher(prior_sigma=(0, 0))
+    free = matcher.match_all(maps, start[None], points).poses[0]
+    held = matcher.match_all(
+        maps, start[None], points, prior_covariance=cov, prior_scale=3.0, prior_gate=gate
+    ).poses[0]
+    assert abs(held[1]) < 0.02 and abs(held[2]) < math.radians(0.5)  # across: the scan wins
+    assert abs(held[0] - start[0]) < 0.05  # along: the odometry guess, within a sigma
+    assert abs(free[0] - start[0]) > 4 * abs(held[0] - start[0])
+
+
+def test_motion_prior_barely_moves_a_match_the_scan_constrains(room):
+    maps, truth, points = room
+    start = truth + np.array([0.08, -0.06, 0.03])
+    cov = np.diag([0.05**2, 0.05**2, 0.1**2])
+    matcher = ScanMatcher()
+    plain = matcher.match_all(maps, start[None], points).poses[0]
+    for gate in (0.5, 1.0):
+        held = matcher.match_all(
+            maps, start[None], points, prior_covariance=cov, prior_scale=3.0, prior_gate=gate
+        ).poses[0]
+        # a 10 cm start error, a prior of sigma ~2.5 cm: the walls still win, to about a cm
+        assert np.hypot(*(held[:2] - truth[:2])) < 0.02
+        assert np.hypot(*(held[:2] - plain[:2])) < 0.015
+
+
+def test_motion_prior_sigma_makes_the_kernel_weight_the_posterior_one():
+    from slamcore.engine.matcher import motion_prior_sigma
+
+    cov = np.array([[0.04**2, 0.0, 0.0], [0.0, 0.02**2, 0.0], [0.0, 0.0, 0.1**2]])
+    sigma_xy, sigma_theta = motion_prior_sigma(cov, 120, 90, 0.05, 0.05, scale=2.0)
+    weight = 2.0 * (120 / 90) * (0.05 / 0.05) ** 2
+    # the kernel adds n / prior_sigma^2 per axis: that must be weight / motion variance
+    assert 120 / sigma_xy**2 == pytest.approx(weight / 0.04**2)  # the larger xy sigma
+    assert 120 / sigma_theta**2 == pytest.approx(weight / 0.1**2)
+    twice = motion_prior_sigma(cov, 120, 90, 0.05, 0.05, scale=8.0)
+    assert twice[0] == pytest.approx(sigma_xy / 2)
+
+
 def test_correlative_search_finds_the_grid_pose_of_least_cost_like_numpy(room):
     maps, truth, points = room
     pool, pyramid, tables, base_x, base_y, shift = maps.kernel_view()

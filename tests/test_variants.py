@@ -12,6 +12,7 @@ from slamcore.engine.truncated_resampling import TruncatedResampler
 from slamcore.engine.variants import (
     ApsoRefiner,
     DegradationMonitor,
+    DegradationPrior,
     MatchRecorder,
     OdometryAcceptance,
     OdometryPreference,
@@ -28,7 +29,13 @@ from slamcore.engine.variants import (
 def test_default_variants_are_the_gmapping_baseline_with_no_hooks():
     variants = VariantsConfig()
     assert variants.is_baseline
-    assert build_hooks(variants) == {"refine": None, "score_weighting": None, "resampler": None}
+    hooks = build_hooks(variants)
+    assert hooks == {
+        "refine": None,
+        "score_weighting": None,
+        "resampler": None,
+        "prior_scale": None,
+    }
 
 
 @pytest.mark.parametrize(
@@ -66,6 +73,22 @@ def test_compensation_option_picks_acceptance_tempering_or_odometry_preference()
     assert corrected["score_weighting"] is None
     both = build_hooks(VariantsConfig(degradation="hessian", apso={"enabled": True}), monitor)
     assert [type(r) for r in both["refine"].refiners] == [ApsoRefiner, OdometryPreference]
+
+
+def test_prior_compensation_trusts_odometry_only_above_half_degradation():
+    monitor = DegradationMonitor("hessian")
+    hooks = build_hooks(VariantsConfig(degradation="hessian", compensation="prior"), monitor)
+    hook = hooks["prior_scale"]
+    assert isinstance(hook, DegradationPrior) and hooks["refine"] is None
+    assert hook() == 0.0  # before any match: no degradation known
+    scales = []
+    for degree in (0.0, 0.3, 0.5, 0.6, 0.8, 1.0):
+        monitor.history.append(degree)
+        scales.append(hook())
+    assert scales[:3] == [0.0, 0.0, 0.0]  # phi(c) >= 1: the scan keeps full authority
+    assert 0.0 < scales[3] < scales[4] < scales[5]
+    assert scales[5] == pytest.approx(VariantsConfig().prior_scale)
+    assert build_hooks(VariantsConfig(), None)["prior_scale"] is None
 
 
 def _monitor_with(degrees, axes, starts) -> DegradationMonitor:
@@ -192,8 +215,9 @@ def _run(engine, events) -> None:
         {"resampling": "truncated", "degradation": "hessian", "apso": {"enabled": True}},
         {"degradation": "hessian", "compensation": "faithful"},
         {"degradation": "hessian", "compensation": "tempered"},
+        {"degradation": "hessian", "compensation": "prior"},
     ],
-    ids=["baseline", "truncated_faithful+apso", "all_corrected", "alg2", "tempered"],
+    ids=["baseline", "truncated_faithful+apso", "all_corrected", "alg2", "tempered", "prior"],
 )
 def test_make_engine_runs_each_variant_and_the_detector_sees_every_update(
     corridor_events, variants
@@ -214,6 +238,8 @@ def test_make_engine_runs_each_variant_and_the_detector_sees_every_update(
     if variants.get("degradation"):
         assert len(monitor.history) == engine.step
         assert 0.0 <= min(monitor.history) <= max(monitor.history) <= 1.0
+    if variants.get("compensation") == "prior":  # one prior scale per filter update
+        assert len(engine.proposal.prior_scale.scales) == engine.step
 
 
 def test_same_seed_gives_the_same_trajectory_with_all_variants(corridor_events):

@@ -60,17 +60,28 @@ METHODS: dict[str, dict] = {
         "degradation": "hessian",
         "compensation": "corrected",
     },
+    # A maximum a posteriori scan match: the odometry motion model as the match's prior,
+    # always (odom_prior, an engine option) or scaled by a detector's degree (*_prior).
+    "odom_prior": {"engine": {"matcher": {"motion_prior": 3.0, "motion_prior_gate": 1.0}}},
+    "hessian_prior": {"degradation": "hessian", "compensation": "prior"},
+    "mlp_prior": {"degradation": "mlp", "compensation": "prior"},
 }
 CONSISTENT_MAP_MEAN_M = 0.10
 """A map is called consistent when its occupied cells lie on average within this of a wall."""
 
 
-def _engine_config(particles: int):
+def _engine_config(particles: int, method: str = "baseline"):
     from slamcore.engine.config import EngineConfig
 
-    config = EngineConfig()
+    config = EngineConfig().with_overrides(METHODS[method].get("engine", {}))
     config.filter.particles = particles
     return config
+
+
+def _variants(method: str) -> VariantsConfig:
+    return VariantsConfig.model_validate(
+        {key: value for key, value in METHODS[method].items() if key != "engine"}
+    )
 
 
 def run_sim(
@@ -82,8 +93,7 @@ def run_sim(
 
     world = make_world(world_name, seed=seed)
     sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=seed)
-    variants = VariantsConfig.model_validate(METHODS[method])
-    engine = make_engine(_engine_config(particles), variants, sim.laser_spec, seed)
+    engine = make_engine(_engine_config(particles, method), _variants(method), sim.laser_spec, seed)
     truth = []
     wall = 0.0
     cpu = 0.0
@@ -146,8 +156,7 @@ def run_log(log: str, method: str, particles: int, seed: int, maps_dir=None) -> 
     if root is None:
         raise SystemExit("datasets not found (set SLAM_DATASETS)")
     log_path, relations, offset, tolerance = REAL_LOGS[log]
-    variants = VariantsConfig.model_validate(METHODS[method])
-    engine = make_engine(_engine_config(particles), variants, None, seed)
+    engine = make_engine(_engine_config(particles, method), _variants(method), None, seed)
     cpu_started = time.process_time()
     stats = replay_log(engine, root / log_path)
     cpu = time.process_time() - cpu_started

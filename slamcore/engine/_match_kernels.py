@@ -272,13 +272,63 @@ def _add_prior(cost, hessian, gradient, pose, pose0, weight_xy, weight_theta):
 
 
 @njit(cache=True, nogil=True)
+def _weak_axis(hessian, gate, axis):
+    """Weak translational axis of a data Hessian and how much of an axis prior it gets.
+
+    Writes the unit eigenvector of the smaller eigenvalue of the (x, y) block to ``axis`` (2,)
+    and returns a factor in [0, 1]: 1 when ``lambda_min / lambda_max`` is at most ``gate / 2``
+    (the scan does not constrain that direction: a corridor's axis), falling linearly to 0 at
+    ``gate`` and above (a constrained scan keeps its maximum likelihood match).
+    """
+    a = hessian[0, 0]
+    b = hessian[0, 1]
+    d = hessian[1, 1]
+    half_trace = 0.5 * (a + d)
+    root = math.sqrt(max(0.25 * (a - d) * (a - d) + b * b, 0.0))
+    small = half_trace - root
+    large = half_trace + root
+    if abs(b) > 1e-12 * max(abs(a), abs(d), 1e-300):
+        ax = small - d
+        ay = b
+    elif a <= d:
+        ax = 1.0
+        ay = 0.0
+    else:
+        ax = 0.0
+        ay = 1.0
+    norm = math.hypot(ax, ay)
+    axis[0] = ax / norm
+    axis[1] = ay / norm
+    if large <= 0.0:
+        return 1.0
+    ratio = max(small, 0.0) / large
+    return min(1.0, max(0.0, (gate - ratio) / (0.5 * gate)))
+
+
+@njit(cache=True, nogil=True)
+def _add_axis_prior(cost, hessian, gradient, pose, pose0, weight, axis):
+    """Add ``weight (a . (t - t0))^2`` (a prior along the unit axis ``a`` only)."""
+    along = axis[0] * (pose[0] - pose0[0]) + axis[1] * (pose[1] - pose0[1])
+    hessian[0, 0] += weight * axis[0] * axis[0]
+    hessian[0, 1] += weight * axis[0] * axis[1]
+    hessian[1, 0] += weight * axis[0] * axis[1]
+    hessian[1, 1] += weight * axis[1] * axis[1]
+    gradient[0] -= weight * axis[0] * along
+    gradient[1] -= weight * axis[1] * along
+    return cost + weight * along * along
+
+
+@njit(cache=True, nogil=True)
 def _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level, pose,
-                  pose0, points, max_iterations, prior_sigma_xy, prior_sigma_theta, hessian,
-                  work):  # fmt: skip
+                  pose0, points, max_iterations, prior_sigma_xy, prior_sigma_theta, axis_sigma,
+                  axis_gate, hessian, work):  # fmt: skip
     """Levenberg-Marquardt on one pyramid level from ``pose`` (updated in place).
 
     Returns ``(cost, evaluations)``; ``hessian`` holds the data ``J^T J`` at the final pose.
-    ``work`` is scratch, float64 (5, 3).
+    ``work`` is scratch, float64 (5, 3). With ``axis_sigma`` > 0 the level also gets a prior
+    toward ``pose0`` along the weak axis of the data Hessian at the level's first pose
+    (:func:`_weak_axis`, gated by ``axis_gate``), in the units of ``prior_sigma_xy``;
+    ``axis_gate`` >= 1 applies it in both translation directions.
     """
     block = 1 << level
     weight_xy = 0.0
@@ -294,7 +344,16 @@ def _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 
     damped = np.empty((3, 3))
     cost = surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level,
                           pose, points, hessian, gradient)  # fmt: skip
+    axis = np.zeros(2)
+    weight_axis = 0.0
+    if axis_sigma > 0.0 and axis_gate >= 1.0:  # no gate: the prior holds in every direction
+        weight_xy += points.shape[0] / (axis_sigma * block) ** 2
+    elif axis_sigma > 0.0:
+        factor = _weak_axis(hessian, axis_gate, axis)
+        weight_axis = factor * points.shape[0] / (axis_sigma * block) ** 2
     cost = _add_prior(cost, hessian, gradient, pose, pose0, weight_xy, weight_theta)
+    if weight_axis > 0.0:
+        cost = _add_axis_prior(cost, hessian, gradient, pose, pose0, weight_axis, axis)
     evaluations = 1
     damping = 1e-3
     rejections = 0
@@ -318,6 +377,9 @@ def _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 
                                     trial_gradient)  # fmt: skip
         trial_cost = _add_prior(trial_cost, trial_hessian, trial_gradient, candidate, pose0,
                                 weight_xy, weight_theta)  # fmt: skip
+        if weight_axis > 0.0:
+            trial_cost = _add_axis_prior(trial_cost, trial_hessian, trial_gradient, candidate,
+                                         pose0, weight_axis, axis)  # fmt: skip
         evaluations += 1
         if trial_cost < cost:
             pose[:] = candidate
@@ -330,8 +392,10 @@ def _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 
             rejections += 1
             if rejections > 2:
                 break
-    hessian[0, 0] -= weight_xy
-    hessian[1, 1] -= weight_xy
+    hessian[0, 0] -= weight_xy + weight_axis * axis[0] * axis[0]
+    hessian[0, 1] -= weight_axis * axis[0] * axis[1]
+    hessian[1, 0] -= weight_axis * axis[0] * axis[1]
+    hessian[1, 1] -= weight_xy + weight_axis * axis[1] * axis[1]
     hessian[2, 2] -= weight_theta
     return cost, evaluations
 
@@ -339,7 +403,7 @@ def _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 
 @njit(cache=True, nogil=True)
 def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0,
                        points, levels, max_iterations, prior_sigma_xy, prior_sigma_theta,
-                       out_pose, out_hessian):  # fmt: skip
+                       axis_sigma, axis_gate, out_pose, out_hessian):  # fmt: skip
     """Coarse-to-fine Levenberg-Marquardt on the occupancy surface, one pass per ``levels``.
 
     ``levels`` int64 (L,) pyramid levels, coarse first (e.g. [3, 2, 1, 0]). Writes the optimum
@@ -357,7 +421,8 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
     rad per point and block cell; <= 0 disables it) keeps directions that the scan does not
     constrain (a corridor's axis) where odometry put them, as Cartographer's translation and
     rotation weights do. Its weight per point is ``(block sigma)^-2``, the same fraction of a
-    sharp wall's ``(block res)^-2`` on every level.
+    sharp wall's ``(block res)^-2`` on every level. ``axis_sigma`` > 0 adds a second prior along
+    the scan's weak axis only (see :func:`_refine_level`).
     """
     pose = pose0.copy()
     work = np.empty((5, 3))
@@ -366,8 +431,8 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
     for index in range(levels.shape[0]):
         cost, used = _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
                                    levels[index], pose, pose0, points, max_iterations,
-                                   prior_sigma_xy, prior_sigma_theta, out_hessian,
-                                   work)  # fmt: skip
+                                   prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate,
+                                   out_hessian, work)  # fmt: skip
         evaluations += used
     finest = levels[-1]
     if levels.shape[0] > 1:
@@ -380,7 +445,8 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
             other_cost, used = _refine_level(pool, pyramid, table, base_x, base_y, tile_shift,
                                              resolution, finest, other, pose0, points,
                                              max_iterations, prior_sigma_xy, prior_sigma_theta,
-                                             other_hessian, work)  # fmt: skip
+                                             axis_sigma, axis_gate, other_hessian,
+                                             work)  # fmt: skip
             evaluations += used
             if other_cost < cost:
                 pose[:] = other
@@ -598,8 +664,8 @@ def hill_climb_match(pool, pyramid, table, base_x, base_y, tile_shift, resolutio
 @njit(cache=True, nogil=True)
 def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, match_points,
               score_points, method, levels, max_iterations, prior_sigma_xy, prior_sigma_theta,
-              model, window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
-              refinements, out_pose, out_hessian):  # fmt: skip
+              axis_sigma, axis_gate, model, window, occupied_log_odds, sigma, max_distance,
+              linear_step, angular_step, refinements, out_pose, out_hessian):  # fmt: skip
     """Match one pose against one map; returns ``(iterations, score, known points)``.
 
     ``method`` ``METHOD_GAUSS_NEWTON``, ``METHOD_HILL_CLIMB`` or ``METHOD_CORRELATIVE``.
@@ -611,7 +677,8 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
     if method == METHOD_GAUSS_NEWTON:
         iterations = gauss_newton_match(
             pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, match_points,
-            levels, max_iterations, prior_sigma_xy, prior_sigma_theta, out_pose, out_hessian,
+            levels, max_iterations, prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate,
+            out_pose, out_hessian,
         )  # fmt: skip
     elif method == METHOD_CORRELATIVE:
         # search on level 2 (blocks of 4 cells) with a subset of the points, then refine
@@ -624,8 +691,8 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
         )  # fmt: skip
         iterations += gauss_newton_match(
             pool, pyramid, table, base_x, base_y, tile_shift, resolution, start, match_points,
-            levels[levels <= 1], max_iterations, prior_sigma_xy, prior_sigma_theta, out_pose,
-            out_hessian,
+            levels[levels <= 1], max_iterations, prior_sigma_xy, prior_sigma_theta, axis_sigma,
+            axis_gate, out_pose, out_hessian,
         )  # fmt: skip
     else:
         iterations = hill_climb_match(
@@ -644,31 +711,34 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
 @njit(cache=True, nogil=True)
 def match_particles(pool, pyramid, tables, particles, base_x, base_y, tile_shift, resolution,
                     poses0, match_points, score_points, method, levels, max_iterations,
-                    prior_sigma_xy, prior_sigma_theta, model, window, occupied_log_odds, sigma,
-                    max_distance, linear_step, angular_step, refinements, out_poses,
-                    out_hessians, out_scores, out_iterations, out_known):  # fmt: skip
+                    prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate, model, window,
+                    occupied_log_odds, sigma, max_distance, linear_step, angular_step,
+                    refinements, out_poses, out_hessians, out_scores, out_iterations,
+                    out_known):  # fmt: skip
     """:func:`match_one` of ``poses0[i]`` against the map of ``particles[i]`` for every i."""
     for i in range(particles.shape[0]):
         out_iterations[i], out_scores[i], out_known[i] = match_one(
             pool, pyramid, tables[particles[i]], base_x, base_y, tile_shift, resolution,
             poses0[i], match_points, score_points, method, levels, max_iterations,
-            prior_sigma_xy, prior_sigma_theta, model, window, occupied_log_odds, sigma,
-            max_distance, linear_step, angular_step, refinements, out_poses[i], out_hessians[i],
+            prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate, model, window,
+            occupied_log_odds, sigma, max_distance, linear_step, angular_step, refinements,
+            out_poses[i], out_hessians[i],
         )  # fmt: skip
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def match_particles_parallel(pool, pyramid, tables, particles, base_x, base_y, tile_shift,
                              resolution, poses0, match_points, score_points, method, levels,
-                             max_iterations, prior_sigma_xy, prior_sigma_theta, model, window,
-                             occupied_log_odds, sigma, max_distance, linear_step, angular_step,
-                             refinements, out_poses, out_hessians, out_scores, out_iterations,
-                             out_known):  # fmt: skip
+                             max_iterations, prior_sigma_xy, prior_sigma_theta, axis_sigma,
+                             axis_gate, model, window, occupied_log_odds, sigma, max_distance,
+                             linear_step, angular_step, refinements, out_poses, out_hessians,
+                             out_scores, out_iterations, out_known):  # fmt: skip
     """:func:`match_particles` with a prange over particles (each writes its own slot)."""
     for i in prange(particles.shape[0]):
         out_iterations[i], out_scores[i], out_known[i] = match_one(
             pool, pyramid, tables[particles[i]], base_x, base_y, tile_shift, resolution,
             poses0[i], match_points, score_points, method, levels, max_iterations,
-            prior_sigma_xy, prior_sigma_theta, model, window, occupied_log_odds, sigma,
-            max_distance, linear_step, angular_step, refinements, out_poses[i], out_hessians[i],
+            prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate, model, window,
+            occupied_log_odds, sigma, max_distance, linear_step, angular_step, refinements,
+            out_poses[i], out_hessians[i],
         )  # fmt: skip

@@ -169,6 +169,23 @@ class MatcherConfig(_Section):
     max_correction_rotation: float = Field(
         0.5, gt=0, description="a match turning more than this from its start fails, rad"
     )
+    motion_prior: float = Field(
+        0.0,
+        ge=0,
+        description=(
+            "match with the odometry motion model as a prior along the scan's weak axis, times "
+            "this (keeps a corridor's axis at the odometry); 0 = a weak fixed prior only"
+        ),
+    )
+    motion_prior_gate: float = Field(
+        0.5,
+        gt=0,
+        le=1,
+        description=(
+            "the weak axis gets the motion prior when the scan's lambda_min / lambda_max is "
+            "below this (fully below half of it); 1 = in every direction, ungated"
+        ),
+    )
     lstep: float = Field(0.05, gt=0, description="hill climb: first translation step, m [lstep]")
     astep: float = Field(0.05, gt=0, description="hill climb: first rotation step, rad [astep]")
     iterations: int = Field(6, ge=1, description="hill climb: step halvings [iterations]")

@@ -31,6 +31,8 @@ scoring points on mapped ground; ``log_likelihood_all(maps, poses (N, K, 3), poi
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -39,7 +41,7 @@ import numpy as np
 from slamcore.engine import _match_kernels as kernels
 from slamcore.engine.tilemap import TiledMapSet
 
-__all__ = ["MatchResult", "MatchBatch", "ScanMatcher", "METHODS"]
+__all__ = ["MatchResult", "MatchBatch", "ScanMatcher", "METHODS", "motion_prior_sigma"]
 
 METHODS = ("gauss_newton", "hill_climb", "correlative")
 LIKELIHOOD_MODELS = {"surface": kernels.MODEL_SURFACE, "field": kernels.MODEL_FIELD}
@@ -206,10 +208,17 @@ class ScanMatcher:
         initial_poses: np.ndarray,
         points: np.ndarray,
         particles: np.ndarray | None = None,
+        prior_covariance: np.ndarray | None = None,
+        prior_scale: float = 1.0,
+        prior_gate: float = 1.0,
     ) -> MatchBatch:
         """Match ``initial_poses[i]`` against the map of particle ``particles[i]`` (default i).
 
         One numba call for all particles (a prange over them with ``parallel=True``).
+        ``prior_covariance`` (3, 3), the motion model's covariance around the start poses,
+        adds that Gaussian (times ``prior_scale``) as a prior along the scan's weak axis: a
+        maximum a posteriori match where the scan does not constrain the pose, gated by
+        ``prior_gate`` on the Hessian's eigenvalue ratio (:func:`motion_prior_sigma`).
         """
         poses0 = np.ascontiguousarray(initial_poses, dtype=np.float64)
         if poses0.ndim != 2 or poses0.shape[1] != 3:
@@ -225,6 +234,13 @@ class ScanMatcher:
             )  # fmt: skip
         match_points = _subsample(valid, self.max_match_points)
         score_points = _subsample(valid, self.max_score_points)
+        axis_sigma, axis_gate = 0.0, 0.0
+        if prior_covariance is not None and prior_scale > 0.0 and prior_gate > 0.0:
+            axis_sigma, _ = motion_prior_sigma(
+                prior_covariance, match_points.shape[0], score_points.shape[0],
+                self.likelihood_sigma, maps.resolution, prior_scale,
+            )  # fmt: skip
+            axis_gate = float(prior_gate)
         pool, pyramid, tables, base_x, base_y, tile_shift = maps.kernel_view()
         out_poses = np.empty((n, 3))
         out_hessians = np.empty((n, 3, 3))
@@ -243,7 +259,7 @@ class ScanMatcher:
             pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution,
             poses0, match_points, score_points, method, self._levels,
             self.hill_max_iterations if is_hill else self.max_iterations, self.prior_sigma[0],
-            self.prior_sigma[1], self._model, self.likelihood_window, self.occupied_log_odds,
+            self.prior_sigma[1], axis_sigma, axis_gate, self._model, self.likelihood_window, self.occupied_log_odds,
             self.likelihood_sigma, self._max_distance(maps), steps[0], steps[1],
             self.hill_refinements, out_poses, out_hessians, out_scores, out_iterations,
             out_known,
@@ -328,6 +344,42 @@ class ScanMatcher:
         if np.isfinite(points).all():
             return np.ascontiguousarray(points)
         return np.ascontiguousarray(points[np.isfinite(points).all(axis=1)])
+
+
+def motion_prior_sigma(
+    covariance: np.ndarray,
+    n_match_points: int,
+    n_score_points: int,
+    likelihood_sigma: float,
+    resolution: float,
+    scale: float = 1.0,
+) -> tuple[float, float]:
+    """The matcher's ``prior_sigma`` that makes its cost the negative log-posterior.
+
+    The match minimizes ``C = sum (1 - M)^2`` over ``n_match_points`` end points; the scan
+    log-likelihood that weighs the particles is ``-sum d^2 / (2 sigma^2)`` with
+    ``d = (1 - M) resolution`` over ``n_score_points``. Adding the odometry motion prior
+    ``N(x_odo, covariance)`` (3, 3) to that likelihood and dividing by the factor of ``C`` gives
+    ``C + w (x - x_odo)^T Sigma^-1 (x - x_odo)`` with
+    ``w = scale (n_match / n_score) (sigma / resolution)^2``; the kernel's weight is
+    ``n_match / prior_sigma^2`` per axis, hence the result. Translation takes the larger sigma
+    of the covariance's (x, y) block, so the prior is never stronger than the motion model in
+    any direction. ``scale`` > 1 trusts the odometry more, < 1 less.
+
+    Without it the match is maximum likelihood: along a corridor, where the scan says nothing,
+    the weak fixed prior lets the match drift, and it does, backwards, by about 2.5 % of every
+    step in the simulated corridor (docs/benchmarks.md, issue 5). The matcher applies it along
+    the weak axis only: on Intel, an isotropic prior of this size broke one seed's map.
+    """
+    cov = np.asarray(covariance, dtype=np.float64)
+    var_xy = float(np.linalg.eigvalsh(cov[:2, :2])[-1])
+    var_theta = float(cov[2, 2])
+    weight = (
+        scale * (n_match_points / max(n_score_points, 1)) * (likelihood_sigma / resolution) ** 2
+    )
+    sigma_xy = math.sqrt(n_match_points * var_xy / weight)
+    sigma_theta = math.sqrt(n_match_points * var_theta / weight)
+    return sigma_xy, sigma_theta
 
 
 @lru_cache(maxsize=256)

@@ -122,6 +122,12 @@ class ImprovedProposal:
     min_score : matcher score below which the motion model is used instead.
     min_points : fewer usable scan points than this skip matching.
     refine, score_weighting : optional hooks (see :data:`Refiner`, :data:`ScoreWeighting`).
+    motion_prior_scale : > 0 matches with the motion model as a prior along the scan's weak
+        axis, times this (a maximum a posteriori match where the scan is degenerate, see
+        :func:`slamcore.engine.matcher.motion_prior_sigma`); 0 keeps the matcher's weak fixed
+        prior only (a maximum likelihood match).
+    motion_prior_gate : the weak axis gets the prior when the translational Hessian's
+        ``lambda_min / lambda_max`` is below this (fully below half of it).
     """
 
     def __init__(
@@ -135,6 +141,8 @@ class ImprovedProposal:
         min_points: int = 10,
         refine: Refiner | None = None,
         score_weighting: ScoreWeighting | None = None,
+        motion_prior_scale: float = 0.0,
+        motion_prior_gate: float = 0.5,
     ) -> None:
         self.motion = motion
         self.matcher = matcher
@@ -145,6 +153,11 @@ class ImprovedProposal:
         self.min_points = min_points
         self.refine = refine
         self.score_weighting = score_weighting
+        self.motion_prior_scale = float(motion_prior_scale)
+        self.motion_prior_gate = float(motion_prior_gate)
+        self.prior_scale: Callable[[], float] | None = None
+        """Optional hook: the motion prior's scale for the next match (overrides the fixed
+        ``motion_prior_scale``; the ``prior`` degradation compensation sets it)."""
         self.log_cell_volume = float(np.log(_grid_cell_volume(self.offsets)))
 
     def propose(
@@ -164,7 +177,10 @@ class ImprovedProposal:
             return self._fallback_all(maps, poses, predicted, u, points, "too_few_points")
         # 2. scan-match every particle against its own map
         expected = self.motion.predict(poses, u)
-        modes, scores, ok = self._match(maps, expected, points)
+        scale = self.motion_prior_scale if self.prior_scale is None else self.prior_scale()
+        gate = self.motion_prior_gate if self.prior_scale is None else 1.0
+        prior = self.motion.local_covariance(u) if scale > 0.0 else None
+        modes, scores, ok = self._match(maps, expected, points, prior, scale, gate)
         # 3. optional refinement of the modes (APSO hooks in here)
         if self.refine is not None:
             modes = np.asarray(
@@ -235,8 +251,18 @@ class ImprovedProposal:
             ]
         )
 
-    def _match(self, maps, predicted: np.ndarray, points: np.ndarray):
-        results = self.matcher.match_all(maps, predicted, points)
+    def _match(self, maps, predicted, points, prior=None, scale: float = 0.0, gate: float = 1.0):
+        if prior is None:
+            results = self.matcher.match_all(maps, predicted, points)
+        else:
+            results = self.matcher.match_all(
+                maps,
+                predicted,
+                points,
+                prior_covariance=prior,
+                prior_scale=scale,
+                prior_gate=gate,
+            )
         if hasattr(results, "poses"):  # a MatchBatch: arrays already
             return (
                 np.array(results.poses, dtype=np.float64),

@@ -85,6 +85,8 @@ class SlamEngine:
             min_points=self.config.laser.min_valid_beams,
             refine=refine,
             score_weighting=score_weighting,
+            motion_prior_scale=self.config.matcher.motion_prior,
+            motion_prior_gate=self.config.matcher.motion_prior_gate,
         )
         self.resampler = resampler or make_resampler(self.config.filter.resampling)
         self.tracker = PoseTracker(

@@ -13,7 +13,10 @@
   match is kept only when ``phi * s_match > s_odometry``; ``tempered`` multiplies every
   candidate's scan log-likelihood of the proposal by ``phi(c)``; ``corrected`` moves each
   particle's correction back towards its odometry prediction along the degenerate direction,
-  keeping the share ``min(phi(c), 1)`` of it.
+  keeping the share ``min(phi(c), 1)`` of it; ``prior`` makes the next scan match a maximum a
+  posteriori one, with the odometry motion model as its prior, weighted by
+  ``prior_scale * (1 - phi(c)) / (1 - phi(1))`` (0 for ``c <= 0.5``, ``prior_scale`` at
+  ``c = 1``), ``c`` the degree of the previous update (:class:`DegradationPrior`).
 
 Why a corrected compensation
 ----------------------------
@@ -59,6 +62,7 @@ __all__ = [
     "VariantsConfig",
     "MatchRecorder",
     "DegradationMonitor",
+    "DegradationPrior",
     "OdometryAcceptance",
     "OdometryPreference",
     "PhiWeighting",
@@ -110,8 +114,16 @@ class VariantsConfig(_Section):
     degradation: Literal["off", "mlp", "mlp_faithful", "hessian"] = Field(
         "off", description="degradation detector (off = no compensation)"
     )
-    compensation: Literal["faithful", "tempered", "corrected"] = Field(
+    compensation: Literal["faithful", "tempered", "corrected", "prior"] = Field(
         "corrected", description="how the degradation degree acts (see module notes)"
+    )
+    prior_scale: float = Field(
+        3.0,
+        gt=0,
+        description=(
+            "compensation 'prior': the scan match's odometry motion prior at full degradation, "
+            "times the motion model (matcher.motion_prior units)"
+        ),
     )
     mlp_weights: str | None = Field(
         None, description="weights file of the MLP (None = the shipped mlp_weights.npz)"
@@ -197,8 +209,8 @@ class MatchRecorder:
         self._matcher = matcher
         self.monitor = monitor
 
-    def match_all(self, maps, initial_poses, points, particles=None):
-        batch = self._matcher.match_all(maps, initial_poses, points, particles)
+    def match_all(self, maps, initial_poses, points, particles=None, **prior):
+        batch = self._matcher.match_all(maps, initial_poses, points, particles, **prior)
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         n_valid = int(np.count_nonzero(np.all(np.isfinite(points), axis=1)))
         limit = int(getattr(self._matcher, "max_score_points", 0) or 0)
@@ -301,6 +313,31 @@ class PhiWeighting:
         return log_likelihood * phi(degrees)[:, None]
 
 
+class DegradationPrior:
+    """Prior-scale hook (``prior`` compensation): how much the next match trusts odometry.
+
+    Returns ``prior_scale * clip((1 - phi(c)) / (1 - phi(1)), 0, 1)`` for the cloud's mean
+    degree ``c`` of the previous update: 0 while ``phi(c) >= 1`` (``c <= 0.5``, not degraded),
+    ``prior_scale`` at ``c = 1``. The proposal passes it to the matcher with the motion model's
+    covariance (:func:`slamcore.engine.matcher.motion_prior_sigma`), so in a corridor the
+    match cannot slide along the axis that the scan leaves free, while in a room the scan keeps
+    full authority.
+    """
+
+    def __init__(self, monitor: DegradationMonitor, prior_scale: float) -> None:
+        self.monitor = monitor
+        self.prior_scale = float(prior_scale)
+        self.scales: list[float] = []
+
+    def __call__(self) -> float:
+        history = self.monitor.history
+        degree = history[-1] if history else 0.0
+        share = (1.0 - float(phi(degree))) / (1.0 - float(phi(1.0)))
+        scale = self.prior_scale * min(max(share, 0.0), 1.0)
+        self.scales.append(scale)
+        return scale
+
+
 class _Chain:
     def __init__(self, refiners: list) -> None:
         self.refiners = refiners
@@ -345,7 +382,7 @@ def load_mlp(kind: str, path: str | None = None) -> DegradationMLP:
 
 
 def build_hooks(variants: VariantsConfig, monitor: DegradationMonitor | None = None) -> dict:
-    """Engine hooks ``dict(refine=..., score_weighting=..., resampler=...)`` for ``variants``.
+    """Engine hooks ``dict(refine=, score_weighting=, resampler=, prior_scale=)`` of ``variants``.
 
     ``monitor`` must be reported to by a :class:`MatchRecorder` around the engine's matcher
     when a degradation detector is on (:func:`make_engine` does it).
@@ -359,17 +396,25 @@ def build_hooks(variants: VariantsConfig, monitor: DegradationMonitor | None = N
     if variants.apso.enabled:
         refiners.append(ApsoRefiner(variants.apso.settings()))
     score_weighting = None
+    prior_scale = None
     if variants.degradation != "off":
         if monitor is None:
             raise ValueError("degradation: a DegradationMonitor is needed (use make_engine)")
-        if variants.compensation == "faithful":
+        if variants.compensation == "prior":
+            prior_scale = DegradationPrior(monitor, variants.prior_scale)
+        elif variants.compensation == "faithful":
             refiners.append(OdometryAcceptance(monitor))
         elif variants.compensation == "tempered":
             score_weighting = PhiWeighting(monitor)
         else:
             refiners.append(OdometryPreference(monitor))
     refine = None if not refiners else refiners[0] if len(refiners) == 1 else _Chain(refiners)
-    return {"refine": refine, "score_weighting": score_weighting, "resampler": resampler}
+    return {
+        "refine": refine,
+        "score_weighting": score_weighting,
+        "resampler": resampler,
+        "prior_scale": prior_scale,
+    }
 
 
 def install_variants(engine, variants: VariantsConfig) -> None:
@@ -384,6 +429,7 @@ def install_variants(engine, variants: VariantsConfig) -> None:
         engine.resampler = hooks["resampler"]
     engine.proposal.refine = hooks["refine"]
     engine.proposal.score_weighting = hooks["score_weighting"]
+    engine.proposal.prior_scale = hooks["prior_scale"]
     engine.proposal.matcher = MatchRecorder(engine.proposal.matcher, monitor)
     engine.degradation_monitor = monitor
     engine.variants = variants
