@@ -32,7 +32,6 @@ scoring points on mapped ground; ``log_likelihood_all(maps, poses (N, K, 3), poi
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -259,8 +258,9 @@ class ScanMatcher:
             pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution,
             poses0, match_points, score_points, method, self._levels,
             self.hill_max_iterations if is_hill else self.max_iterations, self.prior_sigma[0],
-            self.prior_sigma[1], axis_sigma, axis_gate, self._model, self.likelihood_window, self.occupied_log_odds,
-            self.likelihood_sigma, self._max_distance(maps), steps[0], steps[1],
+            self.prior_sigma[1], axis_sigma, axis_gate, self._model, self.likelihood_window,
+            self.occupied_log_odds, self.likelihood_sigma, self._max_distance(maps), steps[0],
+            steps[1],
             self.hill_refinements, out_poses, out_hessians, out_scores, out_iterations,
             out_known,
         )  # fmt: skip
