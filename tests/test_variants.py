@@ -30,12 +30,10 @@ def test_default_variants_are_the_gmapping_baseline_with_no_hooks():
     variants = VariantsConfig()
     assert variants.is_baseline
     hooks = build_hooks(variants)
-    assert hooks == {
-        "refine": None,
-        "score_weighting": None,
-        "resampler": None,
-        "prior_scale": None,
-    }
+    assert set(hooks) == {
+        "refine", "score_weighting", "resampler", "prior_scale", "resample_refine"
+    }  # fmt: skip
+    assert all(hook is None for hook in hooks.values())
 
 
 @pytest.mark.parametrize(
@@ -89,6 +87,21 @@ def test_prior_compensation_trusts_odometry_only_above_half_degradation():
     assert 0.0 < scales[3] < scales[4] < scales[5]
     assert scales[5] == pytest.approx(VariantsConfig().prior_scale)
     assert build_hooks(VariantsConfig(), None)["prior_scale"] is None
+
+
+def test_apso_at_resampling_spreads_the_copies_of_a_parent_and_never_lowers_a_fitness():
+    hooks = build_hooks(VariantsConfig(apso={"at_resampling": True, "iterations": 8}), None)
+    assert hooks["refine"] is None and isinstance(hooks["resample_refine"], ApsoRefiner)
+    target = np.array([0.04, -0.03, 0.01])
+
+    def fitness(poses):  # a smooth peak a few cm from the parents
+        return -np.sum(((poses - target) / np.array([0.05, 0.05, 0.02])) ** 2, axis=1)
+
+    resampled = np.repeat(np.array([[0.0, 0.0, 0.0], [0.1, 0.1, 0.0]]), 5, axis=0)
+    moved = hooks["resample_refine"](resampled, fitness, np.random.default_rng(0))
+    assert len(np.unique(resampled, axis=0)) == 2
+    assert len(np.unique(moved.round(9), axis=0)) > 2  # the copies went their own ways
+    assert np.all(fitness(moved) >= fitness(resampled) - 1e-12)
 
 
 def _monitor_with(degrees, axes, starts) -> DegradationMonitor:
@@ -216,9 +229,13 @@ def _run(engine, events) -> None:
         {"degradation": "hessian", "compensation": "faithful"},
         {"degradation": "hessian", "compensation": "tempered"},
         {"degradation": "hessian", "compensation": "prior"},
+        {"apso": {"at_resampling": True}},
     ],
-    ids=["baseline", "truncated_faithful+apso", "all_corrected", "alg2", "tempered", "prior"],
-)
+    ids=[
+        "baseline", "truncated_faithful+apso", "all_corrected", "alg2", "tempered", "prior",
+        "apso_resampling",
+    ],
+)  # fmt: skip
 def test_make_engine_runs_each_variant_and_the_detector_sees_every_update(
     corridor_events, variants
 ):
@@ -240,6 +257,8 @@ def test_make_engine_runs_each_variant_and_the_detector_sees_every_update(
         assert 0.0 <= min(monitor.history) <= max(monitor.history) <= 1.0
     if variants.get("compensation") == "prior":  # one prior scale per filter update
         assert len(engine.proposal.prior_scale.scales) == engine.step
+    if variants.get("apso", {}).get("at_resampling"):  # one swarm per resampling
+        assert len(engine.resample_refine.gains) == engine.n_resamples > 0
 
 
 def test_same_seed_gives_the_same_trajectory_with_all_variants(corridor_events):

@@ -38,6 +38,8 @@ METHODS: dict[str, dict] = {
     "truncated_faithful": {"resampling": "truncated_faithful"},
     "apso": {"apso": {"enabled": True}},
     "apso_corrected": {"apso": {"enabled": True, "c2": 0.0, "min_gain": 1.0}},
+    "apso_resampling": {"apso": {"at_resampling": True}},
+    "apso_both": {"apso": {"enabled": True, "at_resampling": True}},
     "hessian_odom_truncated": {
         "resampling": "truncated",
         "degradation": "hessian",

@@ -96,6 +96,9 @@ class SlamEngine:
             self.config.matcher.min_score,
         )
         self.degradation_monitor = None
+        self.resample_refine: Refiner | None = None
+        """Optional hook run on the poses right after a resampling (APSO at resampling time),
+        with the scan's log-likelihood against each particle's map as the fitness."""
         if refine is None and score_weighting is None and resampler is None:
             from slamcore.engine.variants import VariantsConfig, install_variants
 
@@ -191,6 +194,8 @@ class SlamEngine:
             particles.resample(parents)
             self.maps.resample(parents)
             self.n_resamples += 1
+            if self.resample_refine is not None:
+                particles.poses = self._refine_after_resampling(particles.poses, points)
         diagnostics["resampled"] = bool(n_eff < threshold)
         diagnostics["n_effective_before_resampling"] = n_eff
         # integrate the scan into every particle's map
@@ -200,6 +205,19 @@ class SlamEngine:
         self._start_update_interval(odom, scan.timestamp)
         self._record(scan.timestamp, particles.tree.pose[particles.nodes[self._best]], points)
         return float(proposal.match_scores[parents[self._best]])
+
+    def _refine_after_resampling(self, poses: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Run :attr:`resample_refine` on the resampled poses (copies share their parent's map).
+
+        The moved poses are where this scan goes into each map and where the next update starts;
+        the trajectory keeps this update's proposal means.
+        """
+
+        def fitness(candidates: np.ndarray) -> np.ndarray:
+            return self.proposal.log_likelihood(self.maps, candidates[:, None, :], points)[:, 0]
+
+        moved = np.asarray(self.resample_refine(poses, fitness, self.rng), dtype=np.float64)
+        return np.ascontiguousarray(moved)
 
     def _track(self, timestamp: float, u: OdometryIncrement, points, diagnostics) -> float:
         """Between updates: best particle's pose + odometry, refined against its map."""

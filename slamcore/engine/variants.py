@@ -3,7 +3,10 @@
 - resampling: ``systematic`` (GMapping), ``truncated`` (H-truncation, corrected) or
   ``truncated_faithful`` (multi-sensor fusion RBPF paper, section 3.2, as published);
 - ``apso``: adaptive particle swarm refinement of the scan-match modes (improved Gmapping,
-  eqs. 15-17);
+  eqs. 15-17), and with ``at_resampling`` also of the resampled poses (the paper introduces
+  "APSO in the resampling process to optimize particle diversity" without saying how; here the
+  swarm starts from the resampled set, copies of one parent get their own random velocities,
+  and each particle keeps its personal best, so a copy only moves where the scan fits better);
 - ``degradation``: a detector of degraded (corridor-like) geometry, ``mlp`` (particle-cloud MLP,
   corrected normalization), ``mlp_faithful`` (per-axis z-score, as published) or ``hessian``
   (eigenvalues of the scan matcher's Gauss-Newton Hessian); ``off`` disables compensation;
@@ -80,6 +83,13 @@ class ApsoOptions(_Section):
     """APSO refinement of the scan-match modes (improved Gmapping, eqs. 15-17)."""
 
     enabled: bool = Field(False, description="run the swarm after every scan match")
+    at_resampling: bool = Field(
+        False,
+        description=(
+            "also run it right after every resampling, on the resampled poses, to spread the "
+            "copies of one parent (the paper's second use)"
+        ),
+    )
     iterations: int = Field(5, ge=1, le=50, description="swarm iterations T")
     inertia_max: float = Field(0.9, ge=0, le=2, description="inertia w at t = 0")
     inertia_min: float = Field(0.4, ge=0, le=2, description="inertia w at t = T")
@@ -132,7 +142,10 @@ class VariantsConfig(_Section):
     @property
     def is_baseline(self) -> bool:
         return (
-            self.resampling == "systematic" and not self.apso.enabled and self.degradation == "off"
+            self.resampling == "systematic"
+            and not self.apso.enabled
+            and not self.apso.at_resampling
+            and self.degradation == "off"
         )
 
 
@@ -382,7 +395,8 @@ def load_mlp(kind: str, path: str | None = None) -> DegradationMLP:
 
 
 def build_hooks(variants: VariantsConfig, monitor: DegradationMonitor | None = None) -> dict:
-    """Engine hooks ``dict(refine=, score_weighting=, resampler=, prior_scale=)`` of ``variants``.
+    """Engine hooks (``refine``, ``score_weighting``, ``resampler``, ``prior_scale``,
+    ``resample_refine``) of ``variants``.
 
     ``monitor`` must be reported to by a :class:`MatchRecorder` around the engine's matcher
     when a degradation detector is on (:func:`make_engine` does it).
@@ -409,11 +423,15 @@ def build_hooks(variants: VariantsConfig, monitor: DegradationMonitor | None = N
         else:
             refiners.append(OdometryPreference(monitor))
     refine = None if not refiners else refiners[0] if len(refiners) == 1 else _Chain(refiners)
+    resample_refine = None
+    if variants.apso.at_resampling:
+        resample_refine = ApsoRefiner(variants.apso.settings())
     return {
         "refine": refine,
         "score_weighting": score_weighting,
         "resampler": resampler,
         "prior_scale": prior_scale,
+        "resample_refine": resample_refine,
     }
 
 
@@ -430,6 +448,7 @@ def install_variants(engine, variants: VariantsConfig) -> None:
     engine.proposal.refine = hooks["refine"]
     engine.proposal.score_weighting = hooks["score_weighting"]
     engine.proposal.prior_scale = hooks["prior_scale"]
+    engine.resample_refine = hooks["resample_refine"]
     engine.proposal.matcher = MatchRecorder(engine.proposal.matcher, monitor)
     engine.degradation_monitor = monitor
     engine.variants = variants
