@@ -1,0 +1,497 @@
+"""Localization on a saved map: Monte Carlo localization (AMCL) with a likelihood-field model.
+
+Thrun, Burgard and Fox, *Probabilistic Robotics* (2005): the particle filter of section 8.3
+(Table 8.2, MCL), the odometry motion model of section 5.4 (:mod:`slamcore.engine.motion`) and
+the likelihood-field sensor model of section 6.4 (Table 6.3) over a fixed occupancy grid. As in
+ROS ``amcl``, the filter updates only after the robot moved ``update_min_d`` or turned
+``update_min_a``, and resamples (low variance, Table 4.4) when ``N_eff`` falls below half the
+particles. Without an initial pose the particles start uniform over the free cells (global
+localization). The localizer answers the same calls as :class:`slamcore.engine.SlamEngine`,
+so the server hosts it like a mapping engine whose map never changes.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from slamcore.engine import _localization_kernels as kernels
+from slamcore.engine.config import MotionConfig
+from slamcore.engine.motion import OdometryMotionModel, decompose
+from slamcore.engine.resampling import n_effective, normalize_log_weights, systematic_resample
+from slamcore.fusion.config import FusionConfig
+from slamcore.geometry import between, compose, transform_points, wrap_angles
+from slamcore.grid import OccupancyGrid
+from slamcore.types import (
+    ImuSample,
+    LaserScan,
+    LaserSpec,
+    Odometry,
+    Pose2D,
+    PoseEstimate,
+    TimestampGuard,
+)
+
+__all__ = ["LocalizationConfig", "MonteCarloLocalizer"]
+
+MAP_VERSION = 1
+"""The fixed map's version: it never changes, so the stream sends it once."""
+TILE_SIZE = 64
+"""Cells per tile side reported to the map stream."""
+FREE_THRESHOLD = 0.25
+"""Cells with an occupancy probability below this are free (global sampling)."""
+OCCUPIED_THRESHOLD = 0.65
+"""Cells above this are walls in the distance transform (map_server's occupied_thresh)."""
+CHECKPOINT_KIND = "monte_carlo_localizer"
+
+
+class LocalizationConfig(BaseModel):
+    """Monte Carlo localization on a fixed map; AMCL's parameter names in brackets."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    particles: int = Field(
+        500, ge=1, le=100_000, description="particles when an initial pose is given"
+    )
+    global_particles: int = Field(
+        5000,
+        ge=1,
+        le=100_000,
+        description="particles for global localization (no initial pose), spread over free cells",
+    )
+    update_min_d: float = Field(
+        0.2, ge=0, description="filter update after this much translation, m [update_min_d]"
+    )
+    update_min_a: float = Field(
+        0.2, ge=0, description="... or this much rotation, rad [update_min_a]"
+    )
+    resample_threshold: float = Field(
+        0.5, gt=0, le=1, description="resample when N_eff < threshold * N"
+    )
+    sigma_hit: float = Field(
+        0.1, gt=0, description="likelihood field: sigma of the hit Gaussian, m [sigma_hit]"
+    )
+    z_hit: float = Field(0.95, gt=0, le=1, description="weight of the hit Gaussian [z_hit]")
+    z_rand: float = Field(
+        0.05, gt=0, le=1, description="weight of random readings, uniform over range [z_rand]"
+    )
+    max_beams: int = Field(
+        60, ge=1, le=4096, description="usable beams per update, evenly subsampled [max_beams]"
+    )
+    max_distance: float = Field(
+        2.0,
+        gt=0,
+        description="distance field clamp, m; also an end point off the map [likelihood_max_dist]",
+    )
+    min_valid_beams: int = Field(
+        10, ge=1, description="a scan with fewer usable beams does not update the filter"
+    )
+    initial_sigma_xy: float = Field(
+        0.5, gt=0, description="sigma of the initial pose in x and y, m [initial_cov_xx = s^2]"
+    )
+    initial_sigma_theta: float = Field(
+        0.2618, gt=0, description="sigma of the initial heading, rad [initial_cov_aa = s^2]"
+    )
+    cluster_radius: float = Field(
+        0.5, gt=0, description="the pose is the mean of particles this close to the best one, m"
+    )
+    cluster_angle: float = Field(
+        0.5, gt=0, description="... and at most this far in heading, rad"
+    )
+    motion: MotionConfig = Field(default_factory=MotionConfig)
+    fusion: FusionConfig = Field(default_factory=FusionConfig)
+
+
+class MonteCarloLocalizer:
+    """Localize a robot on a fixed grid; feed odometry, IMU and scans like a :class:`SlamEngine`.
+
+    Parameters
+    ----------
+    grid : the map (its cells above ``OCCUPIED_THRESHOLD`` are walls).
+    config : localization configuration (defaults: AMCL's, see :class:`LocalizationConfig`).
+    laser : the LiDAR; None takes the geometry of the first scan (mount at the base origin).
+    seed : seed of the localizer's only random generator.
+    initial_pose : the base pose in the map frame at the first scan, or None for global
+        localization.
+    initial_covariance : (3, 3) over x, y, theta (m^2, rad^2); default from the config sigmas.
+    """
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        config: LocalizationConfig | None = None,
+        laser: LaserSpec | None = None,
+        seed: int = 0,
+        initial_pose: Pose2D | None = None,
+        initial_covariance: np.ndarray | None = None,
+    ) -> None:
+        from slamcore.fusion import make_frontend
+
+        self.config = config or LocalizationConfig()
+        self.grid = grid
+        self.laser = laser
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.motion = OdometryMotionModel.from_config(self.config.motion)
+        self.frontend = make_frontend(self.config.fusion, laser)
+        window = self.config.fusion.time.out_of_order_window_s
+        self.guard = TimestampGuard(tolerances={"odometry": window, "imu": window})
+        self.distance = distance_field(grid, self.config.max_distance)
+        self.step = -1  # filter updates so far; -1 = none yet
+        self.n_scans = 0
+        self.n_resamples = 0
+        self._update_odom: np.ndarray | None = None  # odometry pose at the last update
+        self._last_odom: np.ndarray | None = None  # odometry pose at the newest scan
+        self._records: list[tuple[float, float, float, float]] = []
+        self._last_scan_world = np.zeros((0, 2))
+        if initial_pose is None:
+            self.start_global_localization()
+        else:
+            self.set_initial_pose(initial_pose, initial_covariance)
+
+    # ------------------------------------------------------------------ initialization
+    def set_initial_pose(self, pose: Pose2D, covariance: np.ndarray | None = None) -> None:
+        """Particles from a Gaussian about ``pose`` (the robot now), like AMCL's /initialpose."""
+        cfg = self.config
+        if covariance is None:
+            sigmas = (cfg.initial_sigma_xy, cfg.initial_sigma_xy, cfg.initial_sigma_theta)
+            covariance = np.diag(np.square(sigmas))
+        covariance = np.asarray(covariance, dtype=np.float64).reshape(3, 3)
+        poses = self.rng.multivariate_normal(pose.as_array(), covariance, cfg.particles)
+        poses[:, 2] = wrap_angles(poses[:, 2])
+        self._reset(poses, pose.as_array())
+
+    def start_global_localization(self) -> None:
+        """Particles uniform over the free cells with uniform headings (AMCL's service)."""
+        free = np.flatnonzero(self.grid.log_odds.ravel() < _logit(FREE_THRESHOLD))
+        if free.size == 0:
+            raise ValueError("the map has no free cell to localize in")
+        count = self.config.global_particles
+        cells = self.rng.choice(free, size=count)
+        rows, cols = np.divmod(cells, self.grid.width)
+        jitter = self.rng.random((count, 2)) - 0.5
+        x, y = self.grid.cell_to_world(cols + jitter[:, 0], rows + jitter[:, 1])
+        heading = self.rng.uniform(-np.pi, np.pi, count)
+        poses = np.column_stack((x, y, heading))
+        self._reset(poses, None)
+
+    def _reset(self, poses: np.ndarray, pose: np.ndarray | None) -> None:
+        self.poses = np.ascontiguousarray(poses, dtype=np.float64)
+        self.log_weights = np.zeros(self.poses.shape[0])
+        self._pose_at_update = self._cluster_mean() if pose is None else pose.copy()
+        self._pose = self._pose_at_update.copy()
+        self._update_odom = self._last_odom  # the pose holds now: motion counts from here
+        self._force_update = True
+
+    # ------------------------------------------------------------------ sensor input
+    def add_odometry(self, odom: Odometry) -> None:
+        """Feed a wheel odometry reading; timestamps must not go backwards."""
+        self.guard.check("odometry", odom.timestamp)
+        self.frontend.add_odometry(odom)
+
+    def add_imu(self, imu: ImuSample) -> None:
+        """Feed an IMU sample; timestamps must not go backwards."""
+        self.guard.check("imu", imu.timestamp)
+        self.frontend.add_imu(imu)
+
+    def add_scan(self, scan: LaserScan) -> PoseEstimate:
+        """Process one scan; every scan gets a pose estimate in the map frame."""
+        started = time.perf_counter()
+        self._check_scan(scan)
+        self.n_scans += 1
+        self.frontend.observe_scan(scan, self.laser)
+        odom_pose = self.frontend.pose_at(scan.timestamp)
+        points = self._scan_points(scan)
+        diagnostics: dict[str, object] = {"usable_beams": int(points.shape[0])}
+        if odom_pose is None:
+            diagnostics["skipped"] = "no_odometry"
+            return self._estimate(scan, started, False, diagnostics)
+        odom = odom_pose.as_array()
+        self._last_odom = odom
+        if self._update_odom is None:
+            self._update_odom = odom
+        if points.shape[0] < self.config.min_valid_beams:
+            diagnostics["skipped"] = "too_few_valid_beams"
+        updated = "skipped" not in diagnostics and (self._force_update or self._moved(odom))
+        if updated:
+            self._filter_update(odom, points, scan.range_max, diagnostics)
+        else:
+            self._pose = compose(self._pose_at_update, between(self._update_odom, odom))
+        self._records.append((scan.timestamp, *(float(v) for v in self._pose)))
+        self._last_scan_world = transform_points(self._pose, points)
+        return self._estimate(scan, started, updated, diagnostics)
+
+    # ------------------------------------------------------------------ the filter
+    def _filter_update(self, odom, points, range_max: float, diagnostics: dict) -> None:
+        """One MCL step: predict, weigh with the likelihood field, resample if N_eff is low."""
+        cfg = self.config
+        # predict: sample the odometry motion since the last update (PR Table 5.6)
+        if not self._force_update:
+            u = decompose(self._update_odom, odom)
+            self.poses = np.ascontiguousarray(self.motion.sample(self.poses, u, self.rng))
+        # weigh: likelihood field of a subsample of the beams (PR Table 6.3)
+        beams = subsample(points, cfg.max_beams)
+        self.log_weights = self.log_weights + self.log_likelihood(self.poses, beams, range_max)
+        self.log_weights -= self.log_weights.max()
+        self.step += 1
+        # resample (low variance) only when the weights have degenerated
+        n_eff = n_effective(normalize_log_weights(self.log_weights))
+        resampled = n_eff < cfg.resample_threshold * self.poses.shape[0]
+        if resampled:
+            parents = systematic_resample(normalize_log_weights(self.log_weights), self.rng)
+            self.poses = np.ascontiguousarray(self.poses[parents])
+            self.log_weights = np.zeros(self.poses.shape[0])
+            self.n_resamples += 1
+        diagnostics["resampled"] = bool(resampled)
+        diagnostics["n_effective_before_resampling"] = n_eff
+        self._update_odom = odom
+        self._force_update = False
+        self._pose_at_update = self._cluster_mean()
+        self._pose = self._pose_at_update.copy()
+
+    def log_likelihood(self, poses: np.ndarray, points: np.ndarray, range_max: float):
+        """``log p(z | x, m)`` (N,) of base-frame end points (M, 2) for base poses (N, 3)."""
+        cfg = self.config
+        origin = np.array([*self.grid.origin, self.grid.origin_yaw])
+        in_grid = np.ascontiguousarray(between(origin[None, :], poses), dtype=np.float64)
+        out = np.empty(in_grid.shape[0])
+        kernels.likelihood_field_log_weights(
+            in_grid,
+            np.ascontiguousarray(points, dtype=np.float64),
+            self.distance,
+            self.grid.resolution,
+            cfg.sigma_hit,
+            cfg.z_hit,
+            cfg.z_rand / max(range_max, 1e-6),
+            cfg.max_distance,
+            out,
+        )
+        return out
+
+    def _moved(self, odom: np.ndarray) -> bool:
+        """AMCL's rule: translation or rotation since the last update above the thresholds."""
+        delta = between(self._update_odom, odom)
+        cfg = self.config
+        return bool(np.hypot(delta[0], delta[1]) >= cfg.update_min_d) or bool(
+            abs(delta[2]) >= cfg.update_min_a
+        )
+
+    def _cluster_mean(self) -> np.ndarray:
+        """Weighted mean (3,) of the particles near the heaviest one (the best hypothesis)."""
+        weights = normalize_log_weights(self.log_weights)
+        best = self.poses[int(np.argmax(weights))]
+        delta = self.poses - best
+        delta[:, 2] = wrap_angles(delta[:, 2])
+        cfg = self.config
+        near = (np.hypot(delta[:, 0], delta[:, 1]) <= cfg.cluster_radius) & (
+            np.abs(delta[:, 2]) <= cfg.cluster_angle
+        )
+        w = weights * near
+        mean = (w @ delta) / w.sum()
+        return np.array([best[0] + mean[0], best[1] + mean[1], wrap_angles(best[2] + mean[2])])
+
+    # ------------------------------------------------------------------ input checks
+    def _check_scan(self, scan: LaserScan) -> None:
+        if self.laser is None:
+            self.laser = LaserSpec(
+                scan.n_beams, scan.angle_min, scan.angle_increment, scan.range_min, scan.range_max
+            )
+        self.laser.check(scan)
+        self.guard.check("scan", scan.timestamp)
+
+    def _scan_points(self, scan: LaserScan) -> np.ndarray:
+        """End points (m, 2) of the beams with a return, in the base frame."""
+        return np.ascontiguousarray(transform_points(self.laser.mount.as_array(), scan.points()))
+
+    # ------------------------------------------------------------------ outputs
+    def _estimate(self, scan, started, updated: bool, diagnostics: dict) -> PoseEstimate:
+        weights = normalize_log_weights(self.log_weights)
+        diagnostics["n_particles"] = int(self.poses.shape[0])
+        diagnostics["step"] = self.step
+        diagnostics["frontend"] = self.frontend.diagnostics()
+        sensor_weights = dict(self.frontend.sensor_weights())
+        sensor_weights["lidar"] = float(diagnostics["usable_beams"]) / max(scan.n_beams, 1)
+        score = 0.0 if "skipped" in diagnostics else self._match_score()
+        return PoseEstimate(
+            timestamp=scan.timestamp,
+            x=float(self._pose[0]),
+            y=float(self._pose[1]),
+            theta=float(self._pose[2]),
+            covariance=cloud_covariance(self.poses, weights, self._pose_at_update),
+            n_effective=n_effective(weights),
+            updated=updated,
+            match_score=score,
+            elapsed_s=time.perf_counter() - started,
+            sensor_weights=sensor_weights,
+            diagnostics=diagnostics,
+        )
+
+    def _match_score(self) -> float:
+        """Mean hit likelihood in [0, 1] of the last scan's end points: 1 = all on walls."""
+        points = self._last_scan_world
+        if points.shape[0] == 0:
+            return 0.0
+        cols, rows = self.grid.world_to_cell(points[:, 0], points[:, 1])
+        height, width = self.distance.shape
+        inside = (cols >= 0) & (cols < width) & (rows >= 0) & (rows < height)
+        d = np.full(points.shape[0], self.config.max_distance)
+        d[inside] = self.distance[rows[inside], cols[inside]]
+        return float(np.mean(np.exp(-0.5 * (d / self.config.sigma_hit) ** 2)))
+
+    def occupancy_grid(self) -> OccupancyGrid:
+        """The fixed map."""
+        return self.grid
+
+    @property
+    def map_version(self) -> int:
+        """Constant: the map never changes."""
+        return MAP_VERSION
+
+    @property
+    def tile_size(self) -> int:
+        return TILE_SIZE
+
+    def changed_tiles(self, since_version: int) -> tuple[int, list[tuple[int, int]] | None]:
+        """``(version, [])`` once a client has the map, ``(version, None)`` (= all) before."""
+        return MAP_VERSION, (None if since_version < MAP_VERSION else [])
+
+    def trajectory(self) -> np.ndarray:
+        """``(n, 4)`` t, x, y, theta of every scan that had odometry (map frame)."""
+        return np.asarray(self._records, dtype=np.float64).reshape(-1, 4)
+
+    def particles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Particle poses (N, 3), moved by the odometry since the last update, and weights (N,)."""
+        poses = self.poses
+        if self._update_odom is not None and self._last_odom is not None:
+            poses = compose(poses, between(self._update_odom, self._last_odom)[None, :])
+        return poses.copy(), normalize_log_weights(self.log_weights)
+
+    def last_scan_world(self) -> np.ndarray:
+        """End points (m, 2) of the last scan in the map frame, at the reported pose."""
+        return self._last_scan_world.copy()
+
+    # ------------------------------------------------------------------ checkpoints
+    def save_checkpoint(self, path: str | Path) -> None:
+        """Write the filter and its map to one ``.npz`` (the odometry front-end starts afresh)."""
+        meta = {
+            "kind": CHECKPOINT_KIND,
+            "config": self.config.model_dump(mode="json", by_alias=True),
+            "laser": None if self.laser is None else _laser_dict(self.laser),
+            "seed": self.seed,
+            "rng": self.rng.bit_generator.state,
+            "step": self.step,
+            "n_scans": self.n_scans,
+            "n_resamples": self.n_resamples,
+            "force_update": self._force_update,
+            "grid": {
+                "resolution": self.grid.resolution,
+                "origin": list(self.grid.origin),
+                "origin_yaw": self.grid.origin_yaw,
+            },
+        }
+        arrays = {
+            "meta": np.array(json.dumps(meta)),
+            "grid_log_odds": self.grid.log_odds,
+            "poses": self.poses,
+            "log_weights": self.log_weights,
+            "pose": self._pose,
+            "pose_at_update": self._pose_at_update,
+            "records": self.trajectory(),
+            "last_scan_world": self._last_scan_world,
+        }
+        for name in ("update_odom", "last_odom"):
+            value = getattr(self, f"_{name}")
+            if value is not None:
+                arrays[name] = value
+        path = Path(path)
+        staged = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(staged, **arrays)
+        staged.replace(path)
+
+    @classmethod
+    def load_checkpoint(cls, path: str | Path) -> MonteCarloLocalizer:
+        """Rebuild a localizer from :meth:`save_checkpoint`."""
+        with np.load(Path(path), allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+        meta = json.loads(str(arrays["meta"]))
+        if meta.get("kind") != CHECKPOINT_KIND:
+            raise ValueError(f"{path}: not a localizer checkpoint")
+        geometry = meta["grid"]
+        grid = OccupancyGrid(
+            geometry["resolution"],
+            origin=tuple(geometry["origin"]),
+            origin_yaw=geometry["origin_yaw"],
+            grow=False,
+        )
+        grid.log_odds = np.ascontiguousarray(arrays["grid_log_odds"], dtype=np.float32)
+        laser = None if meta["laser"] is None else _laser_from_dict(meta["laser"])
+        config = LocalizationConfig.model_validate(meta["config"])
+        localizer = cls(grid, config, laser, meta["seed"], initial_pose=Pose2D())
+        localizer.rng.bit_generator.state = meta["rng"]
+        localizer.step, localizer.n_scans = meta["step"], meta["n_scans"]
+        localizer.n_resamples = meta["n_resamples"]
+        localizer.poses = np.ascontiguousarray(arrays["poses"])
+        localizer.log_weights = arrays["log_weights"].copy()
+        localizer._pose, localizer._pose_at_update = arrays["pose"], arrays["pose_at_update"]
+        localizer._records = [tuple(row) for row in arrays["records"].tolist()]
+        localizer._last_scan_world = arrays["last_scan_world"]
+        localizer._update_odom = arrays.get("update_odom")
+        localizer._last_odom = arrays.get("last_odom")
+        localizer._force_update = meta["force_update"]
+        return localizer
+
+
+def distance_field(grid: OccupancyGrid, max_distance: float) -> np.ndarray:
+    """Distance (m, float32 (H, W)) from each cell to the nearest wall, clamped at max_distance.
+
+    Notes
+    -----
+    Probabilistic Robotics 6.4: the likelihood field is precomputed once per map.
+    """
+    walls = np.ascontiguousarray(grid.log_odds > _logit(OCCUPIED_THRESHOLD))
+    if walls.size == 0:
+        return np.zeros(walls.shape, dtype=np.float32)
+    squared = kernels.squared_distance_transform(walls)
+    distance = np.sqrt(squared) * grid.resolution
+    return np.minimum(distance, max_distance).astype(np.float32)
+
+
+def subsample(points: np.ndarray, count: int) -> np.ndarray:
+    """At most ``count`` rows of ``points`` (m, 2), evenly spread over the scan."""
+    if points.shape[0] <= count:
+        return points
+    index = np.unique(np.linspace(0, points.shape[0] - 1, count).round().astype(np.int64))
+    return np.ascontiguousarray(points[index])
+
+
+def cloud_covariance(poses: np.ndarray, weights: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Weighted covariance (3, 3) of poses (N, 3) about their mean, headings unwrapped near
+    ``reference`` (3,)."""
+    delta = poses - reference
+    delta[:, 2] = wrap_angles(delta[:, 2])
+    centred = delta - weights @ delta
+    return (centred * weights[:, None]).T @ centred
+
+
+def _logit(probability: float) -> np.float32:
+    return np.float32(np.log(probability / (1.0 - probability)))
+
+
+def _laser_dict(laser: LaserSpec) -> dict:
+    return {
+        "n_beams": laser.n_beams,
+        "angle_min": laser.angle_min,
+        "angle_increment": laser.angle_increment,
+        "range_min": laser.range_min,
+        "range_max": laser.range_max,
+        "mount": [laser.mount.x, laser.mount.y, laser.mount.theta],
+    }
+
+
+def _laser_from_dict(data: dict) -> LaserSpec:
+    fields = {key: value for key, value in data.items() if key != "mount"}
+    return LaserSpec(**fields, mount=Pose2D(*data["mount"]))
