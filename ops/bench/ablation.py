@@ -7,7 +7,8 @@ interrupted study resumes), and ``--report`` turns the lines into markdown table
 Simulated worlds: ATE RMSE (SE(2)-aligned, translation, m) against the simulator's truth and the
 map error of the best particle's map against the true walls (after the same alignment).
 Real logs: the relations error of Kuemmerle et al. 2009 (``intel``: the rawodom file with exact
-stamps; ``fr079``: the GMapping-corrected log, which carries no raw odometry).
+stamps; ``fr079``: the GMapping-corrected log, which carries no raw odometry, with its odometry
+perturbed as ``slam perturb --seed s+1`` does for run seed s).
 
 Run (the reduced matrix of docs/benchmarks.md):
   NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/ablation.py \
@@ -68,6 +69,10 @@ METHODS: dict[str, dict] = {
     "hessian_prior": {"degradation": "hessian", "compensation": "prior"},
     "mlp_prior": {"degradation": "mlp", "compensation": "prior"},
 }
+PERTURBED_LOGS = ("fr079",)
+"""Logs whose odometry is GMapping's corrected poses: run seed s replays them with the odometry
+drift of ``slam perturb --seed s+1`` (the default model; issue 3 used perturb seeds 1 to 5)."""
+PERTURBED_DIR = Path("artifacts/ablation/logs")
 CONSISTENT_MAP_MEAN_M = 0.10
 """A map is called consistent when its occupied cells lie on average within this of a wall."""
 
@@ -158,9 +163,12 @@ def run_log(log: str, method: str, particles: int, seed: int, maps_dir=None) -> 
     if root is None:
         raise SystemExit("datasets not found (set SLAM_DATASETS)")
     log_path, relations, offset, tolerance = REAL_LOGS[log]
+    source = root / log_path
+    if log in PERTURBED_LOGS:
+        source = _perturbed(source, seed + 1)
     engine = make_engine(_engine_config(particles, method), _variants(method), None, seed)
     cpu_started = time.process_time()
-    stats = replay_log(engine, root / log_path)
+    stats = replay_log(engine, source)
     cpu = time.process_time() - cpu_started
     scored = score_relations(engine.trajectory(), root / relations, offset, tolerance)
     return (
@@ -173,6 +181,19 @@ def run_log(log: str, method: str, particles: int, seed: int, maps_dir=None) -> 
         | _common(engine, stats.wall_s)
         | {"cpu_s": round(cpu, 2)}
     )
+
+
+def _perturbed(source: Path, perturb_seed: int) -> Path:
+    """``source`` with the default odometry drift of ``slam perturb --seed perturb_seed``."""
+    from slamcore.io.perturb import OdometryDrift, perturb_log
+
+    destination = PERTURBED_DIR / f"{source.stem}-p{perturb_seed}.log"
+    if not destination.exists():
+        PERTURBED_DIR.mkdir(parents=True, exist_ok=True)
+        partial = destination.with_suffix(".partial")
+        perturb_log(source, partial, OdometryDrift(), perturb_seed)
+        partial.rename(destination)
+    return destination
 
 
 def _common(engine, wall: float) -> dict:
