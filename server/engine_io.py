@@ -20,6 +20,7 @@ __all__ = [
     "Scene",
     "build_config",
     "build_engine",
+    "build_localizer",
     "export_map",
     "export_scene",
     "laser_from_dict",
@@ -78,6 +79,23 @@ def build_engine(config, laser: LaserSpec | None, seed: int):
     from slamcore.engine import SlamEngine
 
     return SlamEngine(config, laser=laser, seed=seed)
+
+
+def build_localizer(
+    overrides: dict[str, Any],
+    grid,
+    laser: LaserSpec | None,
+    seed: int,
+    initial_pose: Pose2D | None = None,
+):
+    """A Monte Carlo localizer on ``grid``; ``overrides`` is ``{"localization": {...}}``.
+
+    Raises pydantic ``ValidationError`` naming the bad field (e.g. ``localization.particles``).
+    """
+    from slamcore.engine.localization import LocalizationSessionConfig, MonteCarloLocalizer
+
+    config = LocalizationSessionConfig.model_validate(overrides).localization
+    return MonteCarloLocalizer(grid, config, laser=laser, seed=seed, initial_pose=initial_pose)
 
 
 def laser_from_dict(data: dict[str, Any]) -> LaserSpec:

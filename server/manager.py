@@ -17,7 +17,7 @@ from server.publisher import Rates
 from server.session import Session
 from server.settings import Settings
 from server.store import Store
-from slamcore.types import LaserSpec
+from slamcore.types import LaserSpec, Pose2D
 
 log = logging.getLogger("slam.server")
 
@@ -84,19 +84,30 @@ class SessionManager:
         session_id: str | None = None,
         engine: Any = None,
         persist: bool = True,
+        map_grid: Any = None,
+        map_id: str | None = None,
+        initial_pose: Pose2D | None = None,
     ) -> Session:
         """Build the engine (may compile kernels: seconds on a cold cache) and start a session.
+
+        ``mapping`` builds a SLAM engine; ``localization`` a Monte Carlo localizer on
+        ``map_grid`` (the saved map ``map_id``), starting at ``initial_pose`` (map frame) or,
+        without one, by global localization.
 
         Raises pydantic ``ValidationError`` for bad config overrides, :class:`BadInput` for a
         mode the engine cannot run, :class:`Unavailable` when the session limit is reached.
         """
         config = dict(config or {})
-        if mode != "mapping" and engine is None:
-            raise BadInput(f"mode {mode!r} is not available in this engine yet", "mode")
+        if mode not in ("mapping", "localization"):
+            raise BadInput(f"unknown mode {mode!r} (mapping or localization)", "mode")
+        if mode == "localization" and engine is None and map_grid is None:
+            raise BadInput("localization needs map_id: the id of a saved map", "map_id")
         with self._lock:
             if len(self._sessions) >= self.settings.max_sessions:
                 raise Unavailable(f"session limit reached ({self.settings.max_sessions})")
-        if engine is None:
+        if engine is None and mode == "localization":
+            engine = engine_io.build_localizer(config, map_grid, laser, seed, initial_pose)
+        elif engine is None:
             engine_config = engine_io.build_config(config, self.settings.default_particles)
             engine = engine_io.build_engine(engine_config, laser, seed)
         session = Session(
@@ -113,6 +124,7 @@ class SessionManager:
             job_id=job_id,
             seed=seed,
         )
+        session.map_id = map_id
         with self._lock:
             if session.id in self._sessions:
                 raise BadInput(f"session {session.id} is already live", "session_id")
@@ -158,6 +170,7 @@ class SessionManager:
             "seed": session.seed,
             "job_id": session.job_id,
             "checkpoint_at": session.checkpoint_at,
+            "map_id": session.map_id,
         }
 
     def _write_checkpoint(self, session: Session) -> None:
@@ -198,9 +211,14 @@ class SessionManager:
         path = self._find_checkpoint(session_id)
         if path is None:
             raise NotFound(f"session {session_id} has no checkpoint yet", "session_id")
-        from slamcore.engine import SlamEngine
+        if record["mode"] == "localization":
+            from slamcore.engine.localization import MonteCarloLocalizer
 
-        engine = SlamEngine.load_checkpoint(path)
+            engine = MonteCarloLocalizer.load_checkpoint(path)
+        else:
+            from slamcore.engine import SlamEngine
+
+            engine = SlamEngine.load_checkpoint(path)
         laser = engine_io.laser_from_dict(record["laser"]) if record.get("laser") else None
         session = self.create(
             robot_id=record["robot_id"],
@@ -210,6 +228,7 @@ class SessionManager:
             seed=int(record.get("seed", 0)),
             session_id=session_id,
             engine=engine,
+            map_id=record.get("map_id"),
         )
         session.created_at = float(record["created_at"])
         session.checkpoint_at = record.get("checkpoint_at")

@@ -106,18 +106,42 @@ class IngestResult(BaseModel):
 # --- sessions ------------------------------------------------------------------------------
 
 
+class InitialPoseIn(Strict):
+    """The robot's base pose in the saved map's frame (m, rad), like ROS ``/initialpose``."""
+
+    x: Finite
+    y: Finite
+    theta: Finite = 0.0
+
+
 class SessionCreate(Strict):
     """Start a session for one robot."""
 
     robot_id: RobotId
-    mode: Literal["mapping", "localization"] = "mapping"
+    mode: Literal["mapping", "localization"] = Field(
+        "mapping",
+        description="`mapping` (SLAM) or `localization` (Monte Carlo localization on `map_id`).",
+    )
     config: dict[str, Any] = Field(
-        default_factory=dict, description="EngineConfig overrides (see `slam engine config`)."
+        default_factory=dict,
+        description=(
+            "Mapping: EngineConfig overrides (see `slam engine config`). Localization: "
+            '`{"localization": {...}}` (LocalizationConfig: particles, update_min_d, ...).'
+        ),
     )
     laser: LaserSpecIn | None = Field(
         None, description="Laser geometry; when absent the first scan defines it."
     )
-    map_id: str | None = Field(None, description="Saved map to localize in (localization mode).")
+    map_id: str | None = Field(
+        None, max_length=64, description="Saved map to localize in (localization mode)."
+    )
+    initial_pose: InitialPoseIn | None = Field(
+        None,
+        description=(
+            "Localization mode: the pose at the first scan (particles from a Gaussian about it); "
+            "absent = global localization over the map's free cells."
+        ),
+    )
     seed: int = Field(0, ge=0, le=2**31 - 1)
 
 
@@ -149,6 +173,7 @@ class SessionPublic(BaseModel):
     pose: PosePublic | None = None
     sensor_weights: dict[str, float | None] = Field(default_factory=dict)
     map_version: int = 0
+    map_id: str | None = Field(None, description="The saved map of a localization session.")
     last_error: str | None = None
     checkpoint_at: float | None = None
 

@@ -86,6 +86,7 @@ class Session:
         self.config_overrides = config_overrides
         self.seed = seed
         self.job_id = job_id
+        self.map_id: str | None = None  # the saved map a localization session runs on
         self.created_at = created_at or time.time()
         self.rates = rates
         self.queue = IngestQueue(queue_size)
@@ -382,6 +383,7 @@ class Session:
             "pose": pose,
             "sensor_weights": pose["sensor_weights"] if pose else {},
             "map_version": self.map_version,
+            "map_id": self.map_id,
             "last_error": self.last_error,
             "checkpoint_at": self.checkpoint_at,
         }

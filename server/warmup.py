@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from slamcore.types import LaserScan, Odometry
+from slamcore.types import LaserScan, Odometry, Pose2D
 
 log = logging.getLogger("slam.server")
 
@@ -25,6 +25,17 @@ def room_ranges(x: float, y: float, theta: float, n_beams: int = N_BEAMS) -> np.
         tx = np.where(c > 0, (ROOM_HALF_SIZE_M - x) / c, (-ROOM_HALF_SIZE_M - x) / c)
         ty = np.where(s > 0, (ROOM_HALF_SIZE_M - y) / s, (-ROOM_HALF_SIZE_M - y) / s)
     return np.minimum(np.abs(tx), np.abs(ty)).astype(np.float32)
+
+
+def room_grid(resolution: float = 0.1):
+    """The room of :func:`room_ranges` as an occupancy grid: free inside, walls around it."""
+    from slamcore.grid import OccupancyGrid
+
+    cells = int(round(2 * ROOM_HALF_SIZE_M / resolution)) + 2
+    data = np.full((cells, cells), 100, dtype=np.int8)
+    data[1:-1, 1:-1] = 0
+    origin = -ROOM_HALF_SIZE_M - resolution
+    return OccupancyGrid.from_ros(data, resolution, (origin, origin))
 
 
 def synthetic_messages(steps: int = 6, step_m: float = 0.3):
@@ -51,6 +62,14 @@ def warm_up() -> float:
             engine.add_scan(message)
     engine_io.export_map(engine, 1)
     engine_io.export_scene(engine, 1, 10, 10)
+    localizer = engine_io.build_localizer(
+        {"localization": {"particles": 20}}, room_grid(), None, seed=0, initial_pose=Pose2D(-1.0)
+    )
+    for message in synthetic_messages():
+        if isinstance(message, Odometry):
+            localizer.add_odometry(message)
+        else:
+            localizer.add_scan(message)
     elapsed = time.perf_counter() - started
     log.info("JIT warm-up done in %.1f s", elapsed)
     return elapsed

@@ -8,6 +8,7 @@ import math
 import pytest
 from websockets.sync.client import connect
 
+from server.warmup import room_grid
 from tests.server_fixtures import FAST_CONFIG, LASER, N_BEAMS, running_server
 
 
@@ -50,6 +51,27 @@ def test_engine_config_errors_are_422_naming_the_nested_field(client):
     assert response.json()["detail"][0]["loc"] == ["body", "config", "filter", "particles"]
     body = {"robot_id": "cfg", "config": {"no_such_section": {}}}
     assert client.post("/api/v1/sessions", json=body).status_code == 422
+
+
+def test_localization_sessions_need_a_saved_map_and_name_the_bad_field(server, client):
+    body = {"robot_id": "loc", "mode": "localization", "laser": LASER}
+    response = client.post("/api/v1/sessions", json=body)
+    assert response.status_code == 400 and response.json()["field"] == "map_id"
+    response = client.post("/api/v1/sessions", json=body | {"map_id": "no-such-map"})
+    assert response.status_code == 404 and response.json()["field"] == "map_id"
+    for field, value in (("map_id", "no-such-map"), ("initial_pose", {"x": 0, "y": 0})):
+        response = client.post("/api/v1/sessions", json={"robot_id": "map", field: value})
+        assert response.status_code == 400 and response.json()["field"] == field
+    map_id = server.app.state.maps.save_grid("input-room", room_grid(), None, "import")["id"]
+    body |= {"map_id": map_id, "config": {"localization": {"particles": 0}}}
+    response = client.post("/api/v1/sessions", json=body)
+    assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"] == ["body", "config", "localization", "particles"]
+    response = client.post("/api/v1/sessions", json=body | {"config": {"filter": {}}})
+    assert response.status_code == 422
+    response = client.post("/api/v1/sessions", json=body | {"config": {}})
+    assert response.status_code == 201 and response.json()["mode"] == "localization"
+    assert client.delete(f"/api/v1/sessions/{response.json()['id']}").status_code == 200
 
 
 def test_wrong_beam_count_is_400_with_a_message(client, session_id):

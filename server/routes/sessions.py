@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import asyncio
+from functools import partial
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, status
 from pydantic import ValidationError
 
 from server import engine_io
-from server.errors import Conflict
+from server.errors import BadInput, Conflict
 from server.ingest_queue import QueueClosed
 from server.routes.deps import (
     AnyRole,
@@ -35,7 +36,7 @@ from server.schemas import (
     SessionsPublic,
 )
 from server.session import Session
-from slamcore.types import ImuSample, Odometry
+from slamcore.types import ImuSample, Odometry, Pose2D
 
 router = APIRouter(prefix="/api/v1", tags=["sessions"])
 
@@ -43,7 +44,9 @@ WAIT_TIMEOUT_S = 30.0
 
 
 @router.post("/sessions", response_model=SessionPublic, status_code=status.HTTP_201_CREATED)
-async def create_session(body: SessionCreate, manager: ManagerDep, principal: AnyRole):
+async def create_session(
+    body: SessionCreate, manager: ManagerDep, maps: MapsDep, principal: AnyRole
+):
     """Start a session (an engine) for a robot."""
     if not (principal.can_operate() or principal.can_ingest(body.robot_id)):
         raise HTTPException(status.HTTP_403_FORBIDDEN, "this token may not create this session")
@@ -53,9 +56,29 @@ async def create_session(body: SessionCreate, manager: ManagerDep, principal: An
             laser = engine_io.laser_from_dict(body.laser.model_dump())
         except ValueError as exc:
             raise HTTPException(status.HTTP_400_BAD_REQUEST, f"laser: {exc}") from None
+    map_grid = initial_pose = None
+    if body.mode == "localization":
+        if body.map_id is None:
+            raise BadInput("localization needs map_id: the id of a saved map", "map_id")
+        map_grid = await asyncio.to_thread(maps.load_grid, body.map_id)  # 404 naming map_id
+        if body.initial_pose is not None:
+            initial_pose = Pose2D(body.initial_pose.x, body.initial_pose.y, body.initial_pose.theta)
+    elif body.map_id is not None or body.initial_pose is not None:
+        field = "map_id" if body.map_id is not None else "initial_pose"
+        raise BadInput(f"{field} is for localization mode only", field)
     try:
         session = await asyncio.to_thread(
-            manager.create, body.robot_id, body.mode, body.config, laser, body.seed
+            partial(
+                manager.create,
+                body.robot_id,
+                body.mode,
+                body.config,
+                laser,
+                body.seed,
+                map_grid=map_grid,
+                map_id=body.map_id,
+                initial_pose=initial_pose,
+            )
         )
     except ValidationError as exc:
         raise config_error(exc, ("body", "config")) from None

@@ -12,7 +12,6 @@ so the server hosts it like a mapping engine whose map never changes.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -36,7 +35,7 @@ from slamcore.types import (
     TimestampGuard,
 )
 
-__all__ = ["LocalizationConfig", "MonteCarloLocalizer"]
+__all__ = ["LocalizationConfig", "LocalizationSessionConfig", "MonteCarloLocalizer"]
 
 MAP_VERSION = 1
 """The fixed map's version: it never changes, so the stream sends it once."""
@@ -46,7 +45,6 @@ FREE_THRESHOLD = 0.25
 """Cells with an occupancy probability below this are free (global sampling)."""
 OCCUPIED_THRESHOLD = 0.65
 """Cells above this are walls in the distance transform (map_server's occupied_thresh)."""
-CHECKPOINT_KIND = "monte_carlo_localizer"
 
 
 class LocalizationConfig(BaseModel):
@@ -73,11 +71,20 @@ class LocalizationConfig(BaseModel):
         0.5, gt=0, le=1, description="resample when N_eff < threshold * N"
     )
     sigma_hit: float = Field(
-        0.1, gt=0, description="likelihood field: sigma of the hit Gaussian, m [sigma_hit]"
+        0.2, gt=0, description="likelihood field: sigma of the hit Gaussian, m [sigma_hit]"
     )
     z_hit: float = Field(0.95, gt=0, le=1, description="weight of the hit Gaussian [z_hit]")
     z_rand: float = Field(
         0.05, gt=0, le=1, description="weight of random readings, uniform over range [z_rand]"
+    )
+    likelihood_gain: float = Field(
+        10.0,
+        gt=0,
+        description=(
+            "weights use log-likelihood / likelihood_gain (as GMapping's ogain): beams are not "
+            "independent; with 1 or 3 a global cloud collapsed onto a look-alike place in 1 "
+            "of 8 simulated office runs, with 10 in none (1 = plain Bayes)"
+        ),
     )
     max_beams: int = Field(
         60, ge=1, le=4096, description="usable beams per update, evenly subsampled [max_beams]"
@@ -99,11 +106,17 @@ class LocalizationConfig(BaseModel):
     cluster_radius: float = Field(
         0.5, gt=0, description="the pose is the mean of particles this close to the best one, m"
     )
-    cluster_angle: float = Field(
-        0.5, gt=0, description="... and at most this far in heading, rad"
-    )
+    cluster_angle: float = Field(0.5, gt=0, description="... and at most this far in heading, rad")
     motion: MotionConfig = Field(default_factory=MotionConfig)
     fusion: FusionConfig = Field(default_factory=FusionConfig)
+
+
+class LocalizationSessionConfig(BaseModel):
+    """A localization session's whole configuration: ``{"localization": {...}}``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    localization: LocalizationConfig = Field(default_factory=LocalizationConfig)
 
 
 class MonteCarloLocalizer:
@@ -235,7 +248,8 @@ class MonteCarloLocalizer:
             self.poses = np.ascontiguousarray(self.motion.sample(self.poses, u, self.rng))
         # weigh: likelihood field of a subsample of the beams (PR Table 6.3)
         beams = subsample(points, cfg.max_beams)
-        self.log_weights = self.log_weights + self.log_likelihood(self.poses, beams, range_max)
+        log_likelihood = self.log_likelihood(self.poses, beams, range_max)
+        self.log_weights = self.log_weights + log_likelihood / cfg.likelihood_gain
         self.log_weights -= self.log_weights.max()
         self.step += 1
         # resample (low variance) only when the weights have degenerated
@@ -304,8 +318,16 @@ class MonteCarloLocalizer:
         self.guard.check("scan", scan.timestamp)
 
     def _scan_points(self, scan: LaserScan) -> np.ndarray:
-        """End points (m, 2) of the beams with a return, in the base frame."""
-        return np.ascontiguousarray(transform_points(self.laser.mount.as_array(), scan.points()))
+        """End points (m, 2) of the beams with a return, in the base frame.
+
+        A range of 0 is "no return" too: many LiDARs report it so (GMapping skips them).
+        """
+        with np.errstate(invalid="ignore"):
+            mask = scan.valid_mask() & (scan.ranges > 0.0)
+        ranges = scan.ranges[mask].astype(np.float64)
+        angles = scan.angles()[mask]
+        points = np.column_stack((ranges * np.cos(angles), ranges * np.sin(angles)))
+        return np.ascontiguousarray(transform_points(self.laser.mount.as_array(), points))
 
     # ------------------------------------------------------------------ outputs
     def _estimate(self, scan, started, updated: bool, diagnostics: dict) -> PoseEstimate:
@@ -376,77 +398,21 @@ class MonteCarloLocalizer:
 
     # ------------------------------------------------------------------ checkpoints
     def save_checkpoint(self, path: str | Path) -> None:
-        """Write the filter and its map to one ``.npz`` (the odometry front-end starts afresh)."""
-        meta = {
-            "kind": CHECKPOINT_KIND,
-            "config": self.config.model_dump(mode="json", by_alias=True),
-            "laser": None if self.laser is None else _laser_dict(self.laser),
-            "seed": self.seed,
-            "rng": self.rng.bit_generator.state,
-            "step": self.step,
-            "n_scans": self.n_scans,
-            "n_resamples": self.n_resamples,
-            "force_update": self._force_update,
-            "grid": {
-                "resolution": self.grid.resolution,
-                "origin": list(self.grid.origin),
-                "origin_yaw": self.grid.origin_yaw,
-            },
-        }
-        arrays = {
-            "meta": np.array(json.dumps(meta)),
-            "grid_log_odds": self.grid.log_odds,
-            "poses": self.poses,
-            "log_weights": self.log_weights,
-            "pose": self._pose,
-            "pose_at_update": self._pose_at_update,
-            "records": self.trajectory(),
-            "last_scan_world": self._last_scan_world,
-        }
-        for name in ("update_odom", "last_odom"):
-            value = getattr(self, f"_{name}")
-            if value is not None:
-                arrays[name] = value
-        path = Path(path)
-        staged = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(staged, **arrays)
-        staged.replace(path)
+        """Write the filter and its map to one ``.npz`` (see :mod:`.localization_checkpoint`)."""
+        from slamcore.engine.localization_checkpoint import save_localizer
+
+        save_localizer(self, path)
 
     @classmethod
     def load_checkpoint(cls, path: str | Path) -> MonteCarloLocalizer:
         """Rebuild a localizer from :meth:`save_checkpoint`."""
-        with np.load(Path(path), allow_pickle=False) as data:
-            arrays = {key: data[key] for key in data.files}
-        meta = json.loads(str(arrays["meta"]))
-        if meta.get("kind") != CHECKPOINT_KIND:
-            raise ValueError(f"{path}: not a localizer checkpoint")
-        geometry = meta["grid"]
-        grid = OccupancyGrid(
-            geometry["resolution"],
-            origin=tuple(geometry["origin"]),
-            origin_yaw=geometry["origin_yaw"],
-            grow=False,
-        )
-        grid.log_odds = np.ascontiguousarray(arrays["grid_log_odds"], dtype=np.float32)
-        laser = None if meta["laser"] is None else _laser_from_dict(meta["laser"])
-        config = LocalizationConfig.model_validate(meta["config"])
-        localizer = cls(grid, config, laser, meta["seed"], initial_pose=Pose2D())
-        localizer.rng.bit_generator.state = meta["rng"]
-        localizer.step, localizer.n_scans = meta["step"], meta["n_scans"]
-        localizer.n_resamples = meta["n_resamples"]
-        localizer.poses = np.ascontiguousarray(arrays["poses"])
-        localizer.log_weights = arrays["log_weights"].copy()
-        localizer._pose, localizer._pose_at_update = arrays["pose"], arrays["pose_at_update"]
-        localizer._records = [tuple(row) for row in arrays["records"].tolist()]
-        localizer._last_scan_world = arrays["last_scan_world"]
-        localizer._update_odom = arrays.get("update_odom")
-        localizer._last_odom = arrays.get("last_odom")
-        localizer._force_update = meta["force_update"]
-        return localizer
+        from slamcore.engine.localization_checkpoint import load_localizer
+
+        return load_localizer(path)
 
 
 def distance_field(grid: OccupancyGrid, max_distance: float) -> np.ndarray:
-    """Distance (m, float32 (H, W)) from each cell to the nearest wall, clamped at max_distance.
+    """Distance (m, float32 (H, W)) from each cell to the nearest wall's surface, clamped.
 
     Notes
     -----
@@ -456,7 +422,9 @@ def distance_field(grid: OccupancyGrid, max_distance: float) -> np.ndarray:
     if walls.size == 0:
         return np.zeros(walls.shape, dtype=np.float32)
     squared = kernels.squared_distance_transform(walls)
-    distance = np.sqrt(squared) * grid.resolution
+    # Walls are cells, not points: a beam ends on a wall cell's face, half a cell short of its
+    # centre, so the centre distance less half a cell is the distance to the wall's surface.
+    distance = np.maximum(np.sqrt(squared) - 0.5, 0.0) * grid.resolution
     return np.minimum(distance, max_distance).astype(np.float32)
 
 
@@ -479,19 +447,3 @@ def cloud_covariance(poses: np.ndarray, weights: np.ndarray, reference: np.ndarr
 
 def _logit(probability: float) -> np.float32:
     return np.float32(np.log(probability / (1.0 - probability)))
-
-
-def _laser_dict(laser: LaserSpec) -> dict:
-    return {
-        "n_beams": laser.n_beams,
-        "angle_min": laser.angle_min,
-        "angle_increment": laser.angle_increment,
-        "range_min": laser.range_min,
-        "range_max": laser.range_max,
-        "mount": [laser.mount.x, laser.mount.y, laser.mount.theta],
-    }
-
-
-def _laser_from_dict(data: dict) -> LaserSpec:
-    fields = {key: value for key, value in data.items() if key != "mount"}
-    return LaserSpec(**fields, mount=Pose2D(*data["mount"]))
