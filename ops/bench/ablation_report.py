@@ -15,6 +15,9 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 IMG_DIR = Path("docs/img/ablation")
+CONSISTENT_RELATIONS_M = 0.1
+"""A real-log run whose mean relations error is above this has a broken map (a doubled corridor
+or a missed loop closure: the good runs score 0.02 to 0.045 m)."""
 PALETTE = [
     (31, 119, 180), (214, 39, 40), (44, 160, 44), (255, 127, 14), (148, 103, 189),
     (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
@@ -45,14 +48,15 @@ def _tables(rows: list[dict]) -> str:
     sim = [k for k in groups if "ate_rmse_m" in groups[k][0]]
     real = [k for k in groups if "relations_trans_mean_m" in groups[k][0]]
     lines = [
-        "| world | N | method | seeds | ATE RMSE [m] | ATE max [m] | map mean [m] | coverage "
-        "| consistent | CPU [s] | resamples | degree | detector [ms] |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| world | N | method | seeds | ATE RMSE [m] | median [m] | ATE max [m] | map mean [m] "
+        "| coverage | consistent | CPU [s] | resamples | degree | detector [ms] |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for key in sorted(sim):
         g = groups[key]
         lines.append(
             f"| {key[0]} | {key[1]} | {key[2]} | {len(g)} | {_stat([r['ate_rmse_m'] for r in g])} "
+            f"| {np.median([r['ate_rmse_m'] for r in g]):.3f} "
             f"| {_stat([r['ate_max_m'] for r in g], 2)} | {_stat([r['map_mean_m'] for r in g])} "
             f"| {_stat([r['map_coverage'] for r in g], 2)} "
             f"| {sum(r['consistent'] for r in g)}/{len(g)} "
@@ -64,17 +68,21 @@ def _tables(rows: list[dict]) -> str:
     if real:
         lines += [
             "",
-            "| log | N | method | seeds | relations trans. [m] | relations rot. [deg] | matched "
-            "| CPU [s] | resamples |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+            "| log | N | method | seeds | relations trans. [m] | median [m] | relations rot. [deg] "
+            f"| matched | consistent (<= {CONSISTENT_RELATIONS_M} m) | CPU [s] | resamples |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         ]
         for key in sorted(real):
             g = groups[key]
+            good = sum(r["relations_trans_mean_m"] <= CONSISTENT_RELATIONS_M for r in g)
             lines.append(
                 f"| {key[0]} | {key[1]} | {key[2]} | {len(g)} "
                 f"| {_stat([r['relations_trans_mean_m'] for r in g])} "
+                f"| {np.median([r['relations_trans_mean_m'] for r in g]):.3f} "
                 f"| {_stat([r['relations_rot_mean_deg'] for r in g], 2)} "
-                f"| {g[0]['relations_matched']} | {_stat([r.get('cpu_s') for r in g], 1)} "
+                f"| {g[0]['relations_matched']} "
+                f"| {good}/{len(g)} "
+                f"| {_stat([r.get('cpu_s') for r in g], 1)} "
                 f"| {_stat([r['resamples'] for r in g], 0)} |"
             )
     return "\n".join(lines)
