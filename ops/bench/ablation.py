@@ -68,6 +68,11 @@ METHODS: dict[str, dict] = {
     "odom_prior": {"engine": {"matcher": {"motion_prior": 3.0, "motion_prior_gate": 1.0}}},
     "hessian_prior": {"degradation": "hessian", "compensation": "prior"},
     "mlp_prior": {"degradation": "mlp", "compensation": "prior"},
+    "hessian_prior_apso": {
+        "degradation": "hessian",
+        "compensation": "prior",
+        "apso": {"enabled": True},
+    },
 }
 PERTURBED_LOGS = ("fr079",)
 """Logs whose odometry is GMapping's corrected poses: run seed s replays them with the odometry

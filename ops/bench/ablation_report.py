@@ -138,9 +138,11 @@ def _plots(rows: list[dict]) -> list[Path]:
         error = row.get("ate_rmse_m", row.get("relations_trans_mean_m"))
         by_world[row["world"]][row["method"]][row["particles"]].append(error)
     for world, methods in by_world.items():
+        # only the methods run at several particle counts: one line each, distinct colours
         series = {
             method: [(n, float(np.mean(v))) for n, v in counts.items()]
             for method, counts in methods.items()
+            if len(counts) > 1
         }
         metric = "relations error [m]" if world in ("intel", "fr079") else "ATE RMSE [m]"
         path = IMG_DIR / f"error_vs_particles_{world}.png"
