@@ -10,8 +10,9 @@ from hypothesis import strategies as st
 from tests.server_fixtures import FAST_CONFIG, LASER, running_server
 
 MAX_ITEMS = 4
+FINITE = st.floats(allow_nan=False, allow_infinity=False)  # JSON cannot carry inf or NaN
 ANY_JSON = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=6),
+    st.none() | st.booleans() | st.integers() | FINITE | st.text(max_size=6),
     lambda inner: (
         st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3)
     ),

@@ -261,6 +261,41 @@ def test_make_engine_runs_each_variant_and_the_detector_sees_every_update(
         assert len(engine.resample_refine.gains) == engine.n_resamples > 0
 
 
+def _along_track_drift(variants: dict, duration_s: float = 30.0) -> float:
+    """Sum over the filter updates of the mean along-track move of the scan-match modes away
+    from their odometry predictions, in the featureless first leg of the simulated corridor."""
+    from slamcore.engine.config import EngineConfig
+    from slamcore.geometry import between
+    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+
+    sim = Simulator(make_world("corridor", seed=0), lidar=LIDAR_PRESETS["tim781"], seed=0)
+    config = EngineConfig()
+    config.filter.particles = 10
+    config.tracking.enabled = False
+    engine = make_engine(config, VariantsConfig.model_validate(variants), sim.laser_spec, seed=0)
+    monitor, step, drift = engine.degradation_monitor, 0, 0.0
+    for event in sim.stream(duration_s=duration_s):
+        if event.kind == "odom":
+            engine.add_odometry(event.message)
+        elif event.kind == "scan":
+            engine.add_scan(event.message)
+            if engine.step > step >= 0 and monitor.batch is not None:
+                moved = between(monitor.starts, np.asarray(monitor.batch.poses))
+                drift += float(np.mean(moved[:, 0]))
+            step = engine.step
+    return drift
+
+
+def test_prior_compensation_stops_the_match_sliding_back_along_a_corridor():
+    # 30 s of driving east down the first leg (about 21 m): the odometry is within 0.5 %, so a
+    # right matcher moves the particles by centimetres; the maximum-likelihood match slides
+    # them back metres (docs/benchmarks.md, ops/bench/match_drift.py)
+    plain = _along_track_drift({})
+    held = _along_track_drift({"degradation": "hessian", "compensation": "prior"})
+    assert plain < -0.5
+    assert abs(held) < 0.4 * abs(plain)  # measured: -4.1 m against -0.95 m
+
+
 def test_same_seed_gives_the_same_trajectory_with_all_variants(corridor_events):
     from slamcore.engine.config import EngineConfig
 

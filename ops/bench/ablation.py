@@ -10,9 +10,9 @@ Real logs: the relations error of Kuemmerle et al. 2009 (``intel``: the rawodom 
 stamps; ``fr079``: the GMapping-corrected log, which carries no raw odometry, with its odometry
 perturbed as ``slam perturb --seed s+1`` does for run seed s).
 
-Run (the reduced matrix of docs/benchmarks.md):
+Run (the commands of ablation v2 are in docs/benchmarks.md, issue 5), e.g.:
   NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/ablation.py \
-      --worlds corridor loop --particles 30 --seeds 0 --methods all
+      --worlds corridor loop --particles 30 --seeds 0 1 2 3 4 --methods baseline hessian_prior
   ... --report   # tables and plots from the results file
 """
 

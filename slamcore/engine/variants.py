@@ -36,9 +36,12 @@ along the weak eigenvector of the match (the corridor axis) the correction
 The score ``s`` of Algorithm 2 is the per-point endpoint likelihood; here it is the geometric
 mean ``exp(log p / m)`` of the ``m`` scored end points.
 
-Measured (docs/benchmarks.md): ``faithful`` with the corrected MLP is the best variant in
-the simulated corridors and diverges on the real Intel log (poor raw odometry; every fallback
-spreads the cloud, which raises ``c``, a feedback loop); ``corrected`` is less brittle.
+Measured (docs/benchmarks.md, ablation v2, 30 particles, 5 seeds): ``prior`` with the Hessian
+detector is the best variant in the simulated corridors (straight 0.126 m, ring 0.134 m ATE,
+against 0.248 / 0.363 m for the baseline) and in the hospital ward, and neutral on Intel at 30
+particles; at 10 to 15 particles on Intel it breaks more maps than the baseline. ``faithful``
+helps in the straight corridor but loses the ring (the detector calls the whole ring degraded,
+so every match is dropped for odometry and the loop never closes).
 
 :func:`make_engine` builds a :class:`SlamEngine` with the hooks and a :class:`MatchRecorder`
 around its matcher (the detectors need the matcher's Hessians and the start poses).
