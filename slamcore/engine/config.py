@@ -178,12 +178,13 @@ class MatcherConfig(_Section):
         ),
     )
     motion_prior_gate: float = Field(
-        0.5,
+        1.0,
         gt=0,
         le=1,
         description=(
-            "the weak axis gets the motion prior when the scan's lambda_min / lambda_max is "
-            "below this (fully below half of it); 1 = in every direction, ungated"
+            "1 = the motion prior in every direction (the measured odom_prior); < 1 = along the "
+            "scan's weak axis only, when its lambda_min / lambda_max is below this (a pilot: "
+            "worse, docs/benchmarks.md issue 5)"
         ),
     )
     lstep: float = Field(0.05, gt=0, description="hill climb: first translation step, m [lstep]")

@@ -142,7 +142,7 @@ class ImprovedProposal:
         refine: Refiner | None = None,
         score_weighting: ScoreWeighting | None = None,
         motion_prior_scale: float = 0.0,
-        motion_prior_gate: float = 0.5,
+        motion_prior_gate: float = 1.0,
     ) -> None:
         self.motion = motion
         self.matcher = matcher
