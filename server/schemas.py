@@ -114,6 +114,25 @@ class InitialPoseIn(Strict):
     theta: Finite = 0.0
 
 
+class InitialPoseSet(InitialPoseIn):
+    """A new pose estimate for a running localization session (RViz's "2D Pose Estimate")."""
+
+    sigma_xy: float | None = Field(
+        None,
+        gt=0,
+        le=100,
+        allow_inf_nan=False,
+        description="Position std. dev., m (default: config).",
+    )
+    sigma_theta: float | None = Field(
+        None,
+        gt=0,
+        le=10,
+        allow_inf_nan=False,
+        description="Heading std. dev., rad (default: config).",
+    )
+
+
 class SessionCreate(Strict):
     """Start a session for one robot."""
 

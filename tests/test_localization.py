@@ -292,3 +292,55 @@ def test_server_localizes_a_robot_on_a_saved_map(tmp_path):
         assert (full["width"], full["height"]) == (world.width, world.height)
         stats = client.get(base).json()["stats"]
         assert stats["scans_processed"] == 200 and stats["engine_errors"] == 0
+
+
+def test_server_takes_a_new_initial_pose_like_rviz_and_refuses_it_for_mapping(tmp_path):
+    world = make_world("office", seed=0)
+    sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=3)
+    save_ros_map(world.to_occupancy_grid(), tmp_path / "office.yaml")
+    x, y, theta = world.start_pose()
+    with running_server(tmp_path / "data") as server, server.client() as client:
+        files = {"yaml_file": ("office.yaml", (tmp_path / "office.yaml").read_bytes()),
+                 "image_file": ("office.pgm", (tmp_path / "office.pgm").read_bytes())}  # fmt: skip
+        map_id = client.post("/api/v1/maps/import", data={"name": "o"}, files=files).json()["id"]
+        # a wrong start, 3 m off with a tight spread: the filter cannot find its way back
+        config = {"localization": {"particles": 300, "initial_sigma_xy": 0.1}}
+        body = {"robot_id": "loc-2", "mode": "localization", "map_id": map_id,
+                "laser": laser_to_dict(sim.laser_spec), "config": config,
+                "initial_pose": {"x": x + 3.0, "y": y, "theta": theta}}  # fmt: skip
+        session = client.post("/api/v1/sessions", json=body).json()
+        base = f"/api/v1/sessions/{session['id']}"
+        mapping = client.post("/api/v1/sessions", json={"robot_id": "map-2"}).json()
+        response = client.post(
+            f"/api/v1/sessions/{mapping['id']}/initial_pose", json={"x": 0, "y": 0}
+        )
+        assert response.status_code == 409 and response.json()["field"] == "mode"
+        response = client.post(f"{base}/initial_pose", json={"x": 0, "y": 0, "sigma_xy": -1})
+        assert response.status_code == 422 and response.json()["detail"][0]["loc"][-1] == "sigma_xy"
+        odometry, before, after = [], [], []
+        for event in sim.stream():
+            if event.kind == "odom":
+                o = event.message
+                odometry.append({"timestamp": o.timestamp, "x": o.x, "y": o.y, "theta": o.theta})
+                continue
+            if event.kind != "scan":
+                continue
+            assert client.post(f"{base}/odometry", json=odometry).status_code == 200
+            odometry = []
+            truth = event.true_pose
+            if len(before) == 40:  # the operator clicks the robot's true pose on the map
+                reset = {"x": truth.x, "y": truth.y, "theta": truth.theta, "sigma_xy": 0.1}
+                response = client.post(f"{base}/initial_pose", json=reset)
+                assert response.status_code == 200, response.text
+            scan = {"timestamp": event.message.timestamp,
+                    "ranges": _json_ranges(event.message.ranges)}  # fmt: skip
+            assert client.post(f"{base}/scans?wait=true", json=scan).status_code == 200
+            pose = client.get(f"{base}/pose").json()
+            error = math.hypot(pose["x"] - truth.x, pose["y"] - truth.y)
+            (before if len(before) < 40 else after).append(error)
+            if len(after) >= 60:
+                break
+        assert np.median(before[20:]) > 1.0, before[::5]
+        assert np.sqrt(np.mean(np.square(after[10:]))) < 0.1, after[::5]
+        response = client.post(f"{base}/global_localization")
+        assert response.status_code == 200 and response.json()["mode"] == "localization"

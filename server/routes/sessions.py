@@ -27,6 +27,7 @@ from server.schemas import (
     ImuBody,
     ImuIn,
     IngestResult,
+    InitialPoseSet,
     OdometryBody,
     OdometryIn,
     PosePublic,
@@ -83,6 +84,51 @@ async def create_session(
     except ValidationError as exc:
         raise config_error(exc, ("body", "config")) from None
     return session.public()
+
+
+@router.post("/sessions/{session_id}/initial_pose", response_model=SessionPublic)
+async def set_initial_pose(
+    session_id: str, body: InitialPoseSet, manager: ManagerDep, principal: AnyRole
+):
+    """Re-initialize a localization session's particles about a pose (ROS ``/initialpose``)."""
+    session = session_for_ingest(manager, session_id, principal)
+    _require_localization(session)
+    pose = Pose2D(body.x, body.y, body.theta)
+
+    def reset(engine):
+        covariance = None
+        if body.sigma_xy is not None or body.sigma_theta is not None:
+            sigma_xy = body.sigma_xy or engine.config.initial_sigma_xy
+            sigma_theta = body.sigma_theta or engine.config.initial_sigma_theta
+            covariance = [[sigma_xy**2, 0, 0], [0, sigma_xy**2, 0], [0, 0, sigma_theta**2]]
+        engine.set_initial_pose(pose, covariance)
+
+    await _call_engine(session, reset)
+    return session.public()
+
+
+@router.post("/sessions/{session_id}/global_localization", response_model=SessionPublic)
+async def start_global_localization(session_id: str, manager: ManagerDep, principal: AnyRole):
+    """Spread a localization session's particles over the map's free space (AMCL's service)."""
+    session = session_for_ingest(manager, session_id, principal)
+    _require_localization(session)
+    await _call_engine(session, lambda engine: engine.start_global_localization())
+    return session.public()
+
+
+def _require_localization(session: Session) -> None:
+    if session.mode != "localization":
+        raise Conflict(f"session {session.id} is in {session.mode} mode, not localization", "mode")
+
+
+async def _call_engine(session: Session, function) -> None:
+    """Run ``function(engine)`` in the session's worker, in order with its sensor data."""
+    try:
+        await asyncio.wait_for(asyncio.wrap_future(session.call(function)), WAIT_TIMEOUT_S)
+    except QueueClosed:
+        raise Conflict("session is stopping") from None
+    except ValueError as exc:  # e.g. a map without free space for global localization
+        raise BadInput(str(exc)) from None
 
 
 @router.get("/sessions", response_model=SessionsPublic)
