@@ -4,8 +4,8 @@ Grids are indexed ``[row, col]`` with row 0 at the lowest y (the ``OccupancyGrid
 
 Notes
 -----
-The distance transform is the exact squared Euclidean transform of Felzenszwalb & Huttenlocher
-(2012), "Distance transforms of sampled functions" (algorithm 1 on columns, then on rows). The
+The distance transform is the evaluation package's exact squared Euclidean transform
+(Felzenszwalb & Huttenlocher 2012; inf everywhere on a grid without walls), re-exported. The
 weights are the likelihood field of Thrun, Burgard and Fox, *Probabilistic Robotics* (2005),
 section 6.4, Table 6.3, summed in log space.
 """
@@ -14,63 +14,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
-FAR = 1.0e20
-"""Squared distance (cells^2) of a cell when the grid has no occupied cell at all."""
+from slamcore.eval._kernels import squared_distance_transform
 
-
-@njit(cache=True, nogil=True)
-def _lower_envelope(f, out, v, z):
-    """1-D squared distance: lower envelope of the parabolas ``(q - p)^2 + f[p]``."""
-    n = f.shape[0]
-    k = 0
-    v[0] = 0
-    z[0] = -FAR
-    z[1] = FAR
-    for q in range(1, n):
-        s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
-        while s <= z[k]:
-            k -= 1
-            s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
-        k += 1
-        v[k] = q
-        z[k] = s
-        z[k + 1] = FAR
-    k = 0
-    for q in range(n):
-        while z[k + 1] < q:
-            k += 1
-        out[q] = (q - v[k]) * (q - v[k]) + f[v[k]]
-
-
-@njit(cache=True, nogil=True)
-def squared_distance_transform(occupied):
-    """Squared distance (cells^2, float64 (H, W)) from each cell centre to the nearest occupied.
-
-    ``occupied`` is bool (H, W); without any occupied cell every value is about ``FAR``.
-    """
-    height, width = occupied.shape
-    n = max(height, width)
-    f = np.empty(n, dtype=np.float64)
-    line = np.empty(n, dtype=np.float64)
-    v = np.empty(n, dtype=np.int64)
-    z = np.empty(n + 1, dtype=np.float64)
-    out = np.empty((height, width), dtype=np.float64)
-    for col in range(width):
-        for row in range(height):
-            f[row] = 0.0 if occupied[row, col] else FAR
-        _lower_envelope(f[:height], line[:height], v, z)
-        for row in range(height):
-            out[row, col] = line[row]
-    for row in range(height):
-        for col in range(width):
-            f[col] = out[row, col]
-        _lower_envelope(f[:width], line[:width], v, z)
-        for col in range(width):
-            out[row, col] = min(line[col], FAR)
-    return out
+__all__ = ["squared_distance_transform", "likelihood_field_log_weights"]
 
 
 @njit(cache=True, nogil=True)
