@@ -13,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from slamcore.engine.checkpoint import _laser_from_dict, _laser_to_dict
 from slamcore.grid import OccupancyGrid
-from slamcore.types import LaserSpec, Pose2D
+from slamcore.types import Pose2D
 
 __all__ = ["save_localizer", "load_localizer", "CHECKPOINT_KIND"]
 
@@ -92,19 +93,3 @@ def load_localizer(path: str | Path):
     localizer._last_odom = arrays.get("last_odom")
     localizer._force_update = bool(meta["force_update"])
     return localizer
-
-
-def _laser_to_dict(laser: LaserSpec) -> dict:
-    return {
-        "n_beams": laser.n_beams,
-        "angle_min": laser.angle_min,
-        "angle_increment": laser.angle_increment,
-        "range_min": laser.range_min,
-        "range_max": laser.range_max,
-        "mount": [laser.mount.x, laser.mount.y, laser.mount.theta],
-    }
-
-
-def _laser_from_dict(data: dict) -> LaserSpec:
-    fields = {key: value for key, value in data.items() if key != "mount"}
-    return LaserSpec(**fields, mount=Pose2D(*data["mount"]))
