@@ -29,10 +29,15 @@ Conventions chosen here
 - ``FLASER``/``RLASER`` carry no maximum range either. A reading at or above ``range_max`` means
   "no return" and is kept as it is (``LaserScan.valid_mask`` excludes it). ``range_max`` is,
   in order of precedence: the reader's ``range_max`` argument; the log's
-  ``PARAM robot_front_laser_max`` (``robot_rear_laser_max`` for RLASER); a whole-metre value of
-  10 m or more that saturates the first scans (the ACES log reports no return as 50); else
-  81.83 m, because SICK LMS 2xx scanners in centimetre mode report errors and "no return" as
-  codes 8183..8191 cm (81.83 appears in the Intel log, 81.91 in FR079 and MIT CSAIL).
+  ``PARAM robot_front_laser_max`` (``robot_rear_laser_max`` for RLASER); the no-return code
+  inferred from the first 300 scans (:mod:`slamcore.laser_model`): a spike at the top of the
+  range histogram below the SICK value (acapulco, edmonton and fhw report no return as about
+  51.1 m), or a whole-metre value of 10 m or more that saturates the first scans (the ACES log
+  reports no return as 50); else 81.83 m, because SICK LMS 2xx scanners in centimetre mode
+  report errors and "no return" as codes 8183..8191 cm (81.83 appears in the Intel log, 81.91
+  in FR079 and MIT CSAIL). :attr:`CarmenReader.laser_model` holds what was inferred.
+- A beam that reads one value in almost every scan (acapulco's 181st beam always reads 50.00)
+  is stuck: the reader turns its readings into NaN (no return).
 - ``logged_pose`` of a FLASER line is its ``x y theta`` (the pose the logging program believed;
   in the shared corrected logs GMapping's corrected pose) and ``odom_pose`` its ``odom_*`` fields.
   For ROBOTLASER1, ``logged_pose`` is ``laser_pose`` and ``odom_pose`` is ``robot_pose``.
@@ -65,6 +70,7 @@ from slamcore.io.carmen_format import (
     open_log_text,
 )
 from slamcore.io.carmen_writer import CarmenWriter
+from slamcore.laser_model import LaserModel, infer_laser_model
 from slamcore.types import ImuSample, LaserScan, Odometry, Pose2D, SensorDataError
 
 __all__ = [
@@ -80,7 +86,8 @@ __all__ = [
 ]
 
 _RANGE_PARAMS = {"robot_front_laser_max": "FLASER", "robot_rear_laser_max": "RLASER"}
-_PROBE_SCANS = 100
+_PROBE_SCANS = 300  # scans read to infer the laser model
+_SATURATION_SCANS = 100  # of which the whole-metre rule looks at the first
 _MIN_SATURATION_M = 10.0  # shorter whole-metre maxima are more likely real walls than a limit
 _MAX_STORED_WARNINGS = 1000
 
@@ -211,6 +218,9 @@ class CarmenReader:
         self._range_max_arg = range_max
         self._probed_range_max: float | None = None
         self._probed = False
+        self.laser_model: LaserModel | None = None
+        """What the first scans say about the scanner (no-return code, stuck beams)."""
+        self._stuck_beams = np.zeros(0, dtype=np.int64)
         self._reset()
 
     def _reset(self) -> None:
@@ -229,7 +239,7 @@ class CarmenReader:
 
     def __iter__(self) -> Iterator[LogRecord]:
         if self._range_max_arg is None and not self._probed:
-            self._probed_range_max = self._probe_saturation()
+            self._probe_laser()
             self._probed = True
         self._reset()
         with open_log_text(self.path) as stream:
@@ -326,6 +336,8 @@ class CarmenReader:
         if n == 0:
             raise _LineError(f"{sensor} has no readings")
         ranges = _numbers(tokens, 2, n, "ranges")
+        if self._stuck_beams.size and n == self.laser_model.beams:
+            ranges[self._stuck_beams] = np.nan  # a beam that reads one value whatever it faces
         logged = _pose(tokens, 2 + n, "pose")
         odom = _pose(tokens, 5 + n, "odom")
         timestamp = _check_tail(tokens, 8 + n, sensor)
@@ -406,46 +418,61 @@ class CarmenReader:
         imu = ImuSample.create(timestamp, gyro_z, accel_x, accel_y, yaw)
         return LogRecord("imu", "IMU", imu, number)
 
-    def _probe_saturation(self) -> float | None:
-        """A whole-metre reading that saturates the first FLASER scans (no-return value), or None.
+    def _probe_laser(self) -> None:
+        """Infer the no-return code and stuck beams from the first FLASER scans.
 
-        Real returns rarely hit the same whole number of metres exactly in several scans; a
-        scanner configured for a shorter maximum reports it for every beam without a return.
-        Only values from 10 m up count, so that a robot standing 3.00 m from a wall is safe.
+        Two rules find the no-return value: a whole-metre reading that saturates the first
+        scans (a scanner configured for a shorter maximum reports it for every beam without a
+        return; only values from 10 m up count, so that a robot standing 3.00 m from a wall is
+        safe), and a spike at the top of the range histogram
+        (:func:`slamcore.laser_model.infer_laser_model`), such as 51.15 m. A code at or above
+        the SICK value is already covered by the default range_max.
         """
-        best: float | None = None
-        hits = 0
-        scans_with_best = 0
-        scans = 0
+        scans: list[np.ndarray] = []
         with open_log_text(self.path) as stream:
             for text in stream:
-                if scans >= _PROBE_SCANS:
+                if len(scans) >= _PROBE_SCANS:
                     break
                 tokens = text.split()
                 if not tokens or tokens[0] not in OLD_STYLE_LASERS:
                     continue
                 try:
                     n = int(tokens[1])
-                    ranges = np.array(tokens[2 : 2 + n], dtype=np.float64)
+                    scans.append(np.array(tokens[2 : 2 + n], dtype=np.float64))
                 except (ValueError, IndexError):
                     continue
-                ranges = ranges[np.isfinite(ranges)]
-                scans += 1
-                if ranges.size == 0:
-                    continue
-                top = float(ranges.max())
-                if best is None or top > best:
-                    best, hits, scans_with_best = top, 0, 0
-                if top == best:
-                    hits += int(np.count_nonzero(ranges == best))
-                    scans_with_best += 1
-        if best is None or not best.is_integer():
-            return None
-        if not _MIN_SATURATION_M <= best < SICK_NO_RETURN_M:
-            return None
-        if hits >= 3 and scans_with_best >= 2:
-            return best
+        if not scans:
+            return
+        self.laser_model = infer_laser_model(scans)
+        self._stuck_beams = np.asarray(self.laser_model.stuck_beams, dtype=np.int64)
+        code = self.laser_model.no_return_threshold
+        if code is None or self.laser_model.no_return_value >= SICK_NO_RETURN_M:
+            code = _whole_metre_saturation(scans[:_SATURATION_SCANS])
+        self._probed_range_max = code
+
+
+def _whole_metre_saturation(scans: list[np.ndarray]) -> float | None:
+    """A whole-metre maximum reading repeated over the first scans (10 m or more), or None."""
+    best: float | None = None
+    hits = 0
+    scans_with_best = 0
+    for ranges in scans:
+        ranges = ranges[np.isfinite(ranges)]
+        if ranges.size == 0:
+            continue
+        top = float(ranges.max())
+        if best is None or top > best:
+            best, hits, scans_with_best = top, 0, 0
+        if top == best:
+            hits += int(np.count_nonzero(ranges == best))
+            scans_with_best += 1
+    if best is None or not best.is_integer():
         return None
+    if not _MIN_SATURATION_M <= best < SICK_NO_RETURN_M:
+        return None
+    if hits >= 3 and scans_with_best >= 2:
+        return best
+    return None
 
 
 def read_log(
