@@ -366,3 +366,27 @@ def test_tile_size_changes_memory_layout_but_not_the_map():
             maps.resample(np.array([1, 0]))
     for p in range(2):
         assert world_cells(small, p) == world_cells(large, p)
+
+
+def test_memory_breakdown_counts_shared_and_exclusive_tiles():
+    maps = make_maps(3)
+    ranges, angles = room_scan(60)
+    maps.insert_scans(np.zeros((3, 3)), ranges, angles, 0, 30, 0, particles=np.array([0]))
+    before = maps.memory_breakdown()
+    assert before["shared_tiles"] == 0 and before["exclusive_tiles"] > 0
+    maps.resample(np.array([0, 0, 0]))
+    after = maps.memory_breakdown()
+    assert after["shared_tiles"] == before["exclusive_tiles"] and after["exclusive_tiles"] == 0
+    assert after["shared_bytes"] == after["shared_tiles"] * after["tile_bytes"]
+
+
+def test_a_scan_that_changes_nothing_copies_no_shared_tile():
+    maps = make_maps(2)
+    ranges, angles = room_scan(60)
+    for _ in range(12):  # saturate free space and walls at the clamps
+        maps.insert_scans(np.zeros((2, 3)), ranges, angles, 0, 30, 0, particles=np.array([0]))
+    maps.resample(np.array([0, 0]))
+    shared = maps.memory_breakdown()["shared_tiles"]
+    maps.insert_scans(np.zeros((2, 3)), ranges, angles, 0, 30, 0)
+    assert maps.memory_breakdown()["shared_tiles"] == shared  # nothing changed, nothing copied
+    assert np.array_equal(maps.dense_log_odds(0), maps.dense_log_odds(1))

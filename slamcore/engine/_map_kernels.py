@@ -161,6 +161,17 @@ def beam_end_cells(
 
 
 @njit(cache=True, nogil=True)
+def _changes(old, delta, l_min, l_max):
+    """Whether adding ``delta`` to log-odds ``old`` (float32) and clamping changes the value."""
+    value = old + delta
+    if value < l_min:
+        value = l_min
+    elif value > l_max:
+        value = l_max
+    return np.float32(value) != old
+
+
+@njit(cache=True, nogil=True)
 def _writable_slot(pool, pyramid, refcount, free_stack, free_top, tables, p, ty, tx):
     """Slot of particle ``p``'s tile (ty, tx) that only ``p`` references; -1 if the pool is full.
 
@@ -247,14 +258,24 @@ def insert_rays(
             ty = ty0
             lx = x0 - tx * tile_size
             ly = y0 - ty * tile_size
-            slot = _writable_slot(pool, pyramid, refcount, free_stack, free_top, tables, p, ty, tx)
-            stamps[p, ty, tx] = version
+            # A tile is copied (or allocated) only when a cell in it really changes: cells
+            # already clamped at l_min or l_max stay as they are, so well-observed regions stay
+            # shared between particles.
+            slot = tables[p, ty, tx]
+            owned = slot >= 0 and refcount[slot] == 1
             while cx != x1 or cy != y1:
-                old = pool[slot, ly, lx]
-                if old <= 0.0:  # fast path: free space stays free, the pyramid is unaffected
-                    pool[slot, ly, lx] = max(old + l_free, l_min)
-                else:
-                    _write_cell(pool, pyramid, slot, tile_size, lx, ly, l_free, l_min, l_max)
+                old = pool[slot, ly, lx] if slot >= 0 else np.float32(0.0)
+                if _changes(old, l_free, l_min, l_max):
+                    if not owned:
+                        slot = _writable_slot(
+                            pool, pyramid, refcount, free_stack, free_top, tables, p, ty, tx
+                        )
+                        owned = True
+                    stamps[p, ty, tx] = version
+                    if old <= 0.0:  # fast path: free space stays free, the pyramid is unaffected
+                        pool[slot, ly, lx] = max(old + l_free, l_min)
+                    else:
+                        _write_cell(pool, pyramid, slot, tile_size, lx, ly, l_free, l_min, l_max)
                 e2 = 2 * err
                 moved = False
                 if e2 >= dy:
@@ -282,12 +303,17 @@ def insert_rays(
                         ty -= 1
                         moved = True
                 if moved:
+                    slot = tables[p, ty, tx]
+                    owned = slot >= 0 and refcount[slot] == 1
+            delta = l_occ if kind[b] == BEAM_HIT else l_free
+            old = pool[slot, ly, lx] if slot >= 0 else np.float32(0.0)
+            if _changes(old, delta, l_min, l_max):
+                if not owned:
                     slot = _writable_slot(
                         pool, pyramid, refcount, free_stack, free_top, tables, p, ty, tx
                     )
-                    stamps[p, ty, tx] = version
-            delta = l_occ if kind[b] == BEAM_HIT else l_free
-            _write_cell(pool, pyramid, slot, tile_size, lx, ly, delta, l_min, l_max)
+                stamps[p, ty, tx] = version
+                _write_cell(pool, pyramid, slot, tile_size, lx, ly, delta, l_min, l_max)
     return particles.shape[0], 0
 
 

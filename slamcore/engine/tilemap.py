@@ -147,6 +147,27 @@ class TiledMapSet:
         arrays = (self._refcount, self._free_stack, self._tables, self._stamps)
         return int(self._high_water * slot_bytes + sum(a.nbytes for a in arrays))
 
+    def memory_breakdown(self) -> dict[str, int | float]:
+        """Where the map memory goes: tiles shared by several particles and tiles of one.
+
+        Returns ``shared_tiles`` (slots referenced by more than one particle),
+        ``exclusive_tiles`` (slots of exactly one particle), ``tile_bytes`` (one slot with its
+        pyramid), ``shared_bytes``, ``exclusive_bytes_per_particle`` (mean over particles),
+        ``table_bytes`` (tile tables and stamps) and ``total_bytes`` (:meth:`memory_bytes`).
+        """
+        slot_bytes = (self._pool.nbytes + self._pyramid.nbytes) // max(self._pool.shape[0], 1)
+        shared = int(np.count_nonzero(self._refcount > 1))
+        exclusive = int(np.count_nonzero(self._refcount == 1))
+        return {
+            "shared_tiles": shared,
+            "exclusive_tiles": exclusive,
+            "tile_bytes": int(slot_bytes),
+            "shared_bytes": shared * int(slot_bytes),
+            "exclusive_bytes_per_particle": exclusive * slot_bytes / max(self.n_particles, 1),
+            "table_bytes": int(self._tables.nbytes + self._stamps.nbytes),
+            "total_bytes": self.memory_bytes(),
+        }
+
     def kernel_view(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, int]:
         """``(pool, pyramid, tables, base_x, base_y, tile_shift)`` for read-only kernels.
 
