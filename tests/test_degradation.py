@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from slamcore.degradation.training import _gradients, classification_scores, train_mlp
 
 from slamcore.degradation import (
     DegradationMLP,
@@ -12,7 +13,6 @@ from slamcore.degradation import (
     phi,
 )
 from slamcore.degradation.mlp import LAYER_SIZES, default_weights_path
-from slamcore.degradation.training import _gradients, classification_scores, train_mlp
 
 
 def test_phi_is_one_at_half_and_falls_as_degradation_rises():

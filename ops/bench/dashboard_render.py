@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import uvicorn
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
@@ -226,7 +227,7 @@ def main() -> None:
     parser.add_argument("--particles", action="store_true", help="show the particle layer")
     args = parser.parse_args()
 
-    import uvicorn
+    # playwright is a dev extra: imported here so that --help and the module import without it
     from playwright.sync_api import sync_playwright
 
     with socket.socket() as sock:

@@ -27,9 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from slamcore.datasets import datasets_dir
-from slamcore.engine import EngineConfig, SlamEngine
+from slamcore.engine.build import build_engine
+from slamcore.engine.config import EngineConfig
 from slamcore.engine.replay import replay_log
 from slamcore.eval.relations import score_relations
+from slamcore.grid import save_png
 
 
 def resolve(path: str) -> Path:
@@ -63,13 +65,13 @@ def main() -> None:
     config = config.with_overrides({"filter": {"particles": args.particles}})
 
     started = time.perf_counter()
-    replay_log(SlamEngine(config, seed=0), log, max_scans=args.warmup)
+    replay_log(build_engine(config, seed=0), log, max_scans=args.warmup)
     compile_s = time.perf_counter() - started
 
     results = []
     engine = None
     for seed in (int(s) for s in args.seeds.split(",")):
-        engine = SlamEngine(config, seed=seed)
+        engine = build_engine(config, seed=seed)
         cpu_started = time.process_time()
         stats = replay_log(engine, log, max_scans=args.max_scans)
         cpu_s = time.process_time() - cpu_started
@@ -110,8 +112,6 @@ def main() -> None:
         results.append(row)
         print(json.dumps(row), flush=True)
     if args.png and engine is not None:
-        from slamcore.grid.image import save_png
-
         save_png(engine.occupancy_grid(), args.png, crop=True)
     if args.relations and len(results) > 1:
         means = np.array([r["trans_mean"] for r in results])

@@ -27,6 +27,13 @@ import time
 
 import numpy as np
 
+from slamcore.engine.build import build_engine
+from slamcore.engine.config import EngineConfig
+from slamcore.engine.protocol import feed
+from slamcore.eval.ate import ate
+from slamcore.eval.map_error import map_error
+from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+
 
 def run(
     world_name: str,
@@ -36,29 +43,21 @@ def run(
     lidar: str,
     overrides: dict | None = None,
 ) -> dict:
-    from slamcore.engine import EngineConfig, SlamEngine
-    from slamcore.eval.ate import ate
-    from slamcore.eval.map_error import map_error
-    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
-
     world = make_world(world_name, seed=0)
     sim = Simulator(world, lidar=LIDAR_PRESETS[lidar], seed=seed)
     config = EngineConfig().with_overrides({"filter": {"particles": particles}})
     if overrides:
         config = config.with_overrides(overrides)
-    engine = SlamEngine(config, laser=sim.laser_spec, seed=seed)
+    engine = build_engine(config, sim.laser_spec, seed)
     estimates, truth, odometry = [], [], []
     last_odom = None
     started = time.perf_counter()
     scans = 0
     for event in sim.stream(duration_s=duration):
+        estimate = feed(engine, event.message)
         if event.kind == "odom":
-            engine.add_odometry(event.message)
             last_odom = event.message
-        elif event.kind == "imu":
-            engine.add_imu(event.message)
-        else:
-            estimate = engine.add_scan(event.message)
+        elif event.kind == "scan":
             scans += 1
             t = event.message.timestamp
             estimates.append([t, estimate.x, estimate.y, estimate.theta])

@@ -4,7 +4,7 @@ For every scenario x seed the simulator's stream is recorded once and replayed i
 front-end mode (raw, ekf, heading_threshold, icp, icp_imu). Reported per mode:
 
 - dead-reckoning ATE RMSE (m) of the front-end's pose at each scan time (SE(2)-aligned);
-- with ``--engine``: ATE RMSE of the SLAM result (``SlamEngine`` with that fusion mode);
+- with ``--engine``: ATE RMSE of the SLAM result (the engine with that fusion mode);
 - the share of scans whose slip flag equals the simulator's slip truth (and recall);
 - fusion cost per odometry/IMU message (us) and per scan (ms, ICP included);
 - ICP p50/p99 (ms) for 1000-point scan pairs (``--icp-timing``);
@@ -26,10 +26,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from slamcore.engine.build import build_engine
+from slamcore.engine.config import EngineConfig
+from slamcore.engine.protocol import feed
 from slamcore.eval.ate import ate
 from slamcore.fusion import FusionConfig, make_frontend
+from slamcore.fusion.config import ExtrinsicsConfig, IcpConfig
+from slamcore.fusion.icp import prepare_scan, register
+from slamcore.geometry import between
 from slamcore.sim import LIDAR_PRESETS, ImuNoise, OdometryNoise, Simulator, make_world
-from slamcore.types import ImuSample, Odometry
+from slamcore.types import ImuSample, Odometry, Pose2D
 
 SCENARIOS = {
     "clean": OdometryNoise(),
@@ -54,6 +60,14 @@ def record(world_name: str, scenario: str, seed: int, duration: float | None) ->
     return Recording(events, sim.laser_spec, list(sim.slip_events))
 
 
+def feed_frontend(front, message) -> None:
+    """Give odometry or IMU to a fusion front-end (scans go to ``observe_scan`` with the laser)."""
+    if isinstance(message, Odometry):
+        front.add_odometry(message)
+    elif isinstance(message, ImuSample):
+        front.add_imu(message)
+
+
 MIN_SLIP_SPEED = 0.05  # m/s: a slipping wheel that does not turn leaves no trace
 
 
@@ -71,14 +85,9 @@ def run_frontend(rec: Recording, mode: str) -> dict:
     previous_truth = None
     for event in rec.events:
         msg = event.message
-        if event.kind == "odom":
+        if event.kind != "scan":
             t0 = time.perf_counter()
-            front.add_odometry(msg)
-            message_time += time.perf_counter() - t0
-            n_messages += 1
-        elif event.kind == "imu":
-            t0 = time.perf_counter()
-            front.add_imu(msg)
+            feed_frontend(front, msg)
             message_time += time.perf_counter() - t0
             n_messages += 1
         else:
@@ -112,19 +121,13 @@ def run_frontend(rec: Recording, mode: str) -> dict:
 
 
 def run_engine(rec: Recording, mode: str, seed: int) -> dict:
-    from slamcore.engine import EngineConfig, SlamEngine
-
     config = EngineConfig(fusion=FusionConfig(mode=mode))
-    engine = SlamEngine(config, laser=rec.laser, seed=seed)
+    engine = build_engine(config, rec.laser, seed)
     ref = []
     started = time.perf_counter()
     for event in rec.events:
-        if event.kind == "odom":
-            engine.add_odometry(event.message)
-        elif event.kind == "imu":
-            engine.add_imu(event.message)
-        else:
-            engine.add_scan(event.message)
+        feed(engine, event.message)
+        if event.kind == "scan":
             p = event.true_pose
             ref.append((event.message.timestamp, p.x, p.y, p.theta))
     trajectory = engine.trajectory()
@@ -134,10 +137,6 @@ def run_engine(rec: Recording, mode: str, seed: int) -> dict:
 
 def icp_timing(n_pairs: int = 200) -> dict:
     """ICP p50/p99 (ms) on 1000-beam 360 deg scan pairs from the hospital world."""
-    from slamcore.fusion.config import IcpConfig
-    from slamcore.fusion.icp import prepare_scan, register
-    from slamcore.geometry import between
-
     lidar = LIDAR_PRESETS["tim781"].with_(
         n_beams=1000, angle_min=-math.pi, angle_increment=2 * math.pi / 1000
     )
@@ -183,33 +182,27 @@ def timing_check(
     pending: list[tuple[float, object]] = []
     a, b = [], []
 
-    def feed(front, message):
-        if isinstance(message, Odometry):
-            front.add_odometry(message)
-        elif isinstance(message, ImuSample):
-            front.add_imu(message)
-
     for event in rec.events:
         msg = event.message
         if event.kind == "scan":
             due = [p for p in pending if p[0] <= msg.timestamp]
             for item in due:
                 pending.remove(item)
-                feed(shuffled, item[1])
+                feed_frontend(shuffled, item[1])
             for front, out in ((in_order, a), (shuffled, b)):
                 front.observe_scan(msg, rec.laser)
                 pose = front.pose_at(msg.timestamp)
                 if pose is not None:
                     out.append((msg.timestamp, pose.x, pose.y, pose.theta))
             continue
-        feed(in_order, msg)
+        feed_frontend(in_order, msg)
         shifted = msg
         if isinstance(msg, Odometry):
             shifted = Odometry(msg.timestamp - 0.04, msg.x, msg.y, msg.theta, msg.v, msg.omega)
         if rng.random() < 0.2:
             pending.append((msg.timestamp + rng.uniform(0.005, 0.05), shifted))
         else:
-            feed(shuffled, shifted)
+            feed_frontend(shuffled, shifted)
     n = min(len(a), len(b))
     stats = ate(np.array(b[:n]), np.array(a[:n]), align=False)
     diag = shuffled.diagnostics()["time"]
@@ -224,9 +217,6 @@ def timing_check(
 def mount_check(world_name: str, seed: int, duration: float | None) -> dict:
     """Online laser-mount estimation: the laser really sits 5 cm further left and turned 3 deg
     from its nominal mount; the front-end is told the nominal mount."""
-    from slamcore.fusion.config import ExtrinsicsConfig
-    from slamcore.types import Pose2D
-
     nominal = LIDAR_PRESETS["tim781"]
     true_mount = Pose2D(nominal.mount.x, nominal.mount.y + 0.05, math.radians(3.0))
     lidar = nominal.with_(mount=true_mount)
@@ -234,10 +224,8 @@ def mount_check(world_name: str, seed: int, duration: float | None) -> dict:
     config = FusionConfig(mode="ekf", extrinsics=ExtrinsicsConfig(online_estimation=True))
     front = make_frontend(config, nominal.spec)
     for event in sim.stream(duration):
-        if event.kind == "odom":
-            front.add_odometry(event.message)
-        elif event.kind == "imu":
-            front.add_imu(event.message)
+        if event.kind != "scan":
+            feed_frontend(front, event.message)
         else:
             front.observe_scan(event.message, nominal.spec)
             front.pose_at(event.message.timestamp)

@@ -33,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 from server.demo import message_json  # noqa: E402
 from server.engine_io import laser_to_dict  # noqa: E402
+from slamcore.sim import LIDAR_PRESETS, Simulator, make_world  # noqa: E402
 from tests.server_fixtures import free_port  # noqa: E402
 
 P99_LIMIT_S = 0.100
@@ -40,8 +41,6 @@ P99_LIMIT_S = 0.100
 
 def simulate(duration_s: float, scan_hz: float, odom_hz: float, imu: bool):
     """Pre-built ingest messages ``(t, text, is_scan)`` and the laser description."""
-    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
-
     lidar = dataclasses.replace(LIDAR_PRESETS["tim781"], rate_hz=scan_hz)
     simulator = Simulator(make_world("hospital", seed=0), lidar=lidar, seed=1, odom_rate_hz=odom_hz)
     messages = []

@@ -27,6 +27,12 @@ import time
 
 import numpy as np
 
+from slamcore.engine.build import build_localizer
+from slamcore.engine.localization import LocalizationConfig
+from slamcore.engine.protocol import feed
+from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+from slamcore.types import Pose2D
+
 CONVERGED_M = 0.3
 """A position error below this, for good, counts as converged."""
 SETTLE_M = 2.0
@@ -34,10 +40,6 @@ SETTLE_M = 2.0
 
 
 def run_case(world_name: str, case: str, seed: int, max_scans: int | None) -> dict:
-    from slamcore.engine.localization import LocalizationConfig, MonteCarloLocalizer
-    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
-    from slamcore.types import Pose2D
-
     world = make_world(world_name, seed=0)
     sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=seed)
     config = LocalizationConfig()
@@ -48,20 +50,17 @@ def run_case(world_name: str, case: str, seed: int, max_scans: int | None) -> di
         x, y, theta = world.start_pose()
         initial = Pose2D(x + 0.3 * math.cos(1.0), y + 0.3 * math.sin(1.0), theta + 0.1745)
     started = time.perf_counter()
-    localizer = MonteCarloLocalizer(world.to_occupancy_grid(), config, sim.laser_spec, seed,
-                                    initial_pose=initial)  # fmt: skip
+    localizer = build_localizer(
+        world.to_occupancy_grid(), config, sim.laser_spec, seed, initial_pose=initial
+    )
     setup_s = time.perf_counter() - started
     rows, times, update_times = [], [], []
     distance, previous = 0.0, None
     for event in sim.stream():
-        if event.kind == "odom":
-            localizer.add_odometry(event.message)
-        elif event.kind == "imu":
-            localizer.add_imu(event.message)
-        else:
-            tick = time.perf_counter()
-            estimate = localizer.add_scan(event.message)
-            elapsed = time.perf_counter() - tick
+        tick = time.perf_counter()
+        estimate = feed(localizer, event.message)
+        elapsed = time.perf_counter() - tick
+        if event.kind == "scan":
             times.append(elapsed)
             if estimate.updated:
                 update_times.append(elapsed)

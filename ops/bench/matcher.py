@@ -17,15 +17,21 @@ p50 and p99 of wall and thread CPU time, for tiles of 16, 32 and 64 cells.
 from __future__ import annotations
 
 import argparse
+import cProfile
 import json
 import math
+import pstats
 import time
 
 import numpy as np
 
 from slamcore.datasets import dataset_file
+from slamcore.engine.build import build_engine
+from slamcore.engine.config import EngineConfig
 from slamcore.engine.matcher import ScanMatcher
+from slamcore.engine.replay import replay_log
 from slamcore.engine.tilemap import TiledMapSet
+from slamcore.eval.relations import score_relations
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 
 METHODS = {
@@ -207,13 +213,6 @@ def tracking_speed(data, seed: int = 3) -> dict:
 def engine_share(max_scans: int = 200) -> dict:
     """The engine (E2's SlamEngine) on Intel with tiles of 32 and 64: update CPU time and the
     time spent in this part's kernels per update (cProfile, wall)."""
-    import cProfile
-    import pstats
-
-    from slamcore.engine.config import EngineConfig
-    from slamcore.engine.replay import replay_log
-    from slamcore.engine.slam import SlamEngine
-
     path = dataset_file("intel/intel-910-rawodom.clf")
     if path is None:
         return {}
@@ -223,8 +222,8 @@ def engine_share(max_scans: int = 200) -> dict:
         config = config.model_copy(
             update={"map": config.map.model_copy(update={"tile_size": tile_size})}
         )
-        replay_log(SlamEngine(config, seed=0), path, max_scans=20)  # compile
-        engine = SlamEngine(config, seed=0)
+        replay_log(build_engine(config, seed=0), path, max_scans=20)  # compile
+        engine = build_engine(config, seed=0)
         profiler = cProfile.Profile()
         profiler.enable()
         stats = replay_log(engine, path, max_scans=max_scans)
@@ -251,11 +250,6 @@ def filter_accuracy(methods: list[str], seeds: list[int]) -> dict:
 
     The engine's default configuration with tiles of 32 cells; only ``matcher.method`` changes.
     """
-    from slamcore.engine.config import EngineConfig
-    from slamcore.engine.replay import replay_log
-    from slamcore.engine.slam import SlamEngine
-    from slamcore.eval.relations import score_relations
-
     path = dataset_file("intel/intel-910-rawodom.clf")
     relations = dataset_file("intel/intel.relations")
     if path is None or relations is None:
@@ -270,9 +264,9 @@ def filter_accuracy(methods: list[str], seeds: list[int]) -> dict:
                 "matcher": config.matcher.model_copy(update={"method": method}),
             }
         )
-        replay_log(SlamEngine(config, seed=0), path, max_scans=15)  # compile
+        replay_log(build_engine(config, seed=0), path, max_scans=15)  # compile
         for seed in seeds:
-            engine = SlamEngine(config, seed=seed)
+            engine = build_engine(config, seed=seed)
             wall, cpu = time.perf_counter(), time.process_time()
             stats = replay_log(engine, path)
             wall, cpu = time.perf_counter() - wall, time.process_time() - cpu

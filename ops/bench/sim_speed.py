@@ -15,6 +15,8 @@ import platform
 import time
 from pathlib import Path
 
+from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -24,8 +26,6 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--write", type=Path, default=None, help="also time writing the run here")
     args = parser.parse_args()
-
-    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 
     started = time.perf_counter()
     world = make_world(args.world, seed=args.seed)

@@ -1,4 +1,4 @@
-"""The ``slam`` command line (typer + rich). Heavy modules are imported inside each command.
+"""The ``slam`` command line (typer + rich), one module per group of commands.
 
 Each submodule adds its commands with ``register(app)``; ``server.cli`` adds ``slam serve``.
 """

@@ -7,8 +7,16 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.table import Table
 
 from slamcore.cli.common import console, fail, friendly_errors, progress_bar
+from slamcore.engine.build import build_engine
+from slamcore.engine.config import EngineConfig, defaults_yaml
+from slamcore.engine.replay import laser_spec_from_log, replay_log
+from slamcore.eval.ate import ate
+from slamcore.eval.relations import score_relations
+from slamcore.grid import save_png, save_ros_map
+from slamcore.io.tum import read_tum, write_tum
 
 
 def register(app: typer.Typer) -> None:
@@ -42,13 +50,10 @@ def replay(
     max_scans: Annotated[int | None, typer.Option(help="stop after this many scans")] = None,
 ) -> None:
     """Run the SLAM engine on a log (odometry fields only) and write map and trajectory."""
-    from slamcore.engine import EngineConfig, SlamEngine
-    from slamcore.engine.replay import laser_spec_from_log, replay_log
-
     cfg = EngineConfig.from_yaml(config_file) if config_file else EngineConfig()
     if particles is not None:
         cfg = cfg.with_overrides({"filter": {"particles": particles}})
-    engine = SlamEngine(cfg, laser=laser_spec_from_log(log), seed=seed)
+    engine = build_engine(cfg, laser_spec_from_log(log), seed)
     total = _count_scans(log)
     if max_scans is not None:
         total = min(total, max_scans)
@@ -70,8 +75,6 @@ def replay(
     if out_map is not None:
         _write_map(engine.occupancy_grid(), out_map)
     if out_traj is not None:
-        from slamcore.io.tum import write_tum
-
         write_tum(out_traj, trajectory, comments=[f"slam replay {log.name} seed {seed}"])
         console.print(f"trajectory: {out_traj} ({trajectory.shape[0]} poses)")
     if relations is not None:
@@ -89,8 +92,6 @@ def config(
     ] = None,
 ) -> None:
     """Print the engine configuration as YAML (every field with its unit)."""
-    from slamcore.engine.config import EngineConfig, defaults_yaml
-
     if not defaults and file is None:
         fail("give --defaults or --file FILE")
     cfg = EngineConfig.from_yaml(file) if file is not None else EngineConfig()
@@ -105,8 +106,6 @@ def _count_scans(log: Path) -> int:
 
 
 def _print_run(stats, engine) -> None:
-    from rich.table import Table
-
     table = Table(title="replay")
     table.add_column("quantity")
     table.add_column("value", justify="right")
@@ -131,9 +130,6 @@ def _print_run(stats, engine) -> None:
 
 
 def _write_map(grid, out_map: Path) -> None:
-    from slamcore.grid.image import save_png
-    from slamcore.grid.mapio import save_ros_map
-
     yaml_path = out_map if out_map.suffix == ".yaml" else out_map.with_suffix(".yaml")
     save_ros_map(grid, yaml_path)
     save_png(grid, yaml_path.with_suffix(".png"), crop=True)
@@ -141,10 +137,6 @@ def _write_map(grid, out_map: Path) -> None:
 
 
 def _print_relations(trajectory, relations: Path, offset: float, tol: float) -> None:
-    from rich.table import Table
-
-    from slamcore.eval.relations import score_relations
-
     result = score_relations(trajectory, relations, offset=offset, tolerance=tol)
     table = Table(title=f"relations ({result.n_matched} of {result.n_total} matched)")
     for column in ("error", "mean", "std"):
@@ -159,11 +151,6 @@ def _print_relations(trajectory, relations: Path, offset: float, tol: float) -> 
 
 
 def _print_ate(trajectory, gt: Path) -> None:
-    from rich.table import Table
-
-    from slamcore.eval.ate import ate
-    from slamcore.io.tum import read_tum
-
     result = ate(trajectory, read_tum(gt))
     table = Table(title=f"ATE after SE(2) alignment ({result.n_matched} poses matched)")
     for column in ("error", "rmse", "mean", "median", "std", "max"):

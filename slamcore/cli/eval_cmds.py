@@ -7,6 +7,12 @@ from pathlib import Path
 import typer
 
 from slamcore.cli.common import console, fail, friendly_errors
+from slamcore.eval.ate import ate, rpe
+from slamcore.eval.map_error import map_error
+from slamcore.eval.relations import score_relations
+from slamcore.eval.report import map_error_table, relations_table, trajectory_table
+from slamcore.grid.mapio import load_ros_map_data
+from slamcore.io import load_trajectory
 
 
 def evaluate(
@@ -37,11 +43,6 @@ def evaluate(
     ),
 ) -> None:
     """Score a trajectory with the relations metric and/or ATE and RPE against ground truth."""
-    from slamcore.eval.ate import ate, rpe
-    from slamcore.eval.relations import score_relations
-    from slamcore.eval.report import relations_table, trajectory_table
-    from slamcore.io import load_trajectory
-
     if relations is None and gt is None:
         fail("give --relations R or --gt GT (or both)")
     if pose not in ("logged", "odom"):
@@ -77,10 +78,6 @@ def map_error_command(
     ),
 ) -> None:
     """Distance of the mapped obstacles to the true walls, and the share of walls mapped."""
-    from slamcore.eval.map_error import map_error
-    from slamcore.eval.report import map_error_table
-    from slamcore.grid.mapio import load_ros_map_data
-
     maps = []
     for path in (estimated, truth):
         data, metadata = load_ros_map_data(path)

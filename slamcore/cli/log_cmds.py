@@ -6,8 +6,11 @@ import math
 from pathlib import Path
 
 import typer
+from rich.table import Table
 
 from slamcore.cli.common import console, fail, friendly_errors, progress_bar
+from slamcore.io.carmen import CarmenReader
+from slamcore.io.perturb import OdometryDrift, perturb_log
 
 
 def _join(values: set) -> str:
@@ -19,8 +22,6 @@ def info(
     lenient: bool = typer.Option(False, help="Skip malformed lines (counted) instead of failing."),
 ) -> None:
     """Counts per message type, duration, beams, field of view and range of each laser."""
-    from slamcore.io.carmen import CarmenReader
-
     reader = CarmenReader(log, lenient=lenient)
     lasers: dict[str, dict] = {}
     spans: dict[str, list[float]] = {}
@@ -66,8 +67,6 @@ def _summarise(record, spans: dict[str, list[float]], lasers: dict[str, dict]) -
 
 
 def _print_info(log: Path, reader, spans: dict[str, list[float]], lasers: dict[str, dict]) -> None:
-    from rich.table import Table
-
     messages = Table(title=f"{log.name}")
     messages.add_column("message")
     messages.add_column("count", justify="right")
@@ -137,8 +136,6 @@ def perturb(
     lenient: bool = typer.Option(False, help="Drop malformed lines instead of failing."),
 ) -> None:
     """Add seeded odometry drift and noise to a log (ODOM lines and odom_* of scans)."""
-    from slamcore.io.perturb import OdometryDrift, perturb_log
-
     model = OdometryDrift(
         scale_error=scale_error,
         heading_bias=heading_bias,

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import gzip
+import time
 from enum import StrEnum
 from pathlib import Path
 
+import numpy as np
 import typer
 
 from slamcore.cli.common import console, fail, friendly_errors, progress_bar
+from slamcore.grid import OccupancyGrid, save_png, save_ros_map
+from slamcore.io.carmen import read_log
 
 
 class PoseSource(StrEnum):
@@ -18,8 +23,6 @@ class PoseSource(StrEnum):
 
 
 def _count_lines(path: Path) -> int:
-    import gzip
-
     opener = gzip.open if path.name.endswith(".gz") else open
     count = 0
     with opener(path, "rb") as stream:
@@ -30,8 +33,6 @@ def _count_lines(path: Path) -> int:
 
 def read_laser_records(log: Path, pose: PoseSource = PoseSource.logged):
     """Yield ``(laser_pose, scan, line)`` for each laser record of ``log`` that has the pose."""
-    from slamcore.io.carmen import read_log
-
     for record in read_log(log):
         if record.kind != "laser":
             continue
@@ -54,10 +55,6 @@ def build_map(
     Returns ``(grid, trajectory)``: the :class:`~slamcore.grid.OccupancyGrid` and the (n, 3)
     array of laser poses used. Raises ``ValueError`` if no scan carries the chosen pose.
     """
-    import numpy as np
-
-    from slamcore.grid import OccupancyGrid
-
     grid = OccupancyGrid(resolution=resolution)
     poses: list[tuple[float, float, float]] = []
     total = _count_lines(log) if progress else 1
@@ -112,10 +109,6 @@ def register(app: typer.Typer) -> None:
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     ) -> None:
         """Build a map from the poses in a log; write YAML + PGM (ROS map) and a PNG."""
-        import time
-
-        from slamcore.grid import save_png, save_ros_map
-
         if not log.is_file():
             fail(f"{log}: no such file")
         if not resolution > 0.0:

@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
 from enum import StrEnum
 from pathlib import Path
 
+import numpy as np
 import typer
 
 from slamcore.cli.common import console, friendly_errors, progress_bar
+from slamcore.sim import (
+    LIDAR_PRESETS,
+    ROUTE_CLEARANCE_M,
+    ImuNoise,
+    OdometryNoise,
+    Simulator,
+    make_world,
+)
+from slamcore.sim.render import render_world
 
 
 class LidarChoice(StrEnum):
@@ -79,23 +90,8 @@ def sim_command(
     png: bool = typer.Option(True, "--png/--no-png", help="Also write a PNG of world and route."),
 ) -> None:
     """Simulate a robot driving WORLD's route; write NAME.clf, NAME.tum, NAME_map.yaml/.pgm."""
-    import dataclasses
-
-    import numpy as np
-
-    from slamcore.sim import (
-        LIDAR_PRESETS,
-        ImuNoise,
-        OdometryNoise,
-        Simulator,
-        make_world,
-    )
-    from slamcore.sim.render import render_world
-
     sim_world = make_world(world, seed=seed)
     if route is not None:
-        from slamcore.sim import ROUTE_CLEARANCE_M
-
         waypoints = np.loadtxt(route, ndmin=2, comments="#")
         if waypoints.shape[1] != 2 or waypoints.shape[0] < 2:
             raise ValueError(f"{route}: need at least two lines of 'x y', got {waypoints.shape}")

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from slamcore.grid.mapio import occupancy_to_image
 from slamcore.grid.occupancy import OccupancyGrid
+from slamcore.grid.pixels import occupancy_to_image
 
 __all__ = ["render_grid", "save_png", "UNKNOWN_RGB", "TRAJECTORY_RGB"]
 

@@ -37,6 +37,13 @@ import yaml
 from PIL import Image
 
 from slamcore.grid.occupancy import OccupancyGrid
+from slamcore.grid.pixels import (
+    FREE_PIXEL,
+    MODES,
+    OCCUPIED_PIXEL,
+    UNKNOWN_PIXEL,
+    occupancy_to_image,
+)
 
 __all__ = [
     "MapMetadata",
@@ -47,7 +54,6 @@ __all__ = [
     "load_ros_map",
     "save_ros_map_data",
     "save_ros_map",
-    "save_png",
     "MODES",
     "FREE_PIXEL",
     "OCCUPIED_PIXEL",
@@ -55,8 +61,6 @@ __all__ = [
     "TRINARY_YAML_FREE_THRESH",
 ]
 
-MODES = ("trinary", "scale", "raw")
-FREE_PIXEL, OCCUPIED_PIXEL, UNKNOWN_PIXEL = 254, 0, 205
 TRINARY_YAML_FREE_THRESH = 0.196
 """``free_thresh`` written with trinary images: 205 (occ 0.19608) stays unknown on loading."""
 
@@ -202,41 +206,6 @@ def load_ros_map(yaml_path: str | Path, **grid_kwargs) -> OccupancyGrid:
     return OccupancyGrid.from_ros(data, metadata.resolution, metadata.origin, **grid_kwargs)
 
 
-def occupancy_to_image(
-    data: np.ndarray,
-    mode: str = "trinary",
-    occupied_thresh: float = 0.65,
-    free_thresh: float = 0.25,
-) -> Image.Image:
-    """Render ROS values (int, (H, W), row 0 = lowest y) as nav2's map saver would.
-
-    trinary: "L" image of 0 / 205 / 254. scale: "LA" image, grey ``(100 - v) / 100`` and
-    unknown fully transparent. raw: "L" image of ``v`` itself, unknown 255.
-    """
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
-    if not 0.0 <= free_thresh < occupied_thresh <= 1.0:
-        raise ValueError(
-            f"need 0 <= free_thresh < occupied_thresh <= 1, got {free_thresh}, {occupied_thresh}"
-        )
-    values = np.asarray(data).astype(np.int16)[::-1]
-    if values.ndim != 2:
-        raise ValueError(f"occupancy data must be 2-D (height, width), got shape {values.shape}")
-    unknown = (values < 0) | (values > 100)
-    if mode == "trinary":
-        pixels = np.full(values.shape, UNKNOWN_PIXEL, dtype=np.uint8)
-        pixels[~unknown & (values <= round(free_thresh * 100.0))] = FREE_PIXEL
-        pixels[~unknown & (values >= round(occupied_thresh * 100.0))] = OCCUPIED_PIXEL
-        return Image.fromarray(np.ascontiguousarray(pixels), mode="L")
-    if mode == "raw":
-        pixels = np.where(unknown, 255, values).astype(np.uint8)
-        return Image.fromarray(np.ascontiguousarray(pixels), mode="L")
-    grey = np.rint((100.0 - np.clip(values, 0, 100)) / 100.0 * 255.0)
-    grey = np.where(unknown, 128, grey).astype(np.uint8)
-    alpha = np.where(unknown, 0, 255).astype(np.uint8)
-    return Image.fromarray(np.ascontiguousarray(np.stack((grey, alpha), axis=2)), mode="LA")
-
-
 def save_ros_map_data(
     data: np.ndarray,
     resolution: float,
@@ -293,10 +262,3 @@ def save_ros_map(
         occupied_thresh=occupied_thresh,
         free_thresh=free_thresh,
     )
-
-
-def save_png(grid: OccupancyGrid, path: str | Path, **options) -> Path:
-    """Write a PNG picture of ``grid`` (:func:`slamcore.grid.image.save_png`, re-exported)."""
-    from slamcore.grid.image import save_png as _save_png
-
-    return _save_png(grid, path, **options)

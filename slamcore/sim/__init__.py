@@ -3,7 +3,7 @@
 .. code-block:: python
 
     from slamcore.sim import make_world, Simulator, LIDAR_PRESETS
-    world = make_world("hospital", seed=0)          # or World.from_ros_map("map.yaml")
+    world = make_world("hospital", seed=0)          # or world_from_ros_map("map.yaml")
     sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=0)
     for event in sim.stream():                      # lazy, time-ordered, deterministic
         event.kind, event.message, event.true_pose  # "odom"|"imu"|"scan", message, Pose2D
@@ -13,6 +13,7 @@ Time starts at ``SIM_EPOCH_S`` (1e9 s). No-return LiDAR beams are ``inf`` (nothi
 or ``NaN`` (dropout). See :mod:`slamcore.sim.simulator` and :mod:`slamcore.sim.sensors`.
 """
 
+from slamcore.sim.mapfile import world_from_ros_map
 from slamcore.sim.robot import DriveLimits
 from slamcore.sim.sensors import (
     LIDAR_PRESETS,
@@ -40,4 +41,5 @@ __all__ = [
     "WORLD_NAMES",
     "World",
     "make_world",
+    "world_from_ros_map",
 ]

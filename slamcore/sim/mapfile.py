@@ -1,15 +1,14 @@
-"""Reading and writing the true world as a ROS map (YAML + PGM).
-
-Uses ``slamcore.grid.mapio`` when it is importable; otherwise a small reader and writer of the
-same format (map_server "trinary" semantics) built on Pillow.
-"""
+"""The true world as a ROS map (YAML + PGM): reading it, writing it, and worlds made from one."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-import yaml
+
+from slamcore.grid.mapio import load_ros_map_data, save_ros_map_data
+from slamcore.sim.routes import exploration_route
+from slamcore.sim.world import ROUTE_CLEARANCE_M, World
 
 #: ROS OccupancyGrid values at or above this are walls; at or below ``FREE_MAX`` free space.
 OCCUPIED_MIN = 65
@@ -25,62 +24,46 @@ def read_ros_map(yaml_path: Path) -> tuple[np.ndarray, float, tuple[float, float
     yaml_path = Path(yaml_path)
     if not yaml_path.is_file():
         raise FileNotFoundError(f"map file not found: {yaml_path}")
-    try:
-        from slamcore.grid.mapio import load_ros_map_data
-    except ImportError:
-        data, resolution, origin = _read_trinary(yaml_path)
-    else:
-        data, metadata = load_ros_map_data(yaml_path)
-        resolution, origin = metadata.resolution, tuple(metadata.origin)
+    data, metadata = load_ros_map_data(yaml_path)
     data = np.asarray(data)
     out = np.full(data.shape, -1, dtype=np.int8)
     out[(data >= 0) & (data <= FREE_MAX)] = 0
     out[data >= OCCUPIED_MIN] = 100
-    return out, float(resolution), (float(origin[0]), float(origin[1]))
-
-
-def _read_trinary(yaml_path: Path) -> tuple[np.ndarray, float, tuple[float, float]]:
-    from PIL import Image
-
-    meta = yaml.safe_load(yaml_path.read_text())
-    image_path = Path(meta["image"])
-    if not image_path.is_absolute():
-        image_path = yaml_path.parent / image_path
-    with Image.open(image_path) as image:
-        pixels = np.asarray(image.convert("L"), dtype=np.float64)
-    occupancy = pixels / 255.0 if int(meta.get("negate", 0)) else (255.0 - pixels) / 255.0
-    data = np.full(pixels.shape, -1, dtype=np.int8)
-    data[occupancy > float(meta.get("occupied_thresh", 0.65))] = 100
-    data[occupancy < float(meta.get("free_thresh", 0.25))] = 0
-    origin = meta.get("origin", [0.0, 0.0, 0.0])
-    return np.ascontiguousarray(data[::-1]), float(meta["resolution"]), (origin[0], origin[1])
+    origin = metadata.origin
+    return out, float(metadata.resolution), (float(origin[0]), float(origin[1]))
 
 
 def write_ros_map(data: np.ndarray, resolution: float, origin, yaml_path: Path) -> list[Path]:
     """Write ROS int8 ``data`` (row 0 at the lowest y) as ``yaml_path`` + a PGM beside it."""
     yaml_path = Path(yaml_path)
     yaml_path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        from slamcore.grid.mapio import save_ros_map_data
-    except ImportError:
-        pass
-    else:
-        return list(save_ros_map_data(data, resolution, (origin[0], origin[1], 0.0), yaml_path))
-    from PIL import Image
+    return list(save_ros_map_data(data, resolution, (origin[0], origin[1], 0.0), yaml_path))
 
-    pixels = np.full(data.shape, 205, dtype=np.uint8)
-    pixels[data == 0] = 254
-    pixels[data >= OCCUPIED_MIN] = 0
-    pgm_path = yaml_path.with_suffix(".pgm")
-    Image.fromarray(np.ascontiguousarray(pixels[::-1])).save(pgm_path)
-    meta = {
-        "image": pgm_path.name,
-        "mode": "trinary",
-        "resolution": float(resolution),
-        "origin": [float(origin[0]), float(origin[1]), 0.0],
-        "negate": 0,
-        "occupied_thresh": 0.65,
-        "free_thresh": 0.25,
-    }
-    yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
-    return [yaml_path, pgm_path]
+
+def world_from_ros_map(
+    yaml_path: str | Path,
+    route: np.ndarray | None = None,
+    clearance: float = ROUTE_CLEARANCE_M + 0.1,
+) -> World:
+    """A world from a ROS map_server / nav2 map (YAML + image).
+
+    Occupied cells block beams; unknown cells do not block beams but the robot never
+    drives into them. Without ``route`` an exploration route is generated that covers the
+    reachable free space and returns to its start (see :mod:`slamcore.sim.routes`).
+    """
+    path = Path(yaml_path)
+    data, resolution, origin = read_ros_map(path)
+    world = World(
+        name=path.stem,
+        occupied=data == 100,
+        resolution=resolution,
+        origin=origin,
+        route=np.zeros((0, 2)),
+        traversable=data == 0,
+        description=f"ROS map {path.name}",
+    )
+    if route is None:
+        world.route = exploration_route(world, clearance=clearance)
+    else:
+        world.route = np.asarray(route, dtype=np.float64).reshape(-1, 2)
+    return world

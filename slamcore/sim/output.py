@@ -25,13 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
+from slamcore.io.carmen import CarmenWriter, flaser_geometry
+from slamcore.io.tum import write_tum
 from slamcore.sim.mapfile import write_ros_map
 from slamcore.types import LaserScan
 
 
 def _laser_sensor(scan: LaserScan) -> str:
-    from slamcore.io.carmen import flaser_geometry
-
     angle_min, increment = flaser_geometry(scan.n_beams)
     flaser = math.isclose(scan.angle_min, angle_min, abs_tol=1e-6) and math.isclose(
         scan.angle_increment, increment, abs_tol=1e-9
@@ -74,9 +74,6 @@ def write_run(
     ``progress`` is called with the simulated seconds so far, about once per simulated second.
     Returns ``{"log", "truth", "map", "map_image", "meta"}`` paths.
     """
-    from slamcore.io.carmen import CarmenWriter
-    from slamcore.io.tum import write_tum
-
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {
         "log": out_dir / f"{name}.clf",

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, ImageDraw
 
 from slamcore.sim.world import World
 
@@ -21,8 +22,6 @@ def render_world(
 ) -> Path:
     """Save ``world`` as a PNG: walls dark, free space light, the route blue (start green),
     ``trajectory`` ((n, >=2) x, y in m) red. Returns the path."""
-    from PIL import Image, ImageDraw
-
     image = np.empty((world.height, world.width, 3), dtype=np.uint8)
     image[:] = _FREE
     if world.traversable is not None:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from slamcore.sim.output import write_run
 from slamcore.sim.people import place_people, positions
 from slamcore.sim.robot import DriveLimits, RouteFollower, integrate_arc
 from slamcore.sim.sensors import (
@@ -224,8 +225,6 @@ class Simulator:
         Returns ``{"log": .clf, "truth": .tum, "map": .yaml, "map_image": .pgm}``; see
         :func:`slamcore.sim.output.write_run`.
         """
-        from slamcore.sim.output import write_run
-
         return write_run(self, Path(out_dir), duration_s, name or self.world.name, progress)
 
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from slamcore.grid import OccupancyGrid
 from slamcore.sim._kernels import squared_distance_transform
 
 #: Default clearance (m) between the route (the robot's centre) and the nearest wall: a robot
@@ -157,41 +157,6 @@ class World:
             data[~self.traversable & ~self.occupied] = -1
         return data
 
-    def to_occupancy_grid(self):
+    def to_occupancy_grid(self) -> OccupancyGrid:
         """The true world as a ``slamcore.grid.OccupancyGrid`` (certain log-odds)."""
-        from slamcore.grid import OccupancyGrid
-
         return OccupancyGrid.from_ros(self.to_ros(), self.resolution, self.origin)
-
-    @classmethod
-    def from_ros_map(
-        cls,
-        yaml_path: str | Path,
-        route: np.ndarray | None = None,
-        clearance: float = ROUTE_CLEARANCE_M + 0.1,
-    ) -> World:
-        """A world from a ROS map_server / nav2 map (YAML + image).
-
-        Occupied cells block beams; unknown cells do not block beams but the robot never
-        drives into them. Without ``route`` an exploration route is generated that covers the
-        reachable free space and returns to its start (see :mod:`slamcore.sim.routes`).
-        """
-        from slamcore.sim.mapfile import read_ros_map
-        from slamcore.sim.routes import exploration_route
-
-        path = Path(yaml_path)
-        data, resolution, origin = read_ros_map(path)
-        world = cls(
-            name=path.stem,
-            occupied=data == 100,
-            resolution=resolution,
-            origin=origin,
-            route=np.zeros((0, 2)),
-            traversable=data == 0,
-            description=f"ROS map {path.name}",
-        )
-        if route is None:
-            world.route = exploration_route(world, clearance=clearance)
-        else:
-            world.route = np.asarray(route, dtype=np.float64).reshape(-1, 2)
-        return world

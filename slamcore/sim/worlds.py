@@ -16,6 +16,7 @@ import numpy as np
 from slamcore.sim._kernels import flood_fill
 from slamcore.sim.floorplan import EXTERIOR_WALL_M, INTERIOR_WALL_M, FloorPlan
 from slamcore.sim.hospital import build_hospital
+from slamcore.sim.mapfile import world_from_ros_map
 from slamcore.sim.world import World
 
 DEFAULT_RESOLUTION_M = 0.025
@@ -29,7 +30,7 @@ def make_world(name: str, seed: int = 0, resolution: float = DEFAULT_RESOLUTION_
     A ROS map gets a generated exploration route (:func:`slamcore.sim.routes.exploration_route`).
     """
     if name.endswith((".yaml", ".yml")) or Path(name).suffix in (".yaml", ".yml"):
-        return World.from_ros_map(name)
+        return world_from_ros_map(name)
     builders = {
         "hospital": _hospital,
         "corridor": _corridor,

@@ -1,7 +1,7 @@
 """Evaluate the shipped degradation detectors on a held-out cloud set, overall and per run.
 
-Run (after ops/bench/train_degradation.py has cached the held-out clouds):
-  NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/detector_eval.py \
+Run from the repository root (after ops/train/train_degradation.py has cached the held-out clouds):
+  NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python -m ops.experiments.detector_eval \
       artifacts/degradation/test_1_d120.npz
 """
 
@@ -12,10 +12,10 @@ import time
 
 import numpy as np
 
-from slamcore.degradation.dataset import CloudSet
-from slamcore.degradation.training import classification_scores
+from ops.train.dataset import CloudSet
+from ops.train.training import classification_scores
+from slamcore.engine.config import VariantsConfig
 from slamcore.engine.variants import (
-    VariantsConfig,
     _hessian_degrees,
     hessian_confidence,
     make_detector,

@@ -3,7 +3,7 @@
 # Priority order: baseline and all-corrected first, then each method alone, then Intel.
 set -e
 export NUMBA_CACHE_DIR=.venv/numba-cache
-A="ops/bench/ablation.py --seeds 0"
+A="ops/experiments/ablation.py --seeds 0"
 .venv/bin/python $A --worlds corridor loop --particles 30 --methods baseline all_corrected
 .venv/bin/python $A --worlds intel --particles 30 --methods baseline
 .venv/bin/python $A --worlds intel --particles 15 --methods all_corrected baseline

@@ -11,7 +11,7 @@ stamps; ``fr079``: the GMapping-corrected log, which carries no raw odometry, wi
 perturbed as ``slam perturb --seed s+1`` does for run seed s).
 
 Run (the commands of ablation v2 are in docs/benchmarks.md, issue 5), e.g.:
-  NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/ablation.py \
+  NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/experiments/ablation.py \
       --worlds corridor loop --particles 30 --seeds 0 1 2 3 4 --methods baseline hessian_prior
   ... --report   # tables and plots from the results file
 """
@@ -19,14 +19,25 @@ Run (the commands of ablation v2 are in docs/benchmarks.md, issue 5), e.g.:
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import platform
 import time
 from pathlib import Path
 
 import numpy as np
+from ablation_report import write_report
 
-from slamcore.engine.variants import VariantsConfig
+import slamcore.engine
+from slamcore.datasets import datasets_dir
+from slamcore.engine.build import build_engine
+from slamcore.engine.config import EngineConfig, VariantsConfig
+from slamcore.engine.protocol import feed
+from slamcore.engine.replay import replay_log
+from slamcore.eval import ate, map_error, score_relations
+from slamcore.grid import save_png
+from slamcore.io.perturb import OdometryDrift, perturb_log
+from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 
 SIM_WORLDS = ("hospital", "corridor", "loop")
 REAL_LOGS = {
@@ -83,8 +94,6 @@ CONSISTENT_MAP_MEAN_M = 0.10
 
 
 def _engine_config(particles: int, method: str = "baseline"):
-    from slamcore.engine.config import EngineConfig
-
     config = EngineConfig().with_overrides(METHODS[method].get("engine", {}))
     config.filter.particles = particles
     return config
@@ -96,27 +105,25 @@ def _variants(method: str) -> VariantsConfig:
     )
 
 
+def make_method_engine(method: str, particles: int, laser, seed: int):
+    """The engine of ``method`` (a :data:`METHODS` name) with ``particles`` particles."""
+    config = _engine_config(particles, method).model_copy(update={"variants": _variants(method)})
+    return build_engine(config, laser, seed)
+
+
 def run_sim(
     world_name: str, method: str, particles: int, seed: int, maps_dir: Path | None = None
 ) -> dict:
-    from slamcore.engine.variants import make_engine
-    from slamcore.eval import ate
-    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
-
     world = make_world(world_name, seed=seed)
     sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=seed)
-    engine = make_engine(_engine_config(particles, method), _variants(method), sim.laser_spec, seed)
+    engine = make_method_engine(method, particles, sim.laser_spec, seed)
     truth = []
     wall = 0.0
     cpu = 0.0
     for event in sim.stream():
         started, cpu_started = time.perf_counter(), time.process_time()
-        if event.kind == "odom":
-            engine.add_odometry(event.message)
-        elif event.kind == "imu":
-            engine.add_imu(event.message)
-        else:
-            engine.add_scan(event.message)
+        feed(engine, event.message)
+        if event.kind == "scan":
             pose = event.true_pose
             truth.append((event.message.timestamp, pose.x, pose.y, pose.theta))
         wall += time.perf_counter() - started
@@ -125,8 +132,6 @@ def run_sim(
     grid = engine.occupancy_grid()
     map_result = _map_error(grid, result.alignment, world)
     if maps_dir is not None:
-        from slamcore.grid.image import save_png
-
         maps_dir.mkdir(parents=True, exist_ok=True)
         save_png(grid, maps_dir / f"{world_name}_{method}_{particles}_{seed}.png", crop=True)
     out = {
@@ -141,8 +146,6 @@ def run_sim(
 
 def _map_error(grid, alignment, world):
     """Map error of ``grid`` moved into the world frame by ``alignment``, on the world's grid."""
-    from slamcore.eval import map_error
-
     rows, cols = np.nonzero(grid.occupied())
     x = grid.origin[0] + (cols + 0.5) * grid.resolution
     y = grid.origin[1] + (rows + 0.5) * grid.resolution
@@ -159,11 +162,6 @@ def _map_error(grid, alignment, world):
 
 
 def run_log(log: str, method: str, particles: int, seed: int, maps_dir=None) -> dict:
-    from slamcore.datasets import datasets_dir
-    from slamcore.engine.replay import replay_log
-    from slamcore.engine.variants import make_engine
-    from slamcore.eval import score_relations
-
     root = datasets_dir()
     if root is None:
         raise SystemExit("datasets not found (set SLAM_DATASETS)")
@@ -171,7 +169,7 @@ def run_log(log: str, method: str, particles: int, seed: int, maps_dir=None) -> 
     source = root / log_path
     if log in PERTURBED_LOGS:
         source = _perturbed(source, seed + 1)
-    engine = make_engine(_engine_config(particles, method), _variants(method), None, seed)
+    engine = make_method_engine(method, particles, None, seed)
     cpu_started = time.process_time()
     stats = replay_log(engine, source)
     cpu = time.process_time() - cpu_started
@@ -190,8 +188,6 @@ def run_log(log: str, method: str, particles: int, seed: int, maps_dir=None) -> 
 
 def _perturbed(source: Path, perturb_seed: int) -> Path:
     """``source`` with the default odometry drift of ``slam perturb --seed perturb_seed``."""
-    from slamcore.io.perturb import OdometryDrift, perturb_log
-
     destination = PERTURBED_DIR / f"{source.stem}-p{perturb_seed}.log"
     if not destination.exists():
         PERTURBED_DIR.mkdir(parents=True, exist_ok=True)
@@ -202,8 +198,9 @@ def _perturbed(source: Path, perturb_seed: int) -> Path:
 
 
 def _common(engine, wall: float) -> dict:
-    monitor = engine.degradation_monitor
-    latencies = np.array(monitor.latencies) * 1e3
+    monitor = engine.degradation_monitor  # None for the baseline: no detector
+    latencies = np.array(monitor.latencies if monitor else []) * 1e3
+    history = monitor.history if monitor else []
     refine = engine.proposal.refine
     refiners = getattr(refine, "refiners", [refine])
     gains = [g for r in refiners for g in getattr(r, "gains", [])]
@@ -212,7 +209,7 @@ def _common(engine, wall: float) -> dict:
         "updates": int(engine.step),
         "resamples": int(engine.n_resamples),
         "detector_ms_median": float(np.median(latencies)) if latencies.size else None,
-        "degree_mean": float(np.mean(monitor.history)) if monitor.history else None,
+        "degree_mean": float(np.mean(history)) if history else None,
         "apso_gain_mean": float(np.mean(gains)) if gains else None,
     }
 
@@ -225,10 +222,6 @@ ENGINE_FILES = (
 
 def engine_version() -> str:
     """Short hash of the engine's source (the engine changed while this study ran)."""
-    import hashlib
-
-    import slamcore.engine
-
     root = Path(slamcore.engine.__file__).parent
     digest = hashlib.sha1()
     for name in ENGINE_FILES:
@@ -279,8 +272,6 @@ def main() -> None:
     parser.add_argument("--report", action="store_true", help="tables + plots from --results")
     args = parser.parse_args()
     if args.report:
-        from ablation_report import write_report
-
         write_report(args.results)
         return
     if args.quick:

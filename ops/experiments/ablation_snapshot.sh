@@ -2,12 +2,12 @@
 # The reduced ablation of docs/bench/ablation.md, run on a frozen copy of the engine: the engine
 # was still being edited while the study ran, so every run imports slamcore from a snapshot
 # (SNAP, a copy of slamcore/ taken once) instead of the working tree.
-# Usage: sh ops/bench/ablation_snapshot.sh SNAP_DIR RESULTS_FILE PART   (PART = a or b)
+# Usage: sh ops/experiments/ablation_snapshot.sh SNAP_DIR RESULTS_FILE PART   (PART = a or b)
 set -e
 SNAP=$1; RESULTS=$2; PART=$3
 REPO=$(pwd)
 export NUMBA_CACHE_DIR=$REPO/.venv/numba-cache SLAM_DATASETS=${SLAM_DATASETS:-$REPO/../shared/datasets}
-run() { (cd "$SNAP" && PYTHONPATH="$SNAP" "$REPO/.venv/bin/python" "$REPO/ops/bench/ablation.py" --seeds 0 --results "$RESULTS" "$@"); }
+run() { (cd "$SNAP" && PYTHONPATH="$SNAP" "$REPO/.venv/bin/python" "$REPO/ops/experiments/ablation.py" --seeds 0 --results "$RESULTS" "$@"); }
 if [ "$PART" = a ]; then
   run --worlds corridor loop --particles 30 --methods baseline hessian_odom mlp_odom apso truncated
   run --worlds corridor loop --particles 30 --methods apso_corrected mlp_phi mlp_tempered all_corrected

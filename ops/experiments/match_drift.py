@@ -2,42 +2,41 @@
 
 Usage::
 
-    .venv/bin/python ops/bench/match_drift.py [--world corridor] [--seeds 0 1 2]
+    .venv/bin/python ops/experiments/match_drift.py [--world corridor] [--seeds 0 1 2]
         [--methods baseline odom_prior hessian_prior] [--updates 80]
 
-For each method (``ops/bench/ablation.py`` names) the simulator drives the world's route with the
-TiM781 preset and 30 particles. At every filter update the scan-match modes of all particles are
-compared with their odometry predictions (the match's start), in the frame of the prediction:
-the mean along-track component is how far the matcher moved the robot forward (+) or back (-)
-of where odometry put it. Over the first ``--updates`` updates (the first leg of the corridor,
-45 m of featureless walls) that sum is compared with the odometry's own along-track error over
-the same stretch (truth minus odometry, projected on the heading), which is what a perfect
-matcher would add. A matcher that only corrects odometry error adds about that; a biased one
-adds more. Prints a markdown table.
+For each method (``ops/experiments/ablation.py`` names) the simulator drives the world's route
+with the TiM781 preset and 30 particles. At every filter update the scan-match modes of all
+particles are compared with their odometry predictions (the match's start), in the frame of the
+prediction: the mean along-track component is how far the matcher moved the robot forward (+) or
+back (-) of where odometry put it. Over the first ``--updates`` updates (the first leg of the
+corridor, 45 m of featureless walls) that sum is compared with the odometry's own along-track
+error over the same stretch (truth minus odometry, projected on the heading), which is what a
+perfect matcher would add. A matcher that only corrects odometry error adds about that; a biased
+one adds more. Prints a markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
+from ablation import make_method_engine
 
-sys.path.insert(0, str(Path(__file__).parent))
+from slamcore.engine.protocol import feed
+from slamcore.engine.variants import install_variants
+from slamcore.geometry import between
+from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 
 
 def run(world_name: str, method: str, seed: int, updates: int) -> dict:
-    from ablation import _engine_config, _variants
-
-    from slamcore.engine.variants import make_engine
-    from slamcore.geometry import between
-    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
-
     world = make_world(world_name, seed=seed)
     sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=seed)
-    engine = make_engine(_engine_config(30, method), _variants(method), sim.laser_spec, seed)
+    engine = make_method_engine(method, 30, sim.laser_spec, seed)
+    if engine.degradation_monitor is None:
+        # A baseline engine has no detector; this measurement needs the match recorder anyway.
+        install_variants(engine, engine.config.variants)
     monitor = engine.degradation_monitor
     corrections: list[float] = []
     odometry: list[np.ndarray] = []
@@ -45,13 +44,10 @@ def run(world_name: str, method: str, seed: int, updates: int) -> dict:
     last_odom = None
     step = engine.step
     for event in sim.stream():
+        feed(engine, event.message)
         if event.kind == "odom":
-            engine.add_odometry(event.message)
             last_odom = event.message.pose.as_array()
-        elif event.kind == "imu":
-            engine.add_imu(event.message)
-        else:
-            engine.add_scan(event.message)
+        elif event.kind == "scan":
             if engine.step == step:
                 continue
             step = engine.step

@@ -1,11 +1,11 @@
 """Odometry drift of the simulator's error presets, and (``--engine``) a SLAM sanity run.
 
-Usage: ``NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/sim_drift.py
+Usage: ``NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/experiments/sim_drift.py
 [--engine SECONDS]``
 
 For each built-in world and odometry preset it drives the whole route and prints the final and
 the largest position error of raw odometry against the truth, and the final heading error.
-``--engine S`` also feeds S seconds of the hospital run to ``SlamEngine`` (default config) and
+``--engine S`` also feeds S seconds of the hospital run to the engine (default config) and
 prints the ATE (SE(2)-aligned, at scan times) of the engine and of raw odometry.
 """
 
@@ -17,10 +17,13 @@ import time
 
 import numpy as np
 
+from slamcore.engine.build import build_engine
+from slamcore.engine.protocol import feed
+from slamcore.eval.ate import ate
+from slamcore.sim import ImuNoise, LidarModel, OdometryNoise, Simulator, make_world
+
 
 def drift_table() -> None:
-    from slamcore.sim import ImuNoise, LidarModel, OdometryNoise, Simulator, make_world
-
     cheap = LidarModel("none", 1, 0.0, 0.01, 0.0, 10.0, 1.0)
     print("| world | odometry | route m | final error m | max error m | final heading deg |")
     print("| --- | --- | ---: | ---: | ---: | ---: |")
@@ -46,24 +49,17 @@ def drift_table() -> None:
 
 
 def engine_run(seconds: float) -> None:
-    from slamcore.engine import EngineConfig, SlamEngine
-    from slamcore.eval.ate import ate
-    from slamcore.sim import Simulator, make_world
-
     sim = Simulator(make_world("hospital"), seed=1)
-    engine = SlamEngine(EngineConfig(), laser=sim.laser_spec, seed=0)
+    engine = build_engine(laser=sim.laser_spec, seed=0)
     truth, odometry = [], []
     started = time.perf_counter()
     for event in sim.stream(duration_s=seconds):
+        feed(engine, event.message)
         if event.kind == "odom":
-            engine.add_odometry(event.message)
             odometry.append(
                 (event.timestamp, event.message.x, event.message.y, event.message.theta)
             )
-        elif event.kind == "imu":
-            engine.add_imu(event.message)
-        else:
-            engine.add_scan(event.message)
+        elif event.kind == "scan":
             pose = event.true_pose
             truth.append((event.timestamp, pose.x, pose.y, pose.theta))
     wall = time.perf_counter() - started

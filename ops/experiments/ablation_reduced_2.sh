@@ -3,7 +3,7 @@
 # the Intel timing pair with CPU time in its own results file, a particle sweep, hospital.
 set -e
 export NUMBA_CACHE_DIR=.venv/numba-cache
-A="ops/bench/ablation.py --seeds 0"
+A="ops/experiments/ablation.py --seeds 0"
 T="--results artifacts/ablation/intel_timing.jsonl"
 .venv/bin/python $A $T --worlds intel --particles 30 --methods baseline
 .venv/bin/python $A $T --worlds intel --particles 15 --methods hessian_odom baseline mlp_odom

@@ -19,6 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
+from slamcore.engine.build import build_engine
+from slamcore.engine.config import EngineConfig
+from slamcore.engine.protocol import feed
+from slamcore.engine.variants import MatchRecorder
+from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+
 __all__ = ["DEGRADED_WORLDS", "CloudSet", "simulate_clouds", "build_dataset"]
 
 DEGRADED_WORLDS: dict[str, int] = {"corridor": 1, "loop": 1, "office": 0, "hospital": 0}
@@ -109,27 +115,17 @@ def simulate_clouds(
     Tracking between updates is switched off (it does not change the filter and costs most of
     the run time). ``duration_s`` cuts the route short (None = whole route).
     """
-    from slamcore.engine.config import EngineConfig
-    from slamcore.engine.slam import SlamEngine
-    from slamcore.engine.variants import MatchRecorder
-    from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
-
     label = DEGRADED_WORLDS[world_name]
     world = make_world(world_name, seed=seed)
     sim = Simulator(world, lidar=LIDAR_PRESETS[lidar], seed=seed)
     config = EngineConfig()
     config.filter.particles = particles
     config.tracking.enabled = False
-    engine = SlamEngine(config, laser=sim.laser_spec, seed=seed)
+    engine = build_engine(config, sim.laser_spec, seed)
     recorder = _Recorder()
     engine.proposal.matcher = MatchRecorder(engine.proposal.matcher, recorder)
     for event in sim.stream(duration_s=duration_s):
-        if event.kind == "odom":
-            engine.add_odometry(event.message)
-        elif event.kind == "imu":
-            engine.add_imu(event.message)
-        else:
-            engine.add_scan(event.message)
+        feed(engine, event.message)
     m = len(recorder.clouds)
     clouds = np.array(recorder.clouds).reshape(m, particles, 3)
     hessians = np.array(recorder.hessians).reshape(m, 3, 3)

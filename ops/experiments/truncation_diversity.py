@@ -1,7 +1,7 @@
 """How many distinct parents survive one resampling step: systematic vs H-truncated (issue 5).
 
 Weights are log-normal (log-weight standard deviation sigma), 2,000 draws per row, seeded.
-Run: NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/truncation_diversity.py
+Run: NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/experiments/truncation_diversity.py
 """
 
 import numpy as np

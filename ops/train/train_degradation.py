@@ -1,13 +1,13 @@
 """Train the degradation MLPs and compare them with the Hessian detector (issue 5).
 
-Reproducible end to end: simulate labelled particle clouds (slamcore.degradation.dataset),
+Reproducible end to end: simulate labelled particle clouds (ops/train/dataset.py),
 train the 60-20-14-4-2 MLP with both normalizations (numpy Adam, seeded), pick the Hessian
 detector's threshold on the training split, and report precision / recall / F1 on the
 held-out split (held-out = different simulator seeds, i.e. other runs and other noise) and
 the inference latency of each detector.
 
 Run:
-  NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/train_degradation.py \
+  NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python -m ops.train.train_degradation \
       --train-seeds 0 --test-seeds 1 --duration 120 --out slamcore/degradation/mlp_weights.npz
 """
 
@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from slamcore.degradation.dataset import CloudSet, build_dataset
+from ops.train.dataset import CloudSet, build_dataset
+from ops.train.training import classification_scores, train_mlp
 from slamcore.degradation.mlp import CLOUD_SIZE, DegradationMLP, normalize_cloud
-from slamcore.degradation.training import classification_scores, train_mlp
 from slamcore.engine.variants import _hessian_degrees
 
 
