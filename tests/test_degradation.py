@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from slamcore.degradation.training import _gradients, classification_scores, train_mlp
 
+from ops.train.training import _gradients, classification_scores, train_mlp
 from slamcore.degradation import (
     DegradationMLP,
     corrected_scores,
@@ -114,7 +114,7 @@ def test_hessian_degree_is_zero_for_isotropic_and_near_one_for_a_corridor():
 def test_shipped_weights_load_when_present():
     path = default_weights_path()
     if not path.exists():
-        pytest.skip("mlp_weights.npz has not been trained yet (ops/bench/train_degradation.py)")
+        pytest.skip("mlp_weights.npz has not been trained yet (ops/train/train_degradation.py)")
     model = DegradationMLP.load(path)
     assert 0.0 <= model.degree(np.zeros((30, 3))) <= 1.0
 

@@ -19,6 +19,7 @@ from slamcore.sim import (
     Simulator,
     World,
     make_world,
+    world_from_ros_map,
 )
 from slamcore.sim._kernels import (
     cast_rays,
@@ -650,7 +651,7 @@ def test_ros_map_world_loads_the_map_and_generates_a_clear_closed_route(tmp_path
     data[:, 190:] = -1  # unknown strip on the east
     yaml_path = tmp_path / "room.yaml"
     write_ros_map(data, 0.05, (-1.0, 2.0), yaml_path)
-    world = World.from_ros_map(yaml_path)
+    world = world_from_ros_map(yaml_path)
     np.testing.assert_array_equal(world.occupied, data == 100)
     assert world.origin == (-1.0, 2.0) and world.resolution == 0.05
     assert world.traversable is not None and not world.traversable[:, 190:].any()
@@ -713,7 +714,7 @@ def test_slam_sim_writes_log_ground_truth_and_map(tmp_path):
     row = truth[np.searchsorted(truth[:, 0], scan_times[10])]
     logged = lasers[10].logged_pose
     assert logged.x == pytest.approx(row[1] + 0.2 * math.cos(row[3]), abs=1e-9)
-    world = World.from_ros_map(tmp_path / "corridor_map.yaml", route=np.zeros((0, 2)))
+    world = world_from_ros_map(tmp_path / "corridor_map.yaml", route=np.zeros((0, 2)))
     np.testing.assert_array_equal(world.occupied, make_world("corridor", seed=3).occupied)
     assert (tmp_path / "corridor.png").is_file() and (tmp_path / "corridor.json").is_file()
 

@@ -289,7 +289,7 @@ def _along_track_drift(variants: dict, duration_s: float = 30.0) -> float:
 def test_prior_compensation_stops_the_match_sliding_back_along_a_corridor():
     # 30 s of driving east down the first leg (about 21 m): the odometry is within 0.5 %, so a
     # right matcher moves the particles by centimetres; the maximum-likelihood match slides
-    # them back metres (docs/benchmarks.md, ops/bench/match_drift.py)
+    # them back metres (docs/benchmarks.md, ops/experiments/match_drift.py)
     plain = _along_track_drift({})
     held = _along_track_drift({"degradation": "hessian", "compensation": "prior"})
     assert plain < -0.5
@@ -313,7 +313,7 @@ def test_same_seed_gives_the_same_trajectory_with_all_variants(corridor_events):
 
 
 def test_simulated_clouds_have_one_cloud_and_hessian_per_filter_update():
-    from slamcore.degradation.dataset import CloudSet, simulate_clouds
+    from ops.train.dataset import CloudSet, simulate_clouds
 
     corridor = simulate_clouds("corridor", seed=0, particles=6, duration_s=8.0, lidar="sick_lms")
     office = simulate_clouds("office", seed=0, particles=6, duration_s=8.0, lidar="sick_lms")
@@ -327,7 +327,7 @@ def test_simulated_clouds_have_one_cloud_and_hessian_per_filter_update():
 
 def test_shipped_weights_hold_both_networks():
     if not default_weights_path().exists():
-        pytest.skip("mlp_weights.npz has not been trained yet (ops/bench/train_degradation.py)")
+        pytest.skip("mlp_weights.npz has not been trained yet (ops/train/train_degradation.py)")
     assert load_mlp("mlp").normalization == "corrected"
     assert load_mlp("mlp_faithful").normalization == "faithful"
 

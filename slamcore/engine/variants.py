@@ -154,7 +154,7 @@ class VariantsConfig(_Section):
 
 HESSIAN_THRESHOLD = 0.45
 """Default threshold on ``1 - sqrt(lambda_min / lambda_max)`` (the shipped weights file holds
-the one calibrated by ``ops/bench/train_degradation.py``)."""
+the one calibrated by ``ops/train/train_degradation.py``)."""
 HESSIAN_SOFTNESS = 0.05
 """Width of the logistic that turns the Hessian degree into a confidence, dimensionless."""
 
