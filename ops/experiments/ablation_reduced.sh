@@ -1,5 +1,6 @@
 #!/bin/sh
-# Pilot of the ablation on the working tree (docs/bench/ablation.md, "Pilot" section).
+# Pilot of the ablation on the working tree (docs/benchmarks.md, history of reruns:
+# "Pilot on the moving working tree").
 # Priority order: baseline and all-corrected first, then each method alone, then Intel.
 set -e
 export NUMBA_CACHE_DIR=.venv/numba-cache

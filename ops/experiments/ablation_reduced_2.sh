@@ -1,6 +1,6 @@
 #!/bin/sh
-# Pilot, second part (docs/bench/ablation.md, "Pilot" section): corrected APSO, tempered phi,
-# the Intel timing pair with CPU time in its own results file, a particle sweep, hospital.
+# Pilot, second part (docs/benchmarks.md, history of reruns: "Pilot on the moving working tree"):
+# corrected APSO, tempered phi, the Intel timing pair with CPU time in its own results file, a particle sweep, hospital.
 set -e
 export NUMBA_CACHE_DIR=.venv/numba-cache
 A="ops/experiments/ablation.py --seeds 0"

@@ -1,8 +1,9 @@
 #!/bin/sh
-# The reduced ablation of docs/bench/ablation.md, run on a frozen copy of the engine: the engine
-# was still being edited while the study ran, so every run imports slamcore from a snapshot
-# (SNAP, a copy of slamcore/ taken once) instead of the working tree.
-# Usage: sh ops/experiments/ablation_snapshot.sh SNAP_DIR RESULTS_FILE PART   (PART = a or b)
+# The reduced ablation of docs/benchmarks.md (first study, snapshot 130453c8), run on a frozen
+# copy of the engine: the engine was still being edited while the study ran, so every run
+# imports slamcore from a snapshot (SNAP, a copy of slamcore/ taken once) instead of the
+# working tree. The snapshot must hold what ablation.py imports (today: slamcore.engine.build).
+# Usage: sh ops/experiments/ablation_snapshot.sh SNAP_DIR RESULTS_FILE PART   (PART = a to f)
 set -e
 SNAP=$1; RESULTS=$2; PART=$3
 REPO=$(pwd)
