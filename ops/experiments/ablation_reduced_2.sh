@@ -1,6 +1,7 @@
 #!/bin/sh
 # Pilot, second part (docs/benchmarks.md, history of reruns: "Pilot on the moving working tree"):
-# corrected APSO, tempered phi, the Intel timing pair with CPU time in its own results file, a particle sweep, hospital.
+# corrected APSO, tempered phi, the Intel timing pair with CPU time in its own results file,
+# a particle sweep, hospital.
 set -e
 export NUMBA_CACHE_DIR=.venv/numba-cache
 A="ops/experiments/ablation.py --seeds 0"
