@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from slamcore.cli import app
+from slamcore.grid.mapio import save_ros_map_data
 from slamcore.io.carmen import read_log
 from slamcore.io.tum import write_tum
 
@@ -126,8 +127,6 @@ def test_eval_rejects_an_unknown_pose_choice(tmp_path, pose):
 
 
 def test_map_error_compares_two_ros_maps(tmp_path):
-    from slamcore.grid.mapio import save_ros_map_data
-
     truth = np.zeros((40, 40), dtype=np.int8)
     truth[5:35, 20] = 100
     estimate = np.roll(truth, 1, axis=1)

@@ -6,13 +6,14 @@ import pytest
 from ops.train.training import _gradients, classification_scores, train_mlp
 from slamcore.degradation import (
     DegradationMLP,
+    _kernels,
     corrected_scores,
     faithful_scores,
     hessian_degradation,
     normalize_cloud,
     phi,
 )
-from slamcore.degradation.mlp import LAYER_SIZES, default_weights_path
+from slamcore.degradation.mlp import CLOUD_CLIP, CLOUD_SCALE_M, LAYER_SIZES, default_weights_path
 
 
 def test_phi_is_one_at_half_and_falls_as_degradation_rises():
@@ -120,8 +121,6 @@ def test_shipped_weights_load_when_present():
 
 
 def test_hessian_kernel_equals_the_scalar_detector_and_finds_the_weak_axis():
-    from slamcore.degradation import _kernels
-
     rng = np.random.default_rng(7)
     roots = rng.normal(size=(25, 3, 3))
     hessians = np.einsum("nij,nkj->nik", roots, roots)
@@ -142,9 +141,6 @@ def test_hessian_kernel_equals_the_scalar_detector_and_finds_the_weak_axis():
 
 @pytest.mark.parametrize("mode", ["faithful", "corrected"])
 def test_cloud_normalization_kernels_equal_the_numpy_reference(mode):
-    from slamcore.degradation import _kernels
-    from slamcore.degradation.mlp import CLOUD_CLIP, CLOUD_SCALE_M
-
     rng = np.random.default_rng(8)
     for scale in ([0.5, 0.01], [0.02, 0.3], [1.0, 1.0], [3.0, 0.1]):
         angle = rng.uniform(-np.pi, np.pi)
@@ -178,8 +174,6 @@ def test_mlp_kernel_degree_equals_the_numpy_forward():
 
 
 def test_cloud_major_axis_kernel_equals_the_principal_eigenvector():
-    from slamcore.degradation import _kernels
-
     rng = np.random.default_rng(11)
     for scale in ([1.0, 0.1], [0.1, 1.0], [0.5, 0.4]):
         xy = np.ascontiguousarray(rng.normal(size=(30, 2)) * scale @ [[0.8, -0.6], [0.6, 0.8]])

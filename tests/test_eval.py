@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from rich.console import Console
 
 from slamcore.eval import ErrorStats, align_se2, associate, ate, map_error, rpe, score_relations
 from slamcore.eval._kernels import squared_distance_transform
@@ -287,8 +288,6 @@ def test_wall_surface_excludes_the_inside_of_thick_walls():
 
 
 def test_report_tables_render(datasets=None):
-    from rich.console import Console
-
     console = Console(record=True, width=120)
     trajectory = _random_trajectory(10)
     console.print(relations_table(score_relations(trajectory, _relations_of(trajectory, [(0, 1)]))))

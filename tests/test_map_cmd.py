@@ -11,7 +11,7 @@ import typer
 from PIL import Image
 from typer.testing import CliRunner
 
-from slamcore.cli import map_cmds
+from slamcore.cli import app, map_cmds
 from slamcore.grid import OccupancyGrid, load_ros_map
 from slamcore.io.carmen import CarmenWriter, flaser_geometry
 from slamcore.types import LaserScan, Odometry, Pose2D
@@ -206,8 +206,6 @@ def test_intel_map_from_logged_poses_is_consistent(datasets, tmp_path):
 
 
 def test_map_is_a_command_of_the_slam_app():
-    from slamcore.cli import app
-
     result = CliRunner().invoke(app, ["map", "--help"])
     assert result.exit_code == 0
     assert "--pose" in result.output and "--resolution" in result.output

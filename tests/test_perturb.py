@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import math
 
 import numpy as np
@@ -135,8 +136,6 @@ def test_perturb_updates_robotlaser_poses_with_their_offset(tmp_path):
 
 
 def test_perturb_reads_and_writes_gzip(tmp_path):
-    import gzip
-
     source = _log(tmp_path)
     packed = tmp_path / "in.log.gz"
     packed.write_bytes(gzip.compress(source.read_bytes()))

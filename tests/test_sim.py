@@ -5,10 +5,16 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import math
+from collections import deque
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from slamcore.cli import app
+from slamcore.grid import OccupancyGrid
+from slamcore.io.carmen import read_log
+from slamcore.io.tum import read_tum
 from slamcore.sim import (
     LIDAR_PRESETS,
     ROUTE_CLEARANCE_M,
@@ -25,11 +31,17 @@ from slamcore.sim._kernels import (
     cast_rays,
     cast_rays_skipping,
     descend,
+    flood_fill,
     geodesic_distance,
+    noisy_readings,
+    occlude_with_discs,
     squared_distance_transform,
 )
+from slamcore.sim.mapfile import write_ros_map
+from slamcore.sim.people import Person
 from slamcore.sim.robot import integrate_arc, split_legs
-from slamcore.sim.sensors import WheelOdometry
+from slamcore.sim.routes import exploration_route
+from slamcore.sim.sensors import Imu, WheelOdometry
 from slamcore.types import LaserScan, Pose2D
 
 # A one-beam, 1 Hz LiDAR: cheap scans for tests that only need the motion.
@@ -216,10 +228,6 @@ def test_geodesic_distance_matches_dijkstra_and_descent_reaches_the_start():
 
 
 def test_flood_fill_matches_a_breadth_first_reference():
-    from collections import deque
-
-    from slamcore.sim._kernels import flood_fill
-
     rng = np.random.default_rng(15)
     passable = rng.random((30, 40)) > 0.35
     passable[0, 0] = True
@@ -434,8 +442,6 @@ def test_wheel_slip_events_are_recorded_and_make_one_wheel_over_read():
 
 
 def test_imu_at_rest_shows_its_bias_and_noise():
-    from slamcore.sim.sensors import Imu
-
     noise = ImuNoise(gyro_bias=0.01, gyro_bias_walk=0.0, gyro_noise_density=1e-3)
     imu = Imu(noise, 0.0, np.random.default_rng(8))
     gyro = np.array([imu.measure(0.0, 0.0, 0.0, 0.0)[0] for _ in range(10000)])
@@ -444,8 +450,6 @@ def test_imu_at_rest_shows_its_bias_and_noise():
 
 
 def test_gyro_bias_random_walk_grows_with_the_square_root_of_time():
-    from slamcore.sim.sensors import Imu
-
     noise = ImuNoise(gyro_bias=0.0, gyro_bias_walk=0.01, gyro_noise_density=0.0)
     rng = np.random.default_rng(9)
     final = [Imu(noise, 0.0, rng) for _ in range(400)]
@@ -456,8 +460,6 @@ def test_gyro_bias_random_walk_grows_with_the_square_root_of_time():
 
 
 def test_gyro_scale_error_scales_the_measured_yaw_rate():
-    from slamcore.sim.sensors import Imu
-
     noise = dataclasses.replace(ImuNoise.perfect(), gyro_scale_error=0.01)
     imu = Imu(noise, 0.0, np.random.default_rng(0))
     gyro, *_ = imu.measure(0.5, 0.0, 0.0, 0.0)
@@ -642,8 +644,6 @@ def test_hospital_has_a_ward_layout():
 
 
 def test_ros_map_world_loads_the_map_and_generates_a_clear_closed_route(tmp_path):
-    from slamcore.sim.mapfile import write_ros_map
-
     data = np.zeros((120, 200), dtype=np.int8)  # 10 m x 6 m at 0.05 m
     data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
     data[:80, 100] = 100  # an inner wall leaving a 2 m gap at the top
@@ -666,8 +666,6 @@ def test_ros_map_world_loads_the_map_and_generates_a_clear_closed_route(tmp_path
 
 
 def test_make_world_accepts_a_ros_map_path(tmp_path):
-    from slamcore.sim.mapfile import write_ros_map
-
     data = np.zeros((60, 80), dtype=np.int8)
     data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
     write_ros_map(data, 0.05, (0.0, 0.0), tmp_path / "small.yaml")
@@ -691,12 +689,6 @@ def test_integrate_arc_is_exact_for_a_full_circle():
 
 
 def test_slam_sim_writes_log_ground_truth_and_map(tmp_path):
-    from typer.testing import CliRunner
-
-    from slamcore.cli import app
-    from slamcore.io.carmen import read_log
-    from slamcore.io.tum import read_tum
-
     result = CliRunner().invoke(
         app, ["sim", "corridor", "--out", str(tmp_path), "--duration", "2", "--seed", "3", "--slip"]
     )
@@ -720,11 +712,6 @@ def test_slam_sim_writes_log_ground_truth_and_map(tmp_path):
 
 
 def test_slam_sim_perfect_odometry_logs_the_true_motion(tmp_path):
-    from typer.testing import CliRunner
-
-    from slamcore.cli import app
-    from slamcore.io.carmen import read_log
-
     result = CliRunner().invoke(
         app, ["sim", "loop", "-o", str(tmp_path), "-d", "1", "--odometry", "perfect", "--no-png"]
     )
@@ -748,10 +735,6 @@ def test_odometry_drift_of_the_presets_is_ordered():
 
 
 def test_slam_sim_drives_a_route_file_and_refuses_one_through_a_wall(tmp_path):
-    from typer.testing import CliRunner
-
-    from slamcore.cli import app
-
     good, bad = tmp_path / "good.txt", tmp_path / "bad.txt"
     good.write_text("# x y\n3.0 6.8\n8.0 6.8\n")
     bad.write_text("3.0 6.8\n3.0 20.0\n")
@@ -766,8 +749,6 @@ def test_slam_sim_drives_a_route_file_and_refuses_one_through_a_wall(tmp_path):
 
 
 def test_sick_lms_runs_are_written_as_flaser(tmp_path):
-    from slamcore.io.carmen import read_log
-
     sim = Simulator(make_world("office"), lidar=LIDAR_PRESETS["sick_lms"], seed=1)
     paths = sim.write(tmp_path, duration_s=1.0)
     lasers = [r for r in read_log(paths["log"]) if r.kind == "laser"]
@@ -776,19 +757,12 @@ def test_sick_lms_runs_are_written_as_flaser(tmp_path):
 
 
 def test_slam_sim_reports_an_unknown_world_in_one_line():
-    from typer.testing import CliRunner
-
-    from slamcore.cli import app
-
     result = CliRunner().invoke(app, ["sim", "atlantis"])
     assert result.exit_code == 1
     assert "unknown world" in result.output and "Traceback" not in result.output
 
 
 def test_map_from_the_logged_laser_poses_lies_on_the_true_walls(tmp_path):
-    from slamcore.grid import OccupancyGrid
-    from slamcore.io.carmen import read_log
-
     world = make_world("office")
     paths = Simulator(world, seed=2).write(tmp_path, duration_s=5.0)
     grid = OccupancyGrid(resolution=0.05)
@@ -805,8 +779,6 @@ def test_map_from_the_logged_laser_poses_lies_on_the_true_walls(tmp_path):
 
 
 def test_exploration_route_starts_where_asked_and_rejects_a_start_in_a_wall():
-    from slamcore.sim.routes import exploration_route
-
     world = box_world()
     route = exploration_route(world, start=(2.0, 2.0), coverage_radius=2.0)
     assert np.hypot(*(route[0] - (2.0, 2.0))) < 0.1 and np.hypot(*(route[-1] - route[0])) < 1e-9
@@ -821,8 +793,6 @@ def test_exploration_route_starts_where_asked_and_rejects_a_start_in_a_wall():
 
 
 def test_disc_occlusion_matches_the_analytic_first_intersection():
-    from slamcore.sim._kernels import occlude_with_discs
-
     rng = np.random.default_rng(13)
     n, p = 2000, 6
     xs, ys = rng.uniform(0.0, 10.0, n), rng.uniform(0.0, 10.0, n)
@@ -846,8 +816,6 @@ def test_disc_occlusion_matches_the_analytic_first_intersection():
 
 
 def test_people_walk_back_and_forth_at_their_speed_with_pauses():
-    from slamcore.sim.people import Person
-
     person = Person((0.0, 0.0), (4.0, 0.0), speed=1.0, pause=2.0, phase=0.0)
     xs = [person.position(t)[0] for t in (0.0, 1.0, 4.0, 5.0, 6.0, 7.0, 10.0, 11.0, 12.0)]
     np.testing.assert_allclose(xs, [0.0, 1.0, 4.0, 4.0, 4.0, 3.0, 0.0, 0.0, 0.0], atol=1e-12)
@@ -882,8 +850,6 @@ def test_people_are_placed_clear_of_walls_and_seen_by_the_lidar_but_not_in_the_m
 
 
 def test_noisy_readings_kernel_matches_a_numpy_reference():
-    from slamcore.sim._kernels import noisy_readings
-
     rng = np.random.default_rng(14)
     n = 5000
     true = rng.uniform(0.0, 12.0, n)
