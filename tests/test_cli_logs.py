@@ -147,3 +147,27 @@ def test_info_on_the_aces_log_reports_its_50_m_no_return_value(datasets):
     assert re.search(r"FLASER\s+│\s+180\s+│\s+179\s+│\s+-90\s+│\s+50\s+│\s+49.91", result.output)
     assert re.search(r"ODOM\s+│\s+7814\b.*│\s+440\s+│", result.output)  # 440 stamped 0
     assert "NEFF (not read)" in result.output
+
+
+def test_info_reports_an_inferred_no_return_code_and_a_stuck_beam(tmp_path):
+    rng = np.random.default_rng(0)
+    ranges = rng.uniform(0.5, 40.0, size=(120, 181)).round(2)
+    ranges[rng.random(ranges.shape) < 0.08] = 51.15
+    ranges[:, 180] = 50.0
+    lines = [
+        f"FLASER 181 {' '.join(f'{r:.2f}' for r in row)} 0 0 0 0 0 0 {k}.0 h {k}.0\n"
+        for k, row in enumerate(ranges)
+    ]
+    path = tmp_path / "quirky.log"
+    path.write_text("".join(lines))
+    result = _run("info", path)
+    assert result.exit_code == 0, result.output
+    assert re.search(r"no-return code\s+│\s+readings >= 51.15 m", result.output)
+    assert "beam 180 reads 50.00 m" in result.output
+    assert re.search(r"FLASER\s+│\s+181\s+│\s+180\s+│\s+-90\s+│\s+51.15", result.output)
+
+
+def test_replay_scores_ate_against_a_carmen_log(tmp_path):
+    result = _run("replay", _log(tmp_path), "--particles", "2", "--gt", _log(tmp_path))
+    assert result.exit_code == 0, result.output
+    assert "ATE after SE(2) alignment" in result.output

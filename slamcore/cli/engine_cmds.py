@@ -16,7 +16,8 @@ from slamcore.engine.replay import laser_spec_from_log, replay_log
 from slamcore.eval.ate import ate
 from slamcore.eval.relations import score_relations
 from slamcore.grid import save_png, save_ros_map
-from slamcore.io.tum import read_tum, write_tum
+from slamcore.io import load_trajectory
+from slamcore.io.tum import write_tum
 
 
 def register(app: typer.Typer) -> None:
@@ -44,7 +45,8 @@ def replay(
     offset: Annotated[float, typer.Option(help="seconds subtracted from relation stamps")] = 0.0,
     tol: Annotated[float, typer.Option(help="relation stamp matching tolerance, s")] = 0.0,
     gt: Annotated[
-        Path | None, typer.Option(help="ground-truth TUM trajectory for ATE", exists=True)
+        Path | None,
+        typer.Option(help="ground truth for ATE: a TUM file or a CARMEN log", exists=True),
     ] = None,
     seed: Annotated[int, typer.Option(help="random seed of the filter")] = 0,
     max_scans: Annotated[int | None, typer.Option(help="stop after this many scans")] = None,
@@ -151,7 +153,7 @@ def _print_relations(trajectory, relations: Path, offset: float, tol: float) -> 
 
 
 def _print_ate(trajectory, gt: Path) -> None:
-    result = ate(trajectory, read_tum(gt))
+    result = ate(trajectory, load_trajectory(gt))
     table = Table(title=f"ATE after SE(2) alignment ({result.n_matched} poses matched)")
     for column in ("error", "rmse", "mean", "median", "std", "max"):
         table.add_column(column, justify="right")

@@ -114,6 +114,10 @@ def _print_info(log: Path, reader, spans: dict[str, list[float]], lasers: dict[s
             )
         console.print(table)
 
+    model = reader.laser_model
+    if model is not None:
+        _print_laser_model(model)
+
     ordered = [span for span in spans.values() if span[1] >= span[0]]
     duration = max(s[1] for s in ordered) - min(s[0] for s in ordered) if ordered else 0.0
     console.print(
@@ -122,6 +126,31 @@ def _print_info(log: Path, reader, spans: dict[str, list[float]], lasers: dict[s
     )
     for warning in reader.warnings[:5]:
         console.print(f"[yellow]warning:[/] {warning}", highlight=False)
+
+
+def _print_laser_model(model) -> None:
+    """What the reader inferred about the scanner from its first scans."""
+    table = Table(title=f"Inferred laser model (first {model.scans} scans)")
+    table.add_column("item")
+    table.add_column("value", justify="right")
+    if model.no_return_threshold is None:
+        code = "none found (readings spread to the top)"
+    else:
+        spikes = ", ".join(f"{value:.2f} m x {count}" for value, count in model.spikes)
+        code = f"readings >= {model.no_return_threshold:.2f} m ({spikes})"
+    table.add_row("no-return code", code)
+    table.add_row("farthest real return (p99.9)", f"{model.max_observed_range:.2f} m")
+    stuck = ", ".join(
+        f"beam {beam} reads {value:.2f} m"
+        for beam, value in zip(model.stuck_beams, model.stuck_values, strict=True)
+    )
+    table.add_row("stuck beams (dropped)", stuck or "none")
+    layout = (
+        f"{model.beams} beams from {math.degrees(model.angle_min):.2f} deg, "
+        f"{math.degrees(model.angle_increment):.4f} deg apart ({model.layout_source})"
+    )
+    table.add_row("beam layout", layout)
+    console.print(table)
 
 
 def perturb(
