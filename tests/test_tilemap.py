@@ -390,3 +390,17 @@ def test_a_scan_that_changes_nothing_copies_no_shared_tile():
     maps.insert_scans(np.zeros((2, 3)), ranges, angles, 0, 30, 0)
     assert maps.memory_breakdown()["shared_tiles"] == shared  # nothing changed, nothing copied
     assert np.array_equal(maps.dense_log_odds(0), maps.dense_log_odds(1))
+
+
+def test_max_free_range_clears_near_the_sensor_and_still_marks_a_far_end_point():
+    far = np.array([30.0], np.float32), np.zeros(1)
+    limited, full = make_maps(1), make_maps(1)
+    limited.insert_scans(np.zeros((1, 3)), *far, 0, 80, 0, max_free_range=5.0)
+    full.insert_scans(np.zeros((1, 3)), *far, 0, 80, 0)
+    grid = limited.to_grid(0)
+    col, row = grid.world_to_cell(30.0 + RES / 2, RES / 2)
+    assert grid.log_odds[row, col] > 0  # the far wall is there
+    near_col, _ = grid.world_to_cell(4.0, RES / 2)
+    mid_col, _ = grid.world_to_cell(15.0, RES / 2)
+    assert grid.log_odds[row, near_col] < 0 and grid.log_odds[row, mid_col] == 0
+    assert limited.n_live_tiles < full.n_live_tiles / 3  # no tiles along the unseen stretch

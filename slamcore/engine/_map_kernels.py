@@ -219,7 +219,7 @@ def _particle_tile_bound(start, end, k, kind, tile_size, base_x, base_y):
 @njit(cache=True, nogil=True)
 def insert_rays(
     pool, pyramid, refcount, free_stack, free_top, tables, stamps, version, base_x, base_y,
-    tile_size, start, end, kind, particles, first, l_occ, l_free, l_min, l_max,
+    tile_size, start, end, kind, particles, first, l_occ, l_free, l_min, l_max, free_cells,
 ):  # fmt: skip
     """Ray-cast one scan into the maps of ``particles[first:]``, copy-on-write.
 
@@ -231,7 +231,12 @@ def insert_rays(
     kernel stops and returns ``(position in particles, slots needed)`` so that the caller grows
     the pool and calls again with ``first`` = that position: every particle is processed
     exactly once. Returns ``(len(particles), 0)`` when done.
+
+    ``free_cells`` > 0 limits the free space a beam clears to that many cells (Euclidean) from
+    the sensor: farther cells on the line are left as they are, so a long beam marks its end
+    point without allocating every tile on its way. 0 clears the whole line.
     """
+    free_sq = free_cells * free_cells
     for k in range(first, particles.shape[0]):
         need = _particle_tile_bound(start, end, k, kind, tile_size, base_x, base_y)
         if free_top[0] < need:
@@ -265,7 +270,8 @@ def insert_rays(
             owned = slot >= 0 and refcount[slot] == 1
             while cx != x1 or cy != y1:
                 old = pool[slot, ly, lx] if slot >= 0 else np.float32(0.0)
-                if _changes(old, l_free, l_min, l_max):
+                near = free_sq <= 0 or (cx - x0) ** 2 + (cy - y0) ** 2 <= free_sq
+                if near and _changes(old, l_free, l_min, l_max):
                     if not owned:
                         slot = _writable_slot(
                             pool, pyramid, refcount, free_stack, free_top, tables, p, ty, tx

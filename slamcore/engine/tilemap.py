@@ -189,6 +189,7 @@ class TiledMapSet:
         max_clear_range: float,
         particles: np.ndarray | None = None,
         usable_range: float | None = None,
+        max_free_range: float | None = None,
     ) -> None:
         """Integrate one scan into the map of every particle (or of ``particles`` only).
 
@@ -204,6 +205,8 @@ class TiledMapSet:
         particles : int (P,) indices of the particles to update, default all.
         usable_range : real returns farther than this (m) mark no obstacle and only clear up
             to it (GMapping's ``maxUrange``); None = no limit.
+        max_free_range : free space is cleared only this far from the sensor (m); a longer
+            beam still marks its end point. None = the whole beam.
         """
         poses = np.ascontiguousarray(sensor_poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape != (self.n_particles, 3):
@@ -233,13 +236,14 @@ class TiledMapSet:
         cells = np.concatenate((start, end[:, used, :].reshape(-1, 2)))
         self._ensure_cells(cells.min(axis=0), cells.max(axis=0))
         base = self._tile_origin * self.tile_size
+        free_cells = 0 if not max_free_range else max(int(max_free_range / self.resolution), 1)
         position = 0
         while position < selected.size:
             position, need = kernels.insert_rays(
                 self._pool, self._pyramid, self._refcount, self._free_stack, self._free_top,
                 self._tables, self._stamps, self.version, int(base[0]), int(base[1]),
                 self.tile_size, start, end, kind, selected, position,
-                self.l_occ, self.l_free, self.l_min, self.l_max,
+                self.l_occ, self.l_free, self.l_min, self.l_max, free_cells,
             )  # fmt: skip
             if position < selected.size:
                 capacity = self._pool.shape[0]
