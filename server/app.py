@@ -14,19 +14,20 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from server.auth import TokenAuth
+from server.api.auth import TokenAuth
+from server.api.limits import BodyLimitMiddleware
+from server.api.metrics import Metrics
 from server.errors import ServiceError
-from server.ingest_queue import QueueClosed
-from server.jobs import JobManager
-from server.limits import BodyLimitMiddleware
-from server.manager import SessionManager
-from server.maps import MapStore
-from server.metrics import Metrics
-from server.orders import TRACK_PERIOD_S, OrderBook
+from server.features.jobs import JobManager
+from server.features.orders import TRACK_PERIOD_S, OrderBook
+from server.features.viewer3d import Viewer3D
 from server.routes import jobs, live, maps, ops, orders, sessions
+from server.sessions.ingest_queue import QueueClosed
+from server.sessions.manager import SessionManager
+from server.sessions.warmup import warm_up
 from server.settings import Settings
-from server.store import Store
-from server.warmup import warm_up
+from server.storage.maps import MapStore
+from server.storage.store import Store
 from slamcore.types import SensorDataError
 
 log = logging.getLogger("slam.server")
@@ -43,13 +44,11 @@ def _start_viewer(app: FastAPI, settings: Settings, manager: SessionManager):
     if not settings.viser_enabled:
         return None
     try:
-        from server.viewer3d import Viewer3D
-    except ImportError as exc:
-        log.warning("3-D view unavailable: %s", exc)
-        return None
-    try:
         viewer = Viewer3D(manager, host=settings.host, port=settings.viser_port)
         viewer.start()
+    except ImportError as exc:  # viser is not installed
+        log.warning("3-D view unavailable: %s", exc)
+        return None
     except Exception as exc:  # the API must come up even if the 3-D view cannot
         log.warning("3-D view failed to start: %r", exc)
         return None

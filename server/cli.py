@@ -2,13 +2,67 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
 from slamcore.cli import app
+from slamcore.cli.common import fail
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``serve`` to the ``slam`` app (once)."""
+    if any(command.name == "serve" for command in app.registered_commands):
+        return
+
+    @app.command("serve")
+    def serve(
+        host: Annotated[str | None, typer.Option(help="Bind address [SLAM_HOST].")] = None,
+        port: Annotated[int | None, typer.Option(help="HTTP port [SLAM_PORT].")] = None,
+        data_dir: Annotated[
+            Path | None, typer.Option(help="Maps, jobs, checkpoints [SLAM_DATA_DIR].")
+        ] = None,
+        logs_dir: Annotated[
+            Path | None, typer.Option(help="Replayable logs [SLAM_LOGS_DIR].")
+        ] = None,
+        demo: Annotated[
+            bool, typer.Option("--demo", help="Also drive a simulated hospital robot.")
+        ] = False,
+        viser: Annotated[
+            bool | None, typer.Option("--viser/--no-viser", help="3-D view [SLAM_VISER_ENABLED].")
+        ] = None,
+        viser_port: Annotated[int | None, typer.Option(help="3-D view port.")] = None,
+        log_level: Annotated[str, typer.Option(help="debug, info, warning.")] = "info",
+    ) -> None:
+        """Run the SLAM web service (API, live streams, dashboard, 3-D view)."""
+        # pydantic-settings, uvicorn, FastAPI and the engine load only to serve, so that the
+        # other slam commands start fast
+        from server.run import serve_forever
+        from server.settings import Settings
+
+        overrides = {
+            key: value
+            for key, value in {
+                "host": host,
+                "port": port,
+                "data_dir": data_dir,
+                "logs_dir": logs_dir,
+                "viser_enabled": viser,
+                "viser_port": viser_port,
+            }.items()
+            if value is not None
+        }
+        try:
+            settings = Settings(**overrides)
+            settings.check_safe_to_bind()
+        except ValueError as exc:
+            fail(str(exc))
+        serve_forever(settings, demo=demo, log_level=log_level)
 
 
 def _register_server_commands() -> None:
-    from server import commands
-
-    commands.register(app)
+    register(app)
 
 
 def main() -> None:

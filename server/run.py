@@ -9,7 +9,9 @@ import time
 import uvicorn
 
 from server.app import create_app
+from server.features.demo import DemoRobot
 from server.settings import Settings
+from slamcore.datasets import datasets_dir
 
 log = logging.getLogger("slam.server")
 
@@ -27,8 +29,6 @@ def serve_forever(settings: Settings, demo: bool = False, log_level: str = "info
         level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
     if demo and settings.logs_dir is None:
-        from slamcore.datasets import datasets_dir
-
         shared = datasets_dir()
         if shared is not None:
             settings = settings.model_copy(update={"logs_dir": shared})
@@ -47,8 +47,6 @@ def serve_forever(settings: Settings, demo: bool = False, log_level: str = "info
         if app.state.viser_url:
             print(f"3-D view at {app.state.viser_url}", flush=True)
         if demo:
-            from server.demo import DemoRobot
-
             token = next(iter(settings.operator_tokens), None)
             robot = DemoRobot(f"http://127.0.0.1:{port}", token=token)
             app.state.demo = robot

@@ -29,8 +29,8 @@ import numpy as np
 import uvicorn
 
 from server.app import create_app
+from server.sessions.warmup import room_ranges
 from server.settings import Settings
-from server.warmup import room_ranges
 
 N_BEAMS = 181
 ANGLE_MIN = -math.pi / 2
@@ -72,7 +72,7 @@ def running_server(
 
     def on_ready(app) -> None:
         if demo:
-            from server.demo import DemoRobot
+            from server.features.demo import DemoRobot
 
             demo_box["robot"] = DemoRobot(f"http://127.0.0.1:{port}", token=token)
             demo_box["robot"].start()

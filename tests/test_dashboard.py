@@ -51,7 +51,7 @@ def server(tmp_path_factory):
     import uvicorn
 
     from server.app import create_app
-    from server.demo import DemoRobot
+    from server.features.demo import DemoRobot
     from server.settings import Settings
     from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 
@@ -518,7 +518,7 @@ def slow_paint(cells: np.ndarray) -> np.ndarray:
 
 
 def test_tile_decoding_and_painting_match_a_numpy_reference(page):
-    from server.tiles import encode_cells
+    from server.sessions.tiles import encode_cells
 
     rng = np.random.default_rng(11)
     cells = rng.integers(-1, 101, size=(23, 37)).astype(np.int8)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
-from server.engine_io import laser_to_dict
+from server.sessions.engine_io import laser_to_dict
 from slamcore.engine import SlamEngine
 from slamcore.engine._localization_kernels import (
     likelihood_field_log_weights,
@@ -136,7 +136,7 @@ def _room(half_size=4.0, resolution=0.1) -> OccupancyGrid:
 
 
 def _room_scan(t, x, y, theta):
-    from server.warmup import room_ranges
+    from server.sessions.warmup import room_ranges
 
     ranges = room_ranges(x, y, theta, N_BEAMS)
     return LaserScan.create(t, ranges, LASER.angle_min, LASER.angle_increment, 0.0, 30.0)

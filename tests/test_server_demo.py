@@ -7,8 +7,8 @@ import time
 
 from websockets.sync.client import connect
 
-from server.demo import ROBOT_ID
-from server.tiles import decode_cells
+from server.features.demo import ROBOT_ID
+from server.sessions.tiles import decode_cells
 from tests.server_fixtures import running_server
 
 

@@ -8,7 +8,7 @@ import math
 import pytest
 from websockets.sync.client import connect
 
-from server.warmup import room_grid
+from server.sessions.warmup import room_grid
 from tests.server_fixtures import FAST_CONFIG, LASER, N_BEAMS, running_server
 
 

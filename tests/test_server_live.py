@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
-from server.tiles import decode_cells
+from server.sessions.tiles import decode_cells
 from tests.server_fixtures import FAST_CONFIG, LASER, running_server, simulated_drive
 
 

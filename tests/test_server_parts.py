@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from server.files import check_name, resolve_under
-from server.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
-from server.tiles import changed_tiles, decode_cells, encode_cells, encode_tiles
+from server.sessions.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
+from server.sessions.tiles import changed_tiles, decode_cells, encode_cells, encode_tiles
+from server.storage.files import check_name, resolve_under
 
 
 def test_full_queue_drops_the_oldest_scan_and_keeps_odometry():
@@ -109,8 +109,9 @@ def test_map_names_are_plain_file_names():
 
 
 def test_a_session_survives_an_engine_that_raises():
-    from server import engine_io
-    from server.session import Rates, Session
+    from server.sessions import engine_io
+    from server.sessions.publisher import Rates
+    from server.sessions.session import Session
     from slamcore.engine import SlamEngine
     from slamcore.types import LaserSpec, Odometry
     from tests.server_fixtures import ANGLE_INCREMENT, ANGLE_MIN, N_BEAMS, simulated_drive
@@ -136,7 +137,7 @@ def test_a_session_survives_an_engine_that_raises():
         futures = []
         for kind, body in simulated_drive(6):
             if kind == "odometry":
-                session.submit_odometry(Odometry.create(**body))
+                session.submit(Odometry.create(**body))
             else:
                 futures.append(session.submit_scan(body))
         outcomes = []

@@ -12,7 +12,7 @@ import yaml
 from PIL import Image
 from websockets.sync.client import connect
 
-from server.files import atomic_directory, atomic_write_bytes, remove_temporaries
+from server.storage.files import atomic_directory, atomic_write_bytes, remove_temporaries
 from slamcore.io.carmen import CarmenWriter
 from slamcore.types import LaserScan, Odometry
 from tests.server_fixtures import (

@@ -11,8 +11,7 @@ import httpx
 import numpy as np
 import pytest
 
-from server.session import SessionView
-from server.viewer3d import (
+from server.features.viewer3d import (
     FREE_RGB,
     OCCUPIED_RGB,
     UNKNOWN_RGB,
@@ -24,6 +23,7 @@ from server.viewer3d import (
     wall_points,
     yaw_to_wxyz,
 )
+from server.sessions.session import SessionView
 from slamcore.grid import OccupancyGrid
 from slamcore.types import PoseEstimate
 

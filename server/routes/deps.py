@@ -7,12 +7,12 @@ from typing import Annotated, Any
 from fastapi import Depends, HTTPException, Request, status
 from pydantic import ValidationError
 
-from server.auth import Principal, principal_for_request, require_operator, require_viewer
-from server.jobs import JobManager
-from server.manager import SessionManager
-from server.maps import MapStore
-from server.session import Session
+from server.api.auth import Principal, principal_for_request, require_operator, require_viewer
+from server.features.jobs import JobManager
+from server.sessions.manager import SessionManager
+from server.sessions.session import Session
 from server.settings import Settings
+from server.storage.maps import MapStore
 
 
 def get_settings(request: Request) -> Settings:

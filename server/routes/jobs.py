@@ -13,11 +13,11 @@ from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
 from fastapi.responses import FileResponse
 from pydantic import ValidationError
 
+from server.api.schemas import JobCreate, JobPublic, JobsPublic
 from server.errors import BadInput, NotFound, TooLarge
-from server.files import TEMP_PREFIX, resolve_under
 from server.routes.deps import JobsDep, Operator, SettingsDep, Viewer, config_error
-from server.schemas import JobCreate, JobPublic, JobsPublic
-from slamcore.engine import EngineConfig
+from server.sessions import engine_io
+from server.storage.files import TEMP_PREFIX, resolve_under
 
 router = APIRouter(prefix="/api/v1", tags=["jobs"])
 
@@ -27,7 +27,7 @@ UPLOAD_CHUNK = 1 << 20
 
 def _check_config(config: dict) -> None:
     try:
-        EngineConfig().with_overrides(config)
+        engine_io.build_config(config)
     except ValidationError as exc:
         raise config_error(exc, ("body", "config")) from None
 

@@ -21,12 +21,11 @@ from typing import Any
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
-from server import engine_io
-from server.auth import principal_for_websocket
+from server.api.auth import principal_for_websocket
+from server.api.schemas import ImuIn, OdometryIn, ScanIn
 from server.errors import NotFound, ServiceError
-from server.routes.sessions import _imu, _odometry
-from server.schemas import ImuIn, OdometryIn, ScanIn
-from server.stream import StreamClient
+from server.sessions import engine_io
+from server.sessions.stream import StreamClient
 
 log = logging.getLogger("slam.server")
 
@@ -34,6 +33,7 @@ router = APIRouter(prefix="/api/v1", tags=["live"])
 
 POLICY_VIOLATION = 1008
 SENDER_QUEUE = 4096
+SENSOR_BODIES = {"odometry": OdometryIn, "imu": ImuIn}  # scans: built against the session laser
 
 
 async def _accept_session(websocket: WebSocket, session_id: str, ingest: bool):
@@ -124,10 +124,8 @@ def _handle(session, text: str, answer, pending: set) -> dict[str, Any] | None:
     message_id = data.pop("id", None)
     kind = data.pop("type", None)
     try:
-        if kind == "odometry":
-            session.submit_odometry(_odometry(OdometryIn.model_validate(data)))
-        elif kind == "imu":
-            session.submit_imu(_imu(ImuIn.model_validate(data)))
+        if kind in SENSOR_BODIES:
+            session.submit(SENSOR_BODIES[kind].model_validate(data).to_message())
         elif kind == "scan":
             future = session.submit_scan(ScanIn.model_validate(data).model_dump())
             task = asyncio.get_running_loop().create_task(answer(future, message_id))

@@ -8,11 +8,11 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, UploadFile, status
 from fastapi.responses import FileResponse
 
+from server.api.schemas import MapCreate, MapPublic, MapsPublic, Name
 from server.errors import TooLarge
-from server.maps import MEDIA_TYPES, public_map
 from server.routes.deps import ManagerDep, MapsDep, Operator, SettingsDep, Viewer
 from server.routes.sessions import save_session_map
-from server.schemas import MapCreate, MapPublic, MapsPublic, Name
+from server.storage.maps import MEDIA_TYPES, public_map
 
 router = APIRouter(prefix="/api/v1", tags=["maps"])
 

@@ -6,9 +6,9 @@ from fastapi import APIRouter, Request, Response, status
 from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST
 
+from server.api.schemas import ConfigPublic, LogsPublic
 from server.routes.deps import SettingsDep, Viewer
 from server.routes.jobs import LOG_SUFFIXES
-from server.schemas import ConfigPublic, LogsPublic
 
 router = APIRouter(tags=["operations"])
 

@@ -6,10 +6,10 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, status
 
-from server.auth import Principal, principal_for_request
-from server.orders import OrderBook
+from server.api.auth import Principal, principal_for_request
+from server.api.schemas import OrderCreate, OrderPublic, OrdersPublic
+from server.features.orders import OrderBook
 from server.routes.deps import Operator
-from server.schemas import OrderCreate, OrderPublic, OrdersPublic
 
 router = APIRouter(prefix="/api/v1", tags=["orders"])
 

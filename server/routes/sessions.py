@@ -9,9 +9,19 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, status
 from pydantic import ValidationError
 
-from server import engine_io
+from server.api.schemas import (
+    CheckpointsPublic,
+    ImuBody,
+    IngestResult,
+    InitialPoseSet,
+    OdometryBody,
+    PosePublic,
+    ScanBody,
+    SessionCreate,
+    SessionPublic,
+    SessionsPublic,
+)
 from server.errors import BadInput, Conflict
-from server.ingest_queue import QueueClosed
 from server.routes.deps import (
     AnyRole,
     ManagerDep,
@@ -22,22 +32,10 @@ from server.routes.deps import (
     session_for_ingest,
     session_for_read,
 )
-from server.schemas import (
-    CheckpointsPublic,
-    ImuBody,
-    ImuIn,
-    IngestResult,
-    InitialPoseSet,
-    OdometryBody,
-    OdometryIn,
-    PosePublic,
-    ScanBody,
-    SessionCreate,
-    SessionPublic,
-    SessionsPublic,
-)
-from server.session import Session
-from slamcore.types import ImuSample, Odometry, Pose2D
+from server.sessions import engine_io
+from server.sessions.ingest_queue import QueueClosed
+from server.sessions.session import Session
+from slamcore.types import Pose2D
 
 router = APIRouter(prefix="/api/v1", tags=["sessions"])
 
@@ -94,15 +92,9 @@ async def set_initial_pose(
     session = session_for_ingest(manager, session_id, principal)
     _require_localization(session)
     pose = Pose2D(body.x, body.y, body.theta)
-
-    def reset(engine):
-        covariance = None
-        if body.sigma_xy is not None or body.sigma_theta is not None:
-            sigma_xy = body.sigma_xy or engine.config.initial_sigma_xy
-            sigma_theta = body.sigma_theta or engine.config.initial_sigma_theta
-            covariance = [[sigma_xy**2, 0, 0], [0, sigma_xy**2, 0], [0, 0, sigma_theta**2]]
-        engine.set_initial_pose(pose, covariance)
-
+    reset = partial(
+        engine_io.set_initial_pose, pose=pose, sigma_xy=body.sigma_xy, sigma_theta=body.sigma_theta
+    )
     await _call_engine(session, reset)
     return session.public()
 
@@ -112,7 +104,7 @@ async def start_global_localization(session_id: str, manager: ManagerDep, princi
     """Spread a localization session's particles over the map's free space (AMCL's service)."""
     session = session_for_ingest(manager, session_id, principal)
     _require_localization(session)
-    await _call_engine(session, lambda engine: engine.start_global_localization())
+    await _call_engine(session, engine_io.start_global_localization)
     return session.public()
 
 
@@ -169,11 +161,10 @@ async def save_session_map(session: Session, maps, name: str) -> dict:
     if maps.store.map_name_taken(name):
         raise Conflict(f"a map named {name!r} exists", "name")
 
-    def grab(engine):
-        return engine.occupancy_grid(), engine.trajectory()
-
     try:
-        grid, trajectory = await asyncio.wrap_future(session.call(grab))
+        grid, trajectory = await asyncio.wrap_future(
+            session.call(engine_io.export_grid_and_trajectory)
+        )
     except QueueClosed:
         raise Conflict("session is stopping") from None
     return await asyncio.to_thread(maps.save_grid, name, grid, trajectory, "session", session.id)
@@ -201,14 +192,6 @@ async def resume_session(session_id: str, manager: ManagerDep, principal: Operat
 # --- REST ingest ---------------------------------------------------------------------------
 
 
-def _odometry(message: OdometryIn) -> Odometry:
-    return Odometry.create(**message.model_dump())
-
-
-def _imu(message: ImuIn) -> ImuSample:
-    return ImuSample.create(**message.model_dump())
-
-
 def _result(session: Session, accepted: int, poses=None) -> dict:
     stats = session.stats()
     return {
@@ -227,7 +210,7 @@ async def post_odometry(
     session = session_for_ingest(manager, session_id, principal)
     messages = body if isinstance(body, list) else [body]
     for message in messages:
-        session.submit_odometry(_odometry(message))
+        session.submit(message.to_message())
     return _result(session, len(messages))
 
 
@@ -237,7 +220,7 @@ async def post_imu(session_id: str, body: ImuBody, manager: ManagerDep, principa
     session = session_for_ingest(manager, session_id, principal)
     messages = body if isinstance(body, list) else [body]
     for message in messages:
-        session.submit_imu(_imu(message))
+        session.submit(message.to_message())
     return _result(session, len(messages))
 
 

@@ -11,17 +11,20 @@ import logging
 import threading
 import time
 import uuid
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from server.engine_io import finite_or_none
 from server.errors import BadInput, Conflict, NotFound, ServiceError
-from server.files import atomic_write_bytes
-from server.manager import SessionManager
-from server.maps import MapStore, _write_tum
-from server.store import Store
+from server.sessions import engine_io
+from server.sessions.manager import SessionManager
+from server.storage.files import atomic_write_bytes
+from server.storage.maps import MapStore, write_tum
+from server.storage.store import Store
+from slamcore.eval import ate, score_relations
+from slamcore.io.tum import read_tum
 
 log = logging.getLogger("slam.server")
 
@@ -158,16 +161,15 @@ class JobManager:
                     self._live.pop(record["id"], None)
 
     def _replay(self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel):
-        from slamcore.engine.replay import laser_spec_from_log, log_records
-
-        total = sum(1 for kind, _ in log_records(log_path, lenient=True) if kind == "scan")
+        records = partial(engine_io.log_records, log_path, lenient=True)
+        total = sum(1 for kind, _ in records() if kind == "scan")
         if max_scans is not None:
             total = min(total, max_scans)
         if total == 0:
             raise BadInput("the log has no laser scans", "log")
         session = self.sessions.create(
             robot_id=f"replay-{record['id']}", config=config, seed=seed, job_id=record["id"],
-            persist=False, laser=laser_spec_from_log(log_path, lenient=True),
+            persist=False, laser=engine_io.laser_spec_from_log(log_path, lenient=True),
         )  # fmt: skip
         started = time.time()
         self._update(
@@ -176,16 +178,14 @@ class JobManager:
         )  # fmt: skip
         factor = None if speed == "max" else (1.0 if speed == "realtime" else float(speed))
         try:
-            done = self._feed(
-                record, log_records(log_path, lenient=True), session, factor, total, started, cancel
-            )
+            done = self._feed(record, records(), session, factor, total, started, cancel)
             if cancel.is_set():
                 status = "interrupted" if self._stopping else "cancelled"
                 self._update(record, persist=True, status=status, finished_at=time.time())
                 return
-            grid, trajectory = session.call(
-                lambda engine: (engine.occupancy_grid(), np.asarray(engine.trajectory()))
-            ).result(FINAL_WAIT_S)
+            grid, trajectory = session.call(engine_io.export_grid_and_trajectory).result(
+                FINAL_WAIT_S
+            )
         finally:
             self.sessions.remove(session.id)
         result = self._results(record, grid, trajectory, ground_truth)
@@ -210,14 +210,10 @@ class JobManager:
                 delay = due - time.monotonic()
                 if delay > 0:
                     cancel.wait(delay)
+            if kind == "scan":
+                done += 1
             try:
-                if kind == "odom":
-                    session.submit_odometry(message, block=True)
-                elif kind == "imu":
-                    session.submit_imu(message, block=True)
-                else:
-                    done += 1
-                    session.submit_scan(_scan_fields(message), block=True)
+                session.submit(message, block=True)
             except ServiceError as exc:  # one bad record in a log does not end the replay
                 skipped += 1
                 if skipped <= MAX_REPORTED_SKIPS:
@@ -242,7 +238,7 @@ class JobManager:
         folder = self.root / record["id"]
         folder.mkdir(parents=True, exist_ok=True)
         staged = folder / ".tmp-trajectory.tum"
-        _write_tum(staged, trajectory)
+        write_tum(staged, trajectory)
         atomic_write_bytes(folder / "trajectory.tum", staged.read_bytes())
         staged.unlink()
         meta = self.maps.save_grid(
@@ -270,17 +266,6 @@ class JobManager:
         return path
 
 
-def _scan_fields(scan) -> dict[str, Any]:
-    return {
-        "timestamp": scan.timestamp,
-        "ranges": scan.ranges,
-        "angle_min": scan.angle_min,
-        "angle_increment": scan.angle_increment,
-        "range_min": scan.range_min,
-        "range_max": scan.range_max,
-    }
-
-
 def evaluate(
     trajectory: np.ndarray, ground_truth: Path, offset: float = 0.0, tolerance: float = 0.0
 ) -> dict[str, Any]:
@@ -289,9 +274,6 @@ def evaluate(
     A ``.relations`` file gives the relations metric (``offset`` s subtracted from its stamps,
     ends matched within ``tolerance`` s); anything else is read as TUM and gives the ATE.
     """
-    from slamcore.eval import ate, score_relations
-    from slamcore.io.tum import read_tum
-
     if ground_truth.suffix == ".relations":
         result = score_relations(trajectory, ground_truth, offset=offset, tolerance=tolerance)
         values = {
@@ -312,4 +294,6 @@ def evaluate(
             "trans_mean_m": stats.translation.mean,
             "rot_rmse_deg": stats.rotation_deg.rmse,
         }
-    return {key: finite_or_none(v) if isinstance(v, float) else v for key, v in values.items()}
+    return {
+        key: engine_io.finite_or_none(v) if isinstance(v, float) else v for key, v in values.items()
+    }

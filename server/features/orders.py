@@ -19,8 +19,8 @@ import uuid
 from typing import Any
 
 from server.errors import Conflict, NotFound
-from server.manager import SessionManager
-from server.store import Store
+from server.sessions.manager import SessionManager
+from server.storage.store import Store
 
 OPEN = ("queued", "waiting", "to_pickup", "to_dropoff")
 TRACK_PERIOD_S = 0.2

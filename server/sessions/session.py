@@ -18,11 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from server import engine_io
-from server.engine_io import MapSnapshot, Scene
 from server.errors import BadInput, Conflict, Unavailable
-from server.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
-from server.publisher import Publisher, Rates
+from server.sessions import engine_io
+from server.sessions.engine_io import Engine, MapSnapshot, Scene, SensorMessage
+from server.sessions.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
+from server.sessions.publisher import Publisher, Rates
+from slamcore.grid import OccupancyGrid
 from slamcore.types import (
     ImuSample,
     LaserScan,
@@ -36,6 +37,14 @@ from slamcore.types import (
 log = logging.getLogger("slam.server")
 
 LATENCY_WINDOW = 2048
+
+# Per sensor message type: its queue kind (also its timestamp guard sensor and metrics label)
+# and the counter of received messages.
+QUEUE_KINDS: dict[type, tuple[str, str]] = {
+    Odometry: (ODOMETRY, "odometry_received"),
+    ImuSample: (IMU, "imu_received"),
+    LaserScan: (SCAN, "scans_received"),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,7 +60,7 @@ class SessionView:
     mode: str
     status: str
     map_version: int
-    grid: Any
+    grid: OccupancyGrid | None
     estimate: PoseEstimate | None
     trajectory: np.ndarray
     particle_poses: np.ndarray
@@ -60,14 +69,14 @@ class SessionView:
 
 
 class Session:
-    """A live engine for one robot. See :class:`server.manager.SessionManager` for the read API."""
+    """One robot's live engine; read API: :class:`server.sessions.manager.SessionManager`."""
 
     def __init__(
         self,
         session_id: str,
         robot_id: str,
         mode: str,
-        engine: Any,
+        engine: Engine,
         laser: LaserSpec | None,
         config_overrides: dict[str, Any],
         queue_size: int,
@@ -132,21 +141,23 @@ class Session:
 
     # --- ingest (any thread; cheap checks, then enqueue) -------------------------------
 
-    def submit_odometry(self, odom: Odometry, block: bool = False) -> None:
-        self._check_time(ODOMETRY, odom.timestamp)
-        self._enqueue(Item(ODOMETRY, odom), "odometry_received", block)
+    def submit(self, message: SensorMessage, block: bool = False) -> Future | None:
+        """Check and queue odometry, an IMU sample or a scan; a scan's future gets its pose.
 
-    def submit_imu(self, imu: ImuSample, block: bool = False) -> None:
-        self._check_time(IMU, imu.timestamp)
-        self._enqueue(Item(IMU, imu), "imu_received", block)
+        Raises :class:`BadInput` for a scan that does not fit the session's laser,
+        :class:`Conflict` for a timestamp going backwards, :class:`Unavailable` when stopping.
+        """
+        kind, counter = QUEUE_KINDS[type(message)]
+        if kind == SCAN:
+            self._check_laser(message)
+        self._check_time(kind, message.timestamp)
+        return self._enqueue(Item(kind, message), counter, block)
 
     def submit_scan(self, fields: dict[str, Any], block: bool = False) -> Future:
-        """Validate a scan against the session's laser and queue it; the future gets the pose."""
-        scan = self._build_scan(fields)
-        self._check_time(SCAN, scan.timestamp)
-        return self._enqueue(Item(SCAN, scan), "scans_received", block)
+        """Build a scan from ingest fields (geometry defaults to the session's laser), queue it."""
+        return self.submit(self._build_scan(fields), block)
 
-    def call(self, function: Callable[[Any], Any]) -> Future:
+    def call(self, function: Callable[[Engine], Any]) -> Future:
         """Run ``function(engine)`` in the worker thread, in order with the queued messages."""
         return self._enqueue(Item(CALL, function), None, False)
 
@@ -171,7 +182,7 @@ class Session:
             return default if value is None else float(value)
 
         try:
-            scan = LaserScan.create(
+            return LaserScan.create(
                 timestamp=fields["timestamp"],
                 ranges=ranges,
                 angle_min=pick("angle_min", laser.angle_min if laser else 0.0),
@@ -180,6 +191,13 @@ class Session:
                 range_max=pick("range_max", laser.range_max if laser else 30.0),
                 intensities=fields.get("intensities"),
             )
+        except SensorDataError as exc:
+            self._reject(SCAN)
+            raise BadInput(exc.message, exc.field) from None
+
+    def _check_laser(self, scan: LaserScan) -> None:
+        """The first scan of a session without a laser sets it; every scan must then fit it."""
+        try:
             with self._lock:
                 if self.laser is None:
                     self.laser = LaserSpec(
@@ -190,7 +208,6 @@ class Session:
         except SensorDataError as exc:
             self._reject(SCAN)
             raise BadInput(exc.message, exc.field) from None
-        return scan
 
     def _check_time(self, sensor: str, timestamp: float) -> None:
         with self._lock:
@@ -270,20 +287,16 @@ class Session:
             log.warning("session %s: publishing failed: %r", self.id, exc)
 
     def _process(self, item: Item) -> Any:
-        if item.kind == ODOMETRY:
-            self.engine.add_odometry(item.payload)
-            return None
-        if item.kind == IMU:
-            self.engine.add_imu(item.payload)
-            return None
         if item.kind == CALL:
             return item.payload(self.engine)
         started = time.perf_counter()
-        estimate = self.engine.add_scan(item.payload)
+        estimate = engine_io.feed(self.engine, item.payload)
+        if estimate is None:
+            return None  # odometry and IMU produce no pose
         engine_s = time.perf_counter() - started
         now = time.monotonic()
         latency = now - item.received
-        map_version = int(self.engine.map_version)
+        map_version = engine_io.map_version(self.engine)
         with self._lock:
             self.map_version = map_version
             self._estimate = estimate

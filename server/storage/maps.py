@@ -19,8 +19,9 @@ import numpy as np
 import yaml
 
 from server.errors import BadInput, Conflict, NotFound
-from server.files import atomic_directory, check_name, remove_temporaries
-from server.store import Store
+from server.storage.files import atomic_directory, check_name, remove_temporaries
+from server.storage.store import Store
+from slamcore.grid import OccupancyGrid, load_ros_map, save_png, save_ros_map
 
 log = logging.getLogger("slam.server")
 
@@ -60,15 +61,13 @@ class MapStore:
     def save_grid(
         self,
         name: str,
-        grid: Any,
+        grid: OccupancyGrid,
         trajectory: np.ndarray | None,
         source: str,
         source_session: str | None = None,
         extra: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
         """Write a grid (and trajectory (n, 4) t x y theta) as a new map; return its metadata."""
-        from slamcore.grid import save_png, save_ros_map
-
         map_id = self._new(name)
         trajectory = np.zeros((0, 4)) if trajectory is None else np.asarray(trajectory)
         meta = {
@@ -87,15 +86,13 @@ class MapStore:
         with atomic_directory(self.root / map_id) as folder:
             save_ros_map(grid, folder / f"{name}.yaml")
             save_png(grid, folder / f"{name}.png")
-            _write_tum(folder / "trajectory.tum", trajectory)
+            write_tum(folder / "trajectory.tum", trajectory)
             (folder / "meta.json").write_text(json.dumps(meta, indent=2))
         self.store.put_map(map_id, name, meta)
         return meta
 
     def import_ros(self, name: str, yaml_bytes: bytes, image_bytes: bytes, image_name: str):
         """Import a ROS map (YAML + PGM/PNG image); it is re-saved in the canonical format."""
-        from slamcore.grid import load_ros_map
-
         self._new(name)
         try:
             description = yaml.safe_load(yaml_bytes.decode("utf-8"))
@@ -138,9 +135,7 @@ class MapStore:
             raise NotFound(f"map {map_id} has no {kind} file", "kind")
         return path
 
-    def load_grid(self, map_id: str):
-        from slamcore.grid import load_ros_map
-
+    def load_grid(self, map_id: str) -> OccupancyGrid:
         return load_ros_map(self.file(map_id, "yaml"))
 
     def delete(self, map_id: str) -> None:
@@ -160,7 +155,7 @@ def public_map(meta: dict[str, Any], prefix: str = "/api/v1/maps") -> dict[str, 
     } | {"files": files}  # fmt: skip
 
 
-def _write_tum(path: Path, trajectory: np.ndarray) -> None:
+def write_tum(path: Path, trajectory: np.ndarray) -> None:
     """TUM lines ``t x y z qx qy qz qw`` for a planar trajectory (n, 4) t x y theta."""
     if trajectory.size == 0:
         path.write_text("")

@@ -1,7 +1,9 @@
-"""The server's only contact surface with :mod:`slamcore.engine`: build, export, convert.
+"""The server's only contact with :mod:`slamcore.engine`: build, load, feed, read, convert.
 
-Everything the stream and the map store need from an engine goes through these functions, in the
-session's worker thread (the engine is single-threaded and not thread-safe).
+Every engine the server runs is made here (through :mod:`slamcore.engine.build`) and every read
+of its state goes through these functions, typed against the :class:`Engine` protocol. They run
+in the session's worker thread (an engine is single-threaded and not thread-safe), except the
+config checks and the plain conversions, which touch no engine.
 """
 
 from __future__ import annotations
@@ -9,23 +11,44 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from slamcore.engine import EngineConfig
+from slamcore.engine.build import build_engine as _build_mapping_engine
+from slamcore.engine.build import build_localizer as _build_localizer
+from slamcore.engine.build import load_engine, load_localizer
+from slamcore.engine.localization import LocalizationSessionConfig, MonteCarloLocalizer
+from slamcore.engine.protocol import Engine, SensorMessage, feed
+from slamcore.engine.replay import laser_spec_from_log, log_records
+from slamcore.grid import OccupancyGrid
 from slamcore.types import LaserSpec, Pose2D, PoseEstimate
 
 __all__ = [
+    "Engine",
     "MapSnapshot",
     "Scene",
+    "SensorMessage",
     "build_config",
     "build_engine",
     "build_localizer",
+    "export_grid_and_trajectory",
     "export_map",
     "export_scene",
+    "feed",
+    "finite_or_none",
     "laser_from_dict",
+    "laser_spec_from_log",
     "laser_to_dict",
+    "load_checkpoint",
+    "log_records",
+    "map_version",
     "pose_to_dict",
+    "save_checkpoint",
+    "set_initial_pose",
+    "start_global_localization",
 ]
 
 
@@ -65,37 +88,75 @@ class Scene:
     scan_world: np.ndarray
 
 
-def build_config(overrides: dict[str, Any], default_particles: int | None = None):
-    """Engine config from nested overrides; raises pydantic ``ValidationError`` on bad fields."""
-    from slamcore.engine import EngineConfig
+# --- configuration and building -----------------------------------------------------------
 
+
+def build_config(overrides: dict[str, Any], default_particles: int | None = None) -> EngineConfig:
+    """Mapping config from nested overrides; raises pydantic ``ValidationError`` on bad fields.
+
+    ``default_particles`` sets ``filter.particles`` unless the overrides set it.
+    """
     config = EngineConfig()
     if default_particles is not None and "particles" not in overrides.get("filter", {}):
         config = config.with_overrides({"filter": {"particles": default_particles}})
     return config.with_overrides(overrides) if overrides else config
 
 
-def build_engine(config, laser: LaserSpec | None, seed: int):
-    from slamcore.engine import SlamEngine
-
-    return SlamEngine(config, laser=laser, seed=seed)
+def build_engine(config: EngineConfig, laser: LaserSpec | None, seed: int) -> Engine:
+    """A mapping engine; ``laser`` None takes the geometry of the first scan."""
+    return _build_mapping_engine(config, laser=laser, seed=seed)
 
 
 def build_localizer(
     overrides: dict[str, Any],
-    grid,
+    grid: OccupancyGrid,
     laser: LaserSpec | None,
     seed: int,
     initial_pose: Pose2D | None = None,
-):
+) -> Engine:
     """A Monte Carlo localizer on ``grid``; ``overrides`` is ``{"localization": {...}}``.
 
-    Raises pydantic ``ValidationError`` naming the bad field (e.g. ``localization.particles``).
+    Without ``initial_pose`` it starts by global localization. Raises pydantic
+    ``ValidationError`` naming the bad field (e.g. ``localization.particles``).
     """
-    from slamcore.engine.localization import LocalizationSessionConfig, MonteCarloLocalizer
-
     config = LocalizationSessionConfig.model_validate(overrides).localization
-    return MonteCarloLocalizer(grid, config, laser=laser, seed=seed, initial_pose=initial_pose)
+    return _build_localizer(grid, config, laser=laser, seed=seed, initial_pose=initial_pose)
+
+
+def load_checkpoint(mode: str, path: str | Path) -> Engine:
+    """The engine of a ``mapping`` or ``localization`` session rebuilt from its checkpoint."""
+    return load_localizer(path) if mode == "localization" else load_engine(path)
+
+
+def save_checkpoint(engine: Engine, path: str | Path) -> None:
+    engine.save_checkpoint(path)
+
+
+# --- localization commands ----------------------------------------------------------------
+
+
+def set_initial_pose(
+    engine: MonteCarloLocalizer,
+    pose: Pose2D,
+    sigma_xy: float | None = None,
+    sigma_theta: float | None = None,
+) -> None:
+    """Re-spread the particles about ``pose`` (map frame); a missing sigma (m, rad) keeps the
+    config's, both missing keep the config's covariance (ROS ``/initialpose``)."""
+    covariance = None
+    if sigma_xy is not None or sigma_theta is not None:
+        sigma_xy = sigma_xy or engine.config.initial_sigma_xy
+        sigma_theta = sigma_theta or engine.config.initial_sigma_theta
+        covariance = [[sigma_xy**2, 0, 0], [0, sigma_xy**2, 0], [0, 0, sigma_theta**2]]
+    engine.set_initial_pose(pose, covariance)
+
+
+def start_global_localization(engine: MonteCarloLocalizer) -> None:
+    """Spread the particles over the map's free space; ``ValueError`` when it has none."""
+    engine.start_global_localization()
+
+
+# --- conversions for the wire (no engine involved) ------------------------------------------
 
 
 def laser_from_dict(data: dict[str, Any]) -> LaserSpec:
@@ -163,7 +224,15 @@ def _degradation(diagnostics: dict[str, Any]) -> float | None:
     return None if value is None else finite_or_none(value)
 
 
-def export_map(engine, seq: int) -> MapSnapshot:
+# --- reading an engine (worker thread) ------------------------------------------------------
+
+
+def map_version(engine: Engine) -> int:
+    """The engine's map counter: it increases whenever the best map changes."""
+    return int(engine.map_version)
+
+
+def export_map(engine: Engine, seq: int) -> MapSnapshot:
     """Copy the engine's best map as ROS int8 cells."""
     grid = engine.occupancy_grid()
     cells = np.ascontiguousarray(grid.to_ros(), dtype=np.int8).copy()
@@ -173,13 +242,13 @@ def export_map(engine, seq: int) -> MapSnapshot:
         version=int(engine.map_version),
         resolution=float(grid.resolution),
         origin=(float(grid.origin[0]), float(grid.origin[1])),
-        tile_size=int(getattr(engine, "tile_size", 64)),
+        tile_size=int(engine.tile_size),
         cells=cells,
         created=time.time(),
     )
 
 
-def export_scene(engine, seq: int, max_particles: int, max_trajectory: int) -> Scene:
+def export_scene(engine: Engine, seq: int, max_particles: int, max_trajectory: int) -> Scene:
     """Copy particles, trajectory and the last scan (subsampled for the wire)."""
     poses, weights = engine.particles()
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
@@ -193,3 +262,8 @@ def export_scene(engine, seq: int, max_particles: int, max_trajectory: int) -> S
         trajectory = trajectory[index]
     scan = np.asarray(engine.last_scan_world(), dtype=np.float64).reshape(-1, 2)
     return Scene(seq, poses.copy(), weights.copy(), trajectory.copy(), scan.copy())
+
+
+def export_grid_and_trajectory(engine: Engine) -> tuple[OccupancyGrid, np.ndarray]:
+    """The best map and its trajectory (n, 4) t x y theta, for saving as a map."""
+    return engine.occupancy_grid(), np.asarray(engine.trajectory())

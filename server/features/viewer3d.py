@@ -27,6 +27,10 @@ from typing import Any
 
 import numpy as np
 
+from server.sessions.manager import SessionManager
+from server.sessions.session import SessionView
+from slamcore.types import PoseEstimate
+
 log = logging.getLogger(__name__)
 
 UPDATE_HZ = 4.0
@@ -169,13 +173,17 @@ class Viewer3D:
     Parameters
     ----------
     manager : object with ``list_sessions() -> list[Session]``; each session has ``id`` and
-        ``view() -> SessionView`` (see ``server.session``).
+        ``view() -> SessionView`` (see ``server.sessions.session``).
     host, port : where viser listens. Port 0 lets viser pick; :attr:`port` tells which.
     update_hz : scene refresh rate (Hz).
     """
 
     def __init__(
-        self, manager: Any, host: str = "127.0.0.1", port: int = 8081, update_hz: float = UPDATE_HZ
+        self,
+        manager: SessionManager,
+        host: str = "127.0.0.1",
+        port: int = 8081,
+        update_hz: float = UPDATE_HZ,
     ) -> None:
         self.manager = manager
         self.host = host
@@ -341,7 +349,7 @@ class Viewer3D:
             f"map version {view.map_version} · {self._shown.trajectory_points} trajectory points"
         )
 
-    def _update_map(self, view: Any) -> None:
+    def _update_map(self, view: SessionView) -> None:
         grid = view.grid
         shown = self._shown
         if grid is None or view.map_version == shown.map_version:
@@ -431,7 +439,7 @@ class Viewer3D:
             )
         shown.trajectory_points = count
 
-    def _update_robot(self, estimate: Any) -> None:
+    def _update_robot(self, estimate: PoseEstimate | None) -> None:
         if estimate is None:
             return
         pose = (float(estimate.x), float(estimate.y), float(estimate.theta))

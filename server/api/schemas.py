@@ -6,6 +6,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from slamcore.types import ImuSample, Odometry
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 OptionalFinite = Annotated[float | None, Field(default=None, allow_inf_nan=False)]
 Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", max_length=64)]
@@ -50,6 +52,10 @@ class OdometryIn(Strict):
     v: OptionalFinite = None
     omega: OptionalFinite = None
 
+    def to_message(self) -> Odometry:
+        """The engine's message; raises ``SensorDataError`` naming a field it refuses."""
+        return Odometry.create(**self.model_dump())
+
 
 class ImuIn(Strict):
     """IMU sample: yaw rate (rad/s), optional accelerations (m/s^2) and absolute yaw (rad)."""
@@ -59,6 +65,10 @@ class ImuIn(Strict):
     accel_x: OptionalFinite = None
     accel_y: OptionalFinite = None
     yaw: OptionalFinite = None
+
+    def to_message(self) -> ImuSample:
+        """The engine's message; raises ``SensorDataError`` naming a field it refuses."""
+        return ImuSample.create(**self.model_dump())
 
 
 class ScanIn(Strict):

@@ -11,13 +11,13 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from server import engine_io
-from server.engine_io import MapSnapshot, Scene
-from server.tiles import changed_tiles
+from server.sessions import engine_io
+from server.sessions.engine_io import Engine, MapSnapshot, Scene
+from server.sessions.tiles import changed_tiles
+from slamcore.grid import OccupancyGrid
 
 TILE_HISTORY = 32
 VIEW_INTEREST_S = 5.0
@@ -46,20 +46,20 @@ class Publisher:
         self._last_map_publish = 0.0
         self._last_scene_publish = 0.0
         self._view_interest = 0.0
-        self._grid_cache: tuple[int, Any] | None = None
+        self._grid_cache: tuple[int, OccupancyGrid] | None = None
         self.watchers = 0
         self.message_cache: dict[tuple, str] = {}
 
     # --- worker thread ------------------------------------------------------------------
 
-    def publish(self, engine: Any, pose_seq: int) -> None:
+    def publish(self, engine: Engine, pose_seq: int) -> None:
         """Take the snapshots that are due (map at ``map_hz`` if changed, scene at ``scene_hz``)."""
         now = time.monotonic()
         if not self.interested():
             return
         if now - self._last_map_publish >= 1.0 / self.rates.map_hz:
             self._last_map_publish = now
-            if self._map is None or engine.map_version != self._map.version:
+            if self._map is None or engine_io.map_version(engine) != self._map.version:
                 self._publish_map(engine)
         if now - self._last_scene_publish >= 1.0 / self.rates.scene_hz:
             self._last_scene_publish = now
@@ -69,7 +69,7 @@ class Publisher:
                     engine, pose_seq, rates.max_particles, rates.max_trajectory
                 )
 
-    def _publish_map(self, engine: Any) -> None:
+    def _publish_map(self, engine: Engine) -> None:
         previous = self._map
         snapshot = engine_io.export_map(engine, self._map_seq + 1)
         if snapshot.cells.size == 0:
@@ -122,7 +122,7 @@ class Publisher:
             self.message_cache.clear()
         self.message_cache[key] = text
 
-    def grid(self):
+    def grid(self) -> OccupancyGrid | None:
         """The newest map as an :class:`OccupancyGrid` (built once per snapshot), or None."""
         snapshot = self.map_snapshot()
         if snapshot is None:
@@ -130,8 +130,6 @@ class Publisher:
         cached = self._grid_cache
         if cached is not None and cached[0] == snapshot.seq:
             return cached[1]
-        from slamcore.grid import OccupancyGrid
-
         grid = OccupancyGrid.from_ros(snapshot.cells, snapshot.resolution, snapshot.origin)
         self._grid_cache = (snapshot.seq, grid)
         return grid

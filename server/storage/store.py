@@ -1,7 +1,8 @@
 """SQLite index (WAL mode) of saved maps, replay jobs, delivery orders and stored sessions.
 
-The files themselves live in the data folder and are written atomically (:mod:`server.files`);
-the index only points at them, so a restart finds every map and job that was committed.
+The files themselves live in the data folder and are written atomically
+(:mod:`server.storage.files`); the index only points at them, so a restart finds every map and job
+that was committed.
 """
 
 from __future__ import annotations

@@ -15,8 +15,12 @@ from typing import Any
 
 import httpx
 import numpy as np
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
 
-from server.engine_io import laser_to_dict
+from server.sessions.engine_io import SensorMessage, laser_to_dict
+from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+from slamcore.types import ImuSample, LaserScan, Odometry
 
 log = logging.getLogger("slam.demo")
 
@@ -24,21 +28,24 @@ ROBOT_ID = "demo-robot"
 DRIVE_FOR_S = 7 * 24 * 3600.0
 RECONNECT_S = 2.0
 
+# The ingest message type and fields of odometry and IMU messages (scans: see message_json).
+WIRE_FIELDS: dict[type, tuple[str, tuple[str, ...]]] = {
+    Odometry: ("odometry", ("timestamp", "x", "y", "theta", "v", "omega")),
+    ImuSample: ("imu", ("timestamp", "gyro_z", "accel_x", "accel_y", "yaw")),
+}
 
-def message_json(kind: str, message: Any) -> dict[str, Any]:
+
+def message_json(message: SensorMessage) -> dict[str, Any]:
     """The ingest WebSocket message for a sensor message (what a robot client sends).
 
     No-return ranges (NaN, inf) go out as JSON ``NaN``/``Infinity`` literals, which the server
     reads as "no return", like ``null``.
     """
-    if kind == "odom":
-        fields = ("timestamp", "x", "y", "theta", "v", "omega")
-        return {"type": "odometry", **{name: getattr(message, name) for name in fields}}
-    if kind == "imu":
-        fields = ("timestamp", "gyro_z", "accel_x", "accel_y", "yaw")
-        return {"type": "imu", **{name: getattr(message, name) for name in fields}}
-    ranges = np.round(message.ranges.astype(np.float64), 4).tolist()
-    return {"type": "scan", "timestamp": message.timestamp, "ranges": ranges}
+    if isinstance(message, LaserScan):
+        ranges = np.round(message.ranges.astype(np.float64), 4).tolist()
+        return {"type": "scan", "timestamp": message.timestamp, "ranges": ranges}
+    wire_type, fields = WIRE_FIELDS[type(message)]
+    return {"type": wire_type, **{name: getattr(message, name) for name in fields}}
 
 
 class DemoRobot:
@@ -65,8 +72,6 @@ class DemoRobot:
         return {"Authorization": f"Bearer {self.token}"} if self.token else {}
 
     def _run(self) -> None:
-        from websockets.exceptions import ConnectionClosed
-
         while not self._stop.is_set():
             try:
                 self._drive()
@@ -80,10 +85,6 @@ class DemoRobot:
             self._stop.wait(RECONNECT_S)
 
     def _drive(self) -> None:
-        from websockets.sync.client import connect
-
-        from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
-
         world = make_world(self.world_name, seed=0)
         simulator = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=0, repeat=True)
         body = {"robot_id": ROBOT_ID, "laser": laser_to_dict(simulator.laser_spec)}
@@ -115,7 +116,7 @@ class DemoRobot:
                 return
             if self._stop.is_set():
                 return
-            socket.send(json.dumps(message_json(event.kind, message)))
+            socket.send(json.dumps(message_json(message)))
             self.sent[event.kind] = self.sent.get(event.kind, 0) + 1
 
     def _read(self, socket) -> None:

@@ -10,13 +10,15 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from server import engine_io
 from server.errors import BadInput, NotFound, Unavailable
-from server.files import atomic_directory
-from server.publisher import Rates
-from server.session import Session
+from server.sessions import engine_io
+from server.sessions.engine_io import Engine
+from server.sessions.publisher import Rates
+from server.sessions.session import Session
 from server.settings import Settings
-from server.store import Store
+from server.storage.files import atomic_directory
+from server.storage.store import Store
+from slamcore.grid import OccupancyGrid
 from slamcore.types import LaserSpec, Pose2D
 
 log = logging.getLogger("slam.server")
@@ -82,9 +84,9 @@ class SessionManager:
         seed: int = 0,
         job_id: str | None = None,
         session_id: str | None = None,
-        engine: Any = None,
+        engine: Engine | None = None,
         persist: bool = True,
-        map_grid: Any = None,
+        map_grid: OccupancyGrid | None = None,
         map_id: str | None = None,
         initial_pose: Pose2D | None = None,
     ) -> Session:
@@ -180,7 +182,7 @@ class SessionManager:
         if staged.exists():
             shutil.rmtree(staged)
         with atomic_directory(staged) as folder:
-            session.engine.save_checkpoint(folder / CHECKPOINT_FILE)
+            engine_io.save_checkpoint(session.engine, folder / CHECKPOINT_FILE)
         old = self.checkpoint_root / f"{session.id}.old"
         if final.exists():
             final.rename(old)
@@ -211,14 +213,7 @@ class SessionManager:
         path = self._find_checkpoint(session_id)
         if path is None:
             raise NotFound(f"session {session_id} has no checkpoint yet", "session_id")
-        if record["mode"] == "localization":
-            from slamcore.engine.localization import MonteCarloLocalizer
-
-            engine = MonteCarloLocalizer.load_checkpoint(path)
-        else:
-            from slamcore.engine import SlamEngine
-
-            engine = SlamEngine.load_checkpoint(path)
+        engine = engine_io.load_checkpoint(record["mode"], path)
         laser = engine_io.laser_from_dict(record["laser"]) if record.get("laser") else None
         session = self.create(
             robot_id=record["robot_id"],

@@ -6,9 +6,12 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Iterator
 
 import numpy as np
 
+from server.sessions import engine_io
+from slamcore.grid import OccupancyGrid
 from slamcore.types import LaserScan, Odometry, Pose2D
 
 log = logging.getLogger("slam.server")
@@ -27,10 +30,8 @@ def room_ranges(x: float, y: float, theta: float, n_beams: int = N_BEAMS) -> np.
     return np.minimum(np.abs(tx), np.abs(ty)).astype(np.float32)
 
 
-def room_grid(resolution: float = 0.1):
+def room_grid(resolution: float = 0.1) -> OccupancyGrid:
     """The room of :func:`room_ranges` as an occupancy grid: free inside, walls around it."""
-    from slamcore.grid import OccupancyGrid
-
     cells = int(round(2 * ROOM_HALF_SIZE_M / resolution)) + 2
     data = np.full((cells, cells), 100, dtype=np.int8)
     data[1:-1, 1:-1] = 0
@@ -38,7 +39,7 @@ def room_grid(resolution: float = 0.1):
     return OccupancyGrid.from_ros(data, resolution, (origin, origin))
 
 
-def synthetic_messages(steps: int = 6, step_m: float = 0.3):
+def synthetic_messages(steps: int = 6, step_m: float = 0.3) -> Iterator[Odometry | LaserScan]:
     """Odometry and scans of a robot driving straight through the room."""
     for i in range(steps):
         t = float(i)
@@ -50,26 +51,18 @@ def synthetic_messages(steps: int = 6, step_m: float = 0.3):
 
 def warm_up() -> float:
     """Compile the engine's kernels; return the seconds it took."""
-    from server import engine_io
-
     started = time.perf_counter()
     config = engine_io.build_config({"filter": {"particles": 2}})
     engine = engine_io.build_engine(config, None, seed=0)
     for message in synthetic_messages():
-        if isinstance(message, Odometry):
-            engine.add_odometry(message)
-        else:
-            engine.add_scan(message)
+        engine_io.feed(engine, message)
     engine_io.export_map(engine, 1)
     engine_io.export_scene(engine, 1, 10, 10)
     localizer = engine_io.build_localizer(
         {"localization": {"particles": 20}}, room_grid(), None, seed=0, initial_pose=Pose2D(-1.0)
     )
     for message in synthetic_messages():
-        if isinstance(message, Odometry):
-            localizer.add_odometry(message)
-        else:
-            localizer.add_scan(message)
+        engine_io.feed(localizer, message)
     elapsed = time.perf_counter() - started
     log.info("JIT warm-up done in %.1f s", elapsed)
     return elapsed

@@ -16,8 +16,8 @@ from typing import Any
 
 from starlette.websockets import WebSocket
 
-from server.session import Session
-from server.tiles import encode_cells, encode_tiles
+from server.sessions.session import Session
+from server.sessions.tiles import encode_cells, encode_tiles
 
 log = logging.getLogger("slam.server")
 

@@ -1,0 +1,1 @@
+"""Live robot sessions: the engine contact (``engine_io``), queue, worker, snapshots, stream."""

@@ -1,0 +1,1 @@
+"""What the server keeps on disk: the SQLite index, crash-safe files, saved maps."""
