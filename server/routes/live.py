@@ -123,9 +123,10 @@ def _handle(session, text: str, answer, pending: set) -> dict[str, Any] | None:
         return _error(422, "message must be a JSON object with a type", "type", None)
     message_id = data.pop("id", None)
     kind = data.pop("type", None)
+    sensor_body = SENSOR_BODIES.get(kind) if isinstance(kind, str) else None
     try:
-        if kind in SENSOR_BODIES:
-            session.submit(SENSOR_BODIES[kind].model_validate(data).to_message())
+        if sensor_body is not None:
+            session.submit(sensor_body.model_validate(data).to_message())
         elif kind == "scan":
             future = session.submit_scan(ScanIn.model_validate(data).model_dump())
             task = asyncio.get_running_loop().create_task(answer(future, message_id))
