@@ -200,7 +200,7 @@ class Viewer3D:
 
     def start(self) -> None:
         """Start viser and the update thread."""
-        import viser
+        import viser  # optional and slow to import: only when the 3-D view starts
 
         self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
         self.server.gui.configure_theme(
