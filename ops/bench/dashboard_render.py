@@ -29,7 +29,7 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 from uvicorn.protocols.utils import ClientDisconnected
 
-from server.tiles import encode_cells
+from server.sessions.tiles import encode_cells
 
 ROOT = Path(__file__).resolve().parents[2]
 RESOLUTION = 0.05

@@ -31,8 +31,8 @@ import websockets
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from server.demo import message_json  # noqa: E402
-from server.engine_io import laser_to_dict  # noqa: E402
+from server.features.demo import message_json  # noqa: E402
+from server.sessions.engine_io import laser_to_dict  # noqa: E402
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world  # noqa: E402
 from tests.server_fixtures import free_port  # noqa: E402
 
@@ -47,7 +47,7 @@ def simulate(duration_s: float, scan_hz: float, odom_hz: float, imu: bool):
     for event in simulator.stream(duration_s=duration_s):
         if event.kind == "imu" and not imu:
             continue
-        text = json.dumps(message_json(event.kind, event.message))
+        text = json.dumps(message_json(event.message))
         messages.append((event.message.timestamp, text, event.kind == "scan"))
     return messages, laser_to_dict(simulator.laser_spec)
 

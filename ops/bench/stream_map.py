@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from server.tiles import changed_tiles, encode_cells, encode_tiles
+from server.sessions.tiles import changed_tiles, encode_cells, encode_tiles
 from slamcore.grid import OccupancyGrid
 
 SIZE = 2000
