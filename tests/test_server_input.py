@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 from websockets.sync.client import connect
 
@@ -190,3 +191,26 @@ def test_path_traversal_in_log_paths_and_map_names_is_refused(client, session_id
     for name in ("../evil", "a/b", "..", ""):
         response = client.post("/api/v1/maps", json={"session_id": session_id, "name": name})
         assert response.status_code == 422, name
+
+
+def test_scans_with_an_undeclared_no_return_code_raise_a_status_warning_and_a_metric(client):
+    laser = LASER | {"range_max": 81.83}
+    body = {"robot_id": "quirky-scanner", "laser": laser, "config": FAST_CONFIG}
+    session = client.post("/api/v1/sessions", json=body).json()["id"]
+    rng = np.random.default_rng(0)
+    ranges = rng.uniform(0.5, 20.0, size=(100, N_BEAMS)).round(2)
+    ranges[rng.random(ranges.shape) < 0.1] = 51.15  # this scanner's "no return"
+    scans = [_scan(1.0 + 0.1 * k, row.tolist()) for k, row in enumerate(ranges)]
+    for chunk in (scans[:50], scans[50:]):
+        response = client.post(f"/api/v1/sessions/{session}/scans?wait=true", json=chunk)
+        assert response.status_code == 200, response.text
+    warnings = client.get(f"/api/v1/sessions/{session}").json()["warnings"]
+    assert "51.15" in warnings["laser_model"] and "range_max" in warnings["laser_model"]
+    metrics = client.get("/metrics").text
+    line = f'slam_session_warnings{{session="{session}",topic="laser_model"}} 1.0'
+    assert line in metrics
+    assert client.delete(f"/api/v1/sessions/{session}").status_code == 200
+
+
+def test_scans_within_the_declared_range_raise_no_warning(client, session_id):
+    assert client.get(f"/api/v1/sessions/{session_id}").json()["warnings"] == {}

@@ -33,15 +33,23 @@ class _SessionCollector(Collector):
         lag = GaugeMetricFamily(
             "slam_session_lag_seconds", "Age of the oldest unprocessed message", labels=["session"]
         )
+        warnings = GaugeMetricFamily(
+            "slam_session_warnings",
+            "Input warnings a session has raised (laser_model: undeclared no-return code)",
+            labels=["session", "topic"],
+        )
         count = 0
         for session in self._sessions():
             count += 1
             depth.add_metric([session.id], session.queue.depth)
             lag.add_metric([session.id], session.queue.oldest_age())
+            for topic in ("laser_model",):
+                warnings.add_metric([session.id, topic], int(topic in session.warnings))
         live = GaugeMetricFamily("slam_sessions", "Live sessions (replay jobs included)")
         live.add_metric([], count)
         yield depth
         yield lag
+        yield warnings
         yield live
 
 

@@ -205,6 +205,13 @@ class SessionPublic(BaseModel):
     map_id: str | None = Field(None, description="The saved map of a localization session.")
     last_error: str | None = None
     checkpoint_at: float | None = None
+    warnings: dict[str, str] = Field(
+        default_factory=dict,
+        description=(
+            "Input problems that are not fatal, by topic: `laser_model` when the scans show a "
+            "no-return code below the declared range_max (those readings are mapped as walls)."
+        ),
+    )
 
 
 class SessionsPublic(BaseModel):

@@ -24,6 +24,7 @@ from server.sessions.engine_io import Engine, MapSnapshot, Scene, SensorMessage
 from server.sessions.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
 from server.sessions.publisher import Publisher, Rates
 from slamcore.grid import OccupancyGrid
+from slamcore.laser_model import LaserModelMonitor
 from slamcore.types import (
     ImuSample,
     LaserScan,
@@ -37,6 +38,8 @@ from slamcore.types import (
 log = logging.getLogger("slam.server")
 
 LATENCY_WINDOW = 2048
+LASER_CHECK_EVERY = 50
+"""Scans between two looks at the laser-model histogram for an undeclared no-return code."""
 
 # Per sensor message type: its queue kind (also its timestamp guard sensor and metrics label)
 # and the counter of received messages.
@@ -102,6 +105,9 @@ class Session:
         self.status = "running"
         self.last_error: str | None = None
         self.checkpoint_at: float | None = None
+        self.warnings: dict[str, str] = {}
+        """What is wrong with the input but not fatal, by topic (``laser_model``)."""
+        self._laser_monitor: LaserModelMonitor | None = None
         self._metrics = metrics
         self._checkpoint = checkpoint
         self._guard = TimestampGuard()
@@ -293,6 +299,7 @@ class Session:
         estimate = engine_io.feed(self.engine, item.payload)
         if estimate is None:
             return None  # odometry and IMU produce no pose
+        self._watch_laser(item.payload)
         engine_s = time.perf_counter() - started
         now = time.monotonic()
         latency = now - item.received
@@ -310,6 +317,19 @@ class Session:
             self._metrics.scan_latency.observe(latency)
             self._metrics.engine_time.observe(engine_s)
         return estimate, latency
+
+    def _watch_laser(self, scan: LaserScan) -> None:
+        """Warn when the scans disagree with the declared laser (an undeclared no-return code)."""
+        if self._laser_monitor is None:
+            self._laser_monitor = LaserModelMonitor(scan.range_max)
+        monitor = self._laser_monitor
+        monitor.observe(scan.ranges)
+        if "laser_model" in self.warnings or monitor.scans % LASER_CHECK_EVERY:
+            return
+        message = monitor.warning()
+        if message is not None:
+            self.warnings["laser_model"] = message
+            log.warning("session %s: %s", self.id, message)
 
     def _maybe_checkpoint(self) -> None:
         interval = self.rates.checkpoint_interval_s
@@ -399,6 +419,7 @@ class Session:
             "map_id": self.map_id,
             "last_error": self.last_error,
             "checkpoint_at": self.checkpoint_at,
+            "warnings": dict(self.warnings),
         }
 
     def view(self) -> SessionView:
