@@ -129,6 +129,51 @@ class LaserSpec:
         """Beam angles in the laser frame (rad), float64, shape (n_beams,)."""
         return self.angle_min + self.angle_increment * np.arange(self.n_beams, dtype=np.float64)
 
+    @classmethod
+    def from_scan(cls, scan: LaserScan, mount: Pose2D | None = None) -> LaserSpec:
+        """The geometry of ``scan`` (beams, angles, ranges), mounted at ``mount`` (default: the
+        base origin): how an engine without a configured laser takes it from its first scan."""
+        return cls(
+            scan.n_beams,
+            scan.angle_min,
+            scan.angle_increment,
+            scan.range_min,
+            scan.range_max,
+            Pose2D() if mount is None else mount,
+        )
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready dictionary: the geometry and ``mount`` as ``{"x", "y", "theta"}``."""
+        mount = self.mount
+        return {
+            "n_beams": self.n_beams,
+            "angle_min": self.angle_min,
+            "angle_increment": self.angle_increment,
+            "range_min": self.range_min,
+            "range_max": self.range_max,
+            "mount": {"x": mount.x, "y": mount.y, "theta": mount.theta},
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> LaserSpec:
+        """Inverse of :meth:`to_dict`; a missing range or mount takes the default, and a mount
+        given as a list ``[x, y, theta]`` (checkpoints before December 2026) is accepted too."""
+        mount = data.get("mount") or {}
+        if isinstance(mount, (list, tuple)):
+            mount = dict(zip(("x", "y", "theta"), mount, strict=True))
+        return cls(
+            n_beams=int(data["n_beams"]),
+            angle_min=float(data["angle_min"]),
+            angle_increment=float(data["angle_increment"]),
+            range_min=float(data.get("range_min", 0.0)),
+            range_max=float(data.get("range_max", 30.0)),
+            mount=Pose2D(
+                float(mount.get("x", 0.0)),
+                float(mount.get("y", 0.0)),
+                float(mount.get("theta", 0.0)),
+            ),
+        )
+
     def check(self, scan: LaserScan) -> None:
         """Raise :class:`SensorDataError` if ``scan`` does not fit this laser."""
         if scan.n_beams != self.n_beams:
@@ -379,3 +424,11 @@ class TimestampGuard:
 
     def last(self, sensor: str) -> float | None:
         return self._last.get(sensor)
+
+    def state_dict(self) -> dict[str, float]:
+        """The newest accepted timestamp of each sensor (s), for checkpoints."""
+        return dict(self._last)
+
+    def load_state_dict(self, state: dict[str, float]) -> None:
+        """Restore what :meth:`state_dict` returned."""
+        self._last = {str(sensor): float(t) for sensor, t in state.items()}

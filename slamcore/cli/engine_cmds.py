@@ -42,13 +42,13 @@ def replay(
     max_scans: Annotated[int | None, typer.Option(help="stop after this many scans")] = None,
 ) -> None:
     """Run the SLAM engine on a log (odometry fields only) and write map and trajectory."""
-    from slamcore.engine import EngineConfig, SlamEngine
+    from slamcore.engine import EngineConfig, build_engine
     from slamcore.engine.replay import laser_spec_from_log, replay_log
 
     cfg = EngineConfig.from_yaml(config_file) if config_file else EngineConfig()
     if particles is not None:
         cfg = cfg.with_overrides({"filter": {"particles": particles}})
-    engine = SlamEngine(cfg, laser=laser_spec_from_log(log), seed=seed)
+    engine = build_engine(cfg, laser=laser_spec_from_log(log), seed=seed)
     total = _count_scans(log)
     if max_scans is not None:
         total = min(total, max_scans)

@@ -34,6 +34,7 @@ __all__ = [
     "normalize_cloud",
     "subsample_cloud",
     "default_weights_path",
+    "load_mlp",
 ]
 
 CLOUD_SIZE = 30
@@ -158,3 +159,21 @@ class DegradationMLP:
             biases = [data[f"b{i}"] for i in range(count)]
             normalization = str(data["normalization"])
         return cls(weights, biases, normalization)  # type: ignore[arg-type]
+
+
+def load_mlp(kind: str, path: str | Path | None = None) -> DegradationMLP:
+    """The shipped (or given) MLP of ``kind`` ``"mlp"`` (corrected) or ``"mlp_faithful"``.
+
+    The shipped file holds both networks (``corrected_w0``.., ``faithful_w0``..); a file with
+    one plain network (:meth:`DegradationMLP.save`) is loaded as it is.
+    """
+    source = path or default_weights_path()
+    with np.load(source) as data:
+        prefix = "faithful_" if kind == "mlp_faithful" else "corrected_"
+        if f"{prefix}w0" not in data:
+            return DegradationMLP.load(source)
+        count = sum(1 for key in data.files if key.startswith(prefix + "w"))
+        weights = [data[f"{prefix}w{i}"] for i in range(count)]
+        biases = [data[f"{prefix}b{i}"] for i in range(count)]
+    normalization = "faithful" if kind == "mlp_faithful" else "corrected"
+    return DegradationMLP(weights, biases, normalization)

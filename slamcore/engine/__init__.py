@@ -1,6 +1,15 @@
-"""The RBPF SLAM engine (GMapping class): ``SlamEngine`` and its ``EngineConfig``."""
+"""The RBPF SLAM engine (GMapping class): ``SlamEngine``, its ``EngineConfig`` and the one place
+that builds engines from a configuration (:mod:`slamcore.engine.build`)."""
 
+from slamcore.engine.build import build_engine, build_localizer, load_engine, load_localizer
 from slamcore.engine.config import EngineConfig
 from slamcore.engine.slam import SlamEngine
 
-__all__ = ["EngineConfig", "SlamEngine"]
+__all__ = [
+    "EngineConfig",
+    "SlamEngine",
+    "build_engine",
+    "build_localizer",
+    "load_engine",
+    "load_localizer",
+]

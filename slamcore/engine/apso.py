@@ -24,24 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ApsoSettings", "ApsoResult", "inertia_schedule", "apso_refine"]
+from slamcore.engine.config import ApsoOptions
 
-
-@dataclass(frozen=True)
-class ApsoSettings:
-    """APSO parameters. Lengths in m, angles in rad."""
-
-    iterations: int = 5
-    inertia_max: float = 0.9
-    inertia_min: float = 0.4
-    c1: float = 1.5
-    c2: float = 1.5
-    max_step_xy: float = 0.05
-    max_step_theta: float = 0.02
-    initial_spread_xy: float = 0.02
-    initial_spread_theta: float = 0.01
-    min_gain: float = 0.0
-    """A move becomes a personal best only when it raises the fitness by more than this."""
+__all__ = ["ApsoResult", "ApsoRefiner", "inertia_schedule", "apso_refine"]
 
 
 @dataclass
@@ -52,7 +37,7 @@ class ApsoResult:
     inertia: np.ndarray
 
 
-def inertia_schedule(settings: ApsoSettings) -> np.ndarray:
+def inertia_schedule(settings: ApsoOptions) -> np.ndarray:
     """Inertia ``w_t`` for ``t = 0..T-1`` (eq. 17)."""
     steps = np.arange(settings.iterations, dtype=np.float64)
     span = settings.inertia_max - settings.inertia_min
@@ -63,14 +48,16 @@ def apso_refine(
     poses: np.ndarray,
     fitness: Callable[[np.ndarray], np.ndarray],
     rng: np.random.Generator,
-    settings: ApsoSettings | None = None,
+    settings: ApsoOptions | None = None,
 ) -> ApsoResult:
     """Move ``poses`` (N, 3) as a swarm to raise ``fitness`` (N,) -> (N,), higher is better.
 
     Each particle ends at its personal best, so no particle's fitness can fall. The history of
-    the global best fitness is returned (non-decreasing by construction).
+    the global best fitness is returned (non-decreasing by construction). Lengths in m,
+    angles in rad; ``settings`` defaults to :class:`ApsoOptions`' defaults (``enabled`` and
+    ``at_resampling`` say where the engine runs the swarm, not how).
     """
-    settings = settings or ApsoSettings()
+    settings = settings or ApsoOptions()
     x = np.array(poses, dtype=np.float64, copy=True)
     n = x.shape[0]
     limit = np.array([settings.max_step_xy, settings.max_step_xy, settings.max_step_theta])
@@ -102,3 +89,19 @@ def apso_refine(
         best_index = int(np.argmax(personal_fitness))
         history.append(personal_fitness[best_index])
     return ApsoResult(personal_best, personal_fitness, np.array(history), inertia)
+
+
+class ApsoRefiner:
+    """Engine refine hook: :func:`apso_refine` of the poses against each particle's own map.
+
+    ``gains`` collects the rise of the best fitness of every run.
+    """
+
+    def __init__(self, settings: ApsoOptions) -> None:
+        self.settings = settings
+        self.gains: list[float] = []
+
+    def __call__(self, modes: np.ndarray, fitness, rng: np.random.Generator) -> np.ndarray:
+        result = apso_refine(modes, fitness, rng, self.settings)
+        self.gains.append(float(result.best_history[-1] - result.best_history[0]))
+        return result.poses

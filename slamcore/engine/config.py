@@ -4,6 +4,9 @@ Every field states its unit and its limits. The defaults are GMapping's (``slam_
 the two update thresholds of issue 3 (``linear_update`` 0.5 m, ``angular_update`` 0.25 rad).
 Load a file with :meth:`EngineConfig.from_yaml`, override with :meth:`EngineConfig.model_validate`
 on a dict, and print the defaults with ``slam config --defaults``.
+
+This module holds every section and imports no engine code: :mod:`slamcore.engine.build` reads
+it and hands each part plain values.
 """
 
 from __future__ import annotations
@@ -12,9 +15,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from slamcore.engine.variants import VariantsConfig
 from slamcore.fusion.config import FusionConfig
 
 __all__ = [
@@ -25,6 +27,8 @@ __all__ = [
     "ProposalConfig",
     "MapConfig",
     "TrackingConfig",
+    "ApsoOptions",
+    "VariantsConfig",
     "EngineConfig",
     "defaults_yaml",
 ]
@@ -57,9 +61,12 @@ class FilterConfig(_Section):
             "by ogain * N): 0.5 resampled often enough to lose loop closures (docs/benchmarks.md)"
         ),
     )
-    resampling: str = Field(
+    resampling: Literal["systematic", "truncated", "truncated_faithful"] = Field(
         "systematic",
-        description="resampling strategy, a name in slamcore.engine.resampling.RESAMPLERS",
+        description=(
+            "resampling strategy: systematic (GMapping, low variance), truncated (H-truncation, "
+            "corrected) or truncated_faithful (multi-sensor fusion RBPF paper, 3.2, as published)"
+        ),
     )
     likelihood_gain: float = Field(
         3.0,
@@ -230,6 +237,66 @@ class TrackingConfig(_Section):
     )
 
 
+class ApsoOptions(_Section):
+    """APSO refinement of the scan-match modes (improved Gmapping, eqs. 15-17)."""
+
+    enabled: bool = Field(False, description="run the swarm after every scan match")
+    at_resampling: bool = Field(
+        False,
+        description=(
+            "also run it right after every resampling, on the resampled poses, to spread the "
+            "copies of one parent (the paper's second use)"
+        ),
+    )
+    iterations: int = Field(5, ge=1, le=50, description="swarm iterations T")
+    inertia_max: float = Field(0.9, ge=0, le=2, description="inertia w at t = 0")
+    inertia_min: float = Field(0.4, ge=0, le=2, description="inertia w at t = T")
+    c1: float = Field(1.5, ge=0, description="cognitive (personal best) gain")
+    c2: float = Field(1.5, ge=0, description="social (global best) gain")
+    max_step_xy: float = Field(0.05, gt=0, description="velocity clamp in x and y, m")
+    max_step_theta: float = Field(0.02, gt=0, description="velocity clamp in heading, rad")
+    initial_spread_xy: float = Field(
+        0.02, ge=0, description="sigma of the random initial velocity in x and y, m"
+    )
+    initial_spread_theta: float = Field(
+        0.01, ge=0, description="sigma of the random initial velocity in heading, rad"
+    )
+    min_gain: float = Field(
+        0.0, ge=0, description="log-likelihood gain a move needs to become a personal best"
+    )
+
+
+class VariantsConfig(_Section):
+    """Which of the seed papers' methods the filter uses (all off = GMapping baseline).
+
+    The resampling strategy is ``filter.resampling``; see :mod:`slamcore.engine.variants`.
+    """
+
+    apso: ApsoOptions = Field(default_factory=ApsoOptions)
+    degradation: Literal["off", "mlp", "mlp_faithful", "hessian"] = Field(
+        "off", description="degradation detector (off = no compensation)"
+    )
+    compensation: Literal["faithful", "tempered", "corrected", "prior"] = Field(
+        "corrected", description="how the degradation degree acts (see slamcore.engine.variants)"
+    )
+    prior_scale: float = Field(
+        3.0,
+        gt=0,
+        description=(
+            "compensation 'prior': the scan match's odometry motion prior at full degradation, "
+            "times the motion model (matcher.motion_prior units)"
+        ),
+    )
+    mlp_weights: str | None = Field(
+        None, description="weights file of the MLP (None = the shipped mlp_weights.npz)"
+    )
+
+    @property
+    def is_baseline(self) -> bool:
+        """No swarm and no degradation detector: GMapping's filter."""
+        return not self.apso.enabled and not self.apso.at_resampling and self.degradation == "off"
+
+
 class EngineConfig(_Section):
     """The whole engine configuration."""
 
@@ -242,6 +309,25 @@ class EngineConfig(_Section):
     tracking: TrackingConfig = Field(default_factory=TrackingConfig)
     fusion: FusionConfig = Field(default_factory=FusionConfig)
     variants: VariantsConfig = Field(default_factory=VariantsConfig)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _legacy_variants_resampling(cls, data: Any) -> Any:
+        """Files written before December 2026 chose truncated resampling in
+        ``variants.resampling``; it is ``filter.resampling`` now (and wins, as it did)."""
+        variants = data.get("variants") if isinstance(data, dict) else None
+        if not isinstance(variants, dict) or "resampling" not in variants:
+            return data
+        data = dict(data)
+        variants = dict(variants)
+        legacy = variants.pop("resampling")
+        data["variants"] = variants
+        if legacy != "systematic":
+            section = data.get("filter") or {}
+            if isinstance(section, BaseModel):
+                section = section.model_dump()
+            data["filter"] = {**section, "resampling": legacy}
+        return data
 
     @classmethod
     def from_yaml(cls, path: str | Path, overrides: dict[str, Any] | None = None) -> EngineConfig:

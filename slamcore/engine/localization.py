@@ -19,23 +19,25 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from slamcore.engine import _localization_kernels as kernels
+from slamcore.engine.checkpoint import save_state
 from slamcore.engine.config import MotionConfig
+from slamcore.engine.intake import SensorIntake, subsample
 from slamcore.engine.motion import OdometryMotionModel, decompose
 from slamcore.engine.resampling import n_effective, normalize_log_weights, systematic_resample
 from slamcore.fusion.config import FusionConfig
 from slamcore.geometry import between, compose, transform_points, wrap_angles
 from slamcore.grid import OccupancyGrid
-from slamcore.types import (
-    ImuSample,
-    LaserScan,
-    LaserSpec,
-    Odometry,
-    Pose2D,
-    PoseEstimate,
-    TimestampGuard,
-)
+from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
 
-__all__ = ["LocalizationConfig", "LocalizationSessionConfig", "MonteCarloLocalizer"]
+__all__ = [
+    "CHECKPOINT_KIND",
+    "LocalizationConfig",
+    "LocalizationSessionConfig",
+    "MonteCarloLocalizer",
+    "distance_field",
+]
+
+CHECKPOINT_KIND = "monte_carlo_localizer"
 
 MAP_VERSION = 1
 """The fixed map's version: it never changes, so the stream sends it once."""
@@ -122,11 +124,14 @@ class LocalizationSessionConfig(BaseModel):
 class MonteCarloLocalizer:
     """Localize a robot on a fixed grid; feed odometry, IMU and scans like a :class:`SlamEngine`.
 
+    Build one with :func:`slamcore.engine.build.build_localizer`.
+
     Parameters
     ----------
     grid : the map (its cells above ``OCCUPIED_THRESHOLD`` are walls).
     config : localization configuration (defaults: AMCL's, see :class:`LocalizationConfig`).
-    laser : the LiDAR; None takes the geometry of the first scan (mount at the base origin).
+    intake : sensor input: front-end, laser (None in it: the first scan's geometry), timestamp
+        checks (:class:`slamcore.engine.intake.SensorIntake`).
     seed : seed of the localizer's only random generator.
     initial_pose : the base pose in the map frame at the first scan, or None for global
         localization.
@@ -136,23 +141,18 @@ class MonteCarloLocalizer:
     def __init__(
         self,
         grid: OccupancyGrid,
-        config: LocalizationConfig | None = None,
-        laser: LaserSpec | None = None,
+        config: LocalizationConfig,
+        intake: SensorIntake,
         seed: int = 0,
         initial_pose: Pose2D | None = None,
         initial_covariance: np.ndarray | None = None,
     ) -> None:
-        from slamcore.fusion import make_frontend
-
-        self.config = config or LocalizationConfig()
+        self.config = config
         self.grid = grid
-        self.laser = laser
+        self.intake = intake
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
         self.motion = OdometryMotionModel.from_config(self.config.motion)
-        self.frontend = make_frontend(self.config.fusion, laser)
-        window = self.config.fusion.time.out_of_order_window_s
-        self.guard = TimestampGuard(tolerances={"odometry": window, "imu": window})
         self.distance = distance_field(grid, self.config.max_distance)
         self.step = -1  # filter updates so far; -1 = none yet
         self.n_scans = 0
@@ -200,30 +200,36 @@ class MonteCarloLocalizer:
         self._update_odom = self._last_odom  # the pose holds now: motion counts from here
         self._force_update = True
 
+    @property
+    def laser(self) -> LaserSpec | None:
+        """The LiDAR (None until the first scan when none was given)."""
+        return self.intake.laser
+
+    @property
+    def frontend(self):
+        """The odometry front-end (:mod:`slamcore.fusion`)."""
+        return self.intake.frontend
+
     # ------------------------------------------------------------------ sensor input
     def add_odometry(self, odom: Odometry) -> None:
         """Feed a wheel odometry reading; timestamps must not go backwards."""
-        self.guard.check("odometry", odom.timestamp)
-        self.frontend.add_odometry(odom)
+        self.intake.add_odometry(odom)
 
     def add_imu(self, imu: ImuSample) -> None:
         """Feed an IMU sample; timestamps must not go backwards."""
-        self.guard.check("imu", imu.timestamp)
-        self.frontend.add_imu(imu)
+        self.intake.add_imu(imu)
 
     def add_scan(self, scan: LaserScan) -> PoseEstimate:
         """Process one scan; every scan gets a pose estimate in the map frame."""
         started = time.perf_counter()
-        self._check_scan(scan)
+        taken = self.intake.take_scan(scan)
         self.n_scans += 1
-        self.frontend.observe_scan(scan, self.laser)
-        odom_pose = self.frontend.pose_at(scan.timestamp)
-        points = self._scan_points(scan)
-        diagnostics: dict[str, object] = {"usable_beams": int(points.shape[0])}
-        if odom_pose is None:
+        points = taken.points
+        diagnostics: dict[str, object] = {"usable_beams": taken.n_usable}
+        if taken.odom_pose is None:
             diagnostics["skipped"] = "no_odometry"
             return self._estimate(scan, started, False, diagnostics)
-        odom = odom_pose.as_array()
+        odom = taken.odom_pose
         self._last_odom = odom
         if self._update_odom is None:
             self._update_odom = odom
@@ -308,48 +314,22 @@ class MonteCarloLocalizer:
         mean = (w @ delta) / w.sum()
         return np.array([best[0] + mean[0], best[1] + mean[1], wrap_angles(best[2] + mean[2])])
 
-    # ------------------------------------------------------------------ input checks
-    def _check_scan(self, scan: LaserScan) -> None:
-        if self.laser is None:
-            self.laser = LaserSpec(
-                scan.n_beams, scan.angle_min, scan.angle_increment, scan.range_min, scan.range_max
-            )
-        self.laser.check(scan)
-        self.guard.check("scan", scan.timestamp)
-
-    def _scan_points(self, scan: LaserScan) -> np.ndarray:
-        """End points (m, 2) of the beams with a return, in the base frame.
-
-        A range of 0 is "no return" too: many LiDARs report it so (GMapping skips them).
-        """
-        with np.errstate(invalid="ignore"):
-            mask = scan.valid_mask() & (scan.ranges > 0.0)
-        ranges = scan.ranges[mask].astype(np.float64)
-        angles = scan.angles()[mask]
-        points = np.column_stack((ranges * np.cos(angles), ranges * np.sin(angles)))
-        return np.ascontiguousarray(transform_points(self.laser.mount.as_array(), points))
-
     # ------------------------------------------------------------------ outputs
     def _estimate(self, scan, started, updated: bool, diagnostics: dict) -> PoseEstimate:
         weights = normalize_log_weights(self.log_weights)
         diagnostics["n_particles"] = int(self.poses.shape[0])
         diagnostics["step"] = self.step
-        diagnostics["frontend"] = self.frontend.diagnostics()
-        sensor_weights = dict(self.frontend.sensor_weights())
-        sensor_weights["lidar"] = float(diagnostics["usable_beams"]) / max(scan.n_beams, 1)
         score = 0.0 if "skipped" in diagnostics else self._match_score()
-        return PoseEstimate(
-            timestamp=scan.timestamp,
-            x=float(self._pose[0]),
-            y=float(self._pose[1]),
-            theta=float(self._pose[2]),
-            covariance=cloud_covariance(self.poses, weights, self._pose_at_update),
-            n_effective=n_effective(weights),
-            updated=updated,
-            match_score=score,
-            elapsed_s=time.perf_counter() - started,
-            sensor_weights=sensor_weights,
-            diagnostics=diagnostics,
+        return self.intake.estimate(
+            scan,
+            self._pose,
+            (self.poses, weights),
+            n_effective(weights),
+            updated,
+            score,
+            started,
+            diagnostics,
+            reference=self._pose_at_update,
         )
 
     def _match_score(self) -> float:
@@ -397,18 +377,61 @@ class MonteCarloLocalizer:
         return self._last_scan_world.copy()
 
     # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, object]:
+        """The filter and its map: numpy arrays and JSON-ready values, no code.
+
+        The configuration, the laser, the seed and the random generator's state, the fixed map
+        (log-odds and geometry), the particles and their log-weights, the reported pose, the
+        trajectory and the odometry poses the next motion counts from. The odometry front-end
+        is not saved: a resumed localizer waits for fresh odometry, then goes on from the saved
+        particles.
+        """
+        grid = self.grid
+        state: dict[str, object] = {
+            "config": self.config.model_dump(mode="json"),
+            "laser": None if self.laser is None else self.laser.to_dict(),
+            "seed": self.seed,
+            "rng": self.rng.bit_generator.state,
+            "step": self.step,
+            "n_scans": self.n_scans,
+            "n_resamples": self.n_resamples,
+            "force_update": self._force_update,
+            "grid": {
+                "resolution": grid.resolution,
+                "origin": list(grid.origin),
+                "origin_yaw": grid.origin_yaw,
+            },
+            "grid_log_odds": grid.log_odds,
+            "poses": self.poses,
+            "log_weights": self.log_weights,
+            "pose": self._pose,
+            "pose_at_update": self._pose_at_update,
+            "records": self.trajectory(),
+            "last_scan_world": self._last_scan_world,
+            "update_odom": self._update_odom,
+            "last_odom": self._last_odom,
+        }
+        return state
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        """Continue from :meth:`state_dict` (of a localizer on the same map)."""
+        self.rng.bit_generator.state = state["rng"]
+        self.step, self.n_scans = int(state["step"]), int(state["n_scans"])
+        self.n_resamples = int(state["n_resamples"])
+        self.poses = np.ascontiguousarray(state["poses"])
+        self.log_weights = np.array(state["log_weights"], dtype=np.float64)
+        self._pose, self._pose_at_update = state["pose"], state["pose_at_update"]
+        self._records = [tuple(row) for row in np.asarray(state["records"]).tolist()]
+        self._last_scan_world = state["last_scan_world"]
+        self._update_odom = state.get("update_odom")
+        self._last_odom = state.get("last_odom")
+        self._force_update = bool(state["force_update"])
+
     def save_checkpoint(self, path: str | Path) -> None:
-        """Write the filter and its map to one ``.npz`` (see :mod:`.localization_checkpoint`)."""
-        from slamcore.engine.localization_checkpoint import save_localizer
-
-        save_localizer(self, path)
-
-    @classmethod
-    def load_checkpoint(cls, path: str | Path) -> MonteCarloLocalizer:
-        """Rebuild a localizer from :meth:`save_checkpoint`."""
-        from slamcore.engine.localization_checkpoint import load_localizer
-
-        return load_localizer(path)
+        """Write :meth:`state_dict` to one compressed ``.npz``
+        (:mod:`slamcore.engine.checkpoint`); :func:`slamcore.engine.build.load_localizer`
+        resumes it."""
+        save_state(path, CHECKPOINT_KIND, self.state_dict(), compressed=True)
 
 
 def distance_field(grid: OccupancyGrid, max_distance: float) -> np.ndarray:
@@ -426,23 +449,6 @@ def distance_field(grid: OccupancyGrid, max_distance: float) -> np.ndarray:
     # centre, so the centre distance less half a cell is the distance to the wall's surface.
     distance = np.maximum(np.sqrt(squared) - 0.5, 0.0) * grid.resolution
     return np.minimum(distance, max_distance).astype(np.float32)
-
-
-def subsample(points: np.ndarray, count: int) -> np.ndarray:
-    """At most ``count`` rows of ``points`` (m, 2), evenly spread over the scan."""
-    if points.shape[0] <= count:
-        return points
-    index = np.unique(np.linspace(0, points.shape[0] - 1, count).round().astype(np.int64))
-    return np.ascontiguousarray(points[index])
-
-
-def cloud_covariance(poses: np.ndarray, weights: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """Weighted covariance (3, 3) of poses (N, 3) about their mean, headings unwrapped near
-    ``reference`` (3,)."""
-    delta = poses - reference
-    delta[:, 2] = wrap_angles(delta[:, 2])
-    centred = delta - weights @ delta
-    return (centred * weights[:, None]).T @ centred
 
 
 def _logit(probability: float) -> np.float32:

@@ -33,11 +33,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
 from slamcore.engine import _match_kernels as kernels
+from slamcore.engine.intake import subsample
 from slamcore.engine.tilemap import TiledMapSet
 
 __all__ = ["MatchResult", "MatchBatch", "ScanMatcher", "METHODS", "motion_prior_sigma"]
@@ -107,11 +107,11 @@ class ScanMatcher:
     max_score_points : end points used for the score and the log-likelihood (0 = all).
     likelihood_model : ``"surface"`` (default; d = (1 - M) x block size on the occupancy
         surface of ``likelihood_level``: smooth, sub-cell) or ``"field"`` (d = distance to the
-        nearest occupied cell centre within ``likelihood_window``, GMapping's; snaps to cell
+        nearest occupied cell centre within ``kernel_size``, GMapping's; snaps to cell
         centres).
-    likelihood_sigma : std. dev. of the endpoint model (m).
+    sigma : std. dev. of the endpoint model (m).
     likelihood_level : pyramid level of the surface model (0 = cells; 1..3 = 2^k blocks).
-    likelihood_window : half size of the nearest-occupied search square (cells).
+    kernel_size : half size of the nearest-occupied search square (cells).
     likelihood_max_distance : cap on the endpoint distance (m); also the value when no occupied
         cell is within reach. Default: the surface block size, or ``(window + 1) resolution``
         for the field.
@@ -127,8 +127,8 @@ class ScanMatcher:
         cell: keeps directions the scan does not constrain (a corridor's axis) near the
         odometry guess. Sigmas of 0.5 or less cost accuracy (docs/benchmarks.md); (0, 0)
         disables it.
-    hill_linear_step, hill_angular_step : first step of the hill climber (m, rad).
-    hill_refinements : step halvings of the hill climber; hill_max_iterations caps its moves.
+    lstep, astep : first step of the hill climber (m, rad).
+    iterations : step halvings of the hill climber; hill_max_iterations caps its moves.
     search_window : (m, rad) half windows of the correlative search.
     parallel : match particles on numba's threads (prange); the results are identical. Off by
         default: the engine runs one session per thread and the server several sessions, so
@@ -143,18 +143,18 @@ class ScanMatcher:
         max_match_points: int = 120,
         max_score_points: int = 90,
         likelihood_model: str = "surface",
-        likelihood_sigma: float = 0.05,
+        sigma: float = 0.05,
         likelihood_level: int = 0,
-        likelihood_window: int = 1,
+        kernel_size: int = 1,
         likelihood_max_distance: float | None = None,
         occupied_log_odds: float = 0.0,
         min_valid_beams: int = 10,
-        min_score: float = 0.1,
+        min_score: float = 0.05,
         max_correction: tuple[float, float] = (1.0, 0.5),
         prior_sigma: tuple[float, float] = (2.0, 2.0),
-        hill_linear_step: float = 0.05,
-        hill_angular_step: float = 0.05,
-        hill_refinements: int = 6,
+        lstep: float = 0.05,
+        astep: float = 0.05,
+        iterations: int = 6,
         hill_max_iterations: int = 100,
         search_window: tuple[float, float] = (0.15, 0.07),
         parallel: bool = False,
@@ -165,8 +165,8 @@ class ScanMatcher:
             raise ValueError("levels must be 1..4 (blocks of 1 to 8 cells)")
         if likelihood_model not in LIKELIHOOD_MODELS:
             raise ValueError(f"likelihood_model must be one of {tuple(LIKELIHOOD_MODELS)}")
-        if likelihood_sigma <= 0.0 or likelihood_window < 0:
-            raise ValueError("likelihood_sigma must be > 0 and likelihood_window >= 0")
+        if sigma <= 0.0 or kernel_size < 0:
+            raise ValueError("sigma must be > 0 and kernel_size >= 0")
         if not 0 <= likelihood_level <= 3:
             raise ValueError("likelihood_level must be 0..3")
         self.method = method
@@ -175,18 +175,18 @@ class ScanMatcher:
         self.max_match_points = int(max_match_points)
         self.max_score_points = int(max_score_points)
         self.likelihood_model = likelihood_model
-        self.likelihood_sigma = float(likelihood_sigma)
+        self.sigma = float(sigma)
         self.likelihood_level = int(likelihood_level)
-        self.likelihood_window = int(likelihood_window)
+        self.kernel_size = int(kernel_size)
         self.likelihood_max_distance = likelihood_max_distance
         self.occupied_log_odds = float(occupied_log_odds)
         self.min_valid_beams = int(min_valid_beams)
         self.min_score = float(min_score)
         self.max_correction = (float(max_correction[0]), float(max_correction[1]))
         self.prior_sigma = (float(prior_sigma[0]), float(prior_sigma[1]))
-        self.hill_linear_step = float(hill_linear_step)
-        self.hill_angular_step = float(hill_angular_step)
-        self.hill_refinements = int(hill_refinements)
+        self.lstep = float(lstep)
+        self.astep = float(astep)
+        self.iterations = int(iterations)
         self.hill_max_iterations = int(hill_max_iterations)
         self.search_window = (float(search_window[0]), float(search_window[1]))
         self.parallel = bool(parallel)
@@ -231,13 +231,13 @@ class ScanMatcher:
                 poses0.copy(), np.zeros(n), np.zeros((n, 3, 3)), unknown, int(valid.shape[0]),
                 np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
             )  # fmt: skip
-        match_points = _subsample(valid, self.max_match_points)
-        score_points = _subsample(valid, self.max_score_points)
+        match_points = subsample(valid, self.max_match_points)
+        score_points = subsample(valid, self.max_score_points)
         axis_sigma, axis_gate = 0.0, 0.0
         if prior_covariance is not None and prior_scale > 0.0 and prior_gate > 0.0:
             axis_sigma, _ = motion_prior_sigma(
                 prior_covariance, match_points.shape[0], score_points.shape[0],
-                self.likelihood_sigma, maps.resolution, prior_scale,
+                self.sigma, maps.resolution, prior_scale,
             )  # fmt: skip
             axis_gate = float(prior_gate)
         pool, pyramid, tables, base_x, base_y, tile_shift = maps.kernel_view()
@@ -252,16 +252,16 @@ class ScanMatcher:
             "hill_climb": kernels.METHOD_HILL_CLIMB,
             "correlative": kernels.METHOD_CORRELATIVE,
         }[self.method]
-        steps = (self.hill_linear_step, self.hill_angular_step) if is_hill else self.search_window
+        steps = (self.lstep, self.astep) if is_hill else self.search_window
         kernel = kernels.match_particles_parallel if self.parallel else kernels.match_particles
         kernel(
             pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution,
             poses0, match_points, score_points, method, self._levels,
             self.hill_max_iterations if is_hill else self.max_iterations, self.prior_sigma[0],
-            self.prior_sigma[1], axis_sigma, axis_gate, self._model, self.likelihood_window,
-            self.occupied_log_odds, self.likelihood_sigma, self._max_distance(maps), steps[0],
+            self.prior_sigma[1], axis_sigma, axis_gate, self._model, self.kernel_size,
+            self.occupied_log_odds, self.sigma, self._max_distance(maps), steps[0],
             steps[1],
-            self.hill_refinements, out_poses, out_hessians, out_scores, out_iterations,
+            self.iterations, out_poses, out_hessians, out_scores, out_iterations,
             out_known,
         )  # fmt: skip
         covariances = _laplace_covariances(out_hessians, match_points.shape[0])
@@ -293,12 +293,12 @@ class ScanMatcher:
         valid = self._valid_points(points)
         if valid.shape[0] == 0:
             return np.zeros(poses.shape[0])
-        score_points = _subsample(valid, self.max_score_points)
+        score_points = subsample(valid, self.max_score_points)
         pool, pyramid, tables, base_x, base_y, tile_shift = maps.kernel_view()
         return kernels.log_likelihoods(
             pool, pyramid, tables[particle], base_x, base_y, tile_shift, maps.resolution, poses,
-            score_points, self._model, self.likelihood_level, self.likelihood_window,
-            self.occupied_log_odds, self.likelihood_sigma, self._max_distance(maps),
+            score_points, self._model, self.likelihood_level, self.kernel_size,
+            self.occupied_log_odds, self.sigma, self._max_distance(maps),
         )  # fmt: skip
 
     def log_likelihood_all(
@@ -318,12 +318,12 @@ class ScanMatcher:
         valid = self._valid_points(points)
         if valid.shape[0] == 0 or n == 0:
             return np.zeros(poses.shape[:2])
-        score_points = _subsample(valid, self.max_score_points)
+        score_points = subsample(valid, self.max_score_points)
         pool, pyramid, tables, base_x, base_y, tile_shift = maps.kernel_view()
         return kernels.log_likelihoods_all(
             pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution, poses,
-            score_points, self._model, self.likelihood_level, self.likelihood_window,
-            self.occupied_log_odds, self.likelihood_sigma, self._max_distance(maps),
+            score_points, self._model, self.likelihood_level, self.kernel_size,
+            self.occupied_log_odds, self.sigma, self._max_distance(maps),
         )  # fmt: skip
 
     # ------------------------------------------------------------------ internals
@@ -332,7 +332,7 @@ class ScanMatcher:
             return float(self.likelihood_max_distance)
         if self.likelihood_model == "surface":
             return (1 << self.likelihood_level) * maps.resolution
-        return (self.likelihood_window + 1) * maps.resolution
+        return (self.kernel_size + 1) * maps.resolution
 
     @staticmethod
     def _valid_points(points: np.ndarray) -> np.ndarray:
@@ -350,7 +350,7 @@ def motion_prior_sigma(
     covariance: np.ndarray,
     n_match_points: int,
     n_score_points: int,
-    likelihood_sigma: float,
+    sigma: float,
     resolution: float,
     scale: float = 1.0,
 ) -> tuple[float, float]:
@@ -374,24 +374,10 @@ def motion_prior_sigma(
     cov = np.asarray(covariance, dtype=np.float64)
     var_xy = float(np.linalg.eigvalsh(cov[:2, :2])[-1])
     var_theta = float(cov[2, 2])
-    weight = (
-        scale * (n_match_points / max(n_score_points, 1)) * (likelihood_sigma / resolution) ** 2
-    )
+    weight = scale * (n_match_points / max(n_score_points, 1)) * (sigma / resolution) ** 2
     sigma_xy = math.sqrt(n_match_points * var_xy / weight)
     sigma_theta = math.sqrt(n_match_points * var_theta / weight)
     return sigma_xy, sigma_theta
-
-
-@lru_cache(maxsize=256)
-def _subsample_index(count: int, limit: int) -> np.ndarray:
-    return np.linspace(0, count - 1, limit).round().astype(np.int64)
-
-
-def _subsample(points: np.ndarray, limit: int) -> np.ndarray:
-    """At most ``limit`` points, evenly spread over the scan order (0 = all)."""
-    if limit <= 0 or points.shape[0] <= limit:
-        return points
-    return points[_subsample_index(points.shape[0], limit)]
 
 
 def _laplace_covariances(hessians: np.ndarray, n_points: int) -> np.ndarray:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -27,6 +28,7 @@ from slamcore.engine.motion import OdometryIncrement, OdometryMotionModel
 from slamcore.geometry import wrap_angles
 
 __all__ = [
+    "MatchObserver",
     "Refiner",
     "ScoreWeighting",
     "ScoreContext",
@@ -56,6 +58,15 @@ class ScoreContext:
 ScoreWeighting = Callable[[np.ndarray, ScoreContext], np.ndarray]
 """``weigh(log_likelihood (N, K), context) -> (N, K)``: reshape the scan term of the proposal
 (degradation-aware weighting hooks in here)."""
+
+
+class MatchObserver(Protocol):
+    """Sees every scan match of the proposal (a degradation detector reads the Hessians)."""
+
+    def observe(self, starts: np.ndarray, batch, n_score_points: int) -> None:
+        """``starts`` (N, 3) the match start poses, ``batch`` the matcher's
+        :class:`slamcore.engine.matcher.MatchBatch`, ``n_score_points`` the end points scored."""
+        ...
 
 
 @dataclass
@@ -122,6 +133,10 @@ class ImprovedProposal:
     min_score : matcher score below which the motion model is used instead.
     min_points : fewer usable scan points than this skip matching.
     refine, score_weighting : optional hooks (see :data:`Refiner`, :data:`ScoreWeighting`).
+    prior_scale : optional hook: the motion prior's scale for the next match (overrides the
+        fixed ``motion_prior_scale``, the gate is then 1; the ``prior`` degradation
+        compensation gives one).
+    match_observer : optional :class:`MatchObserver` told of every scan match.
     motion_prior_scale : > 0 matches with the motion model as a prior along the scan's weak
         axis, times this (a maximum a posteriori match where the scan is degenerate, see
         :func:`slamcore.engine.matcher.motion_prior_sigma`); 0 keeps the matcher's weak fixed
@@ -141,6 +156,8 @@ class ImprovedProposal:
         min_points: int = 10,
         refine: Refiner | None = None,
         score_weighting: ScoreWeighting | None = None,
+        prior_scale: Callable[[], float] | None = None,
+        match_observer: MatchObserver | None = None,
         motion_prior_scale: float = 0.0,
         motion_prior_gate: float = 1.0,
     ) -> None:
@@ -155,9 +172,8 @@ class ImprovedProposal:
         self.score_weighting = score_weighting
         self.motion_prior_scale = float(motion_prior_scale)
         self.motion_prior_gate = float(motion_prior_gate)
-        self.prior_scale: Callable[[], float] | None = None
-        """Optional hook: the motion prior's scale for the next match (overrides the fixed
-        ``motion_prior_scale``; the ``prior`` degradation compensation sets it)."""
+        self.prior_scale = prior_scale
+        self.match_observer = match_observer
         self.log_cell_volume = float(np.log(_grid_cell_volume(self.offsets)))
 
     def propose(
@@ -263,6 +279,8 @@ class ImprovedProposal:
                 prior_scale=scale,
                 prior_gate=gate,
             )
+        if self.match_observer is not None:
+            self.match_observer.observe(predicted, results, self._n_score_points(points))
         if hasattr(results, "poses"):  # a MatchBatch: arrays already
             return (
                 np.array(results.poses, dtype=np.float64),
@@ -273,6 +291,13 @@ class ImprovedProposal:
         scores = np.array([r.score for r in results], dtype=np.float64)
         ok = np.array([bool(r.ok) for r in results], dtype=bool)
         return modes, scores, ok
+
+    def _n_score_points(self, points: np.ndarray) -> int:
+        """How many of ``points`` the matcher scores: the finite ones, at most its limit."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        n_valid = int(np.count_nonzero(np.all(np.isfinite(points), axis=1)))
+        limit = int(getattr(self.matcher, "max_score_points", 0) or 0)
+        return min(n_valid, limit) if limit else n_valid
 
     def _fallback_all(self, maps, poses, predicted, u, points, reason: str) -> ProposalResult:
         n = poses.shape[0]

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from slamcore.engine.protocol import Engine, feed
+from slamcore.io.carmen import read_log
 from slamcore.types import LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
 
 __all__ = ["ReplayStats", "replay_log", "log_records", "laser_spec_from_log"]
@@ -57,8 +59,6 @@ def log_records(path: str | Path, lenient: bool = False) -> Iterator[tuple[str, 
     sparse and their stamps are rounded or zero. Otherwise ODOM lines are the odometry.
     ``lenient`` skips malformed lines (counted by the reader) instead of raising.
     """
-    from slamcore.io.carmen import read_log
-
     pending: list[tuple[str, object]] = []
     laser_odometry: bool | None = None  # unknown until the first laser line
     for rec in read_log(path, lenient=lenient, out_of_order="drop"):
@@ -86,8 +86,6 @@ def laser_spec_from_log(path: str | Path, lenient: bool = False) -> LaserSpec | 
     ``robot_frontlaser_offset``; without it the laser sits at the base origin. None when the log
     has no scans.
     """
-    from slamcore.io.carmen import read_log
-
     reader = read_log(path, lenient=lenient, out_of_order="drop")
     for rec in reader:
         if rec.kind != "laser":
@@ -97,19 +95,12 @@ def laser_spec_from_log(path: str | Path, lenient: bool = False) -> LaserSpec | 
             offset = float(reader.params.get("robot_frontlaser_offset", 0.0))
         except ValueError:
             offset = 0.0
-        return LaserSpec(
-            n_beams=scan.n_beams,
-            angle_min=scan.angle_min,
-            angle_increment=scan.angle_increment,
-            range_min=scan.range_min,
-            range_max=scan.range_max,
-            mount=Pose2D(offset, 0.0, 0.0),
-        )
+        return LaserSpec.from_scan(scan, Pose2D(offset, 0.0, 0.0))
     return None
 
 
 def replay_log(
-    engine,
+    engine: Engine,
     path: str | Path,
     on_scan: Callable[[LaserScan, PoseEstimate], None] | None = None,
     max_scans: int | None = None,
@@ -124,12 +115,9 @@ def replay_log(
                 stats.skipped_odometry += 1
                 continue
             last_odom_time = message.timestamp
-            engine.add_odometry(message)
-        elif kind == "imu":
-            engine.add_imu(message)
-        else:
-            cpu_started = time.process_time()
-            estimate = engine.add_scan(message)
+        cpu_started = time.process_time()
+        estimate = feed(engine, message)
+        if estimate is not None:  # a scan
             cpu = time.process_time() - cpu_started
             stats.scans += 1
             if stats.first_scan_time is None:

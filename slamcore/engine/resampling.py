@@ -2,23 +2,18 @@
 
 A strategy is any callable ``(weights (N,) normalized, rng) -> parents (N_new,) int64``; the
 engine resamples only when ``N_eff < threshold * N`` (Grisetti et al. 2007, section IV,
-eq. 14). Strategies are registered by name in :data:`RESAMPLERS` so that a configuration can
-pick one (``filter.resampling``); other strategies register themselves with
-:func:`register_resampler`.
+eq. 14). :func:`slamcore.engine.build.make_resampler` makes the one that ``filter.resampling``
+names (this module's systematic one, or :mod:`slamcore.engine.truncated_resampling`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
 __all__ = [
     "Resampler",
-    "RESAMPLERS",
-    "register_resampler",
-    "make_resampler",
     "normalize_log_weights",
     "n_effective",
     "systematic_resample",
@@ -81,30 +76,3 @@ class SystematicResampler:
 
     def __call__(self, weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return systematic_resample(weights, rng)
-
-
-RESAMPLERS: dict[str, Callable[[], Resampler]] = {"systematic": SystematicResampler}
-
-
-def register_resampler(name: str, factory: Callable[[], Resampler]) -> None:
-    """Make a strategy available under ``name`` for ``filter.resampling``."""
-    RESAMPLERS[name] = factory
-
-
-def make_resampler(name: str) -> Resampler:
-    """Build the strategy registered as ``name``; ValueError names the known ones."""
-    if name not in RESAMPLERS and name == "truncated":
-        _register_truncated()
-    try:
-        return RESAMPLERS[name]()
-    except KeyError:
-        known = ", ".join(sorted(RESAMPLERS))
-        raise ValueError(f"filter.resampling: unknown strategy {name!r} (known: {known})") from None
-
-
-def _register_truncated() -> None:
-    try:
-        from slamcore.engine.truncated_resampling import TruncatedResampler
-    except ImportError:
-        return
-    register_resampler("truncated", TruncatedResampler)

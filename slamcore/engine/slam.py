@@ -10,101 +10,101 @@ is tracked against the best particle's map (:mod:`slamcore.engine.tracking`).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from slamcore.engine.config import EngineConfig
-from slamcore.engine.motion import OdometryIncrement, OdometryMotionModel, decompose
+from slamcore.degradation.monitor import DegradationMonitor
+from slamcore.engine.checkpoint import save_state
+from slamcore.engine.intake import SensorIntake
+from slamcore.engine.motion import OdometryIncrement, decompose
 from slamcore.engine.particles import ParticleSet
-from slamcore.engine.proposal import ImprovedProposal, Refiner, ScoreWeighting, sample_grid
-from slamcore.engine.resampling import Resampler, make_resampler
+from slamcore.engine.proposal import ImprovedProposal, Refiner
+from slamcore.engine.resampling import Resampler
+from slamcore.engine.tilemap import TiledMapSet
 from slamcore.engine.tracking import PoseTracker
-from slamcore.geometry import between, compose, inverse, transform_points, wrap_angles
-from slamcore.types import (
-    ImuSample,
-    LaserScan,
-    LaserSpec,
-    Odometry,
-    PoseEstimate,
-    TimestampGuard,
-)
+from slamcore.geometry import between, compose, inverse, transform_points
+from slamcore.state import prefixed, section
+from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, PoseEstimate
 
-__all__ = ["SlamEngine"]
+__all__ = ["SlamEngine", "UpdateRule", "CHECKPOINT_KIND"]
+
+CHECKPOINT_KIND = "slam_engine"
+
+
+@dataclass(frozen=True)
+class UpdateRule:
+    """When a scan goes into the filter and when odometry is not trusted (GMapping's rule).
+
+    A scan is processed after ``linear`` m of travel or ``angular`` rad of turning since the last
+    update, or after ``temporal`` s (<= 0 = off). An odometry step longer than
+    ``jump_translation`` m or turning more than ``jump_rotation`` rad is a jump: taken as no
+    motion, and reported.
+    """
+
+    linear: float = 0.5
+    angular: float = 0.25
+    temporal: float = -1.0
+    jump_translation: float = 5.0
+    jump_rotation: float = 2.0
 
 
 class SlamEngine:
     """RBPF SLAM: feed odometry, IMU and scans; read poses, maps and trajectories.
 
+    Build one with :func:`slamcore.engine.build.build_engine`; the constructor takes the parts.
+
     Parameters
     ----------
-    config : engine configuration (defaults: GMapping's).
-    laser : the LiDAR; None takes the geometry of the first scan (mount at the base origin).
+    maps : every particle's map (its particle count is the filter's).
+    proposal : the improved proposal (scan matcher, motion model and hooks inside).
+    resampler : the resampling strategy.
+    intake : sensor input: front-end, laser, timestamp checks, usable end points.
+    tracker : pose tracking between filter updates; None = odometry only.
+    rule : when a scan is processed (:class:`UpdateRule`).
+    min_valid_beams : a scan with fewer usable end points is not matched or integrated.
+    resample_threshold : resample when ``N_eff < resample_threshold * N``.
+    record_means : the trajectory holds the proposal means (True) or the drawn poses.
+    resample_refine : optional hook run on the poses right after a resampling (APSO at
+        resampling time), with the scan's log-likelihood against each map as the fitness.
+    degradation_monitor : the proposal's match observer, when there is one; its degree goes
+        into ``estimate.diagnostics["degradation"]``.
     seed : seed of the engine's only random generator (same input + seed = same output).
-    refine, score_weighting : optional proposal hooks (see :mod:`slamcore.engine.proposal`).
-    resampler : resampling strategy; default from ``config.filter.resampling``.
+    config : the configuration the parts were built from, kept for checkpoints.
     """
 
     def __init__(
         self,
-        config: EngineConfig | None = None,
-        laser: LaserSpec | None = None,
-        seed: int = 0,
+        maps: TiledMapSet,
+        proposal: ImprovedProposal,
+        resampler: Resampler,
+        intake: SensorIntake,
+        tracker: PoseTracker | None = None,
         *,
-        refine: Refiner | None = None,
-        score_weighting: ScoreWeighting | None = None,
-        resampler: Resampler | None = None,
+        rule: UpdateRule | None = None,
+        min_valid_beams: int = 10,
+        resample_threshold: float = 0.3,
+        record_means: bool = True,
+        resample_refine: Refiner | None = None,
+        degradation_monitor: DegradationMonitor | None = None,
+        seed: int = 0,
+        config=None,
     ) -> None:
-        from slamcore.fusion import make_frontend
-
-        self.config = config or EngineConfig()
-        self.laser = laser
+        self.config = config
+        self.maps = maps
+        self.proposal = proposal
+        self.resampler = resampler
+        self.intake = intake
+        self.tracker = tracker
+        self.rule = rule or UpdateRule()
+        self.min_valid_beams = int(min_valid_beams)
+        self.resample_threshold = float(resample_threshold)
+        self.resample_refine = resample_refine
+        self.degradation_monitor = degradation_monitor
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
-        self.frontend = make_frontend(self.config.fusion, laser)
-        # Odometry and IMU may arrive out of order within the front-end's alignment window;
-        # the front-end itself rejects (and counts) anything older. Scans must be in order.
-        window = self.config.fusion.time.out_of_order_window_s
-        self.guard = TimestampGuard(tolerances={"odometry": window, "imu": window})
-        n = self.config.filter.particles
-        self.maps = _make_maps(self.config, n)
-        self.matcher = _make_matcher(self.config)
-        self.motion = OdometryMotionModel.from_config(self.config.motion)
-        proposal_cfg = self.config.proposal
-        self.proposal = ImprovedProposal(
-            self.motion,
-            self.matcher,
-            sample_grid(
-                proposal_cfg.samples_per_axis, proposal_cfg.xy_step, proposal_cfg.theta_step
-            ),
-            np.array(
-                [proposal_cfg.min_sigma_xy, proposal_cfg.min_sigma_xy, proposal_cfg.min_sigma_theta]
-            ),
-            likelihood_gain=self.config.filter.likelihood_gain,
-            min_score=self.config.matcher.min_score,
-            min_points=self.config.laser.min_valid_beams,
-            refine=refine,
-            score_weighting=score_weighting,
-            motion_prior_scale=self.config.matcher.motion_prior,
-            motion_prior_gate=self.config.matcher.motion_prior_gate,
-        )
-        self.resampler = resampler or make_resampler(self.config.filter.resampling)
-        self.tracker = PoseTracker(
-            self.matcher,
-            self.config.tracking.max_points,
-            self.config.laser.min_valid_beams,
-            self.config.matcher.min_score,
-        )
-        self.degradation_monitor = None
-        self.resample_refine: Refiner | None = None
-        """Optional hook run on the poses right after a resampling (APSO at resampling time),
-        with the scan's log-likelihood against each particle's map as the fitness."""
-        if refine is None and score_weighting is None and resampler is None:
-            from slamcore.engine.variants import VariantsConfig, install_variants
-
-            if self.config.variants != VariantsConfig():
-                install_variants(self, self.config.variants)
-        self.particle_set = ParticleSet(n)
+        self.particle_set = ParticleSet(maps.n_particles)
         # Filter bookkeeping (all of it goes into checkpoints).
         self.step = -1  # filter updates so far; -1 = no scan integrated yet
         self.n_scans = 0
@@ -122,38 +122,44 @@ class SlamEngine:
         self._last_scan_world = np.zeros((0, 2))
         self._pose = np.zeros(3)
         self._grid_cache: tuple[int, int, object] | None = None
-        self._record_means = self.config.filter.trajectory == "mean"
+        self._record_means = bool(record_means)
+
+    @property
+    def laser(self) -> LaserSpec | None:
+        """The LiDAR (None until the first scan when none was given)."""
+        return self.intake.laser
+
+    @property
+    def frontend(self):
+        """The odometry front-end (:mod:`slamcore.fusion`)."""
+        return self.intake.frontend
 
     # ------------------------------------------------------------------ sensor input
     def add_odometry(self, odom: Odometry) -> None:
         """Feed a wheel odometry reading; timestamps must not go backwards."""
-        self.guard.check("odometry", odom.timestamp)
-        self.frontend.add_odometry(odom)
+        self.intake.add_odometry(odom)
 
     def add_imu(self, imu: ImuSample) -> None:
         """Feed an IMU sample; timestamps must not go backwards."""
-        self.guard.check("imu", imu.timestamp)
-        self.frontend.add_imu(imu)
+        self.intake.add_imu(imu)
 
     def add_scan(self, scan: LaserScan) -> PoseEstimate:
         """Process one scan; every scan gets a pose estimate (see :class:`PoseEstimate`)."""
         started = time.perf_counter()
-        self._check_scan(scan)
+        taken = self.intake.take_scan(scan)
         self.n_scans += 1
-        self.frontend.observe_scan(scan, self.laser)
-        odom_pose = self.frontend.pose_at(scan.timestamp)
-        points, n_usable = self._scan_points(scan)
-        diagnostics: dict[str, object] = {"usable_beams": n_usable}
-        if odom_pose is None:
+        points = taken.points
+        diagnostics: dict[str, object] = {"usable_beams": taken.n_usable}
+        if taken.odom_pose is None:
             diagnostics["skipped"] = "no_odometry"
             return self._estimate(scan, started, False, 0.0, diagnostics)
-        odom = self._corrected_odometry(odom_pose.as_array(), diagnostics)
-        if n_usable < self.config.laser.min_valid_beams:
+        odom = self._corrected_odometry(taken.odom_pose, diagnostics)
+        if taken.n_usable < self.min_valid_beams:
             diagnostics["skipped"] = "too_few_valid_beams"
         if self.step < 0:
             if "skipped" in diagnostics:
                 return self._estimate(scan, started, False, 0.0, diagnostics)
-            return self._initialize(scan, odom, started, diagnostics)
+            return self._initialize(scan, odom, points, started, diagnostics)
         u = decompose(self._update_odom, odom)
         if "skipped" not in diagnostics and self._update_due(scan.timestamp):
             score = self._filter_update(scan, odom, u, points, diagnostics)
@@ -162,16 +168,14 @@ class SlamEngine:
         return self._estimate(scan, started, False, score, diagnostics)
 
     # ------------------------------------------------------------------ the filter
-    def _initialize(self, scan, odom, started, diagnostics) -> PoseEstimate:
+    def _initialize(self, scan, odom, points, started, diagnostics) -> PoseEstimate:
         """First scan: every particle starts at the odometry pose with this scan as its map."""
         self.particle_set.poses[:] = odom
         self.particle_set.record(step=0)
         self._integrate(scan)
         self.step = 0
         self._start_update_interval(odom, scan.timestamp)
-        self._record(
-            scan.timestamp, self.particle_set.poses[self._best], self._scan_points(scan)[0]
-        )
+        self._record(scan.timestamp, self.particle_set.poses[self._best], points)
         return self._estimate(scan, started, True, 0.0, diagnostics)
 
     def _filter_update(self, scan, odom, u: OdometryIncrement, points, diagnostics) -> float:
@@ -188,7 +192,7 @@ class SlamEngine:
         # adaptive resampling (section IV): only when N_eff drops below the threshold
         n_eff = particles.n_effective()
         parents = np.arange(len(particles))
-        threshold = self.config.filter.resample_threshold * len(particles)
+        threshold = self.resample_threshold * len(particles)
         if n_eff < threshold:
             parents = np.asarray(self.resampler(particles.weights(), self.rng), dtype=np.int64)
             particles.resample(parents)
@@ -223,7 +227,7 @@ class SlamEngine:
         """Between updates: best particle's pose + odometry, refined against its map."""
         guess = compose(self.particle_set.poses[self._best], u.as_pose())
         score, pose = 0.0, guess
-        if self.config.tracking.enabled and "skipped" not in diagnostics:
+        if self.tracker is not None and "skipped" not in diagnostics:
             result = self.tracker.track(self.maps, self._best, guess, points)
             pose, score = result.pose, result.score
             diagnostics["tracking_matched"] = result.matched
@@ -232,10 +236,10 @@ class SlamEngine:
 
     def _update_due(self, timestamp: float) -> bool:
         """GMapping's rule: enough travel, enough turning, or (optionally) enough time."""
-        cfg = self.config.filter
-        if self._travel[0] >= cfg.linear_update or self._travel[1] >= cfg.angular_update:
+        rule = self.rule
+        if self._travel[0] >= rule.linear or self._travel[1] >= rule.angular:
             return True
-        return cfg.temporal_update > 0 and timestamp - self._update_time >= cfg.temporal_update
+        return rule.temporal > 0 and timestamp - self._update_time >= rule.temporal
 
     def _start_update_interval(self, odom: np.ndarray, timestamp: float) -> None:
         self._update_odom = odom.copy()
@@ -244,12 +248,12 @@ class SlamEngine:
 
     def _integrate(self, scan: LaserScan) -> None:
         """Insert the scan into every particle's map at its laser pose."""
-        sensor_poses = compose(self.particle_set.poses, self._laser_mount()[None, :])
-        cfg = self.config.laser
-        range_max = min(scan.range_max, cfg.max_range or np.inf)
+        sensor_poses = compose(self.particle_set.poses, self.intake.mount()[None, :])
+        limits = self.intake.limits
+        range_max = min(scan.range_max, limits.max_range or np.inf)
         ranges = np.asarray(scan.ranges, dtype=np.float32)
         with np.errstate(invalid="ignore"):
-            too_long = ranges > cfg.max_usable_range
+            too_long = ranges > limits.max_usable_range
             zero = ranges <= 0.0  # many LiDARs report "no return" as 0 (GMapping skips them)
         if too_long.any() or zero.any():
             ranges = np.where(too_long, np.float32(np.inf), ranges)
@@ -260,7 +264,7 @@ class SlamEngine:
             self.laser.angles(),
             scan.range_min,
             range_max,
-            min(cfg.max_clear_range, cfg.max_usable_range),
+            min(limits.max_clear_range, limits.max_usable_range),
         )
 
     def _follow_best(self, parents: np.ndarray) -> None:
@@ -270,23 +274,15 @@ class SlamEngine:
             self._lineage_version = self.maps.version
         self._best = best
 
-    # ------------------------------------------------------------------ input checks
-    def _check_scan(self, scan: LaserScan) -> None:
-        if self.laser is None:
-            self.laser = LaserSpec(
-                scan.n_beams, scan.angle_min, scan.angle_increment, scan.range_min, scan.range_max
-            )
-        self.laser.check(scan)
-        self.guard.check("scan", scan.timestamp)
-
+    # ------------------------------------------------------------------ odometry
     def _corrected_odometry(self, raw: np.ndarray, diagnostics: dict) -> np.ndarray:
         """Front-end pose with huge jumps removed (a jump is taken as no motion, and reported)."""
         odom = compose(self._odom_correction, raw)
         if self._last_odom is not None:
             step = between(self._last_odom, odom)
             distance, turn = float(np.hypot(step[0], step[1])), abs(float(step[2]))
-            cfg = self.config.filter
-            if distance > cfg.huge_jump_translation or turn > cfg.huge_jump_rotation:
+            rule = self.rule
+            if distance > rule.jump_translation or turn > rule.jump_rotation:
                 diagnostics["odometry_jump"] = {"translation": distance, "rotation": turn}
                 self._odom_correction = compose(self._last_odom, inverse(raw))
                 odom = self._last_odom.copy()
@@ -294,30 +290,6 @@ class SlamEngine:
             self._travel += (distance, turn)
         self._last_odom = odom
         return odom
-
-    def _laser_points(self, scan: LaserScan) -> np.ndarray:
-        """Usable end points in the laser frame (m, 2)."""
-        mask = scan.valid_mask()
-        cfg = self.config.laser
-        with np.errstate(invalid="ignore"):
-            mask &= (scan.ranges <= cfg.max_usable_range) & (scan.ranges > 0.0)
-            if cfg.max_range is not None:
-                mask &= scan.ranges < cfg.max_range
-        r = scan.ranges[mask].astype(np.float64)
-        a = scan.angles()[mask]
-        return np.column_stack((r * np.cos(a), r * np.sin(a)))
-
-    def _scan_points(self, scan: LaserScan) -> tuple[np.ndarray, int]:
-        """Usable end points in the base frame (m, 2) and their count."""
-        points = transform_points(self._laser_mount(), self._laser_points(scan))
-        return np.ascontiguousarray(points), int(points.shape[0])
-
-    def _laser_mount(self) -> np.ndarray:
-        """Laser pose in the base frame (3,): the front-end's online estimate when it has one."""
-        mount = self.laser.mount
-        if self.config.fusion.extrinsics.online_estimation:
-            mount = getattr(self.frontend, "mount", None) or mount
-        return mount.as_array() if hasattr(mount, "as_array") else np.asarray(mount, dtype=float)
 
     # ------------------------------------------------------------------ outputs
     def _record(self, timestamp: float, pose: np.ndarray, points: np.ndarray) -> None:
@@ -331,30 +303,21 @@ class SlamEngine:
         self._last_scan_world = transform_points(self._pose, points)
 
     def _estimate(self, scan, started, updated, score, diagnostics) -> PoseEstimate:
-        poses, weights = self.particle_set.poses, self.particle_set.weights()
         diagnostics["n_particles"] = len(self.particle_set)
         diagnostics["step"] = self.step
-        front = getattr(self.frontend, "diagnostics", None)
-        if front is not None:
-            diagnostics["frontend"] = front()
         monitor = self.degradation_monitor
         if monitor is not None and monitor.history:
             diagnostics["degradation"] = monitor.history[-1]
-        sensor_weights = dict(self.frontend.sensor_weights())
-        sensor_weights["lidar"] = float(diagnostics["usable_beams"]) / max(scan.n_beams, 1)
-        pose = self._pose
-        return PoseEstimate(
-            timestamp=scan.timestamp,
-            x=float(pose[0]),
-            y=float(pose[1]),
-            theta=float(pose[2]),
-            covariance=cloud_covariance(poses, weights),
-            n_effective=self.particle_set.n_effective(),
-            updated=updated,
-            match_score=float(score),
-            elapsed_s=time.perf_counter() - started,
-            sensor_weights=sensor_weights,
-            diagnostics=diagnostics,
+        particles = self.particle_set
+        return self.intake.estimate(
+            scan,
+            self._pose,
+            (particles.poses, particles.weights()),
+            particles.n_effective(),
+            updated,
+            score,
+            started,
+            diagnostics,
         )
 
     def occupancy_grid(self):
@@ -398,56 +361,67 @@ class SlamEngine:
         """End points (m, 2) of the last integrated scan in the map frame (best particle)."""
         return self._last_scan_world.copy()
 
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, object]:
+        """The whole filter state: numpy arrays and JSON-ready values, no code.
+
+        The configuration, the laser and the seed, the random generator's state, the particles
+        (poses, log-weights, trajectory tree), every particle's map, the per-scan trajectory
+        records, the sensor intake (timestamp guard, front-end) and the counters. A fresh engine
+        built from the same configuration, laser and seed continues bit for bit after
+        :meth:`load_state_dict`.
+        """
+        state: dict[str, object] = {
+            "config": None if self.config is None else self.config.to_dict(),
+            "laser": None if self.laser is None else self.laser.to_dict(),
+            "seed": self.seed,
+            "rng": self.rng.bit_generator.state,
+            "step": self.step,
+            "n_scans": self.n_scans,
+            "n_resamples": self.n_resamples,
+            "update_time": self._update_time,
+            "best": self._best,
+            "lineage_version": self._lineage_version,
+            "records.t": np.asarray(self._records_t, dtype=np.float64),
+            "records.step": np.asarray(self._records_step, dtype=np.int64),
+            "records.offset": np.asarray(self._records_offset, dtype=np.float64).reshape(-1, 3),
+            "engine.odom_correction": self._odom_correction,
+            "engine.update_odom": self._update_odom,
+            "engine.travel": self._travel,
+            "engine.pose": self._pose,
+            "engine.last_scan_world": self._last_scan_world,
+            "engine.last_odom": self._last_odom,
+        }
+        state.update(prefixed("particles", self.particle_set.state_dict()))
+        state.update(prefixed("maps", self.maps.state_dict()))
+        state.update(prefixed("intake", self.intake.state_dict()))
+        return state
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        """Continue from :meth:`state_dict` (of an engine with the same parts)."""
+        self.rng.bit_generator.state = state["rng"]
+        self.particle_set = ParticleSet.from_state_dict(section(state, "particles"))
+        self.maps = TiledMapSet.from_state_dict(section(state, "maps"))
+        self.intake.load_state_dict(section(state, "intake"))
+        self._records_t = [float(v) for v in state["records.t"]]
+        self._records_step = [int(v) for v in state["records.step"]]
+        self._records_offset = [tuple(float(v) for v in row) for row in state["records.offset"]]
+        self._odom_correction = np.array(state["engine.odom_correction"], dtype=np.float64)
+        self._update_odom = np.array(state["engine.update_odom"], dtype=np.float64)
+        self._travel = np.array(state["engine.travel"], dtype=np.float64)
+        self._pose = np.array(state["engine.pose"], dtype=np.float64)
+        self._last_scan_world = np.array(state["engine.last_scan_world"], dtype=np.float64)
+        last_odom = state.get("engine.last_odom")
+        self._last_odom = None if last_odom is None else np.array(last_odom, dtype=np.float64)
+        self.step = int(state["step"])
+        self.n_scans = int(state["n_scans"])
+        self.n_resamples = int(state["n_resamples"])
+        self._update_time = float(state["update_time"])
+        self._best = int(state["best"])
+        self._lineage_version = int(state["lineage_version"])
+        self._grid_cache = None
+
     def save_checkpoint(self, path: str | Path) -> None:
-        """Write the whole filter state to one ``.npz`` file (see :mod:`.checkpoint`)."""
-        from slamcore.engine.checkpoint import save_checkpoint
-
-        save_checkpoint(self, path)
-
-    @classmethod
-    def load_checkpoint(cls, path: str | Path, **hooks) -> SlamEngine:
-        """Rebuild an engine from :meth:`save_checkpoint`; it continues exactly where it was."""
-        from slamcore.engine.checkpoint import load_checkpoint
-
-        return load_checkpoint(path, **hooks)
-
-
-def cloud_covariance(poses: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Weighted covariance (3, 3) of poses (N, 3) about their weighted mean (heading wrapped)."""
-    reference = poses[int(np.argmax(weights))]
-    delta = poses - reference
-    delta[:, 2] = wrap_angles(delta[:, 2])
-    mean = weights @ delta
-    centred = delta - mean
-    return (centred * weights[:, None]).T @ centred
-
-
-def _make_maps(config: EngineConfig, n: int):
-    from slamcore.engine.tilemap import TiledMapSet
-
-    m = config.map
-    return TiledMapSet(n, m.resolution, m.tile_size, m.l_occ, m.l_free, m.l_min, m.l_max)
-
-
-def _make_matcher(config: EngineConfig):
-    from slamcore.engine.matcher import ScanMatcher
-
-    m = config.matcher
-    return ScanMatcher(
-        method=m.method,
-        levels=m.levels,
-        max_iterations=m.max_iterations,
-        max_match_points=m.max_match_points,
-        max_score_points=m.max_score_points,
-        likelihood_model=m.likelihood_model,
-        likelihood_level=m.likelihood_level,
-        likelihood_sigma=m.sigma,
-        likelihood_window=m.kernel_size,
-        occupied_log_odds=m.occupied_log_odds,
-        min_valid_beams=config.laser.min_valid_beams,
-        min_score=m.min_score,
-        max_correction=(m.max_correction_translation, m.max_correction_rotation),
-        hill_linear_step=m.lstep,
-        hill_angular_step=m.astep,
-        hill_refinements=m.iterations,
-    )
+        """Write :meth:`state_dict` to one ``.npz`` file (:mod:`slamcore.engine.checkpoint`);
+        :func:`slamcore.engine.build.load_engine` resumes it."""
+        save_state(path, CHECKPOINT_KIND, self.state_dict())

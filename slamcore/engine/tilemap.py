@@ -37,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 
 from slamcore.engine import _map_kernels as kernels
-from slamcore.grid.occupancy import L_FREE, L_MAX, L_MIN, L_OCC
+from slamcore.grid.occupancy import L_FREE, L_MAX, L_MIN, L_OCC, OccupancyGrid
 
 __all__ = ["TiledMapSet"]
 
@@ -79,7 +79,7 @@ class TiledMapSet:
         self,
         n_particles: int,
         resolution: float = 0.05,
-        tile_size: int = 32,
+        tile_size: int = 64,
         l_occ: float = DEFAULT_L_OCC,
         l_free: float = DEFAULT_L_FREE,
         l_min: float = DEFAULT_L_MIN,
@@ -259,8 +259,6 @@ class TiledMapSet:
         Its origin is the lower-left corner of table tile (0, 0), so tile ``(tx, ty)`` (world
         tile index) starts at column ``(tx - otx) T`` and row ``(ty - oty) T``.
         """
-        from slamcore.grid.occupancy import OccupancyGrid
-
         log_odds = self.dense_log_odds(particle)
         height, width = log_odds.shape
         grid = OccupancyGrid(

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TrackResult", "PoseTracker", "subsample_points"]
+from slamcore.engine.intake import subsample
+
+__all__ = ["TrackResult", "PoseTracker"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -20,14 +22,6 @@ class TrackResult:
     pose: np.ndarray  # (3,) tracked base pose in the map frame
     score: float  # matcher score (0 when not matched)
     matched: bool  # False: the odometry guess is returned
-
-
-def subsample_points(points: np.ndarray, max_points: int) -> np.ndarray:
-    """At most ``max_points`` rows of ``points`` (m, 2), evenly spread over the scan."""
-    if points.shape[0] <= max_points:
-        return points
-    index = np.linspace(0, points.shape[0] - 1, max_points).round().astype(np.int64)
-    return np.ascontiguousarray(points[index])
 
 
 class PoseTracker:
@@ -54,9 +48,7 @@ class PoseTracker:
         guess = np.asarray(guess, dtype=np.float64)
         if points.shape[0] < self.min_points:
             return TrackResult(guess, 0.0, False)
-        result = self.matcher.match(
-            maps, particle, guess, subsample_points(points, self.max_points)
-        )
+        result = self.matcher.match(maps, particle, guess, subsample(points, self.max_points))
         if not result.ok or result.score < self.min_score:
             return TrackResult(guess, float(result.score), False)
         return TrackResult(np.asarray(result.pose, dtype=np.float64), float(result.score), True)

@@ -43,6 +43,14 @@ class MotionFrontEnd(Protocol):
         """JSON-ready state: slip flag, rejected-message counts, weights, extrinsics."""
         ...
 
+    def state_dict(self) -> dict[str, object]:
+        """Checkpoint state: numpy arrays and JSON-ready values (:mod:`slamcore.state`)."""
+        ...
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        """Continue from :meth:`state_dict` (of a front-end with the same configuration)."""
+        ...
+
 
 class RawOdometry:
     """Wheel odometry only: poses interpolated in SE(2) between the two bracketing readings.
@@ -102,6 +110,17 @@ class RawOdometry:
 
     def sensor_weights(self) -> dict[str, float]:
         return {"odometry": 1.0}
+
+    def state_dict(self) -> dict[str, object]:
+        """The buffered readings: times (n,) s and poses (n, 3)."""
+        return {
+            "times": np.asarray(self._times, dtype=np.float64),
+            "poses": np.asarray(self._poses, dtype=np.float64).reshape(-1, 3),
+        }
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        self._times = [float(t) for t in state["times"]]
+        self._poses = [row.copy() for row in np.asarray(state["poses"], dtype=np.float64)]
 
     def diagnostics(self) -> dict[str, object]:
         return {"mode": "raw", "slip": False}

@@ -66,6 +66,18 @@ class MountEstimator:
         self.pairs.append((base_motion, laser_motion))
         return True
 
+    def state_dict(self) -> dict[str, object]:
+        """The window of increment pairs, (n, 2, 3): base motion, laser motion."""
+        pairs = np.array([np.stack(pair) for pair in self.pairs], dtype=np.float64)
+        return {"pairs": pairs.reshape(-1, 2, 3), "rotation_pairs": self.rotation_pairs}
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        pairs = np.asarray(state["pairs"], dtype=np.float64).reshape(-1, 2, 3)
+        self.pairs = deque(
+            ((row[0].copy(), row[1].copy()) for row in pairs), maxlen=self.config.max_samples
+        )
+        self.rotation_pairs = int(state["rotation_pairs"])
+
     def estimate(self) -> Pose2D | None:
         """Least-squares mount, or None before ``min_samples`` informative pairs."""
         if len(self.pairs) < self.config.min_samples:

@@ -20,6 +20,7 @@ from slamcore.fusion.icp import IcpResult, PreparedScan, prepare_scan, register
 from slamcore.fusion.timing import KIND_IMU, KIND_ODOM, MessageBuffer, RateHistory, TimeAligner
 from slamcore.fusion.weights import AdaptiveWeights
 from slamcore.geometry import between, compose, interpolate, inverse
+from slamcore.state import prefixed, section
 from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, Pose2D, wrap_angle
 
 __all__ = ["FusionFrontEnd", "SlipCheck", "compare_motion"]
@@ -62,6 +63,14 @@ class SlipCheck:
         self.inliers = 0
         self.degenerate = False
         self.ok = False
+
+    def state_dict(self) -> dict[str, object]:
+        return {name: getattr(self, name) for name in self.__slots__}
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        self.innovation, self.rmse = float(state["innovation"]), float(state["rmse"])
+        self.inliers, self.degenerate = int(state["inliers"]), bool(state["degenerate"])
+        self.ok = bool(state["ok"])
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -218,6 +227,84 @@ class FusionFrontEnd:
         if self.mount_estimator is not None:
             out["mount_pairs"] = len(self.mount_estimator.pairs)
         return out
+
+    # -------------------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict[str, object]:
+        """Everything that changes as messages arrive: numpy arrays and JSON-ready values."""
+        mount = self.mount
+        state: dict[str, object] = {
+            "mount": [mount.x, mount.y, mount.theta],
+            "mount_fixed": self._mount_fixed,
+            "pairs_since_update": self._pairs_since_update,
+            "gyro_bias": self.gyro_bias,
+            "gyro_checks": [list(check) for check in self._gyro_checks],
+            "bias_times": list(self._bias_times),
+            "bias_values": list(self._bias_values),
+            "previous_scan_time": self._previous_scan_time,
+            "correction_times": list(self._correction_times),
+            "corrections": np.array(self._corrections, dtype=np.float64).reshape(-1, 3),
+            "slip": self.slip,
+            "counts": dict(self.counts),
+            "params": getattr(self, "_params", None),
+            "last_icp": None if self._last_icp is None else self._last_icp[1],
+            "has_previous_scan": self._previous_scan is not None,
+        }
+        if self._last_icp is not None:
+            state["last_icp_pose"] = self._last_icp[0]
+        for name, part in (
+            ("aligner", self.aligner),
+            ("buffer", self.buffer),
+            ("weights", self.weights),
+            ("gyro", self.gyro),
+            ("check", self.check),
+        ):
+            state.update(prefixed(name, part.state_dict()))
+        if self.mount_estimator is not None:
+            state.update(prefixed("mount_estimator", self.mount_estimator.state_dict()))
+        if self._previous_scan is not None:
+            state.update(prefixed("previous_scan", self._previous_scan.state_dict()))
+        return state
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        """Continue from :meth:`state_dict` (of a front-end with the same configuration)."""
+        self.mount = Pose2D(*(float(v) for v in state["mount"]))
+        self._mount_fixed = bool(state["mount_fixed"])
+        self._pairs_since_update = int(state["pairs_since_update"])
+        self.gyro_bias = float(state["gyro_bias"])
+        self._gyro_checks = deque(
+            (float(t0), float(t1), float(rotation), bool(learn))
+            for t0, t1, rotation, learn in state["gyro_checks"]
+        )
+        self._bias_times = [float(t) for t in state["bias_times"]]
+        self._bias_values = [float(v) for v in state["bias_values"]]
+        self._previous_scan_time = float(state["previous_scan_time"])
+        self._correction_times = [float(t) for t in state["correction_times"]]
+        self._corrections = [row.copy() for row in np.asarray(state["corrections"])]
+        self.slip = bool(state["slip"])
+        self.counts = {str(k): int(v) for k, v in state["counts"].items()}
+        if state.get("params") is not None:
+            self._params = np.array(state["params"], dtype=np.float64)
+        last_icp = state.get("last_icp")
+        self._last_icp = (
+            None
+            if last_icp is None
+            else (np.array(state["last_icp_pose"], dtype=np.float64), float(last_icp))
+        )
+        for name, part in (
+            ("aligner", self.aligner),
+            ("buffer", self.buffer),
+            ("weights", self.weights),
+            ("gyro", self.gyro),
+            ("check", self.check),
+        ):
+            part.load_state_dict(section(state, name))
+        if self.mount_estimator is not None:
+            self.mount_estimator.load_state_dict(section(state, "mount_estimator"))
+        self._previous_scan = (
+            PreparedScan.from_state_dict(section(state, "previous_scan"))
+            if state["has_previous_scan"]
+            else None
+        )
 
     # --------------------------------------------------------------------------- internals
     def _replay(self, start: int, stop: int) -> None:

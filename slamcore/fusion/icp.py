@@ -53,6 +53,28 @@ class PreparedScan:
     corners: np.ndarray | None
     valid_ratio: float
 
+    def state_dict(self) -> dict[str, object]:
+        return {
+            "timestamp": self.timestamp,
+            "points": self.points,
+            "sample": self.sample,
+            "normals": self.normals,
+            "corners": self.corners,
+            "valid_ratio": self.valid_ratio,
+        }
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, object]) -> PreparedScan:
+        corners = state.get("corners")
+        return cls(
+            float(state["timestamp"]),
+            np.array(state["points"], dtype=np.float64),
+            np.array(state["sample"], dtype=np.float64),
+            np.array(state["normals"], dtype=np.float64),
+            None if corners is None else np.array(corners, dtype=np.float64),
+            float(state["valid_ratio"]),
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class IcpResult:

@@ -25,6 +25,7 @@ from slamcore.fusion.icp import PreparedScan, prepare_scan, register
 from slamcore.fusion.timing import RateHistory, TimeAligner
 from slamcore.fusion.weights import AdaptiveWeights
 from slamcore.geometry import between, compose, interpolate
+from slamcore.state import prefixed, section
 from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, Pose2D, wrap_angle
 
 __all__ = ["IcpOdometry"]
@@ -200,6 +201,46 @@ class IcpOdometry:
 
     def sensor_weights(self) -> dict[str, float]:
         return self.weights.weights()
+
+    def state_dict(self) -> dict[str, object]:
+        """Everything that changes as messages arrive: numpy arrays and JSON-ready values."""
+        mount = self.mount
+        state: dict[str, object] = {
+            "mount": [mount.x, mount.y, mount.theta],
+            "mount_fixed": self._mount_fixed,
+            "keyframe_pose": self._keyframe_pose,
+            "times": np.asarray(self._times, dtype=np.float64),
+            "poses": np.array(self._poses, dtype=np.float64).reshape(-1, 3),
+            "velocity": self._velocity,
+            "counts": dict(self.counts),
+            "last": dict(self.last),
+            "has_keyframe": self._keyframe is not None,
+        }
+        state.update(prefixed("aligner", self.aligner.state_dict()))
+        state.update(prefixed("weights", self.weights.state_dict()))
+        state.update(prefixed("gyro", self.gyro.state_dict()))
+        if self._keyframe is not None:
+            state.update(prefixed("keyframe", self._keyframe.state_dict()))
+        return state
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        """Continue from :meth:`state_dict` (of a front-end with the same configuration)."""
+        self.mount = Pose2D(*(float(v) for v in state["mount"]))
+        self._mount_fixed = bool(state["mount_fixed"])
+        self._keyframe_pose = np.array(state["keyframe_pose"], dtype=np.float64)
+        self._times = [float(t) for t in state["times"]]
+        self._poses = [row.copy() for row in np.asarray(state["poses"], dtype=np.float64)]
+        self._velocity = np.array(state["velocity"], dtype=np.float64)
+        self.counts = {str(k): int(v) for k, v in state["counts"].items()}
+        self.last = dict(state["last"])
+        self.aligner.load_state_dict(section(state, "aligner"))
+        self.weights.load_state_dict(section(state, "weights"))
+        self.gyro.load_state_dict(section(state, "gyro"))
+        self._keyframe = (
+            PreparedScan.from_state_dict(section(state, "keyframe"))
+            if state["has_keyframe"]
+            else None
+        )
 
     def diagnostics(self) -> dict[str, object]:
         mount = self.mount

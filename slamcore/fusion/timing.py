@@ -96,6 +96,21 @@ class TimeAligner:
     def reject(self, sensor: str, reason: str) -> None:
         self.rejected[f"{sensor}:{reason}"] += 1
 
+    def state_dict(self) -> dict[str, object]:
+        """Newest time per sensor and the counters (the clocks come from the config)."""
+        return {
+            "newest": dict(self.newest),
+            "accepted": dict(self.accepted),
+            "out_of_order": dict(self.out_of_order),
+            "rejected": dict(self.rejected),
+            "dropouts": dict(self.dropouts),
+        }
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        self.newest = {str(k): float(v) for k, v in state["newest"].items()}
+        for name in ("accepted", "out_of_order", "rejected", "dropouts"):
+            setattr(self, name, Counter({str(k): int(v) for k, v in state[name].items()}))
+
     def is_live(self, sensor: str, t: float) -> bool:
         """Whether ``sensor`` has reported within ``max_gap_s`` before common time ``t``."""
         newest = self.newest.get(sensor)
@@ -152,6 +167,27 @@ class MessageBuffer:
         self.valid_upto = min(self.valid_upto, index)
         return True
 
+    def state_dict(self) -> dict[str, object]:
+        """The whole buffer, spare capacity included (it decides when room is made)."""
+        return {
+            "count": self.count,
+            "valid_upto": self.valid_upto,
+            "times": self.times.copy(),
+            "kinds": self.kinds.copy(),
+            "values": self.values.copy(),
+            "states": self.states.copy(),
+            "covariances": self.covariances.copy(),
+        }
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        self.count = int(state["count"])
+        self.valid_upto = int(state["valid_upto"])
+        self.times = np.array(state["times"], dtype=np.float64)
+        self.kinds = np.array(state["kinds"], dtype=np.int64)
+        self.values = np.array(state["values"], dtype=np.float64)
+        self.states = np.array(state["states"], dtype=np.float64)
+        self.covariances = np.array(state["covariances"], dtype=np.float64)
+
     def _make_room(self, newest: float) -> None:
         n = self.count
         old = int(np.searchsorted(self.times[:n], max(newest, self.times[n - 1]) - self.keep_s))
@@ -190,6 +226,13 @@ class RateHistory:
 
     def newest(self) -> float | None:
         return self.times[-1] if self.times else None
+
+    def state_dict(self) -> dict[str, object]:
+        return {"times": list(self.times), "rates": list(self.rates)}
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        self.times = [float(t) for t in state["times"]]
+        self.rates = [float(r) for r in state["rates"]]
 
     def integrate(self, t0: float, t1: float, max_gap_s: float) -> float | None:
         """Integral of the rate over [t0, t1] (rad), or None when samples do not cover it."""

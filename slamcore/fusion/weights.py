@@ -66,6 +66,18 @@ class AdaptiveWeights:
             return True
         return False
 
+    def state_dict(self) -> dict[str, object]:
+        return {
+            "innovation": dict(self.innovation),
+            "last_time": dict(self.last_time),
+            "observations": dict(self.observations),
+        }
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        self.innovation = {str(k): float(v) for k, v in state["innovation"].items()}
+        self.last_time = {str(k): float(v) for k, v in state["last_time"].items()}
+        self.observations = {str(k): int(v) for k, v in state["observations"].items()}
+
     def weight(self, source: str) -> float:
         if not self.config.enabled:
             return 1.0
