@@ -85,12 +85,13 @@ def stream(n_steps: int = 60, seed: int = 0, noise: float = 1.0, dt: float = 0.5
 
 def feed(engine, events) -> list:
     """Feed events to ``engine``; return the pose estimates of the scans."""
+    from slamcore.engine.protocol import feed as feed_message
+
     estimates = []
-    for kind, message in events:
-        if kind == "odom":
-            engine.add_odometry(message)
-        else:
-            estimates.append(engine.add_scan(message))
+    for _, message in events:
+        estimate = feed_message(engine, message)
+        if estimate is not None:
+            estimates.append(estimate)
     return estimates
 
 

@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from slamcore.engine.apso import ApsoSettings, apso_refine, inertia_schedule
+from slamcore.engine.apso import apso_refine, inertia_schedule
+from slamcore.engine.config import ApsoOptions
 
 
 def _peak_fitness(poses: np.ndarray) -> np.ndarray:
@@ -12,7 +13,7 @@ def _peak_fitness(poses: np.ndarray) -> np.ndarray:
 
 
 def test_inertia_falls_linearly_from_max_to_min():
-    settings = ApsoSettings(iterations=5, inertia_max=0.9, inertia_min=0.4)
+    settings = ApsoOptions(iterations=5, inertia_max=0.9, inertia_min=0.4)
     np.testing.assert_allclose(inertia_schedule(settings), [0.9, 0.8, 0.7, 0.6, 0.5])
 
 
@@ -20,7 +21,7 @@ def test_apso_raises_the_best_fitness_and_never_lowers_any_particle():
     rng = np.random.default_rng(7)
     start = rng.normal(0.0, 0.05, size=(30, 3))
     before = _peak_fitness(start)
-    result = apso_refine(start, _peak_fitness, rng, ApsoSettings(iterations=10))
+    result = apso_refine(start, _peak_fitness, rng, ApsoOptions(iterations=10))
     assert result.fitness.max() > before.max()
     assert np.all(result.fitness >= before - 1e-12)
     assert np.all(np.diff(result.best_history) >= 0.0)
@@ -30,7 +31,7 @@ def test_apso_raises_the_best_fitness_and_never_lowers_any_particle():
 def test_apso_steps_are_clamped():
     rng = np.random.default_rng(0)
     start = np.zeros((5, 3))
-    settings = ApsoSettings(iterations=1, max_step_xy=0.01, max_step_theta=0.005)
+    settings = ApsoOptions(iterations=1, max_step_xy=0.01, max_step_theta=0.005)
     result = apso_refine(start, _peak_fitness, rng, settings)
     assert np.all(np.abs(result.poses[:, :2]) <= 0.01 + 1e-12)
     assert np.all(np.abs(result.poses[:, 2]) <= 0.005 + 1e-12)
@@ -39,7 +40,7 @@ def test_apso_steps_are_clamped():
 def test_a_move_must_beat_min_gain_to_become_a_personal_best():
     rng = np.random.default_rng(4)
     poses = rng.normal(0.0, 0.05, size=(12, 3))
-    flat = ApsoSettings(iterations=6, min_gain=1e9)  # nothing can beat this margin
+    flat = ApsoOptions(iterations=6, min_gain=1e9)  # nothing can beat this margin
     result = apso_refine(poses, _peak_fitness, rng, flat)
     np.testing.assert_array_equal(result.poses, poses)
     assert np.all(np.diff(result.best_history) == 0.0)

@@ -111,6 +111,25 @@ def test_hessian_degree_is_zero_for_isotropic_and_near_one_for_a_corridor():
     assert hessian_degradation(np.full((3, 3), np.nan)) == 1.0
 
 
+def test_hessian_detector_is_one_half_at_its_threshold_and_reads_the_calibrated_one(tmp_path):
+    from slamcore.degradation import HessianDetector, hessian_confidence, hessian_degrees
+    from slamcore.degradation.hessian import HESSIAN_THRESHOLD, calibrated_threshold
+
+    assert HessianDetector().threshold == HESSIAN_THRESHOLD == 0.45
+    hessians = np.stack([np.diag([100.0, 100.0, 1.0]), np.diag([100.0, 1e-3, 1.0])])
+    confidence, axes = HessianDetector()(hessians)
+    raw, raw_axes = hessian_degrees(hessians)
+    np.testing.assert_array_equal(confidence, hessian_confidence(raw, 0.45))
+    np.testing.assert_array_equal(axes, raw_axes)
+    assert confidence[0] < 0.01 and confidence[1] > 0.99
+    calibrated = tmp_path / "weights.npz"
+    np.savez(calibrated, hessian_threshold=np.array(0.52))
+    assert HessianDetector.calibrated(calibrated).threshold == 0.52
+    np.savez(tmp_path / "plain.npz", w0=np.zeros(1))
+    assert calibrated_threshold(tmp_path / "plain.npz") == HESSIAN_THRESHOLD
+    assert calibrated_threshold(tmp_path / "missing.npz") == HESSIAN_THRESHOLD
+
+
 def test_shipped_weights_load_when_present():
     path = default_weights_path()
     if not path.exists():

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from engine_world import LASER, feed, room_segments, route, stream, truth_in_odometry_frame
 
-from slamcore.engine import EngineConfig, SlamEngine
+from slamcore.engine import EngineConfig, SlamEngine, build_engine
 from slamcore.engine.config import defaults_yaml
 from slamcore.types import LaserScan, LaserSpec, Odometry, SensorDataError
 
@@ -17,7 +17,7 @@ SMALL = {"filter": {"particles": 8, "linear_update": 0.3}}
 
 def make_engine(seed: int = 0, **overrides) -> SlamEngine:
     config = EngineConfig().with_overrides(SMALL).with_overrides(overrides)
-    return SlamEngine(config, laser=LASER, seed=seed)
+    return build_engine(config, laser=LASER, seed=seed)
 
 
 def scan_at(t: float, ranges) -> LaserScan:
@@ -181,7 +181,7 @@ def test_huge_odometry_jump_is_reported_and_does_not_move_the_robot():
 
 def test_one_beam_laser_runs_without_crashing():
     laser = LaserSpec(n_beams=1, angle_min=0.0, angle_increment=0.01, range_max=10.0)
-    engine = SlamEngine(EngineConfig().with_overrides(SMALL), laser=laser)
+    engine = build_engine(EngineConfig().with_overrides(SMALL), laser=laser)
     for i in range(5):
         engine.add_odometry(Odometry.create(float(i), 0.4 * i, 0.0, 0.0))
         estimate = engine.add_scan(
@@ -191,7 +191,7 @@ def test_one_beam_laser_runs_without_crashing():
 
 
 def test_laser_spec_is_taken_from_the_first_scan_when_not_given():
-    engine = SlamEngine(EngineConfig().with_overrides(SMALL))
+    engine = build_engine(EngineConfig().with_overrides(SMALL))
     engine.add_odometry(Odometry.create(1.0, 0, 0, 0))
     engine.add_scan(scan_at(1.0, np.full(181, 3.0)))
     assert engine.laser.n_beams == 181

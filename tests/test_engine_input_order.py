@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from slamcore.engine import EngineConfig, SlamEngine
+from slamcore.engine import EngineConfig, SlamEngine, build_engine
 from slamcore.types import ImuSample, LaserScan, Odometry, SensorDataError, TimestampGuard
 
 
 def _engine() -> SlamEngine:
     config = EngineConfig().with_overrides({"filter": {"particles": 2}})
-    return SlamEngine(config, seed=0)
+    return build_engine(config, seed=0)
 
 
 def test_guard_tolerances_are_per_sensor():

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
-from server.engine_io import laser_to_dict
-from slamcore.engine import SlamEngine
+from slamcore.engine import build_engine, build_localizer, load_localizer
 from slamcore.engine._localization_kernels import (
     likelihood_field_log_weights,
     squared_distance_transform,
@@ -91,8 +90,8 @@ def test_tracking_on_the_true_hospital_map_from_an_offset_initial_pose():
     x, y, theta = world.start_pose()
     # 0.3 m and 10 degrees off, as a user clicking "2D Pose Estimate" would be
     start = Pose2D(x + 0.3 * math.cos(1.0), y + 0.3 * math.sin(1.0), theta + math.radians(10))
-    localizer = MonteCarloLocalizer(world.to_occupancy_grid(), laser=sim.laser_spec,
-                                    seed=0, initial_pose=start)  # fmt: skip
+    localizer = build_localizer(world.to_occupancy_grid(), laser=sim.laser_spec,
+                                seed=0, initial_pose=start)  # fmt: skip
     errors = _drive(localizer, sim, max_scans=1500)
     settled = errors[errors[:, 0] >= 2.0, 1]
     assert errors[-1, 0] > 35.0 and settled.size > 1000
@@ -107,7 +106,7 @@ def test_global_localization_in_the_office_converges_within_a_few_metres():
     world = make_world("office", seed=0)
     sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=1)
     config = LocalizationConfig(fusion={"slip": {"enabled": False}})
-    localizer = MonteCarloLocalizer(world.to_occupancy_grid(), config, sim.laser_spec, seed=1)
+    localizer = build_localizer(world.to_occupancy_grid(), config, sim.laser_spec, seed=1)
     assert localizer.particles()[0].shape == (config.global_particles, 3)
     errors = _drive(localizer, sim, max_scans=600)
     lost = np.flatnonzero(errors[:, 1] > 0.3)
@@ -144,8 +143,8 @@ def _room_scan(t, x, y, theta):
 
 def _localizer(**config) -> MonteCarloLocalizer:
     config = {"particles": 300, "initial_sigma_xy": 0.1, "initial_sigma_theta": 0.05} | config
-    return MonteCarloLocalizer(_room(), LocalizationConfig(**config), LASER, seed=0,
-                               initial_pose=Pose2D(-1.0, 0.5, 0.0))  # fmt: skip
+    return build_localizer(_room(), LocalizationConfig(**config), LASER, seed=0,
+                           initial_pose=Pose2D(-1.0, 0.5, 0.0))  # fmt: skip
 
 
 def test_filter_updates_only_after_the_robot_moved_update_min_d():
@@ -170,7 +169,7 @@ def test_zero_motion_keeps_the_pose_and_does_not_update():
         assert not estimate.updated and (estimate.x, estimate.y) == (first.x, first.y)
 
 
-ENGINES = {"localizer": _localizer, "slam": lambda: SlamEngine(laser=LASER)}
+ENGINES = {"localizer": _localizer, "slam": lambda: build_engine(laser=LASER)}
 
 
 @pytest.mark.parametrize("kind", ENGINES)
@@ -219,7 +218,7 @@ def test_checkpoint_round_trip_keeps_the_filter(tmp_path):
         localizer.add_odometry(Odometry.create(float(i), 0.1 * i, 0.0, 0.0))
         localizer.add_scan(_room_scan(float(i), -1.0 + 0.1 * i, 0.5, 0.0))
     localizer.save_checkpoint(tmp_path / "engine.npz")
-    loaded = MonteCarloLocalizer.load_checkpoint(tmp_path / "engine.npz")
+    loaded = load_localizer(tmp_path / "engine.npz")
     np.testing.assert_array_equal(loaded.particles()[0], localizer.particles()[0])
     np.testing.assert_array_equal(loaded.trajectory(), localizer.trajectory())
     np.testing.assert_array_equal(loaded.grid.log_odds, localizer.grid.log_odds)
@@ -247,7 +246,7 @@ def test_server_localizes_a_robot_on_a_saved_map(tmp_path):
     world = make_world("office", seed=0)
     sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=2)
     save_ros_map(world.to_occupancy_grid(), tmp_path / "office.yaml")
-    laser = laser_to_dict(sim.laser_spec)
+    laser = sim.laser_spec.to_dict()
     x, y, theta = world.start_pose()
     with running_server(tmp_path / "data") as server, server.client() as client:
         files = {"yaml_file": ("office.yaml", (tmp_path / "office.yaml").read_bytes()),
@@ -306,7 +305,7 @@ def test_server_takes_a_new_initial_pose_like_rviz_and_refuses_it_for_mapping(tm
         # a wrong start, 3 m off with a tight spread: the filter cannot find its way back
         config = {"localization": {"particles": 300, "initial_sigma_xy": 0.1}}
         body = {"robot_id": "loc-2", "mode": "localization", "map_id": map_id,
-                "laser": laser_to_dict(sim.laser_spec), "config": config,
+                "laser": sim.laser_spec.to_dict(), "config": config,
                 "initial_pose": {"x": x + 3.0, "y": y, "theta": theta}}  # fmt: skip
         session = client.post("/api/v1/sessions", json=body).json()
         base = f"/api/v1/sessions/{session['id']}"

@@ -156,7 +156,7 @@ def test_log_likelihood_equals_numpy_reference(room, model):
     cap = matcher._max_distance(maps)
     for pose, value in zip(poses, got, strict=True):
         expected = reference_log_likelihood(
-            dense, base_x, base_y, pose, points, model, matcher.likelihood_sigma, 1, cap
+            dense, base_x, base_y, pose, points, model, matcher.sigma, 1, cap
         )
         assert value == pytest.approx(expected, rel=1e-9, abs=1e-9)
 

@@ -60,13 +60,13 @@ def test_replay_of_a_missing_file_fails_cleanly(tmp_path):
 
 
 def test_short_intel_replay_stays_close_to_the_reference_trajectory(datasets):
-    from slamcore.engine import SlamEngine
+    from slamcore.engine import build_engine
     from slamcore.engine.replay import replay_log
     from slamcore.geometry import between
     from slamcore.io.carmen import read_log
 
     log = datasets / "intel" / "intel-910-rawodom.clf"
-    engine = SlamEngine(EngineConfig().with_overrides({"filter": {"particles": 5}}), seed=1)
+    engine = build_engine(EngineConfig().with_overrides({"filter": {"particles": 5}}), seed=1)
     replay_log(engine, log, max_scans=150)
     estimate = engine.trajectory()[:, 1:]
     # GMapping's corrected poses, used here only to judge the result (never as input)

@@ -1,14 +1,14 @@
-"""Adaptive resampling: N_eff, systematic resampling statistics, strategy registry."""
+"""Adaptive resampling: N_eff, systematic resampling statistics, the strategy by name."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from slamcore.engine.build import make_resampler
 from slamcore.engine.particles import ParticleSet, TrajectoryTree
 from slamcore.engine.resampling import (
     SystematicResampler,
-    make_resampler,
     n_effective,
     normalize_log_weights,
     systematic_resample,
@@ -58,8 +58,10 @@ def test_systematic_resampling_of_one_particle_returns_it():
     np.testing.assert_array_equal(parents, [0])
 
 
-def test_make_resampler_knows_systematic_and_rejects_unknown_names():
+def test_make_resampler_knows_the_three_strategies_and_rejects_unknown_names():
     assert isinstance(make_resampler("systematic"), SystematicResampler)
+    assert make_resampler("truncated").variant == "corrected"
+    assert make_resampler("truncated_faithful").variant == "faithful"
     with pytest.raises(ValueError, match="unknown strategy"):
         make_resampler("nope")
 

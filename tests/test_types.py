@@ -102,6 +102,20 @@ def test_laser_spec_checks_scans_and_its_own_fields():
         LaserSpec(n_beams=3, angle_min=0.0, angle_increment=0.1, range_min=2.0, range_max=1.0)
 
 
+def test_laser_spec_from_the_first_scan_and_its_dictionary_round_trip():
+    scan = _scan([1.0, 2.0, 3.0])
+    spec = LaserSpec.from_scan(scan, Pose2D(0.2, 0.0, 0.1))
+    assert (spec.n_beams, spec.angle_min, spec.range_min, spec.range_max) == (3, -1.0, 0.1, 10.0)
+    assert LaserSpec.from_scan(scan).mount == Pose2D()
+    data = spec.to_dict()
+    assert data["mount"] == {"x": 0.2, "y": 0.0, "theta": 0.1}
+    assert LaserSpec.from_dict(data) == spec
+    legacy = dict(data, mount=[0.2, 0.0, 0.1])  # checkpoints before December 2026
+    assert LaserSpec.from_dict(legacy) == spec
+    bare = LaserSpec.from_dict({"n_beams": 3, "angle_min": -1.0, "angle_increment": 0.5})
+    assert (bare.range_min, bare.range_max, bare.mount) == (0.0, 30.0, Pose2D())
+
+
 def test_odometry_wraps_heading_and_rejects_non_finite_values():
     odom = Odometry.create(1.0, 1.0, 2.0, 3 * math.pi, v=0.5)
     assert odom.theta == pytest.approx(-math.pi) and odom.v == 0.5 and odom.omega is None
@@ -156,6 +170,15 @@ def test_timestamp_guard_tolerance_keeps_the_latest_time():
     assert guard.last("s") == 1.0
     with pytest.raises(SensorDataError):
         guard.check("s", 0.85)
+
+
+def test_timestamp_guard_state_round_trip_keeps_rejecting_old_times():
+    guard = TimestampGuard()
+    guard.check("scan", 5.0)
+    restored = TimestampGuard()
+    restored.load_state_dict(guard.state_dict())
+    with pytest.raises(SensorDataError):
+        restored.check("scan", 4.0)
 
 
 def test_pose_estimate_to_dict_is_json_ready():

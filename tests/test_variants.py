@@ -6,48 +6,63 @@ import numpy as np
 import pydantic
 import pytest
 
-from slamcore.degradation import hessian_degradation, phi
+from slamcore.degradation import (
+    DegradationMonitor,
+    hessian_confidence,
+    hessian_degradation,
+    hessian_degrees,
+    load_mlp,
+    phi,
+)
 from slamcore.degradation.mlp import DegradationMLP, default_weights_path
+from slamcore.engine import EngineConfig, build_engine, load_engine
+from slamcore.engine.apso import ApsoRefiner
+from slamcore.engine.build import make_resampler
+from slamcore.engine.config import VariantsConfig
+from slamcore.engine.protocol import feed
 from slamcore.engine.truncated_resampling import TruncatedResampler
 from slamcore.engine.variants import (
-    ApsoRefiner,
-    DegradationMonitor,
     DegradationPrior,
-    MatchRecorder,
     OdometryAcceptance,
     OdometryPreference,
     PhiWeighting,
-    VariantsConfig,
-    _hessian_degrees,
+    VariantHooks,
     build_hooks,
-    hessian_confidence,
-    load_mlp,
-    make_engine,
 )
+
+
+def _config(particles: int, variants: dict, resampling: str = "systematic") -> EngineConfig:
+    """A small engine config without tracking, with ``variants`` and ``filter.resampling``."""
+    return EngineConfig.model_validate(
+        {
+            "filter": {"particles": particles, "resampling": resampling},
+            "tracking": {"enabled": False},
+            "variants": variants,
+        }
+    )
 
 
 def test_default_variants_are_the_gmapping_baseline_with_no_hooks():
     variants = VariantsConfig()
     assert variants.is_baseline
-    hooks = build_hooks(variants)
-    assert set(hooks) == {
-        "refine", "score_weighting", "resampler", "prior_scale", "resample_refine"
-    }  # fmt: skip
-    assert all(hook is None for hook in hooks.values())
+    assert build_hooks(variants) == VariantHooks(None, None, None, None)
 
 
 @pytest.mark.parametrize(
     ("name", "variant"), [("truncated", "corrected"), ("truncated_faithful", "faithful")]
 )
 def test_resampling_option_selects_the_truncated_variant(name, variant):
-    resampler = build_hooks(VariantsConfig(resampling=name))["resampler"]
+    resampler = make_resampler(EngineConfig(filter={"resampling": name}).filter.resampling)
     assert isinstance(resampler, TruncatedResampler)
     assert resampler.variant == variant
+    # files written before filter.resampling was the one knob still load, and mean the same
+    legacy = EngineConfig.model_validate({"variants": {"resampling": name}})
+    assert legacy.filter.resampling == name and legacy.variants == VariantsConfig()
 
 
 def test_unknown_options_are_rejected():
     with pytest.raises(pydantic.ValidationError):
-        VariantsConfig(resampling="stratified")
+        EngineConfig(filter={"resampling": "stratified"})
     with pytest.raises(pydantic.ValidationError):
         VariantsConfig(degradation="lidar_magic")
     with pytest.raises(pydantic.ValidationError):
@@ -62,22 +77,22 @@ def test_degradation_needs_a_monitor_fed_by_the_matcher():
 def test_compensation_option_picks_acceptance_tempering_or_odometry_preference():
     monitor = DegradationMonitor("hessian")
     faithful = build_hooks(VariantsConfig(degradation="hessian", compensation="faithful"), monitor)
-    assert isinstance(faithful["refine"], OdometryAcceptance)
-    assert faithful["score_weighting"] is None
+    assert isinstance(faithful.refine, OdometryAcceptance)
+    assert faithful.score_weighting is None
     tempered = build_hooks(VariantsConfig(degradation="hessian", compensation="tempered"), monitor)
-    assert isinstance(tempered["score_weighting"], PhiWeighting) and tempered["refine"] is None
+    assert isinstance(tempered.score_weighting, PhiWeighting) and tempered.refine is None
     corrected = build_hooks(VariantsConfig(degradation="hessian"), monitor)
-    assert isinstance(corrected["refine"], OdometryPreference)
-    assert corrected["score_weighting"] is None
+    assert isinstance(corrected.refine, OdometryPreference)
+    assert corrected.score_weighting is None
     both = build_hooks(VariantsConfig(degradation="hessian", apso={"enabled": True}), monitor)
-    assert [type(r) for r in both["refine"].refiners] == [ApsoRefiner, OdometryPreference]
+    assert [type(r) for r in both.refine.refiners] == [ApsoRefiner, OdometryPreference]
 
 
 def test_prior_compensation_trusts_odometry_only_above_half_degradation():
     monitor = DegradationMonitor("hessian")
     hooks = build_hooks(VariantsConfig(degradation="hessian", compensation="prior"), monitor)
-    hook = hooks["prior_scale"]
-    assert isinstance(hook, DegradationPrior) and hooks["refine"] is None
+    hook = hooks.prior_scale
+    assert isinstance(hook, DegradationPrior) and hooks.refine is None
     assert hook() == 0.0  # before any match: no degradation known
     scales = []
     for degree in (0.0, 0.3, 0.5, 0.6, 0.8, 1.0):
@@ -86,19 +101,19 @@ def test_prior_compensation_trusts_odometry_only_above_half_degradation():
     assert scales[:3] == [0.0, 0.0, 0.0]  # phi(c) >= 1: the scan keeps full authority
     assert 0.0 < scales[3] < scales[4] < scales[5]
     assert scales[5] == pytest.approx(VariantsConfig().prior_scale)
-    assert build_hooks(VariantsConfig(), None)["prior_scale"] is None
+    assert build_hooks(VariantsConfig(), None).prior_scale is None
 
 
 def test_apso_at_resampling_spreads_the_copies_of_a_parent_and_never_lowers_a_fitness():
     hooks = build_hooks(VariantsConfig(apso={"at_resampling": True, "iterations": 8}), None)
-    assert hooks["refine"] is None and isinstance(hooks["resample_refine"], ApsoRefiner)
+    assert hooks.refine is None and isinstance(hooks.resample_refine, ApsoRefiner)
     target = np.array([0.04, -0.03, 0.01])
 
     def fitness(poses):  # a smooth peak a few cm from the parents
         return -np.sum(((poses - target) / np.array([0.05, 0.05, 0.02])) ** 2, axis=1)
 
     resampled = np.repeat(np.array([[0.0, 0.0, 0.0], [0.1, 0.1, 0.0]]), 5, axis=0)
-    moved = hooks["resample_refine"](resampled, fitness, np.random.default_rng(0))
+    moved = hooks.resample_refine(resampled, fitness, np.random.default_rng(0))
     assert len(np.unique(resampled, axis=0)) == 2
     assert len(np.unique(moved.round(9), axis=0)) > 2  # the copies went their own ways
     assert np.all(fitness(moved) >= fitness(resampled) - 1e-12)
@@ -163,7 +178,7 @@ def test_vectorized_hessian_degrees_equal_the_scalar_detector():
     hessians[3] = np.diag([100.0, 1e-4, 5.0])
     hessians[4] = np.nan
     hessians[5] = 0.0
-    degrees, axes = _hessian_degrees(hessians)
+    degrees, axes = hessian_degrees(hessians)
     np.testing.assert_allclose(degrees, [hessian_degradation(h) for h in hessians], atol=1e-12)
     np.testing.assert_allclose(np.abs(axes[3]), [0.0, 1.0], atol=1e-9)  # weak axis is y
     np.testing.assert_allclose(np.linalg.norm(axes, axis=1), 1.0)
@@ -212,41 +227,31 @@ def corridor_events():
 
 def _run(engine, events) -> None:
     for event in events:
-        if event.kind == "odom":
-            engine.add_odometry(event.message)
-        elif event.kind == "imu":
-            engine.add_imu(event.message)
-        else:
-            engine.add_scan(event.message)
+        feed(engine, event.message)
 
 
 @pytest.mark.parametrize(
-    "variants",
+    ("resampling", "variants"),
     [
-        {},
-        {"resampling": "truncated_faithful", "apso": {"enabled": True}},
-        {"resampling": "truncated", "degradation": "hessian", "apso": {"enabled": True}},
-        {"degradation": "hessian", "compensation": "faithful"},
-        {"degradation": "hessian", "compensation": "tempered"},
-        {"degradation": "hessian", "compensation": "prior"},
-        {"apso": {"at_resampling": True}},
+        ("systematic", {}),
+        ("truncated_faithful", {"apso": {"enabled": True}}),
+        ("truncated", {"degradation": "hessian", "apso": {"enabled": True}}),
+        ("systematic", {"degradation": "hessian", "compensation": "faithful"}),
+        ("systematic", {"degradation": "hessian", "compensation": "tempered"}),
+        ("systematic", {"degradation": "hessian", "compensation": "prior"}),
+        ("systematic", {"apso": {"at_resampling": True}}),
     ],
     ids=[
         "baseline", "truncated_faithful+apso", "all_corrected", "alg2", "tempered", "prior",
         "apso_resampling",
     ],
 )  # fmt: skip
-def test_make_engine_runs_each_variant_and_the_detector_sees_every_update(
-    corridor_events, variants
+def test_build_engine_runs_each_variant_and_the_detector_sees_every_update(
+    corridor_events, resampling, variants
 ):
-    from slamcore.engine.config import EngineConfig
-
     laser, events = corridor_events
-    config = EngineConfig()
-    config.filter.particles = 8
-    config.tracking.enabled = False
-    engine = make_engine(config, VariantsConfig.model_validate(variants), laser, seed=0)
-    assert isinstance(engine.proposal.matcher, MatchRecorder)
+    engine = build_engine(_config(8, variants, resampling), laser, seed=0, record_matches=True)
+    assert engine.proposal.match_observer is engine.degradation_monitor is not None
     _run(engine, events)
     assert engine.step >= 3
     trajectory = engine.trajectory()
@@ -264,15 +269,11 @@ def test_make_engine_runs_each_variant_and_the_detector_sees_every_update(
 def _along_track_drift(variants: dict, duration_s: float = 30.0) -> float:
     """Sum over the filter updates of the mean along-track move of the scan-match modes away
     from their odometry predictions, in the featureless first leg of the simulated corridor."""
-    from slamcore.engine.config import EngineConfig
     from slamcore.geometry import between
     from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 
     sim = Simulator(make_world("corridor", seed=0), lidar=LIDAR_PRESETS["tim781"], seed=0)
-    config = EngineConfig()
-    config.filter.particles = 10
-    config.tracking.enabled = False
-    engine = make_engine(config, VariantsConfig.model_validate(variants), sim.laser_spec, seed=0)
+    engine = build_engine(_config(10, variants), sim.laser_spec, seed=0, record_matches=True)
     monitor, step, drift = engine.degradation_monitor, 0, 0.0
     for event in sim.stream(duration_s=duration_s):
         if event.kind == "odom":
@@ -297,16 +298,11 @@ def test_prior_compensation_stops_the_match_sliding_back_along_a_corridor():
 
 
 def test_same_seed_gives_the_same_trajectory_with_all_variants(corridor_events):
-    from slamcore.engine.config import EngineConfig
-
     laser, events = corridor_events
-    config = EngineConfig()
-    config.filter.particles = 6
-    config.tracking.enabled = False
-    variants = VariantsConfig(resampling="truncated", degradation="hessian", apso={"enabled": True})
+    config = _config(6, {"degradation": "hessian", "apso": {"enabled": True}}, "truncated")
     runs = []
     for _ in range(2):
-        engine = make_engine(config, variants, laser, seed=3)
+        engine = build_engine(config, laser, seed=3)
         _run(engine, events)
         runs.append(engine.trajectory())
     np.testing.assert_array_equal(runs[0], runs[1])
@@ -343,23 +339,20 @@ def test_hessian_confidence_is_one_half_at_the_threshold_and_rises_with_the_degr
 
 
 def test_variants_are_selectable_from_the_engine_config_and_survive_a_checkpoint(tmp_path):
-    from slamcore.engine import EngineConfig, SlamEngine
-    from slamcore.engine.truncated_resampling import TruncatedResampler
-    from slamcore.engine.variants import MatchRecorder
-
     config = EngineConfig.model_validate(
         {
-            "filter": {"particles": 4},
-            "variants": {"resampling": "truncated", "degradation": "hessian"},
+            "filter": {"particles": 4, "resampling": "truncated"},
+            "variants": {"degradation": "hessian"},
         }
     )
-    engine = SlamEngine(config, seed=0)
+    engine = build_engine(config, seed=0)
     assert isinstance(engine.resampler, TruncatedResampler)
-    assert isinstance(engine.proposal.matcher, MatchRecorder)
-    assert engine.degradation_monitor is not None
+    assert engine.proposal.match_observer is engine.degradation_monitor is not None
+    assert isinstance(engine.proposal.refine, OdometryPreference)
     path = tmp_path / "variants.npz"
     engine.save_checkpoint(path)
-    resumed = SlamEngine.load_checkpoint(path)
+    resumed = load_engine(path)
     assert resumed.config.variants == config.variants
     assert isinstance(resumed.resampler, TruncatedResampler)
-    assert SlamEngine(EngineConfig(), seed=0).degradation_monitor is None
+    assert resumed.proposal.match_observer is resumed.degradation_monitor is not None
+    assert build_engine(EngineConfig(), seed=0).degradation_monitor is None
