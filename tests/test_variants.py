@@ -251,7 +251,7 @@ def test_build_engine_runs_each_variant_and_the_detector_sees_every_update(
 ):
     laser, events = corridor_events
     engine = build_engine(_config(8, variants, resampling), laser, seed=0, record_matches=True)
-    assert engine.proposal.match_observer is engine.degradation_monitor is not None
+    assert engine.proposal.match_observers == (engine.degradation_monitor,)
     _run(engine, events)
     assert engine.step >= 3
     trajectory = engine.trajectory()
@@ -347,12 +347,12 @@ def test_variants_are_selectable_from_the_engine_config_and_survive_a_checkpoint
     )
     engine = build_engine(config, seed=0)
     assert isinstance(engine.resampler, TruncatedResampler)
-    assert engine.proposal.match_observer is engine.degradation_monitor is not None
+    assert engine.proposal.match_observers == (engine.degradation_monitor,)
     assert isinstance(engine.proposal.refine, OdometryPreference)
     path = tmp_path / "variants.npz"
     engine.save_checkpoint(path)
     resumed = load_engine(path)
     assert resumed.config.variants == config.variants
     assert isinstance(resumed.resampler, TruncatedResampler)
-    assert resumed.proposal.match_observer is resumed.degradation_monitor is not None
+    assert resumed.proposal.match_observers == (resumed.degradation_monitor,)
     assert build_engine(EngineConfig(), seed=0).degradation_monitor is None

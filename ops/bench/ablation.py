@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slamcore.engine.variants import VariantsConfig
+from slamcore.engine.config import VariantsConfig
 
 SIM_WORLDS = ("hospital", "corridor", "loop")
 REAL_LOGS = {
@@ -35,14 +35,14 @@ REAL_LOGS = {
 }
 METHODS: dict[str, dict] = {
     "baseline": {},
-    "truncated": {"resampling": "truncated"},
-    "truncated_faithful": {"resampling": "truncated_faithful"},
+    "truncated": {"engine": {"filter": {"resampling": "truncated"}}},
+    "truncated_faithful": {"engine": {"filter": {"resampling": "truncated_faithful"}}},
     "apso": {"apso": {"enabled": True}},
     "apso_corrected": {"apso": {"enabled": True, "c2": 0.0, "min_gain": 1.0}},
     "apso_resampling": {"apso": {"at_resampling": True}},
     "apso_both": {"apso": {"enabled": True, "at_resampling": True}},
     "hessian_odom_truncated": {
-        "resampling": "truncated",
+        "engine": {"filter": {"resampling": "truncated"}},
         "degradation": "hessian",
         "compensation": "corrected",
     },
@@ -52,13 +52,13 @@ METHODS: dict[str, dict] = {
     "mlp_odom": {"degradation": "mlp", "compensation": "corrected"},
     "hessian_odom": {"degradation": "hessian", "compensation": "corrected"},
     "all_faithful": {
-        "resampling": "truncated_faithful",
+        "engine": {"filter": {"resampling": "truncated_faithful"}},
         "apso": {"enabled": True},
         "degradation": "mlp_faithful",
         "compensation": "faithful",
     },
     "all_corrected": {
-        "resampling": "truncated",
+        "engine": {"filter": {"resampling": "truncated"}},
         "apso": {"enabled": True},
         "degradation": "hessian",
         "compensation": "corrected",
@@ -99,13 +99,14 @@ def _variants(method: str) -> VariantsConfig:
 def run_sim(
     world_name: str, method: str, particles: int, seed: int, maps_dir: Path | None = None
 ) -> dict:
-    from slamcore.engine.variants import make_engine
+    from slamcore.engine.build import build_engine
     from slamcore.eval import ate
     from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 
     world = make_world(world_name, seed=seed)
     sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=seed)
-    engine = make_engine(_engine_config(particles, method), _variants(method), sim.laser_spec, seed)
+    config = _engine_config(particles, method).model_copy(update={"variants": _variants(method)})
+    engine = build_engine(config, sim.laser_spec, seed, record_matches=True)
     truth = []
     wall = 0.0
     cpu = 0.0
@@ -160,8 +161,8 @@ def _map_error(grid, alignment, world):
 
 def run_log(log: str, method: str, particles: int, seed: int, maps_dir=None) -> dict:
     from slamcore.datasets import datasets_dir
+    from slamcore.engine.build import build_engine
     from slamcore.engine.replay import replay_log
-    from slamcore.engine.variants import make_engine
     from slamcore.eval import score_relations
 
     root = datasets_dir()
@@ -171,7 +172,8 @@ def run_log(log: str, method: str, particles: int, seed: int, maps_dir=None) -> 
     source = root / log_path
     if log in PERTURBED_LOGS:
         source = _perturbed(source, seed + 1)
-    engine = make_engine(_engine_config(particles, method), _variants(method), None, seed)
+    config = _engine_config(particles, method).model_copy(update={"variants": _variants(method)})
+    engine = build_engine(config, None, seed, record_matches=True)
     cpu_started = time.process_time()
     stats = replay_log(engine, source)
     cpu = time.process_time() - cpu_started

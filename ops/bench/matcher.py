@@ -210,9 +210,9 @@ def engine_share(max_scans: int = 200) -> dict:
     import cProfile
     import pstats
 
+    from slamcore.engine.build import build_engine
     from slamcore.engine.config import EngineConfig
     from slamcore.engine.replay import replay_log
-    from slamcore.engine.slam import SlamEngine
 
     path = dataset_file("intel/intel-910-rawodom.clf")
     if path is None:
@@ -223,8 +223,8 @@ def engine_share(max_scans: int = 200) -> dict:
         config = config.model_copy(
             update={"map": config.map.model_copy(update={"tile_size": tile_size})}
         )
-        replay_log(SlamEngine(config, seed=0), path, max_scans=20)  # compile
-        engine = SlamEngine(config, seed=0)
+        replay_log(build_engine(config, seed=0), path, max_scans=20)  # compile
+        engine = build_engine(config, seed=0)
         profiler = cProfile.Profile()
         profiler.enable()
         stats = replay_log(engine, path, max_scans=max_scans)
@@ -251,9 +251,9 @@ def filter_accuracy(methods: list[str], seeds: list[int]) -> dict:
 
     The engine's default configuration with tiles of 32 cells; only ``matcher.method`` changes.
     """
+    from slamcore.engine.build import build_engine
     from slamcore.engine.config import EngineConfig
     from slamcore.engine.replay import replay_log
-    from slamcore.engine.slam import SlamEngine
     from slamcore.eval.relations import score_relations
 
     path = dataset_file("intel/intel-910-rawodom.clf")
@@ -270,9 +270,9 @@ def filter_accuracy(methods: list[str], seeds: list[int]) -> dict:
                 "matcher": config.matcher.model_copy(update={"method": method}),
             }
         )
-        replay_log(SlamEngine(config, seed=0), path, max_scans=15)  # compile
+        replay_log(build_engine(config, seed=0), path, max_scans=15)  # compile
         for seed in seeds:
-            engine = SlamEngine(config, seed=seed)
+            engine = build_engine(config, seed=seed)
             wall, cpu = time.perf_counter(), time.process_time()
             stats = replay_log(engine, path)
             wall, cpu = time.perf_counter() - wall, time.process_time() - cpu

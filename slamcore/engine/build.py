@@ -13,11 +13,12 @@ sensor intake, and hands them to :class:`SlamEngine` as constructor arguments.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from slamcore.degradation.monitor import DegradationMonitor, make_monitor
+from slamcore.degradation.monitor import make_monitor
 from slamcore.engine.checkpoint import load_state
 from slamcore.engine.config import EngineConfig
 from slamcore.engine.intake import RangeLimits, SensorIntake
@@ -30,7 +31,7 @@ from slamcore.engine.localization import (
 )
 from slamcore.engine.matcher import ScanMatcher
 from slamcore.engine.motion import OdometryMotionModel
-from slamcore.engine.proposal import ImprovedProposal, sample_grid
+from slamcore.engine.proposal import ImprovedProposal, MatchObserver, sample_grid
 from slamcore.engine.resampling import Resampler, SystematicResampler
 from slamcore.engine.slam import CHECKPOINT_KIND as ENGINE_KIND
 from slamcore.engine.slam import SlamEngine, UpdateRule
@@ -62,13 +63,15 @@ def build_engine(
     seed: int = 0,
     *,
     record_matches: bool = False,
+    match_observers: Sequence[MatchObserver] = (),
 ) -> SlamEngine:
     """A mapping engine for ``config`` (defaults: GMapping's), with its variants' hooks.
 
     ``laser`` None takes the geometry of the first scan; ``seed`` seeds the engine's only
     random generator (same input and seed give the same output). ``record_matches`` gives the
     engine a :class:`DegradationMonitor` even without a degradation detector, so that
-    ``engine.degradation_monitor`` holds every filter update's match (benchmarks read it).
+    ``engine.degradation_monitor`` holds every filter update's match (benchmarks read it);
+    ``match_observers`` are told of every match after it (training data is recorded so).
     """
     config = config or EngineConfig()
     variants = config.variants
@@ -83,7 +86,7 @@ def build_engine(
         refine=hooks.refine,
         score_weighting=hooks.score_weighting,
         prior_scale=hooks.prior_scale,
-        match_observer=monitor,
+        match_observers=([] if monitor is None else [monitor]) + list(match_observers),
     )
     f = config.filter
     return SlamEngine(
@@ -200,7 +203,7 @@ def make_proposal(
     refine=None,
     score_weighting=None,
     prior_scale=None,
-    match_observer: DegradationMonitor | None = None,
+    match_observers: Sequence[MatchObserver] = (),
 ) -> ImprovedProposal:
     """The improved proposal (``proposal``, ``motion`` sections) around ``matcher``."""
     p = config.proposal
@@ -215,7 +218,7 @@ def make_proposal(
         refine=refine,
         score_weighting=score_weighting,
         prior_scale=prior_scale,
-        match_observer=match_observer,
+        match_observers=match_observers,
         motion_prior_scale=config.matcher.motion_prior,
         motion_prior_gate=config.matcher.motion_prior_gate,
     )

@@ -18,7 +18,7 @@ likelihood there (the plain SIR step); the count and reasons are reported in the
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -136,7 +136,7 @@ class ImprovedProposal:
     prior_scale : optional hook: the motion prior's scale for the next match (overrides the
         fixed ``motion_prior_scale``, the gate is then 1; the ``prior`` degradation
         compensation gives one).
-    match_observer : optional :class:`MatchObserver` told of every scan match.
+    match_observers : :class:`MatchObserver` s told of every scan match, in order.
     motion_prior_scale : > 0 matches with the motion model as a prior along the scan's weak
         axis, times this (a maximum a posteriori match where the scan is degenerate, see
         :func:`slamcore.engine.matcher.motion_prior_sigma`); 0 keeps the matcher's weak fixed
@@ -157,7 +157,7 @@ class ImprovedProposal:
         refine: Refiner | None = None,
         score_weighting: ScoreWeighting | None = None,
         prior_scale: Callable[[], float] | None = None,
-        match_observer: MatchObserver | None = None,
+        match_observers: Sequence[MatchObserver] = (),
         motion_prior_scale: float = 0.0,
         motion_prior_gate: float = 1.0,
     ) -> None:
@@ -173,7 +173,7 @@ class ImprovedProposal:
         self.motion_prior_scale = float(motion_prior_scale)
         self.motion_prior_gate = float(motion_prior_gate)
         self.prior_scale = prior_scale
-        self.match_observer = match_observer
+        self.match_observers = tuple(match_observers)
         self.log_cell_volume = float(np.log(_grid_cell_volume(self.offsets)))
 
     def propose(
@@ -279,8 +279,10 @@ class ImprovedProposal:
                 prior_scale=scale,
                 prior_gate=gate,
             )
-        if self.match_observer is not None:
-            self.match_observer.observe(predicted, results, self._n_score_points(points))
+        if self.match_observers:
+            n_score_points = self._n_score_points(points)
+            for observer in self.match_observers:
+                observer.observe(predicted, results, n_score_points)
         if hasattr(results, "poses"):  # a MatchBatch: arrays already
             return (
                 np.array(results.poses, dtype=np.float64),
