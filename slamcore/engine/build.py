@@ -23,9 +23,7 @@ from slamcore.engine.checkpoint import load_state
 from slamcore.engine.config import EngineConfig
 from slamcore.engine.intake import RangeLimits, SensorIntake
 from slamcore.engine.localization import (
-    CHECKPOINT_KIND as LOCALIZER_KIND,
-)
-from slamcore.engine.localization import (
+    LOCALIZER_CHECKPOINT,
     LocalizationConfig,
     MonteCarloLocalizer,
 )
@@ -33,8 +31,7 @@ from slamcore.engine.matcher import ScanMatcher
 from slamcore.engine.motion import OdometryMotionModel
 from slamcore.engine.proposal import ImprovedProposal, MatchObserver, sample_grid
 from slamcore.engine.resampling import Resampler, SystematicResampler
-from slamcore.engine.slam import CHECKPOINT_KIND as ENGINE_KIND
-from slamcore.engine.slam import SlamEngine, UpdateRule
+from slamcore.engine.slam import ENGINE_CHECKPOINT, SlamEngine, UpdateRule
 from slamcore.engine.tilemap import TiledMapSet
 from slamcore.engine.tracking import PoseTracker
 from slamcore.engine.truncated_resampling import TruncatedResampler
@@ -117,7 +114,7 @@ def load_engine(path: str | Path) -> SlamEngine:
 
     Hooks are code, not state: they are rebuilt from the saved configuration.
     """
-    state = load_state(path, ENGINE_KIND)
+    state = load_state(path, ENGINE_CHECKPOINT)
     config = EngineConfig.model_validate(state["config"])
     laser = None if state["laser"] is None else LaserSpec.from_dict(state["laser"])
     engine = build_engine(config, laser, int(state["seed"]))
@@ -147,7 +144,7 @@ def build_localizer(
 
 def load_localizer(path: str | Path) -> MonteCarloLocalizer:
     """A localizer rebuilt from its checkpoint (map, particles, counters; not the front-end)."""
-    state = load_state(path, LOCALIZER_KIND)
+    state = load_state(path, LOCALIZER_CHECKPOINT)
     geometry = state["grid"]
     grid = OccupancyGrid(
         geometry["resolution"],

@@ -30,14 +30,14 @@ from slamcore.grid import OccupancyGrid
 from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
 
 __all__ = [
-    "CHECKPOINT_KIND",
+    "LOCALIZER_CHECKPOINT",
     "LocalizationConfig",
     "LocalizationSessionConfig",
     "MonteCarloLocalizer",
     "distance_field",
 ]
 
-CHECKPOINT_KIND = "monte_carlo_localizer"
+LOCALIZER_CHECKPOINT = "monte_carlo_localizer"
 
 MAP_VERSION = 1
 """The fixed map's version: it never changes, so the stream sends it once."""
@@ -431,7 +431,7 @@ class MonteCarloLocalizer:
         """Write :meth:`state_dict` to one compressed ``.npz``
         (:mod:`slamcore.engine.checkpoint`); :func:`slamcore.engine.build.load_localizer`
         resumes it."""
-        save_state(path, CHECKPOINT_KIND, self.state_dict(), compressed=True)
+        save_state(path, LOCALIZER_CHECKPOINT, self.state_dict(), compressed=True)
 
 
 def distance_field(grid: OccupancyGrid, max_distance: float) -> np.ndarray:

@@ -17,6 +17,7 @@ import numpy as np
 
 from slamcore.degradation.monitor import DegradationMonitor
 from slamcore.engine.checkpoint import save_state
+from slamcore.engine.config import EngineConfig
 from slamcore.engine.intake import SensorIntake
 from slamcore.engine.motion import OdometryIncrement, decompose
 from slamcore.engine.particles import ParticleSet
@@ -28,9 +29,9 @@ from slamcore.geometry import between, compose, inverse, transform_points
 from slamcore.state import prefixed, section
 from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, PoseEstimate
 
-__all__ = ["SlamEngine", "UpdateRule", "CHECKPOINT_KIND"]
+__all__ = ["SlamEngine", "UpdateRule", "ENGINE_CHECKPOINT"]
 
-CHECKPOINT_KIND = "slam_engine"
+ENGINE_CHECKPOINT = "slam_engine"
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,7 @@ class SlamEngine:
         resample_refine: Refiner | None = None,
         degradation_monitor: DegradationMonitor | None = None,
         seed: int = 0,
-        config=None,
+        config: EngineConfig | None = None,
     ) -> None:
         self.config = config
         self.maps = maps
@@ -424,4 +425,4 @@ class SlamEngine:
     def save_checkpoint(self, path: str | Path) -> None:
         """Write :meth:`state_dict` to one ``.npz`` file (:mod:`slamcore.engine.checkpoint`);
         :func:`slamcore.engine.build.load_engine` resumes it."""
-        save_state(path, CHECKPOINT_KIND, self.state_dict())
+        save_state(path, ENGINE_CHECKPOINT, self.state_dict())
