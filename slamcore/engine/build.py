@@ -6,7 +6,8 @@ Callers outside the engine (server, CLI, benchmarks, tests) make engines only he
 - :func:`load_engine` rebuilds one from a checkpoint;
 - :func:`build_localizer` / :func:`load_localizer` do the same for localization on a map.
 
-This module is the only reader of :class:`EngineConfig`: it makes the maps, the scan matcher,
+This module is the only reader of :class:`EngineConfig` (and :class:`LocalizationConfig`'s
+front-end section): it makes the maps, the scan matcher,
 the motion model, the proposal with the variants' hooks, the resampler, the tracker and the
 sensor intake, and hands them to :class:`SlamEngine` as constructor arguments.
 """
@@ -20,13 +21,9 @@ import numpy as np
 
 from slamcore.degradation.monitor import make_monitor
 from slamcore.engine.checkpoint import load_state
-from slamcore.engine.config import EngineConfig
+from slamcore.engine.config import EngineConfig, LocalizationConfig
 from slamcore.engine.intake import RangeLimits, SensorIntake
-from slamcore.engine.localization import (
-    LOCALIZER_CHECKPOINT,
-    LocalizationConfig,
-    MonteCarloLocalizer,
-)
+from slamcore.engine.localization import LOCALIZER_CHECKPOINT, MonteCarloLocalizer
 from slamcore.engine.matcher import ScanMatcher
 from slamcore.engine.motion import OdometryMotionModel
 from slamcore.engine.proposal import ImprovedProposal, MatchObserver, sample_grid

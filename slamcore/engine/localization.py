@@ -16,15 +16,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from slamcore.engine import _localization_kernels as kernels
 from slamcore.engine.checkpoint import save_state
-from slamcore.engine.config import MotionConfig
+from slamcore.engine.config import LocalizationConfig, LocalizationSessionConfig
 from slamcore.engine.intake import SensorIntake, subsample
 from slamcore.engine.motion import OdometryMotionModel, decompose
 from slamcore.engine.resampling import n_effective, normalize_log_weights, systematic_resample
-from slamcore.fusion.config import FusionConfig
 from slamcore.geometry import between, compose, transform_points, wrap_angles
 from slamcore.grid import OccupancyGrid
 from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
@@ -47,78 +45,6 @@ FREE_THRESHOLD = 0.25
 """Cells with an occupancy probability below this are free (global sampling)."""
 OCCUPIED_THRESHOLD = 0.65
 """Cells above this are walls in the distance transform (map_server's occupied_thresh)."""
-
-
-class LocalizationConfig(BaseModel):
-    """Monte Carlo localization on a fixed map; AMCL's parameter names in brackets."""
-
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
-
-    particles: int = Field(
-        500, ge=1, le=100_000, description="particles when an initial pose is given"
-    )
-    global_particles: int = Field(
-        5000,
-        ge=1,
-        le=100_000,
-        description="particles for global localization (no initial pose), spread over free cells",
-    )
-    update_min_d: float = Field(
-        0.2, ge=0, description="filter update after this much translation, m [update_min_d]"
-    )
-    update_min_a: float = Field(
-        0.2, ge=0, description="... or this much rotation, rad [update_min_a]"
-    )
-    resample_threshold: float = Field(
-        0.5, gt=0, le=1, description="resample when N_eff < threshold * N"
-    )
-    sigma_hit: float = Field(
-        0.2, gt=0, description="likelihood field: sigma of the hit Gaussian, m [sigma_hit]"
-    )
-    z_hit: float = Field(0.95, gt=0, le=1, description="weight of the hit Gaussian [z_hit]")
-    z_rand: float = Field(
-        0.05, gt=0, le=1, description="weight of random readings, uniform over range [z_rand]"
-    )
-    likelihood_gain: float = Field(
-        10.0,
-        gt=0,
-        description=(
-            "weights use log-likelihood / likelihood_gain (as GMapping's ogain): beams are not "
-            "independent; with 1 or 3 a global cloud collapsed onto a look-alike place in 1 "
-            "of 8 simulated office runs, with 10 in none (1 = plain Bayes)"
-        ),
-    )
-    max_beams: int = Field(
-        60, ge=1, le=4096, description="usable beams per update, evenly subsampled [max_beams]"
-    )
-    max_distance: float = Field(
-        2.0,
-        gt=0,
-        description="distance field clamp, m; also an end point off the map [likelihood_max_dist]",
-    )
-    min_valid_beams: int = Field(
-        10, ge=1, description="a scan with fewer usable beams does not update the filter"
-    )
-    initial_sigma_xy: float = Field(
-        0.5, gt=0, description="sigma of the initial pose in x and y, m [initial_cov_xx = s^2]"
-    )
-    initial_sigma_theta: float = Field(
-        0.2618, gt=0, description="sigma of the initial heading, rad [initial_cov_aa = s^2]"
-    )
-    cluster_radius: float = Field(
-        0.5, gt=0, description="the pose is the mean of particles this close to the best one, m"
-    )
-    cluster_angle: float = Field(0.5, gt=0, description="... and at most this far in heading, rad")
-    motion: MotionConfig = Field(default_factory=MotionConfig)
-    fusion: FusionConfig = Field(default_factory=FusionConfig)
-
-
-class LocalizationSessionConfig(BaseModel):
-    """A localization session's whole configuration: ``{"localization": {...}}``."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    localization: LocalizationConfig = Field(default_factory=LocalizationConfig)
 
 
 class MonteCarloLocalizer:
