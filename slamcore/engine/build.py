@@ -6,10 +6,10 @@ Callers outside the engine (server, CLI, benchmarks, tests) make engines only he
 - :func:`load_engine` rebuilds one from a checkpoint;
 - :func:`build_localizer` / :func:`load_localizer` do the same for localization on a map.
 
-This module is the only reader of :class:`EngineConfig` (and :class:`LocalizationConfig`'s
-front-end section): it makes the maps, the scan matcher,
+This module is the only reader of :class:`EngineConfig`: it makes the maps, the scan matcher,
 the motion model, the proposal with the variants' hooks, the resampler, the tracker and the
-sensor intake, and hands them to :class:`SlamEngine` as constructor arguments.
+sensor intake, and hands them to :class:`SlamEngine` as constructor arguments. The localizer
+gets its sensor intake (front-end section of :class:`LocalizationConfig`) from here too.
 """
 
 from __future__ import annotations
