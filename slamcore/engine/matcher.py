@@ -98,6 +98,9 @@ class MatchBatch:
 class ScanMatcher:
     """Scan matcher over :class:`TiledMapSet` maps.
 
+    Keyword names and defaults are those of :class:`slamcore.engine.config.MatcherConfig`
+    (GMapping's names: ``sigma``, ``kernel_size``, ``lstep``, ``astep``, ``iterations``).
+
     Parameters
     ----------
     method : ``"gauss_newton"``, ``"hill_climb"`` or ``"correlative"``.

@@ -136,7 +136,7 @@ class ImprovedProposal:
     prior_scale : optional hook: the motion prior's scale for the next match (overrides the
         fixed ``motion_prior_scale``, the gate is then 1; the ``prior`` degradation
         compensation gives one).
-    match_observers : :class:`MatchObserver` s told of every scan match, in order.
+    match_observers : each is told of every scan match, in order (:class:`MatchObserver`).
     motion_prior_scale : > 0 matches with the motion model as a prior along the scan's weak
         axis, times this (a maximum a posteriori match where the scan is degenerate, see
         :func:`slamcore.engine.matcher.motion_prior_sigma`); 0 keeps the matcher's weak fixed
