@@ -15,7 +15,7 @@ from slamcore.types import LaserScan, LaserSpec, Odometry, SensorDataError
 SMALL = {"filter": {"particles": 8, "linear_update": 0.3}}
 
 
-def make_engine(seed: int = 0, **overrides) -> SlamEngine:
+def engine_on_the_loop(seed: int = 0, **overrides) -> SlamEngine:
     config = EngineConfig().with_overrides(SMALL).with_overrides(overrides)
     return build_engine(config, laser=LASER, seed=seed)
 
@@ -26,7 +26,7 @@ def scan_at(t: float, ranges) -> LaserScan:
 
 @pytest.fixture(scope="module")
 def loop_run():
-    engine = make_engine()
+    engine = engine_on_the_loop()
     estimates = feed(engine, stream(60, seed=0))
     return engine, estimates
 
@@ -96,7 +96,7 @@ def test_map_walls_lie_on_the_true_walls(loop_run):
 
 def test_same_seed_gives_identical_output_and_another_seed_differs():
     events = list(stream(25, seed=3))
-    a, b, c = make_engine(seed=5), make_engine(seed=5), make_engine(seed=6)
+    a, b, c = engine_on_the_loop(seed=5), engine_on_the_loop(seed=5), engine_on_the_loop(seed=6)
     for engine in (a, b, c):
         feed(engine, events)
     np.testing.assert_array_equal(a.trajectory(), b.trajectory())
@@ -106,21 +106,21 @@ def test_same_seed_gives_identical_output_and_another_seed_differs():
 
 
 def test_scan_before_any_odometry_returns_an_estimate_that_is_not_an_update():
-    engine = make_engine()
+    engine = engine_on_the_loop()
     estimate = engine.add_scan(scan_at(1.0, np.full(181, 3.0)))
     assert not estimate.updated
     assert estimate.diagnostics["skipped"] == "no_odometry"
 
 
 def test_wrong_beam_count_is_rejected_naming_the_field():
-    engine = make_engine()
+    engine = engine_on_the_loop()
     with pytest.raises(SensorDataError) as info:
         engine.add_scan(LaserScan.create(1.0, np.ones(90), LASER.angle_min, LASER.angle_increment))
     assert info.value.field == "ranges"
 
 
 def test_backwards_timestamps_are_rejected_per_sensor():
-    engine = make_engine()
+    engine = engine_on_the_loop()
     engine.add_odometry(Odometry.create(2.0, 0, 0, 0))
     with pytest.raises(SensorDataError, match="odometry timestamp goes backwards"):
         engine.add_odometry(Odometry.create(1.0, 0, 0, 0))
@@ -131,7 +131,7 @@ def test_backwards_timestamps_are_rejected_per_sensor():
 
 @pytest.mark.parametrize("value", [np.nan, np.inf, 20.0, 0.0])
 def test_scan_without_valid_beams_is_reported_and_not_integrated(value):
-    engine = make_engine()
+    engine = engine_on_the_loop()
     events = list(stream(6, seed=1))
     feed(engine, events[:4])
     version = engine.map_version
@@ -144,7 +144,7 @@ def test_scan_without_valid_beams_is_reported_and_not_integrated(value):
 
 
 def test_zero_motion_never_triggers_a_filter_update():
-    engine = make_engine()
+    engine = engine_on_the_loop()
     ranges = np.asarray(next(e for k, e in stream(3) if k == "scan").ranges)
     for i in range(10):
         engine.add_odometry(Odometry.create(1.0 + i, 0.0, 0.0, 0.0))
@@ -155,7 +155,7 @@ def test_zero_motion_never_triggers_a_filter_update():
 
 
 def test_temporal_update_processes_scans_without_motion():
-    engine = make_engine(filter={"temporal_update": 2.0})
+    engine = engine_on_the_loop(filter={"temporal_update": 2.0})
     ranges = np.asarray(next(e for k, e in stream(3) if k == "scan").ranges)
     updated = []
     for i in range(7):
@@ -167,7 +167,7 @@ def test_temporal_update_processes_scans_without_motion():
 
 
 def test_huge_odometry_jump_is_reported_and_does_not_move_the_robot():
-    engine = make_engine()
+    engine = engine_on_the_loop()
     events = list(stream(10, seed=2))
     feed(engine, events[:10])
     before = engine.trajectory()[-1, 1:3].copy()
