@@ -46,14 +46,14 @@ REAL_LOGS = {
 }
 METHODS: dict[str, dict] = {
     "baseline": {},
-    "truncated": {"resampling": "truncated"},
-    "truncated_faithful": {"resampling": "truncated_faithful"},
+    "truncated": {"engine": {"filter": {"resampling": "truncated"}}},
+    "truncated_faithful": {"engine": {"filter": {"resampling": "truncated_faithful"}}},
     "apso": {"apso": {"enabled": True}},
     "apso_corrected": {"apso": {"enabled": True, "c2": 0.0, "min_gain": 1.0}},
     "apso_resampling": {"apso": {"at_resampling": True}},
     "apso_both": {"apso": {"enabled": True, "at_resampling": True}},
     "hessian_odom_truncated": {
-        "resampling": "truncated",
+        "engine": {"filter": {"resampling": "truncated"}},
         "degradation": "hessian",
         "compensation": "corrected",
     },
@@ -63,13 +63,13 @@ METHODS: dict[str, dict] = {
     "mlp_odom": {"degradation": "mlp", "compensation": "corrected"},
     "hessian_odom": {"degradation": "hessian", "compensation": "corrected"},
     "all_faithful": {
-        "resampling": "truncated_faithful",
+        "engine": {"filter": {"resampling": "truncated_faithful"}},
         "apso": {"enabled": True},
         "degradation": "mlp_faithful",
         "compensation": "faithful",
     },
     "all_corrected": {
-        "resampling": "truncated",
+        "engine": {"filter": {"resampling": "truncated"}},
         "apso": {"enabled": True},
         "degradation": "hessian",
         "compensation": "corrected",
@@ -108,7 +108,7 @@ def _variants(method: str) -> VariantsConfig:
 def make_method_engine(method: str, particles: int, laser, seed: int):
     """The engine of ``method`` (a :data:`METHODS` name) with ``particles`` particles."""
     config = _engine_config(particles, method).model_copy(update={"variants": _variants(method)})
-    return build_engine(config, laser, seed)
+    return build_engine(config, laser, seed, record_matches=True)
 
 
 def run_sim(
