@@ -112,25 +112,31 @@ def test_a_session_survives_an_engine_that_raises():
     from server.sessions import engine_io
     from server.sessions.publisher import Rates
     from server.sessions.session import Session
-    from slamcore.engine import SlamEngine
+    from slamcore.engine.build import build_engine
     from slamcore.types import LaserSpec, Odometry
     from tests.server_fixtures import ANGLE_INCREMENT, ANGLE_MIN, N_BEAMS, simulated_drive
 
-    class FaultyEngine(SlamEngine):
+    class FaultyEngine:
         """The real engine, made to fail on one scan and on every map export."""
+
+        def __init__(self, engine) -> None:
+            self._engine = engine
+
+        def __getattr__(self, name):
+            return getattr(self._engine, name)
 
         def add_scan(self, scan):
             if abs(scan.timestamp - 100.3) < 1e-9:
                 raise RuntimeError("engine bug on this scan")
-            return super().add_scan(scan)
+            return self._engine.add_scan(scan)
 
         def occupancy_grid(self):
             raise RuntimeError("export bug")
 
     laser = LaserSpec(N_BEAMS, ANGLE_MIN, ANGLE_INCREMENT, 0.0, 30.0)
     config = engine_io.build_config({"filter": {"particles": 3}})
-    session = Session("s1", "r1", "mapping", FaultyEngine(config, laser=laser), laser, {}, 8,
-                      Rates())  # fmt: skip
+    engine = FaultyEngine(build_engine(config, laser))
+    session = Session("s1", "r1", "mapping", engine, laser, {}, 8, Rates())
     session.watch(+1)  # so that the worker exports (and fails to export) the map
     session.start()
     try:

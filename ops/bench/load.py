@@ -32,7 +32,6 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from server.features.demo import message_json  # noqa: E402
-from server.sessions.engine_io import laser_to_dict  # noqa: E402
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world  # noqa: E402
 from tests.server_fixtures import free_port  # noqa: E402
 
@@ -49,7 +48,7 @@ def simulate(duration_s: float, scan_hz: float, odom_hz: float, imu: bool):
             continue
         text = json.dumps(message_json(event.message))
         messages.append((event.message.timestamp, text, event.kind == "scan"))
-    return messages, laser_to_dict(simulator.laser_spec)
+    return messages, simulator.laser_spec.to_dict()
 
 
 def proc_cpu_seconds(pid: int) -> float:

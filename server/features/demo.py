@@ -18,7 +18,7 @@ import numpy as np
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from server.sessions.engine_io import SensorMessage, laser_to_dict
+from server.sessions.engine_io import SensorMessage
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 from slamcore.types import ImuSample, LaserScan, Odometry
 
@@ -87,7 +87,7 @@ class DemoRobot:
     def _drive(self) -> None:
         world = make_world(self.world_name, seed=0)
         simulator = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=0, repeat=True)
-        body = {"robot_id": ROBOT_ID, "laser": laser_to_dict(simulator.laser_spec)}
+        body = {"robot_id": ROBOT_ID, "laser": simulator.laser_spec.to_dict()}
         response = httpx.post(
             f"{self.base_url}/api/v1/sessions", json=body, headers=self._headers(), timeout=120
         )

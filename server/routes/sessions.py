@@ -35,7 +35,7 @@ from server.routes.deps import (
 from server.sessions import engine_io
 from server.sessions.ingest_queue import QueueClosed
 from server.sessions.session import Session
-from slamcore.types import Pose2D
+from slamcore.types import LaserSpec, Pose2D
 
 router = APIRouter(prefix="/api/v1", tags=["sessions"])
 
@@ -52,7 +52,7 @@ async def create_session(
     laser = None
     if body.laser is not None:
         try:
-            laser = engine_io.laser_from_dict(body.laser.model_dump())
+            laser = LaserSpec.from_dict(body.laser.model_dump())
         except ValueError as exc:
             raise HTTPException(status.HTTP_400_BAD_REQUEST, f"laser: {exc}") from None
     map_grid = initial_pose = None

@@ -20,7 +20,8 @@ from slamcore.engine import EngineConfig
 from slamcore.engine.build import build_engine as _build_mapping_engine
 from slamcore.engine.build import build_localizer as _build_localizer
 from slamcore.engine.build import load_engine, load_localizer
-from slamcore.engine.localization import LocalizationSessionConfig, MonteCarloLocalizer
+from slamcore.engine.config import LocalizationSessionConfig
+from slamcore.engine.localization import MonteCarloLocalizer
 from slamcore.engine.protocol import Engine, SensorMessage, feed
 from slamcore.engine.replay import laser_spec_from_log, log_records
 from slamcore.grid import OccupancyGrid
@@ -39,9 +40,7 @@ __all__ = [
     "export_scene",
     "feed",
     "finite_or_none",
-    "laser_from_dict",
     "laser_spec_from_log",
-    "laser_to_dict",
     "load_checkpoint",
     "log_records",
     "map_version",
@@ -157,31 +156,6 @@ def start_global_localization(engine: MonteCarloLocalizer) -> None:
 
 
 # --- conversions for the wire (no engine involved) ------------------------------------------
-
-
-def laser_from_dict(data: dict[str, Any]) -> LaserSpec:
-    mount = data.get("mount") or {}
-    return LaserSpec(
-        n_beams=int(data["n_beams"]),
-        angle_min=float(data["angle_min"]),
-        angle_increment=float(data["angle_increment"]),
-        range_min=float(data.get("range_min", 0.0)),
-        range_max=float(data.get("range_max", 30.0)),
-        mount=Pose2D(
-            float(mount.get("x", 0.0)), float(mount.get("y", 0.0)), float(mount.get("theta", 0.0))
-        ),
-    )
-
-
-def laser_to_dict(laser: LaserSpec) -> dict[str, Any]:
-    return {
-        "n_beams": laser.n_beams,
-        "angle_min": laser.angle_min,
-        "angle_increment": laser.angle_increment,
-        "range_min": laser.range_min,
-        "range_max": laser.range_max,
-        "mount": {"x": laser.mount.x, "y": laser.mount.y, "theta": laser.mount.theta},
-    }
 
 
 def finite_or_none(value: Any) -> float | None:

@@ -168,7 +168,7 @@ class SessionManager:
             "mode": session.mode,
             "created_at": session.created_at,
             "config": session.config_overrides,
-            "laser": engine_io.laser_to_dict(session.laser) if session.laser else None,
+            "laser": session.laser.to_dict() if session.laser else None,
             "seed": session.seed,
             "job_id": session.job_id,
             "checkpoint_at": session.checkpoint_at,
@@ -214,7 +214,7 @@ class SessionManager:
         if path is None:
             raise NotFound(f"session {session_id} has no checkpoint yet", "session_id")
         engine = engine_io.load_checkpoint(record["mode"], path)
-        laser = engine_io.laser_from_dict(record["laser"]) if record.get("laser") else None
+        laser = LaserSpec.from_dict(record["laser"]) if record.get("laser") else None
         session = self.create(
             robot_id=record["robot_id"],
             mode=record["mode"],

@@ -410,7 +410,7 @@ class Session:
             "status": self.status,
             "created_at": self.created_at,
             "job_id": self.job_id,
-            "laser": engine_io.laser_to_dict(self.laser) if self.laser else None,
+            "laser": self.laser.to_dict() if self.laser else None,
             "stats": self.stats(),
             "n_effective": pose["n_effective"] if pose else None,
             "pose": pose,
