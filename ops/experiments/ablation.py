@@ -198,7 +198,7 @@ def _perturbed(source: Path, perturb_seed: int) -> Path:
 
 
 def _common(engine, wall: float) -> dict:
-    monitor = engine.degradation_monitor  # None for the baseline: no detector
+    monitor = engine.degradation_monitor  # detector "off" for the baseline: no latencies
     latencies = np.array(monitor.latencies if monitor else []) * 1e3
     history = monitor.history if monitor else []
     refine = engine.proposal.refine

@@ -14,12 +14,8 @@ import numpy as np
 
 from ops.train.dataset import CloudSet
 from ops.train.training import classification_scores
+from slamcore.degradation import hessian_confidence, hessian_degrees, make_monitor
 from slamcore.engine.config import VariantsConfig
-from slamcore.engine.variants import (
-    _hessian_degrees,
-    hessian_confidence,
-    make_detector,
-)
 
 
 def _latency_ms(function, repeats: int = 3000) -> float:
@@ -39,17 +35,18 @@ def main() -> None:
     predictions = {}
     latencies = {}
     for kind in ("mlp_faithful", "mlp", "hessian"):
-        monitor = make_detector(VariantsConfig(degradation=kind))
+        variants = VariantsConfig(degradation=kind)
+        monitor = make_monitor(variants.degradation, variants.mlp_weights)
         if kind == "hessian":
             degrees = np.array(
-                [hessian_confidence(_hessian_degrees(h[None])[0], monitor.hessian_threshold)[0]
+                [hessian_confidence(hessian_degrees(h[None])[0], monitor.hessian_threshold)[0]
                  for h in data.hessians]
             )  # fmt: skip
         else:
             degrees = np.array([monitor.mlp.degree(cloud) for cloud in data.clouds])
         predictions[kind] = degrees > 0.5
 
-        class Batch:  # what the engine's MatchRecorder hands the monitor once per update
+        class Batch:  # what the proposal hands its match observers once per update
             poses = data.clouds[0]
             hessians = np.repeat(data.hessians[:1], data.clouds.shape[1], axis=0)
 

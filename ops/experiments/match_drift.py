@@ -25,7 +25,6 @@ import numpy as np
 from ablation import make_method_engine
 
 from slamcore.engine.protocol import feed
-from slamcore.engine.variants import install_variants
 from slamcore.geometry import between
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 
@@ -33,10 +32,8 @@ from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 def run(world_name: str, method: str, seed: int, updates: int) -> dict:
     world = make_world(world_name, seed=seed)
     sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=seed)
+    # record_matches=True (make_method_engine): even the baseline keeps every scan match
     engine = make_method_engine(method, 30, sim.laser_spec, seed)
-    if engine.degradation_monitor is None:
-        # A baseline engine has no detector; this measurement needs the match recorder anyway.
-        install_variants(engine, engine.config.variants)
     monitor = engine.degradation_monitor
     corrections: list[float] = []
     odometry: list[np.ndarray] = []

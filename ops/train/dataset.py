@@ -22,7 +22,6 @@ import numpy as np
 from slamcore.engine.build import build_engine
 from slamcore.engine.config import EngineConfig
 from slamcore.engine.protocol import feed
-from slamcore.engine.variants import MatchRecorder
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 
 __all__ = ["DEGRADED_WORLDS", "CloudSet", "simulate_clouds", "build_dataset"]
@@ -88,7 +87,7 @@ class CloudSet:
 
 
 class _Recorder:
-    """Monitor stand-in for :class:`slamcore.engine.variants.MatchRecorder`: keeps every match."""
+    """Match observer (``build_engine(..., match_observers=[...])``): keeps every match."""
 
     def __init__(self) -> None:
         self.clouds: list[np.ndarray] = []
@@ -121,9 +120,8 @@ def simulate_clouds(
     config = EngineConfig()
     config.filter.particles = particles
     config.tracking.enabled = False
-    engine = build_engine(config, sim.laser_spec, seed)
     recorder = _Recorder()
-    engine.proposal.matcher = MatchRecorder(engine.proposal.matcher, recorder)
+    engine = build_engine(config, sim.laser_spec, seed, match_observers=[recorder])
     for event in sim.stream(duration_s=duration_s):
         feed(engine, event.message)
     m = len(recorder.clouds)

@@ -21,8 +21,8 @@ import numpy as np
 
 from ops.train.dataset import CloudSet, build_dataset
 from ops.train.training import classification_scores, train_mlp
+from slamcore.degradation import hessian_degrees
 from slamcore.degradation.mlp import CLOUD_SIZE, DegradationMLP, normalize_cloud
-from slamcore.engine.variants import _hessian_degrees
 
 
 def _cached(path: Path, seeds: tuple[int, ...], duration: float) -> CloudSet:
@@ -112,11 +112,11 @@ def main() -> None:
             f"| MLP, {mode} normalization | {scores['precision']:.3f} | {scores['recall']:.3f} | "
             f"{scores['f1']:.3f} | {scores['accuracy']:.3f} | {latency:.4f} |"
         )
-    train_degree, _ = _hessian_degrees(train.hessians)
+    train_degree, _ = hessian_degrees(train.hessians)
     threshold = _best_threshold(train_degree, train.labels)
-    test_degree, _ = _hessian_degrees(test.hessians)
+    test_degree, _ = hessian_degrees(test.hessians)
     scores = classification_scores(test_degree > threshold, truth)
-    latency = _latency_ms(_hessian_degrees, test.hessians[:1])
+    latency = _latency_ms(hessian_degrees, test.hessians[:1])
     print(
         f"| Hessian (threshold {threshold:.3f} from train) | {scores['precision']:.3f} | "
         f"{scores['recall']:.3f} | {scores['f1']:.3f} | {scores['accuracy']:.3f} | "
