@@ -109,32 +109,48 @@ def edge_normal_blocks(poses, edge_from, edge_to, measurements, information, wei
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _stack_score(stack, level, cells_x, cells_y, angle, offset_x, offset_y):
-    """Mean of ``stack[level]`` over the points of ``angle`` shifted by the offset, in [0, 1]."""
+def _stack_score(stack, known, level, cells_x, cells_y, angle, offset_x, offset_y, min_known):
+    """Score of one candidate: likelihood summed over the points, over the known points.
+
+    At level 0 this is the mean likelihood of the points that fall in observed cells (0 when
+    fewer than ``min_known`` do). At a coarser level the likelihood is a block maximum and the
+    known count a block minimum, so the ratio bounds every leaf below (Hess et al. 2016, eq. 14,
+    with the unknown-aware normalization).
+    """
     height = stack.shape[1]
     width = stack.shape[2]
     n_points = cells_x.shape[1]
     total = 0
+    n_known = 0
     for k in range(n_points):
         cx = cells_x[angle, k] + offset_x
         cy = cells_y[angle, k] + offset_y
         if 0 <= cx < width and 0 <= cy < height:
             total += stack[level, cy, cx]
-    return total / (255.0 * n_points)
+            n_known += known[level, cy, cx]
+    if level == 0 and n_known < min_known:
+        return 0.0
+    return min(1.0, total / (255.0 * max(n_known, min_known, 1)))
 
 
 @njit(cache=True, nogil=True)
-def branch_and_bound(stack, cells_x, cells_y, n_offsets_x, n_offsets_y, min_score, exclusion):
+def branch_and_bound(
+    stack, known, cells_x, cells_y, n_offsets_x, n_offsets_y, min_score, min_known, exclusion
+):
     """Best (angle, offset) of a scan over a max-precomputation stack, by branch and bound.
 
     Parameters
     ----------
-    stack : uint8 (levels, height, width); ``stack[h, y, x]`` is the maximum of the fine grid
-        (level 0) over cells ``[y, y + 2^h) x [x, x + 2^h)``; 255 stands for score 1.
+    stack : uint8 (levels, height, width); ``stack[h, y, x]`` is the maximum of the fine
+        likelihood (level 0, 255 = 1, 0 in unobserved cells) over cells
+        ``[y, y + 2^h) x [x, x + 2^h)``.
+    known : uint8 (levels, height, width), 1 where the whole block was observed (block minimum
+        of the observed mask).
     cells_x, cells_y : int64 (angles, m), stack cell of each rotated point at offset (0, 0).
     n_offsets_x, n_offsets_y : number of translation offsets (cells) searched along x and y;
         offset ``o`` moves every point by ``o`` cells.
     min_score : only solutions scoring above this are returned (Hess et al.: score threshold).
+    min_known : a pose needs at least this many points in observed cells to score.
     exclusion : int64 (3,), ``(offset_x, offset_y, radius)``: leaves whose offset lies within
         ``radius`` cells (Chebyshev) of that offset are skipped; ``radius < 0`` disables it.
         Used to find the best *distinct* second peak.
@@ -148,7 +164,8 @@ def branch_and_bound(stack, cells_x, cells_y, n_offsets_x, n_offsets_y, min_scor
     -----
     Hess et al. 2016, section V, algorithm 3: candidates at the coarsest level for every angle,
     sorted by their upper bound; depth-first, children in descending bound order; a node whose
-    bound does not beat the best score so far is pruned.
+    bound does not beat the best score so far is pruned. The score is normalized by the points
+    in observed cells, so that pushing points off the submap is not rewarded.
     """
     levels = stack.shape[0]
     n_angles = cells_x.shape[0]
@@ -166,7 +183,9 @@ def branch_and_bound(stack, cells_x, cells_y, n_offsets_x, n_offsets_y, min_scor
                 top_keys[k, 0] = a
                 top_keys[k, 1] = tx * step
                 top_keys[k, 2] = ty * step
-                top_scores[k] = _stack_score(stack, top, cells_x, cells_y, a, tx * step, ty * step)
+                top_scores[k] = _stack_score(
+                    stack, known, top, cells_x, cells_y, a, tx * step, ty * step, min_known
+                )
                 k += 1
     order = np.argsort(top_scores)  # ascending: the best ends on top of the stack
     capacity = n_top + 4 * levels + 4
@@ -210,7 +229,9 @@ def branch_and_bound(stack, cells_x, cells_y, n_offsets_x, n_offsets_y, min_scor
                     and cy + half - 1 <= ex_y + ex_r
                 ):
                     continue  # every leaf below is excluded
-                score = _stack_score(stack, child_level, cells_x, cells_y, a, cx, cy)
+                score = _stack_score(
+                    stack, known, child_level, cells_x, cells_y, a, cx, cy, min_known
+                )
                 if score > best[3]:
                     child_key[n_children, 0] = a
                     child_key[n_children, 1] = cx
@@ -278,3 +299,27 @@ def distance_residuals(distance, origin_x, origin_y, resolution, points, pose):
         jacobian[k, 1] = grad_y
         jacobian[k, 2] = grad_x * (-s * px - c * py) + grad_y * (c * px - s * py)
     return residuals, jacobian
+
+
+@njit(cache=True, nogil=True)
+def trace_rays(observed, starts, ends, samples_per_cell):
+    """Mark the cells that segments pass through, sampled ``samples_per_cell`` times per cell.
+
+    Parameters
+    ----------
+    observed : uint8 (height, width), set to 1 along each segment (in place).
+    starts, ends : float64 (m, 2), segment ends in continuous cell coordinates ``(col, row)``
+        (cell ``(c, r)`` spans ``[c, c + 1) x [r, r + 1)``).
+    samples_per_cell : samples per cell length along each segment (>= 1).
+    """
+    height, width = observed.shape
+    for k in range(starts.shape[0]):
+        dx = ends[k, 0] - starts[k, 0]
+        dy = ends[k, 1] - starts[k, 1]
+        n_samples = int(math.ceil(math.hypot(dx, dy) * samples_per_cell)) + 1
+        for i in range(n_samples):
+            t = i / max(n_samples - 1, 1)
+            col = int(math.floor(starts[k, 0] + t * dx))
+            row = int(math.floor(starts[k, 1] + t * dy))
+            if 0 <= col < width and 0 <= row < height:
+                observed[row, col] = 1

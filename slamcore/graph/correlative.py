@@ -26,6 +26,7 @@ from slamcore.graph.submap import Submap
 
 __all__ = ["CorrelativeMatcher", "MatchResult", "angular_step"]
 
+_BORDER_SHARE_OF_EXCLUSION = 0.25  # peaks this close to the window's edge (x exclusion) flagged
 _SECOND_PEAK_FLOOR = 0.5  # second peaks below this fraction of the best are reported as 0
 _REFINE_MAX_SHIFT_CELLS = 3.0  # a refinement moving farther than this from B&B is dropped
 _INFORMATION_FLOOR = 1e-6
@@ -43,10 +44,13 @@ class MatchResult:
     """The best pose of a scan in a submap's frame, with its quality.
 
     ``pose`` (3,) is the scan frame's pose in the submap (anchor) frame (m, rad). ``score`` in
-    [0, 1] is the mean likelihood of the points at the branch-and-bound optimum;
-    ``second_score`` the best score outside ``exclusion_m`` of it (0 when below half of
-    ``score``). ``information`` (3, 3) is the match's information in the scan frame's
-    coordinates ``(x, y, theta)`` of the submap frame (1/m^2, 1/rad^2).
+    [0, 1] is the mean likelihood of the points in observed cells at the branch-and-bound
+    optimum; ``second_score`` the best score farther than ``exclusion`` from it (0 when below
+    half of ``score``). ``at_border`` says the peak lies on the window's edge (within a quarter
+    of the exclusion radius), where the true optimum may be outside the window.
+    ``information`` (3, 3) is the match's information in the coordinates ``(x, y, theta)`` of
+    the submap frame (1/m^2, 1/rad^2). ``inlier_fraction`` is the share of points within
+    3 ``likelihood_sigma`` of a wall at the final pose.
     """
 
     pose: np.ndarray
@@ -54,6 +58,7 @@ class MatchResult:
     second_score: float
     information: np.ndarray
     inlier_fraction: float
+    at_border: bool
     elapsed_s: float
 
     @property
@@ -77,6 +82,8 @@ class CorrelativeMatcher:
     independent_points : the information counts at most this many points as independent
         (neighbouring beams see the same wall errors).
     refine : whether to refine the branch-and-bound pose by Gauss-Newton.
+    min_overlap : share of the points that must fall in the submap's observed cells; the score
+        is the mean likelihood over those points only.
     """
 
     def __init__(
@@ -90,6 +97,7 @@ class CorrelativeMatcher:
         point_sigma: float = 0.05,
         independent_points: int = 50,
         refine: bool = True,
+        min_overlap: float = 0.4,
     ) -> None:
         if not (linear_window > 0.0 and angular_window >= 0.0 and 1 <= levels <= 12):
             raise ValueError("windows must be positive and levels in [1, 12]")
@@ -102,21 +110,23 @@ class CorrelativeMatcher:
         self.point_sigma = float(point_sigma)
         self.independent_points = int(independent_points)
         self.refine = refine
+        self.min_overlap = float(min_overlap)
 
     def match(
         self,
         submap: Submap,
         points: np.ndarray,
         initial_pose: np.ndarray,
-        stack: np.ndarray | None = None,
+        stack: tuple[np.ndarray, np.ndarray] | None = None,
         linear_window: float | None = None,
+        angular_window: float | None = None,
     ) -> MatchResult | None:
         """Search the window around ``initial_pose`` (3,, submap frame) for ``points`` (m, 2).
 
         ``points`` are in the scan's own frame (m). ``stack`` is the submap's
-        :meth:`Submap.precomputation_stack` if the caller caches it; ``linear_window``
-        overrides the half-width (m) for this call. Returns ``None`` when no pose scores
-        above ``min_score`` or there are no points.
+        :meth:`Submap.precomputation_stack` if the caller caches it; ``linear_window`` and
+        ``angular_window`` override the half-widths (m, rad) for this call. Returns ``None``
+        when no pose scores above ``min_score`` or there are no points.
         """
         start = time.perf_counter()
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
@@ -131,11 +141,24 @@ class CorrelativeMatcher:
         half_cells = int(math.ceil(window / resolution))
         n_offsets = 2 * half_cells + 1
         step = angular_step(resolution, float(np.hypot(points[:, 0], points[:, 1]).max()))
-        n_half_angles = int(math.ceil(self.angular_window / step)) if self.angular_window else 0
+        angular = self.angular_window if angular_window is None else float(angular_window)
+        n_half_angles = int(math.ceil(angular / step)) if angular > 0.0 else 0
         angles = initial_pose[2] + step * np.arange(-n_half_angles, n_half_angles + 1)
-        cells_x, cells_y = _discretize(points, angles, initial_pose[:2], submap, stack, half_cells)
+        likelihood, known = stack
+        cells_x, cells_y = _discretize(
+            points, angles, initial_pose[:2], submap, likelihood, half_cells
+        )
+        min_known = max(1, int(math.ceil(self.min_overlap * points.shape[0])))
         best = branch_and_bound(
-            stack, cells_x, cells_y, n_offsets, n_offsets, self.min_score, _NO_EXCLUSION
+            likelihood,
+            known,
+            cells_x,
+            cells_y,
+            n_offsets,
+            n_offsets,
+            self.min_score,
+            min_known,
+            _NO_EXCLUSION,
         )
         if best[0] < 0:
             return None
@@ -143,7 +166,15 @@ class CorrelativeMatcher:
         radius = int(round(self.exclusion / resolution))
         exclusion = np.array([offset_x, offset_y, radius], dtype=np.int64)
         second = branch_and_bound(
-            stack, cells_x, cells_y, n_offsets, n_offsets, _SECOND_PEAK_FLOOR * score, exclusion
+            likelihood,
+            known,
+            cells_x,
+            cells_y,
+            n_offsets,
+            n_offsets,
+            _SECOND_PEAK_FLOOR * score,
+            min_known,
+            exclusion,
         )
         second_score = float(second[3]) if second[0] >= 0 else 0.0
         pose = np.array(
@@ -153,6 +184,9 @@ class CorrelativeMatcher:
                 angles[angle_index],
             ]
         )
+        # A peak on the window's edge is not a local maximum: the true optimum may lie outside.
+        border = max(1, int(round(_BORDER_SHARE_OF_EXCLUSION * radius)))
+        at_border = min(offset_x, offset_y, n_offsets - 1 - offset_x, n_offsets - 1 - offset_y)
         pose, information, inliers = self._refine(submap, points, pose)
         return MatchResult(
             pose=pose,
@@ -160,6 +194,7 @@ class CorrelativeMatcher:
             second_score=second_score,
             information=information,
             inlier_fraction=inliers,
+            at_border=bool(at_border < border),
             elapsed_s=time.perf_counter() - start,
         )
 

@@ -28,8 +28,8 @@ __all__ = ["PoseGraph", "OptimizationResult", "robust_weights", "robust_cost", "
 ROBUST_KERNELS = ("huber", "dcs")
 _LAMBDA_INITIAL = 1e-5  # Marquardt damping, relative to the Hessian's diagonal
 _LAMBDA_MAX = 1e8
-_DIAGONAL_FLOOR = 1e-9
-_ANNEALING_FACTOR = 8.0  # graduated non-convexity: kernel width shrinks by this per iteration  # keeps the damped system regular where a node is barely constrained
+_DIAGONAL_FLOOR = 1e-9  # keeps the damped system regular where a node is barely constrained
+_ANNEALING_FACTOR = 8.0  # graduated non-convexity: kernel width shrinks by this per iteration
 
 
 @dataclass(frozen=True, slots=True)
@@ -171,6 +171,12 @@ class PoseGraph:
         self._information = np.concatenate((self._information, np.zeros_like(self._information)))
         self._robust = np.concatenate((self._robust, np.zeros_like(self._robust)))
 
+    def pose(self, node: int) -> np.ndarray:
+        """Pose (3,) of one node, a copy."""
+        if not 0 <= node < self._n_nodes:
+            raise IndexError(f"node {node} is not in the graph ({self._n_nodes} nodes)")
+        return self._poses[node].copy()
+
     def set_poses(self, poses: np.ndarray) -> None:
         """Replace the first ``len(poses)`` node poses (e.g. with an optimization's result)."""
         poses = np.asarray(poses, dtype=np.float64)
@@ -257,7 +263,9 @@ class PoseGraph:
 
         def evaluate(p: np.ndarray, parameter: float):
             ones = np.ones(edge_from.shape[0])
-            _, chi2, _, _ = edge_normal_blocks(p, edge_from, edge_to, measurements, information, ones)
+            _, chi2, _, _ = edge_normal_blocks(
+                p, edge_from, edge_to, measurements, information, ones
+            )
             weights = np.where(robust_edge, robust_weights(chi2, robust, parameter), 1.0)
             cost = np.where(robust_edge, robust_cost(chi2, robust, parameter), chi2)
             return chi2, weights, float(cost.sum())

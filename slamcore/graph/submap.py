@@ -23,11 +23,13 @@ import numpy as np
 from scipy import ndimage
 
 from slamcore.geometry import between, transform_points
+from slamcore.graph._kernels import trace_rays
 
 __all__ = ["Submap", "SubmapBuilder", "voxel_filter", "DISTANCE_STEPS_PER_CELL"]
 
 DISTANCE_STEPS_PER_CELL = 8  # distance quantization: resolution / 8 per uint8 step
-_MARGIN_CELLS = 4  # free border around the points, so the likelihood falls off inside the grid
+_MARGIN_CELLS = 4  # border around the points, so the likelihood falls off inside the grid
+_OBSERVED_DILATION_CELLS = 2  # points a little behind a wall (range noise) still count
 
 
 def voxel_filter(points: np.ndarray, voxel_size: float) -> np.ndarray:
@@ -55,6 +57,8 @@ class Submap:
     resolution : cell size (m).
     distance : uint8 (height, width), distance to the nearest hit in ``resolution / 8`` steps;
         row 0 is the lowest y.
+    observed_bits : uint8, ``np.packbits`` of the (height, width) mask of observed cells (on a
+        ray from a node to a hit, or within ``_OBSERVED_DILATION_CELLS`` of one).
     """
 
     index: int
@@ -64,6 +68,7 @@ class Submap:
     origin: np.ndarray
     resolution: float
     distance: np.ndarray
+    observed_bits: np.ndarray
     centre: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
@@ -75,8 +80,13 @@ class Submap:
 
     def memory_bytes(self) -> int:
         """Bytes of the stored arrays (the grid dominates)."""
-        arrays = (self.node_ids, self.node_offsets, self.origin, self.distance)
+        arrays = (self.node_ids, self.node_offsets, self.origin, self.distance, self.observed_bits)
         return int(sum(a.nbytes for a in arrays))
+
+    def observed(self) -> np.ndarray:
+        """Bool (height, width): cells the submap's scans observed (free or hit)."""
+        count = self.distance.size
+        return np.unpackbits(self.observed_bits, count=count).reshape(self.distance.shape) > 0
 
     def distance_field(self) -> np.ndarray:
         """Distance (m) from each cell centre to the nearest hit, float32 (height, width)."""
@@ -88,27 +98,42 @@ class Submap:
         d = self.distance_field()
         return np.round(255.0 * np.exp(-0.5 * (d / sigma) ** 2)).astype(np.uint8)
 
-    def precomputation_stack(self, sigma: float, levels: int) -> np.ndarray:
-        """Max-precomputation stack of the likelihood for branch and bound.
+    def precomputation_stack(self, sigma: float, levels: int) -> tuple[np.ndarray, np.ndarray]:
+        """Max-precomputation stack of the likelihood, and min-stack of the observed mask.
 
-        Returns uint8 ``(levels, height + P, width + P)`` with ``P = 2^(levels - 1)`` cells of
-        zero padding on the low side of each axis: fine cell ``(row, col)`` is stack cell
-        ``(row + P, col + P)``, and ``stack[h, y, x]`` is the maximum of level 0 over
-        ``[y, y + 2^h) x [x, x + 2^h)`` (Hess et al. 2016, eq. 14), built by doubling.
+        Returns two uint8 arrays ``(levels, height + P, width + P)`` with ``P = 2^(levels - 1)``
+        cells of padding (unobserved) on the low side of each axis: fine cell ``(row, col)`` is
+        stack cell ``(row + P, col + P)``. ``likelihood[h, y, x]`` is the maximum of the
+        likelihood (0 where unobserved) over ``[y, y + 2^h) x [x, x + 2^h)`` (Hess et al. 2016,
+        eq. 14) and ``observed[h, y, x]`` the minimum of the observed mask over the same block;
+        both are built by doubling the block size level by level.
         """
         pad = 1 << (levels - 1)
         height, width = self.distance.shape
-        stack = np.zeros((levels, height + pad, width + pad), dtype=np.uint8)
-        stack[0, pad:, pad:] = self.likelihood(sigma)
+        observed = self.observed()
+        likelihood = np.zeros((levels, height + pad, width + pad), dtype=np.uint8)
+        known = np.zeros((levels, height + pad, width + pad), dtype=np.uint8)
+        likelihood[0, pad:, pad:] = np.where(observed, self.likelihood(sigma), 0)
+        known[0, pad:, pad:] = observed
         for h in range(1, levels):
             s = 1 << (h - 1)
-            prev = stack[h - 1]
-            level = prev.copy()
-            np.maximum(level[:, :-s], prev[:, s:], out=level[:, :-s])
-            cols = level.copy()
-            np.maximum(level[:-s, :], cols[s:, :], out=level[:-s, :])
-            stack[h] = level
-        return stack
+            likelihood[h] = _double_block(likelihood[h - 1], s, np.maximum)
+            known[h] = _double_block(known[h - 1], s, np.minimum)
+        return likelihood, known
+
+
+def _double_block(level: np.ndarray, shift: int, reduce) -> np.ndarray:
+    """Blocks of twice the size: ``reduce`` of the four blocks ``shift`` cells apart.
+
+    Cells beyond the high edge count as 0 (unobserved, zero likelihood).
+    """
+    out = level.copy()
+    out[:, :-shift] = reduce(level[:, :-shift], level[:, shift:])
+    out[:, -shift:] = reduce(level[:, -shift:], 0)
+    rows = out.copy()
+    out[:-shift, :] = reduce(rows[:-shift, :], rows[shift:, :])
+    out[-shift:, :] = reduce(rows[-shift:, :], 0)
+    return out
 
 
 class SubmapBuilder:
@@ -162,9 +187,18 @@ class SubmapBuilder:
         width, height = int(size[0]), int(size[1])
         cells = np.floor((points - low) / self.resolution).astype(np.int64)
         free = np.ones((height, width), dtype=bool)
+        observed = np.zeros((height, width), dtype=np.uint8)
         if hits_ok:
             free[cells[:, 1], cells[:, 0]] = False
             distance_m = ndimage.distance_transform_edt(free) * self.resolution
+            counts = [p.shape[0] for p in self.points]
+            starts = np.repeat(offsets[:, :2], counts, axis=0)
+            trace_rays(
+                observed, (starts - low) / self.resolution, (points - low) / self.resolution, 2.0
+            )
+            observed = ndimage.binary_dilation(
+                observed > 0, iterations=_OBSERVED_DILATION_CELLS
+            ).astype(np.uint8)
         else:
             distance_m = np.full((height, width), np.inf)
         steps = np.minimum(
@@ -178,4 +212,5 @@ class SubmapBuilder:
             origin=low,
             resolution=self.resolution,
             distance=steps,
+            observed_bits=np.packbits(observed.ravel() > 0),
         )
