@@ -323,3 +323,49 @@ def trace_rays(observed, starts, ends, samples_per_cell):
             row = int(math.floor(starts[k, 1] + t * dy))
             if 0 <= col < width and 0 <= row < height:
                 observed[row, col] = 1
+
+
+@njit(cache=True, nogil=True)
+def see_through(distance, origin_x, origin_y, resolution, points, pose, margin, wall_steps):
+    """Which beams pass through a wall of the grid before reaching their end point.
+
+    Parameters
+    ----------
+    distance : uint8 (height, width), distance to the nearest hit in grid steps; a cell is a
+        wall when its value is at most ``wall_steps``.
+    origin_x, origin_y, resolution : the grid's lower-left corner (m) and cell size (m).
+    points : float64 (m, 2), beam end points in the pose's frame (m); beams start at its origin.
+    pose : float64 (3,), the frame's pose in the grid.
+    margin : the last ``margin`` metres before each end point are not checked (m).
+    wall_steps : the largest distance value that counts as a wall.
+
+    Returns
+    -------
+    bool (m,): True where a wall cell lies on the beam, more than ``margin`` before its end:
+    the scan sees through what the grid says is solid (a free-space contradiction).
+    """
+    n_points = points.shape[0]
+    height, width = distance.shape
+    out = np.zeros(n_points, dtype=np.bool_)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    start_x = (pose[0] - origin_x) / resolution
+    start_y = (pose[1] - origin_y) / resolution
+    for k in range(n_points):
+        px, py = points[k, 0], points[k, 1]
+        length = math.hypot(px, py) - margin
+        if length <= 0.0:
+            continue
+        end_x = (pose[0] + c * px - s * py - origin_x) / resolution
+        end_y = (pose[1] + s * px + c * py - origin_y) / resolution
+        scale = length / (length + margin)
+        dx = (end_x - start_x) * scale
+        dy = (end_y - start_y) * scale
+        n_samples = int(math.ceil(math.hypot(dx, dy) * 2.0)) + 1
+        for i in range(n_samples):
+            t = i / max(n_samples - 1, 1)
+            col = int(math.floor(start_x + t * dx))
+            row = int(math.floor(start_y + t * dy))
+            if 0 <= col < width and 0 <= row < height and distance[row, col] <= wall_steps:
+                out[k] = True
+                break
+    return out

@@ -85,10 +85,13 @@ class LoopClosureConfig(BaseModel):
         1.0, gt=0, le=20, description="a second peak is distinct beyond this distance, m"
     )
     min_overlap: float = Field(
-        0.4, gt=0, le=1, description="share of the scan's points that must land in observed cells"
+        0.5, gt=0, le=1, description="share of the scan's points that must land in observed cells"
     )
     min_inlier_fraction: float = Field(
         0.5, ge=0, le=1, description="share of points within 3 sigma of a wall at the match"
+    )
+    max_see_through: float = Field(
+        0.05, ge=0, le=1, description="share of beams allowed to cross a submap wall at the match"
     )
     gate_chi2: float = Field(
         11.34,
@@ -105,7 +108,7 @@ class LoopClosureConfig(BaseModel):
         0.05, gt=0, le=1, description="std of a point-to-wall distance, for the information, m"
     )
     independent_points: int = Field(
-        50, ge=1, le=100000, description="points counted as independent in the information"
+        10, ge=1, le=100000, description="points counted as independent in the information"
     )
     stack_cache_size: int = Field(
         4, ge=0, le=1000, description="precomputation stacks kept for reuse, submaps"

@@ -21,16 +21,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slamcore.graph._kernels import branch_and_bound, distance_residuals
-from slamcore.graph.submap import Submap
+from slamcore.graph._kernels import branch_and_bound, distance_residuals, see_through
+from slamcore.graph.submap import DISTANCE_STEPS_PER_CELL, Submap
 
 __all__ = ["CorrelativeMatcher", "MatchResult", "angular_step"]
 
 _BORDER_SHARE_OF_EXCLUSION = 0.25  # peaks this close to the window's edge (x exclusion) flagged
 _SECOND_PEAK_FLOOR = 0.5  # second peaks below this fraction of the best are reported as 0
+_WALL_STEPS = DISTANCE_STEPS_PER_CELL // 2  # a cell within half a cell of a hit is wall
 _REFINE_MAX_SHIFT_CELLS = 3.0  # a refinement moving farther than this from B&B is dropped
-_INFORMATION_FLOOR = 1e-6
-_REFINE_ITERATIONS = 8  # regularizes directions with no information at all
+_REFINE_ITERATIONS = 8
+_INFORMATION_FLOOR = 1e-6  # regularizes directions with no information at all
 
 
 def angular_step(resolution: float, max_range: float) -> float:
@@ -50,7 +51,8 @@ class MatchResult:
     of the exclusion radius), where the true optimum may be outside the window.
     ``information`` (3, 3) is the match's information in the coordinates ``(x, y, theta)`` of
     the submap frame (1/m^2, 1/rad^2). ``inlier_fraction`` is the share of points within
-    3 ``likelihood_sigma`` of a wall at the final pose.
+    3 ``likelihood_sigma`` of a wall at the final pose; ``see_through_fraction`` the share of
+    beams that cross a submap wall more than 3 ``likelihood_sigma`` before their end.
     """
 
     pose: np.ndarray
@@ -58,6 +60,7 @@ class MatchResult:
     second_score: float
     information: np.ndarray
     inlier_fraction: float
+    see_through_fraction: float
     at_border: bool
     elapsed_s: float
 
@@ -95,9 +98,9 @@ class CorrelativeMatcher:
         min_score: float = 0.3,
         exclusion: float = 1.0,
         point_sigma: float = 0.05,
-        independent_points: int = 50,
+        independent_points: int = 10,
         refine: bool = True,
-        min_overlap: float = 0.4,
+        min_overlap: float = 0.5,
     ) -> None:
         if not (linear_window > 0.0 and angular_window >= 0.0 and 1 <= levels <= 12):
             raise ValueError("windows must be positive and levels in [1, 12]")
@@ -194,9 +197,29 @@ class CorrelativeMatcher:
             second_score=second_score,
             information=information,
             inlier_fraction=inliers,
+            see_through_fraction=self.see_through_fraction(submap, points, pose),
             at_border=bool(at_border < border),
             elapsed_s=time.perf_counter() - start,
         )
+
+    def see_through_fraction(self, submap: Submap, points: np.ndarray, pose: np.ndarray) -> float:
+        """Share of beams that cross a submap wall well before their end point at ``pose``.
+
+        A right match has almost none; a match shifted along a repetitive corridor sees
+        through the submap's walls where its own doors are.
+        """
+        margin = 3.0 * self.likelihood_sigma
+        crossed = see_through(
+            submap.distance,
+            submap.origin[0],
+            submap.origin[1],
+            submap.resolution,
+            points,
+            pose,
+            margin,
+            _WALL_STEPS,
+        )
+        return float(crossed.mean()) if crossed.size else 0.0
 
     def _refine(
         self, submap: Submap, points: np.ndarray, pose: np.ndarray

@@ -442,6 +442,8 @@ class LoopCloser:
             return "ambiguous"
         if match.inlier_fraction < self.config.min_inlier_fraction:
             return "inliers"
+        if match.see_through_fraction > self.config.max_see_through:
+            return "see-through"
         return None
 
     def _verify_pairwise(self, closure: Closure, poses: np.ndarray, report: SearchReport) -> None:
