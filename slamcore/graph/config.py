@@ -87,6 +87,15 @@ class LoopClosureConfig(BaseModel):
     min_overlap: float = Field(
         0.5, gt=0, le=1, description="share of the scan's points that must land in observed cells"
     )
+    min_initial_overlap: float = Field(
+        0.4,
+        ge=0,
+        le=1,
+        description=(
+            "... and that already do at the node's estimate shifted by up to one drift std "
+            "(else the pair is skipped: the search would slide the scan along a corridor)"
+        ),
+    )
     min_inlier_fraction: float = Field(
         0.5, ge=0, le=1, description="share of points within 3 sigma of a wall at the match"
     )

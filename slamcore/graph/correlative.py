@@ -20,7 +20,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
+from slamcore.geometry import transform_points
 from slamcore.graph._kernels import branch_and_bound, distance_residuals, see_through
 from slamcore.graph.submap import DISTANCE_STEPS_PER_CELL, Submap
 
@@ -28,9 +30,11 @@ __all__ = ["CorrelativeMatcher", "MatchResult", "angular_step"]
 
 _BORDER_SHARE_OF_EXCLUSION = 0.25  # peaks this close to the window's edge (x exclusion) flagged
 _SECOND_PEAK_FLOOR = 0.5  # second peaks below this fraction of the best are reported as 0
+_RIVAL_OVERLAP_SHARE = 1.0  # a second peak needs this share of the best's overlap
 _WALL_STEPS = DISTANCE_STEPS_PER_CELL // 2  # a cell within half a cell of a hit is wall
 _REFINE_MAX_SHIFT_CELLS = 3.0  # a refinement moving farther than this from B&B is dropped
 _REFINE_ITERATIONS = 8
+_GRADIENT_SMOOTHING_CELLS = 1.0  # std (cells) of the blur of the distance field for refinement
 _INFORMATION_FLOOR = 1e-6  # regularizes directions with no information at all
 
 
@@ -168,6 +172,10 @@ class CorrelativeMatcher:
         angle_index, offset_x, offset_y, score = int(best[0]), int(best[1]), int(best[2]), best[3]
         radius = int(round(self.exclusion / resolution))
         exclusion = np.array([offset_x, offset_y, radius], dtype=np.int64)
+        # A rival explanation may overlap the submap less (the true pose of a node at the
+        # submap's edge, when the best one slid along a corridor into it): it needs only
+        # part of the overlap the best needed.
+        rival_known = max(1, int(math.ceil(_RIVAL_OVERLAP_SHARE * min_known)))
         second = branch_and_bound(
             likelihood,
             known,
@@ -176,7 +184,7 @@ class CorrelativeMatcher:
             n_offsets,
             n_offsets,
             _SECOND_PEAK_FLOOR * score,
-            min_known,
+            rival_known,
             exclusion,
         )
         second_score = float(second[3]) if second[0] >= 0 else 0.0
@@ -201,6 +209,16 @@ class CorrelativeMatcher:
             at_border=bool(at_border < border),
             elapsed_s=time.perf_counter() - start,
         )
+
+    def overlap(self, submap: Submap, points: np.ndarray, pose: np.ndarray) -> float:
+        """Share of ``points`` (m, 2) that land in the submap's observed cells at ``pose``."""
+        if points.shape[0] == 0:
+            return 0.0
+        cells = np.floor((transform_points(pose, points) - submap.origin) / submap.resolution)
+        cols, rows = cells.astype(np.int64).T
+        observed = submap.observed()
+        inside = (cols >= 0) & (cols < observed.shape[1]) & (rows >= 0) & (rows < observed.shape[0])
+        return float(observed[rows[inside], cols[inside]].sum() / points.shape[0])
 
     def see_through_fraction(self, submap: Submap, points: np.ndarray, pose: np.ndarray) -> float:
         """Share of beams that cross a submap wall well before their end point at ``pose``.
@@ -229,7 +247,10 @@ class CorrelativeMatcher:
         Points farther than 3 ``likelihood_sigma`` from a wall are outliers (unmapped or moving
         things) and carry no weight.
         """
-        distance = submap.distance_field()
+        # a little smoothing: a wall drawn from noisy returns is jagged, and its distance field
+        # would have gradients along the wall that no real feature backs
+        distance = ndimage.gaussian_filter(submap.distance_field(), _GRADIENT_SMOOTHING_CELLS)
+        observed = submap.observed()
         cutoff = 3.0 * self.likelihood_sigma
 
         def inlier_terms(at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -237,6 +258,14 @@ class CorrelativeMatcher:
                 distance, submap.origin[0], submap.origin[1], submap.resolution, points, at
             )
             inlier = np.isfinite(residuals) & (residuals < cutoff)
+            # only points the submap saw count: past a wall's observed end the distance field
+            # bends around it and would invent information along the wall
+            cells = np.floor((transform_points(at, points) - submap.origin) / submap.resolution)
+            cols, rows = cells.astype(np.int64).T
+            inside = (cols >= 0) & (cols < observed.shape[1]) & (rows >= 0)
+            inside &= rows < observed.shape[0]
+            inlier[inside] &= observed[rows[inside], cols[inside]]
+            inlier[~inside] = False
             return residuals[inlier], jacobian[inlier]
 
         start_pose = pose.copy()

@@ -388,6 +388,14 @@ class LoopCloser:
         for index in report.candidates:
             submap = self._submaps[index]
             initial = between(poses[submap.anchor_node], poses[node])
+            # Where the scan, placed at its estimate, hardly overlaps the submap, a search would
+            # slide it into the submap (along a corridor) rather than compare the two.
+            if (
+                self._initial_overlap(submap, points, initial, sigma_xy)
+                < config.min_initial_overlap
+            ):
+                report.rejected[index] = "overlap"
+                continue
             match = self.matcher.match(
                 submap,
                 points,
@@ -416,6 +424,20 @@ class LoopCloser:
             self._verify_pairwise(closure, poses, report)
             report.elapsed_s += match.elapsed_s
         return report
+
+    def _initial_overlap(
+        self, submap: Submap, points: np.ndarray, initial: np.ndarray, tolerance: float
+    ) -> float:
+        """Best overlap of the scan with the submap at its estimate shifted by up to the drift.
+
+        Nine placements, the estimate and eight shifts of ``tolerance`` (m) in x and y.
+        """
+        shifts = tolerance * np.array([-1.0, 0.0, 1.0])
+        return max(
+            self.matcher.overlap(submap, points, initial + np.array([dx, dy, 0.0]))
+            for dx in shifts
+            for dy in shifts
+        )
 
     def _candidates(self, node: int, poses: np.ndarray, radius: float) -> list[int]:
         """Finished submaps old enough and within ``radius`` of the node, nearest first."""

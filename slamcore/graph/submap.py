@@ -29,6 +29,8 @@ __all__ = ["Submap", "SubmapBuilder", "voxel_filter", "DISTANCE_STEPS_PER_CELL"]
 
 DISTANCE_STEPS_PER_CELL = 8  # distance quantization: resolution / 8 per uint8 step
 _MARGIN_CELLS = 4  # border around the points, so the likelihood falls off inside the grid
+_WALL_GAP_M = 0.1  # consecutive returns closer than this (m) ...
+_WALL_GAP_PER_RANGE = 0.08  # ... plus this much per metre of range lie on one surface
 _OBSERVED_DILATION_CELLS = 2  # points a little behind a wall (range noise) still count
 
 
@@ -122,6 +124,27 @@ class Submap:
         return likelihood, known
 
 
+def _wall_segments(scans: list[np.ndarray], origins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Segments (k, 2) joining consecutive returns of each scan that lie on one surface.
+
+    Two neighbouring beams' returns are joined when they are closer than ``_WALL_GAP_M`` plus
+    ``_WALL_GAP_PER_RANGE`` times their range from the scan's origin (``origins`` (n, 2)): at
+    long range and grazing incidence neighbouring returns of one wall lie far apart.
+    """
+    starts, ends = [], []
+    for points, origin in zip(scans, origins, strict=True):
+        if points.shape[0] < 2:
+            continue
+        gap = np.hypot(*(points[1:] - points[:-1]).T)
+        reach = np.hypot(*(points[1:] - origin).T)
+        near = gap < _WALL_GAP_M + _WALL_GAP_PER_RANGE * reach
+        starts.append(points[:-1][near])
+        ends.append(points[1:][near])
+    if not starts:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    return np.concatenate(starts), np.concatenate(ends)
+
+
 def _double_block(level: np.ndarray, shift: int, reduce) -> np.ndarray:
     """Blocks of twice the size: ``reduce`` of the four blocks ``shift`` cells apart.
 
@@ -190,6 +213,18 @@ class SubmapBuilder:
         observed = np.zeros((height, width), dtype=np.uint8)
         if hits_ok:
             free[cells[:, 1], cells[:, 0]] = False
+            # Join neighbouring returns of a scan so that walls are continuous lines: with
+            # isolated hit cells the distance field ripples along a wall, and a corridor would
+            # look constrained along its axis.
+            segment_starts, segment_ends = _wall_segments(self.points, offsets[:, :2])
+            walls = np.zeros((height, width), dtype=np.uint8)
+            trace_rays(
+                walls,
+                (segment_starts - low) / self.resolution,
+                (segment_ends - low) / self.resolution,
+                2.0,
+            )
+            free &= walls == 0
             distance_m = ndimage.distance_transform_edt(free) * self.resolution
             counts = [p.shape[0] for p in self.points]
             starts = np.repeat(offsets[:, :2], counts, axis=0)
