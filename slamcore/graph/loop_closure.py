@@ -31,6 +31,14 @@ from slamcore.graph.config import LoopClosureConfig
 from slamcore.graph.correction import Correction, GraphSnapshot, optimize_snapshot
 from slamcore.graph.correlative import CorrelativeMatcher
 from slamcore.graph.pose_graph import PoseGraph
+from slamcore.graph.state import (
+    builder_from_state,
+    builder_state,
+    closures_from_state,
+    closures_state,
+    submap_from_state,
+    submap_state,
+)
 from slamcore.graph.submap import Submap, SubmapBuilder, voxel_filter
 from slamcore.graph.verification import (
     Closure,
@@ -287,18 +295,12 @@ class LoopCloser:
             ),
             "loop_edges": np.array(self._loop_edges, dtype=np.int64),
         }
-        state.update(_closures_state("closure", self._closures))
-        state.update(_closures_state("pending", self._pending))
+        state.update(closures_state("closure", self._closures))
+        state.update(closures_state("pending", self._pending))
         for k, submap in enumerate(self._submaps):
-            state.update(_submap_state(f"submap{k}", submap))
+            state.update(submap_state(f"submap{k}", submap))
         state["n_submaps"] = np.array(len(self._submaps))
-        builder = self._builder
-        state["builder_nodes"] = np.array(builder.node_ids if builder else [], dtype=np.int64)
-        if builder is not None:
-            state["builder_anchor_pose"] = builder.anchor_pose
-            state["builder_offsets"] = np.array(builder.node_offsets).reshape(-1, 3)
-            state["builder_counts"] = np.array([p.shape[0] for p in builder.points])
-            state["builder_points"] = np.concatenate(builder.points).reshape(-1, 2)
+        state.update(builder_state("builder", self._builder))
         return state
 
     @classmethod
@@ -332,26 +334,12 @@ class LoopCloser:
         closer._closures_in_snapshot = int(in_snapshot)
         closer._generation = int(generation)
         closer._loop_edges = [int(e) for e in state["loop_edges"]]
-        closer._closures = _closures_from_state("closure", state)
-        closer._pending = _closures_from_state("pending", state)
+        closer._closures = closures_from_state("closure", state)
+        closer._pending = closures_from_state("pending", state)
         closer._submaps = [
-            _submap_from_state(f"submap{k}", state) for k in range(int(state["n_submaps"]))
+            submap_from_state(f"submap{k}", state) for k in range(int(state["n_submaps"]))
         ]
-        nodes = state["builder_nodes"]
-        if nodes.size:
-            builder = SubmapBuilder(
-                len(closer._submaps), int(nodes[0]), state["builder_anchor_pose"], config.resolution
-            )
-            points = np.split(state["builder_points"], np.cumsum(state["builder_counts"])[:-1])
-            for node, offset, pts in zip(nodes, state["builder_offsets"], points, strict=True):
-                builder.node_ids.append(int(node))
-                if builder.node_offsets:
-                    builder.travel_m += float(
-                        np.hypot(*(offset[:2] - builder.node_offsets[-1][:2]))
-                    )
-                builder.node_offsets.append(np.asarray(offset, dtype=np.float64).copy())
-                builder.points.append(np.asarray(pts, dtype=np.float64).copy())
-            closer._builder = builder
+        closer._builder = builder_from_state("builder", state, config.resolution)
         return closer
 
     # -- closure search --------------------------------------------------------------------------
@@ -525,61 +513,3 @@ class LoopCloser:
         else:
             self._stacks.move_to_end(submap.index)
         return stack
-
-
-def _closures_state(prefix: str, closures: list[Closure]) -> dict[str, np.ndarray]:
-    return {
-        f"{prefix}_ids": np.array(
-            [(c.anchor, c.node, c.submap) for c in closures], dtype=np.int64
-        ).reshape(-1, 3),
-        f"{prefix}_measurements": np.array([c.measurement for c in closures]).reshape(-1, 3),
-        f"{prefix}_information": np.array([c.information for c in closures]).reshape(-1, 3, 3),
-        f"{prefix}_quality": np.array(
-            [(c.score, c.ambiguity, c.mahalanobis2) for c in closures]
-        ).reshape(-1, 3),
-    }
-
-
-def _closures_from_state(prefix: str, state: dict[str, np.ndarray]) -> list[Closure]:
-    rows = zip(
-        state[f"{prefix}_ids"],
-        state[f"{prefix}_measurements"],
-        state[f"{prefix}_information"],
-        state[f"{prefix}_quality"],
-        strict=True,
-    )
-    return [
-        Closure(
-            int(a), int(j), int(s), z.copy(), info.copy(), float(q[0]), float(q[1]), float(q[2])
-        )
-        for (a, j, s), z, info, q in rows
-    ]
-
-
-def _submap_state(prefix: str, submap: Submap) -> dict[str, np.ndarray]:
-    return {
-        f"{prefix}_meta": np.array(
-            [submap.index, submap.anchor_node, submap.distance.shape[0], submap.distance.shape[1]],
-            dtype=np.int64,
-        ),
-        f"{prefix}_geometry": np.array([submap.origin[0], submap.origin[1], submap.resolution]),
-        f"{prefix}_node_ids": submap.node_ids,
-        f"{prefix}_node_offsets": submap.node_offsets,
-        f"{prefix}_distance": submap.distance,
-        f"{prefix}_observed_bits": submap.observed_bits,
-    }
-
-
-def _submap_from_state(prefix: str, state: dict[str, np.ndarray]) -> Submap:
-    index, anchor, _, _ = (int(v) for v in state[f"{prefix}_meta"])
-    origin_x, origin_y, resolution = state[f"{prefix}_geometry"]
-    return Submap(
-        index=index,
-        anchor_node=anchor,
-        node_ids=np.asarray(state[f"{prefix}_node_ids"], dtype=np.int64).copy(),
-        node_offsets=np.asarray(state[f"{prefix}_node_offsets"], dtype=np.float64).copy(),
-        origin=np.array([origin_x, origin_y]),
-        resolution=float(resolution),
-        distance=np.asarray(state[f"{prefix}_distance"], dtype=np.uint8).copy(),
-        observed_bits=np.asarray(state[f"{prefix}_observed_bits"], dtype=np.uint8).copy(),
-    )
