@@ -15,13 +15,15 @@ See ``docs/loop_closure.md`` for the design and the engine integration.
 from slamcore.graph.config import LoopClosureConfig
 from slamcore.graph.correction import Correction, GraphSnapshot, optimize_snapshot
 from slamcore.graph.correlative import CorrelativeMatcher, MatchResult
-from slamcore.graph.loop_closure import LoopCloser, SearchReport
+from slamcore.graph.loop_closure import LoopCloser
 from slamcore.graph.pose_graph import OptimizationResult, PoseGraph
+from slamcore.graph.search import ClosureSearch, SearchReport
 from slamcore.graph.submap import Submap, SubmapBuilder
 from slamcore.graph.verification import Closure
 
 __all__ = [
     "Closure",
+    "ClosureSearch",
     "CorrelativeMatcher",
     "Correction",
     "GraphSnapshot",

@@ -21,16 +21,14 @@ its particles by the same correction. ``add_node`` never waits for an optimizati
 
 from __future__ import annotations
 
-from collections import OrderedDict
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from slamcore.geometry import between, compose, transform_points
+from slamcore.geometry import between, compose
 from slamcore.graph.config import LoopClosureConfig
 from slamcore.graph.correction import Correction, GraphSnapshot, optimize_snapshot
 from slamcore.graph.correlative import CorrelativeMatcher
 from slamcore.graph.pose_graph import PoseGraph
+from slamcore.graph.search import ClosureSearch, SearchReport, matcher_from_config
 from slamcore.graph.state import (
     builder_from_state,
     builder_state,
@@ -40,45 +38,11 @@ from slamcore.graph.state import (
     submap_state,
 )
 from slamcore.graph.submap import Submap, SubmapBuilder, voxel_filter
-from slamcore.graph.verification import (
-    Closure,
-    drift_covariance,
-    mahalanobis2,
-    pairwise_loop_error,
-)
+from slamcore.graph.verification import Closure, drift_covariance, mahalanobis2, pairwise_loop_error
 
-__all__ = ["LoopCloser", "SearchReport", "matcher_from_config", "odometry_information"]
+__all__ = ["LoopCloser", "odometry_information"]
 
 _STATE_VERSION = 1
-
-
-@dataclass(slots=True)
-class SearchReport:
-    """What the closure search did for one node: candidates tried and why each was rejected."""
-
-    node: int
-    radius: float = 0.0
-    window: float = 0.0
-    candidates: list[int] = field(default_factory=list)
-    accepted: list[int] = field(default_factory=list)
-    pending: list[int] = field(default_factory=list)
-    rejected: dict[int, str] = field(default_factory=dict)
-    elapsed_s: float = 0.0
-
-
-def matcher_from_config(config: LoopClosureConfig) -> CorrelativeMatcher:
-    """The branch-and-bound matcher with the config's settings."""
-    return CorrelativeMatcher(
-        linear_window=config.linear_window,
-        angular_window=config.angular_window,
-        levels=config.levels,
-        likelihood_sigma=config.likelihood_sigma,
-        min_score=config.min_score,
-        exclusion=config.ambiguity_exclusion,
-        point_sigma=config.point_sigma,
-        independent_points=config.independent_points,
-        min_overlap=config.min_overlap,
-    )
 
 
 def odometry_information(increment: np.ndarray, config: LoopClosureConfig) -> np.ndarray:
@@ -89,18 +53,6 @@ def odometry_information(increment: np.ndarray, config: LoopClosureConfig) -> np
         float(increment[2])
     )
     return np.diag([sigma_xy**-2, sigma_xy**-2, sigma_theta**-2])
-
-
-def _edge_information(match_information: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """Match information (anchor-frame x, y, theta) in the edge error's coordinates.
-
-    The edge error's translation is in the node's frame, ``e_t = R^T dt`` with ``R`` the
-    match pose's rotation, so ``Omega_e = B^T Omega B`` with ``B = diag(R, 1)``.
-    """
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    information = rotation.T @ match_information @ rotation
-    return 0.5 * (information + information.T)
 
 
 class LoopCloser:
@@ -116,7 +68,9 @@ class LoopCloser:
         self, config: LoopClosureConfig | None = None, matcher: CorrelativeMatcher | None = None
     ) -> None:
         self.config = config or LoopClosureConfig()
-        self.matcher = matcher or matcher_from_config(self.config)
+        self._closure_search = ClosureSearch(
+            self.config, matcher or matcher_from_config(self.config)
+        )
         self.graph = PoseGraph()
         self._timestamps: list[float] = []
         self._odometer: list[float] = []  # travel (m) from the first node to each node
@@ -129,7 +83,6 @@ class LoopCloser:
         self._corrected_odometer = 0.0  # odometer at the newest node a correction fixed
         self._closures_in_snapshot = 0
         self._generation = 0
-        self._stacks: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self.last_search: SearchReport | None = None
 
     # -- the engine's calls ----------------------------------------------------------------------
@@ -234,6 +187,10 @@ class LoopCloser:
     # -- views -----------------------------------------------------------------------------------
 
     @property
+    def matcher(self) -> CorrelativeMatcher:
+        return self._closure_search.matcher
+
+    @property
     def n_nodes(self) -> int:
         return self.graph.n_nodes
 
@@ -263,7 +220,7 @@ class LoopCloser:
         """Bytes held: graph, submaps, the growing submap's points, cached stacks, nodes."""
         total = self.graph.memory_bytes() + sum(s.memory_bytes() for s in self._submaps)
         total += self._builder.memory_bytes() if self._builder is not None else 0
-        total += sum(a.nbytes + b.nbytes for a, b in self._stacks.values())
+        total += self._closure_search.memory_bytes()
         return int(total + 16 * len(self._timestamps) + 200 * len(self._closures))
 
     # -- checkpoints -----------------------------------------------------------------------------
@@ -354,107 +311,14 @@ class LoopCloser:
 
     def _search(self, node: int, points: np.ndarray) -> SearchReport:
         """Match the node's scan against old submaps near it; add the closures that verify."""
-        config = self.config
-        report = SearchReport(node=node)
         poses = self.graph.poses()
-        drift = self._odometer[node] - self._corrected_odometer
-        covariance = drift_covariance(drift, config.drift_per_metre, config.heading_drift_per_metre)
-        sigma_xy = float(np.sqrt(covariance[0, 0]))
-        report.radius = min(
-            config.search_radius + config.gate_sigmas * sigma_xy, config.max_search_radius
+        travel = self._odometer[node] - self._corrected_odometer
+        report, closures = self._closure_search.search(
+            node, points, poses, self._odometer, travel, self._submaps
         )
-        report.window = float(
-            np.clip(config.gate_sigmas * sigma_xy, config.linear_window, config.max_linear_window)
-        )
-        sigma_theta = float(np.sqrt(covariance[2, 2]))
-        angular = float(
-            np.clip(
-                config.gate_sigmas * sigma_theta, config.min_angular_window, config.angular_window
-            )
-        )
-        report.candidates = self._candidates(node, poses, report.radius)
-        for index in report.candidates:
-            submap = self._submaps[index]
-            initial = between(poses[submap.anchor_node], poses[node])
-            # Where the scan, placed at its estimate, hardly overlaps the submap, a search would
-            # slide it into the submap (along a corridor) rather than compare the two.
-            if (
-                self._initial_overlap(submap, points, initial, sigma_xy)
-                < config.min_initial_overlap
-            ):
-                report.rejected[index] = "overlap"
-                continue
-            match = self.matcher.match(
-                submap,
-                points,
-                initial,
-                stack=self._stack(submap),
-                linear_window=report.window,
-                angular_window=angular,
-            )
-            reason = self._reject_reason(match)
-            if reason is None:
-                gate = mahalanobis2(between(initial, match.pose), covariance)
-                reason = "gate" if gate > config.gate_chi2 else None
-            if reason is not None:
-                report.rejected[index] = reason
-                continue
-            closure = Closure(
-                anchor=submap.anchor_node,
-                node=node,
-                submap=index,
-                measurement=match.pose,
-                information=_edge_information(match.information, match.pose),
-                score=match.score,
-                ambiguity=match.ambiguity,
-                mahalanobis2=gate,
-            )
+        for closure in closures:
             self._verify_pairwise(closure, poses, report)
-            report.elapsed_s += match.elapsed_s
         return report
-
-    def _initial_overlap(
-        self, submap: Submap, points: np.ndarray, initial: np.ndarray, tolerance: float
-    ) -> float:
-        """Best overlap of the scan with the submap at its estimate shifted by up to the drift.
-
-        Nine placements, the estimate and eight shifts of ``tolerance`` (m) in x and y.
-        """
-        shifts = tolerance * np.array([-1.0, 0.0, 1.0])
-        return max(
-            self.matcher.overlap(submap, points, initial + np.array([dx, dy, 0.0]))
-            for dx in shifts
-            for dy in shifts
-        )
-
-    def _candidates(self, node: int, poses: np.ndarray, radius: float) -> list[int]:
-        """Finished submaps old enough and within ``radius`` of the node, nearest first."""
-        config = self.config
-        found: list[tuple[float, int]] = []
-        for submap in self._submaps:
-            last = int(submap.node_ids[-1])
-            if node - last < config.min_node_gap:
-                continue
-            if self._odometer[node] - self._odometer[last] < config.min_travel_gap:
-                continue
-            centre = transform_points(poses[submap.anchor_node], submap.centre[None, :])[0]
-            distance = float(np.hypot(*(centre - poses[node, :2])))
-            if distance <= radius:
-                found.append((distance, submap.index))
-        return [index for _, index in sorted(found)[: config.max_candidates]]
-
-    def _reject_reason(self, match) -> str | None:
-        if match is None:
-            return "score"
-        if match.at_border:
-            return "border"
-        if match.ambiguity > self.config.max_ambiguity:
-            return "ambiguous"
-        if match.inlier_fraction < self.config.min_inlier_fraction:
-            return "inliers"
-        if match.see_through_fraction > self.config.max_see_through:
-            return "see-through"
-        return None
 
     def _verify_pairwise(self, closure: Closure, poses: np.ndarray, report: SearchReport) -> None:
         """Accept ``closure`` if pairwise confirmation is off or another closure agrees."""
@@ -500,16 +364,3 @@ class LoopCloser:
         )
         self._closures.append(closure)
         self._loop_edges.append(edge)
-
-    def _stack(self, submap: Submap) -> tuple[np.ndarray, np.ndarray]:
-        """The submap's precomputation stack, from a small LRU cache."""
-        stack = self._stacks.get(submap.index)
-        if stack is None:
-            stack = submap.precomputation_stack(self.config.likelihood_sigma, self.config.levels)
-            if self.config.stack_cache_size > 0:
-                self._stacks[submap.index] = stack
-                while len(self._stacks) > self.config.stack_cache_size:
-                    self._stacks.popitem(last=False)
-        else:
-            self._stacks.move_to_end(submap.index)
-        return stack
