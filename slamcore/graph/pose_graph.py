@@ -30,6 +30,7 @@ _LAMBDA_INITIAL = 1e-5  # Marquardt damping, relative to the Hessian's diagonal
 _LAMBDA_MAX = 1e8
 _DIAGONAL_FLOOR = 1e-9  # keeps the damped system regular where a node is barely constrained
 _ANNEALING_FACTOR = 8.0  # graduated non-convexity: kernel width shrinks by this per iteration
+_GNC_START_MEDIAN_FACTOR = 2.0  # ... from this multiple of the median loop-edge chi2
 
 
 @dataclass(frozen=True, slots=True)
@@ -244,7 +245,10 @@ class PoseGraph:
         -----
         Each iteration recomputes the IRLS weights from the current errors, solves
         ``(H + lambda diag(H)) dx = -b`` with a sparse LU, and accepts the step only if the
-        robust cost decreases (Marquardt's damping schedule, x10 / x0.1).
+        robust cost decreases (Marquardt's damping schedule, x10 / x0.1). The robust kernel is
+        graduated (Yang et al. 2020, "Graduated non-convexity for robust spatial perception"):
+        its parameter starts at twice the median loop-edge chi2 and shrinks by 8x per
+        iteration to ``robust_parameter``; only then may the solver stop.
         """
         if robust is not None and robust not in ROBUST_KERNELS:
             raise ValueError(f"unknown robust kernel {robust!r}: choose {ROBUST_KERNELS} or None")
@@ -272,12 +276,13 @@ class PoseGraph:
 
         chi2, weights, initial_cost = evaluate(poses, robust_parameter)
         initial_chi2 = float(chi2.sum())
-        # Graduated non-convexity: start the kernel wide enough to hold every closure and shrink
-        # it to robust_parameter, so that closures far from the drifted initial guess still pull.
+        # Graduated non-convexity: start the kernel wide enough to hold the typical closure
+        # (twice the median chi2: a minority of outliers stays outside) and shrink it to
+        # robust_parameter, so that right closures far from a drifted initial guess still pull.
         parameter = robust_parameter
         if robust is not None and robust_edge.any():
-            largest = 2.0 * float(np.median(chi2[robust_edge]))
-            parameter = max(robust_parameter, np.sqrt(largest) if robust == "huber" else largest)
+            typical = _GNC_START_MEDIAN_FACTOR * float(np.median(chi2[robust_edge]))
+            parameter = max(robust_parameter, np.sqrt(typical) if robust == "huber" else typical)
         chi2, weights, cost = evaluate(poses, parameter)
         damping = _LAMBDA_INITIAL
         iterations = 0
