@@ -146,5 +146,7 @@ def test_config_has_limits_and_forbids_unknown_fields():
         LoopClosureConfig(submap_size=10)
     with pytest.raises(ValidationError):
         LoopClosureConfig(robust="cauchy")
+    with pytest.raises(ValidationError):
+        LoopClosureConfig(linear_window=5.0, max_linear_window=4.0)
     for name, field in LoopClosureConfig.model_fields.items():
         assert field.description, name

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 __all__ = ["LoopClosureConfig"]
 
@@ -43,7 +43,10 @@ class LoopClosureConfig(BaseModel):
         30, ge=1, le=100000, description="a submap's last node must be this many nodes older"
     )
     min_travel_gap: float = Field(
-        15.0, ge=0, description="... and this much travel (m) older: recent submaps are not loops"
+        15.0,
+        ge=0,
+        le=10000,
+        description="... and this much travel (m) older: recent submaps are not loops",
     )
     search_radius: float = Field(
         3.0, ge=0, le=100, description="submap centres within this much more than the drift, m"
@@ -105,6 +108,7 @@ class LoopClosureConfig(BaseModel):
     gate_chi2: float = Field(
         11.34,
         gt=0,
+        le=1000,
         description="Mahalanobis gate on a closure's correction against the drift (3 dof, 99 %)",
     )
     pairwise_confirmation: bool = Field(
@@ -124,13 +128,13 @@ class LoopClosureConfig(BaseModel):
     )
 
     # -- odometry edges (used when add_node gets no information) ---------------------------------
-    odometry_sigma_xy: float = Field(0.02, gt=0, description="translation std per edge, m")
+    odometry_sigma_xy: float = Field(0.02, gt=0, le=10, description="translation std per edge, m")
     odometry_sigma_xy_per_metre: float = Field(
-        0.05, ge=0, description="... plus this much per metre of motion"
+        0.05, ge=0, le=10, description="... plus this much per metre of motion"
     )
-    odometry_sigma_theta: float = Field(0.01, gt=0, description="heading std per edge, rad")
+    odometry_sigma_theta: float = Field(0.01, gt=0, le=3.2, description="heading std per edge, rad")
     odometry_sigma_theta_per_radian: float = Field(
-        0.05, ge=0, description="... plus this much per radian turned"
+        0.05, ge=0, le=10, description="... plus this much per radian turned"
     )
 
     # -- solver ----------------------------------------------------------------------------------
@@ -138,10 +142,18 @@ class LoopClosureConfig(BaseModel):
         "dcs", description="robust kernel on loop edges (odometry edges are plain)"
     )
     dcs_phi: float = Field(
-        1.0, gt=0, description="Dynamic Covariance Scaling Phi, chi2 units (Agarwal 2013)"
+        1.0, gt=0, le=1e6, description="Dynamic Covariance Scaling Phi, chi2 units (Agarwal 2013)"
     )
-    huber_delta: float = Field(2.0, gt=0, description="Huber threshold on sqrt(chi2)")
+    huber_delta: float = Field(2.0, gt=0, le=1000, description="Huber threshold on sqrt(chi2)")
     max_iterations: int = Field(30, ge=1, le=1000, description="Levenberg-Marquardt iterations")
     closures_per_optimization: int = Field(
         2, ge=1, le=1000, description="new accepted closures before an optimization is due"
     )
+
+    @model_validator(mode="after")
+    def _windows_ordered(self) -> LoopClosureConfig:
+        if self.max_linear_window < self.linear_window:
+            raise ValueError("max_linear_window must be >= linear_window")
+        if self.angular_window < self.min_angular_window:
+            raise ValueError("angular_window must be >= min_angular_window")
+        return self
