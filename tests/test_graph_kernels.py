@@ -171,3 +171,29 @@ def test_see_through_flags_beams_that_cross_a_wall():
         submap.distance, submap.origin[0], submap.origin[1], 0.05, beams, np.zeros(3), 0.3, 4
     )
     np.testing.assert_array_equal(crossed, [False, True, True, False, False])
+
+
+def test_see_through_matches_a_numpy_reference_on_random_beams():
+    rng = np.random.default_rng(5)
+    distance = rng.integers(0, 40, size=(60, 70)).astype(np.uint8)
+    origin, resolution = np.array([-1.5, -1.0]), 0.05
+    pose = np.array([0.2, 0.3, 0.7])
+    beams = rng.uniform(-1.5, 1.5, size=(40, 2))
+    margin, wall_steps = 0.2, 4
+    crossed = see_through(distance, origin[0], origin[1], resolution, beams, pose, margin, 4)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    start = (pose[:2] - origin) / resolution
+    expected = np.zeros(40, dtype=bool)
+    for k, beam in enumerate(beams):
+        length = np.hypot(*beam) - margin
+        if length <= 0.0:
+            continue
+        end = pose[:2] + np.array([c * beam[0] - s * beam[1], s * beam[0] + c * beam[1]])
+        delta = ((end - origin) / resolution - start) * length / (length + margin)
+        n = int(np.ceil(np.hypot(*delta) * 2.0)) + 1
+        t = np.linspace(0.0, 1.0, n)
+        cells = np.floor(start + t[:, None] * delta).astype(int)
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < 70) & (cells[:, 1] >= 0) & (cells[:, 1] < 60)
+        expected[k] = np.any(distance[cells[inside, 1], cells[inside, 0]] <= wall_steps)
+    np.testing.assert_array_equal(crossed, expected)
+    assert 0 < crossed.sum() < 40
