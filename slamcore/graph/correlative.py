@@ -30,7 +30,6 @@ __all__ = ["CorrelativeMatcher", "MatchResult", "angular_step"]
 
 _BORDER_SHARE_OF_EXCLUSION = 0.25  # peaks this close to the window's edge (x exclusion) flagged
 _SECOND_PEAK_FLOOR = 0.5  # second peaks below this fraction of the best are reported as 0
-_RIVAL_OVERLAP_SHARE = 1.0  # a second peak needs this share of the best's overlap
 _WALL_STEPS = DISTANCE_STEPS_PER_CELL // 2  # a cell within half a cell of a hit is wall
 _REFINE_MAX_SHIFT_CELLS = 3.0  # a refinement moving farther than this from B&B is dropped
 _REFINE_ITERATIONS = 8
@@ -172,10 +171,6 @@ class CorrelativeMatcher:
         angle_index, offset_x, offset_y, score = int(best[0]), int(best[1]), int(best[2]), best[3]
         radius = int(round(self.exclusion / resolution))
         exclusion = np.array([offset_x, offset_y, radius], dtype=np.int64)
-        # A rival explanation may overlap the submap less (the true pose of a node at the
-        # submap's edge, when the best one slid along a corridor into it): it needs only
-        # part of the overlap the best needed.
-        rival_known = max(1, int(math.ceil(_RIVAL_OVERLAP_SHARE * min_known)))
         second = branch_and_bound(
             likelihood,
             known,
@@ -184,7 +179,7 @@ class CorrelativeMatcher:
             n_offsets,
             n_offsets,
             _SECOND_PEAK_FLOOR * score,
-            rival_known,
+            min_known,
             exclusion,
         )
         second_score = float(second[3]) if second[0] >= 0 else 0.0
