@@ -24,6 +24,7 @@ from slamcore.engine.checkpoint import load_state
 from slamcore.engine.config import EngineConfig, LocalizationConfig
 from slamcore.engine.intake import RangeLimits, SensorIntake
 from slamcore.engine.localization import LOCALIZER_CHECKPOINT, MonteCarloLocalizer
+from slamcore.engine.loop_closing import LoopClosing
 from slamcore.engine.matcher import ScanMatcher
 from slamcore.engine.motion import OdometryMotionModel
 from slamcore.engine.proposal import ImprovedProposal, MatchObserver, sample_grid
@@ -34,6 +35,7 @@ from slamcore.engine.tracking import PoseTracker
 from slamcore.engine.truncated_resampling import TruncatedResampler
 from slamcore.engine.variants import build_hooks
 from slamcore.fusion import FusionConfig, make_frontend
+from slamcore.graph import LoopCloser
 from slamcore.grid import OccupancyGrid
 from slamcore.types import LaserSpec, Pose2D
 
@@ -101,6 +103,7 @@ def build_engine(
         record_means=f.trajectory == "mean",
         resample_refine=hooks.resample_refine,
         degradation_monitor=monitor,
+        loop_closing=make_loop_closing(config),
         seed=seed,
         config=config,
     )
@@ -218,6 +221,19 @@ def make_proposal(
     )
 
 
+def make_loop_closing(config: EngineConfig) -> LoopClosing | None:
+    """Loop closure on a pose graph (``loop_closure`` section); None when it is off."""
+    section = config.loop_closure
+    if not section.enabled:
+        return None
+    return LoopClosing(
+        LoopCloser(section),
+        background=section.background,
+        min_correction=section.min_correction,
+        min_correction_angle=section.min_correction_angle,
+    )
+
+
 def make_resampler(name: str) -> Resampler:
     """The strategy that ``filter.resampling`` names; ValueError names the known ones."""
     if name == "systematic":
@@ -263,4 +279,6 @@ def make_intake(
 
 def _range_limits(config: EngineConfig) -> RangeLimits:
     laser = config.laser
-    return RangeLimits(laser.max_range, laser.max_usable_range, laser.max_clear_range)
+    return RangeLimits(
+        laser.max_range, laser.max_usable_range, laser.max_clear_range, laser.max_free_range
+    )

@@ -18,6 +18,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from slamcore.fusion.config import FusionConfig
+from slamcore.graph.config import LoopClosureConfig
 
 __all__ = [
     "FilterConfig",
@@ -128,6 +129,14 @@ class LaserConfig(_Section):
         0.0,
         ge=0,
         description="clear free space along no-return beams up to this, m (0 = off, GMapping)",
+    )
+    max_free_range: float | None = Field(
+        None,
+        gt=0,
+        description=(
+            "free space is written only this far from the laser, m; a longer beam still marks "
+            "its end point, so sparse long beams do not fill the map with tiles (None = all)"
+        ),
     )
     min_valid_beams: int = Field(
         10, ge=1, description="a scan with fewer usable beams is not matched or integrated"
@@ -371,6 +380,25 @@ class LocalizationSessionConfig(BaseModel):
     localization: LocalizationConfig = Field(default_factory=LocalizationConfig)
 
 
+class LoopClosingConfig(LoopClosureConfig):
+    """Loop closure on a pose graph (:mod:`slamcore.graph`), and how the engine applies it."""
+
+    enabled: bool = Field(False, description="search loop closures and optimize the pose graph")
+    background: bool = Field(
+        False,
+        description=(
+            "optimize in a worker thread (live sessions: the filter never waits); off, the "
+            "optimization runs in the filter update, so a replay is deterministic"
+        ),
+    )
+    min_correction: float = Field(
+        0.02,
+        ge=0,
+        description="apply an optimization only when it moves the latest pose this far, m",
+    )
+    min_correction_angle: float = Field(0.005, ge=0, description="... or turns it this much, rad")
+
+
 class EngineConfig(_Section):
     """The whole engine configuration."""
 
@@ -383,6 +411,7 @@ class EngineConfig(_Section):
     tracking: TrackingConfig = Field(default_factory=TrackingConfig)
     fusion: FusionConfig = Field(default_factory=FusionConfig)
     variants: VariantsConfig = Field(default_factory=VariantsConfig)
+    loop_closure: LoopClosingConfig = Field(default_factory=LoopClosingConfig)
 
     @model_validator(mode="before")
     @classmethod

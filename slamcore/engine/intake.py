@@ -28,12 +28,14 @@ class RangeLimits:
 
     ``max_range``: beams at or beyond it are "no return" (None = the laser's);
     ``max_usable_range``: longer beams are not used for matching (GMapping's maxUrange);
-    ``max_clear_range``: no-return beams clear free space up to this (0 = off).
+    ``max_clear_range``: no-return beams clear free space up to this (0 = off);
+    ``max_free_range``: free space is written only this far from the laser (None = all).
     """
 
     max_range: float | None = None
     max_usable_range: float = np.inf
     max_clear_range: float = 0.0
+    max_free_range: float | None = None
 
 
 @dataclass(frozen=True)

@@ -66,6 +66,18 @@ class TrajectoryTree:
         self.pose = np.concatenate([self.pose, np.zeros((capacity - self.pose.shape[0], 3))])
         self.step = np.concatenate([self.step, np.zeros(capacity - self.step.size, np.int64)])
 
+    @classmethod
+    def chain(cls, poses: np.ndarray) -> TrajectoryTree:
+        """One path: node ``k`` at ``poses[k]`` (steps 0..n-1), each the child of the last."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        n = poses.shape[0]
+        tree = cls(capacity=max(1024, 2 * n))
+        tree.parent[:n] = np.arange(-1, n - 1)
+        tree.pose[:n] = poses
+        tree.step[:n] = np.arange(n)
+        tree.count = n
+        return tree
+
     def state_dict(self) -> dict[str, np.ndarray]:
         n = self.count
         return {
@@ -130,6 +142,14 @@ class ParticleSet:
         """``(steps (L,), poses (L, 3))`` of one particle's trajectory, oldest first."""
         nodes = self.tree.path(int(self.nodes[particle]))
         return self.tree.step[nodes], self.tree.pose[nodes]
+
+    def share_path(self, path: np.ndarray, poses: np.ndarray) -> None:
+        """Every particle takes ``path`` (steps 0..n-1, (n, 3)) as its history, with its own
+        current pose ``poses`` (N, 3); the weights become uniform (a loop-closure correction)."""
+        self.tree = TrajectoryTree.chain(path)
+        self.nodes = np.full(len(self), self.tree.count - 1, dtype=np.int64)
+        self.poses = np.ascontiguousarray(poses, dtype=np.float64).copy()
+        self.log_weights = np.zeros(len(self), dtype=np.float64)
 
     def prune_tree(self, slack: int = 4) -> None:
         """Compact the tree when it holds more than ``slack`` x the nodes a path needs."""

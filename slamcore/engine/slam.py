@@ -19,6 +19,7 @@ from slamcore.degradation.monitor import DegradationMonitor
 from slamcore.engine.checkpoint import save_state
 from slamcore.engine.config import EngineConfig
 from slamcore.engine.intake import SensorIntake
+from slamcore.engine.loop_closing import LoopClosing, ScanInsert
 from slamcore.engine.motion import OdometryIncrement, decompose
 from slamcore.engine.particles import ParticleSet
 from slamcore.engine.proposal import ImprovedProposal, Refiner
@@ -71,6 +72,8 @@ class SlamEngine:
         resampling time), with the scan's log-likelihood against each map as the fitness.
     degradation_monitor : the proposal's match observer, when there is one; its degree goes
         into ``estimate.diagnostics["degradation"]``.
+    loop_closing : loop closure on a pose graph (:mod:`slamcore.engine.loop_closing`); None =
+        the particle filter alone, as GMapping.
     seed : seed of the engine's only random generator (same input + seed = same output).
     config : the configuration the parts were built from, kept for checkpoints.
     """
@@ -89,6 +92,7 @@ class SlamEngine:
         record_means: bool = True,
         resample_refine: Refiner | None = None,
         degradation_monitor: DegradationMonitor | None = None,
+        loop_closing: LoopClosing | None = None,
         seed: int = 0,
         config: EngineConfig | None = None,
     ) -> None:
@@ -103,6 +107,7 @@ class SlamEngine:
         self.resample_threshold = float(resample_threshold)
         self.resample_refine = resample_refine
         self.degradation_monitor = degradation_monitor
+        self.loop_closing = loop_closing
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
         self.particle_set = ParticleSet(maps.n_particles)
@@ -173,10 +178,11 @@ class SlamEngine:
         """First scan: every particle starts at the odometry pose with this scan as its map."""
         self.particle_set.poses[:] = odom
         self.particle_set.record(step=0)
-        self._integrate(scan)
+        insert = self._integrate(scan)
         self.step = 0
         self._start_update_interval(odom, scan.timestamp)
         self._record(scan.timestamp, self.particle_set.poses[self._best], points)
+        self._close_loops(scan.timestamp, points, insert, diagnostics)
         return self._estimate(scan, started, True, 0.0, diagnostics)
 
     def _filter_update(self, scan, odom, u: OdometryIncrement, points, diagnostics) -> float:
@@ -204,12 +210,15 @@ class SlamEngine:
         diagnostics["resampled"] = bool(n_eff < threshold)
         diagnostics["n_effective_before_resampling"] = n_eff
         # integrate the scan into every particle's map
-        self._integrate(scan)
+        insert = self._integrate(scan)
         particles.prune_tree()
         self._follow_best(parents)
         self._start_update_interval(odom, scan.timestamp)
         self._record(scan.timestamp, particles.tree.pose[particles.nodes[self._best]], points)
-        return float(proposal.match_scores[parents[self._best]])
+        score = float(proposal.match_scores[parents[self._best]])
+        # loop closure on the pose graph (Hess et al. 2016): node, search, optimize, correct
+        self._close_loops(scan.timestamp, points, insert, diagnostics)
+        return score
 
     def _refine_after_resampling(self, poses: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Run :attr:`resample_refine` on the resampled poses (copies share their parent's map).
@@ -247,11 +256,24 @@ class SlamEngine:
         self._update_time = timestamp
         self._travel[:] = 0.0
 
-    def _integrate(self, scan: LaserScan) -> None:
-        """Insert the scan into every particle's map at its laser pose."""
+    def _integrate(self, scan: LaserScan) -> ScanInsert:
+        """Insert the scan into every particle's map at its laser pose; returns what went in."""
+        insert = self._scan_insert(scan)
         sensor_poses = compose(self.particle_set.poses, self.intake.mount()[None, :])
+        self.maps.insert_scans(
+            sensor_poses,
+            insert.ranges,
+            self.laser.angles(),
+            insert.range_min,
+            insert.range_max,
+            insert.max_clear_range,
+            max_free_range=insert.max_free_range,
+        )
+        return insert
+
+    def _scan_insert(self, scan: LaserScan) -> ScanInsert:
+        """The scan's ranges and insertion limits as the maps take them (REP 117 no-returns)."""
         limits = self.intake.limits
-        range_max = min(scan.range_max, limits.max_range or np.inf)
         ranges = np.asarray(scan.ranges, dtype=np.float32)
         with np.errstate(invalid="ignore"):
             too_long = ranges > limits.max_usable_range
@@ -259,14 +281,52 @@ class SlamEngine:
         if too_long.any() or zero.any():
             ranges = np.where(too_long, np.float32(np.inf), ranges)
             ranges = np.where(zero, np.float32(np.nan), ranges)
-        self.maps.insert_scans(
-            sensor_poses,
+        return ScanInsert(
             ranges,
-            self.laser.angles(),
             scan.range_min,
-            range_max,
+            min(scan.range_max, limits.max_range or np.inf),
             min(limits.max_clear_range, limits.max_usable_range),
+            limits.max_free_range,
         )
+
+    def _close_loops(self, timestamp, points, insert: ScanInsert, diagnostics) -> None:
+        """Add this update's node to the pose graph; apply an optimization that is ready."""
+        closing = self.loop_closing
+        if closing is None:
+            return
+        particles = self.particle_set
+        node_pose = particles.tree.pose[particles.nodes[self._best]]
+        closing.add_node(timestamp, node_pose, points, insert, self.intake.mount())
+        correction = closing.ready()
+        if correction is not None:
+            self._apply_correction(correction)
+        diagnostics["loop_closure"] = closing.diagnostics()
+
+    def _apply_correction(self, correction) -> None:
+        """Move the filter onto an optimized graph (see :mod:`slamcore.engine.loop_closing`).
+
+        Each node's correction (its optimized pose against its pose before) moves the best
+        particle's pose of that update; updates after the optimized snapshot move with the
+        latest one. That path becomes every particle's history and the map is rebuilt on it.
+        """
+        closing = self.loop_closing
+        closing.closer.apply(correction)
+        particles = self.particle_set
+        _, path = particles.path(self._best)
+        if not closing.significant(correction) or path.shape[0] != closing.closer.n_nodes:
+            return  # the graph took it; particles and maps stay as they are
+        n = correction.poses.shape[0]
+        transform = correction.transform
+        node_moves = compose(correction.poses, inverse(correction.previous_poses))
+        path = np.concatenate((compose(node_moves, path[:n]), compose(transform, path[n:])))
+        particles.share_path(path, compose(transform, particles.poses))
+        self.maps = closing.rebuild(self.maps, path, self.laser.angles())
+        closing.corrections += 1
+        self._best = 0
+        self._lineage_version = self.maps.version
+        self._grid_cache = None
+        self._pose = compose(transform, self._pose)
+        self._last_scan_world = transform_points(transform, self._last_scan_world)
 
     def _follow_best(self, parents: np.ndarray) -> None:
         """Track the best particle; a change of lineage invalidates map deltas."""
@@ -396,6 +456,11 @@ class SlamEngine:
         state.update(prefixed("particles", self.particle_set.state_dict()))
         state.update(prefixed("maps", self.maps.state_dict()))
         state.update(prefixed("intake", self.intake.state_dict()))
+        if self.loop_closing is not None:
+            correction = self.loop_closing.wait()  # nothing in flight is lost
+            if correction is not None:
+                self._apply_correction(correction)
+            state.update(prefixed("loop_closing", self.loop_closing.state_dict()))
         return state
 
     def load_state_dict(self, state: dict[str, object]) -> None:
@@ -404,6 +469,8 @@ class SlamEngine:
         self.particle_set = ParticleSet.from_state_dict(section(state, "particles"))
         self.maps = TiledMapSet.from_state_dict(section(state, "maps"))
         self.intake.load_state_dict(section(state, "intake"))
+        if self.loop_closing is not None:
+            self.loop_closing.load_state_dict(section(state, "loop_closing"))
         self._records_t = [float(v) for v in state["records.t"]]
         self._records_step = [int(v) for v in state["records.step"]]
         self._records_offset = [tuple(float(v) for v in row) for row in state["records.offset"]]

@@ -110,6 +110,13 @@ class TiledMapSet:
         self._high_water = 0  # slots below this have been used (are resident)
         self._grow_pool(_RESERVED_SLOTS + _RESERVED_SLOTS_PER_PARTICLE * n_particles)
 
+    def empty_like(self) -> TiledMapSet:
+        """A new set of empty maps with the same particle count, resolution and log-odds."""
+        return TiledMapSet(
+            self.n_particles, self.resolution, self.tile_size,
+            self.l_occ, self.l_free, self.l_min, self.l_max,
+        )  # fmt: skip
+
     # ------------------------------------------------------------------ properties
     @property
     def n_particles(self) -> int:
