@@ -99,3 +99,12 @@ def test_checkpoint_with_loop_closure_resumes_bitwise(tmp_path):
 def test_loop_closure_off_has_no_graph():
     engine = build_engine(EngineConfig(), laser=LASER)
     assert engine.loop_closing is None
+
+
+def test_loop_segments_are_empty_without_loop_closure_and_shaped_with_it():
+    assert build_engine(EngineConfig(), laser=LASER).loop_segments().shape == (0, 2, 2)
+    engine = build_engine(CONFIG, laser=LASER, seed=1)
+    feed(engine, list(stream(30, seed=2)))
+    segments = engine.loop_segments()
+    assert segments.ndim == 3 and segments.shape[1:] == (2, 2)
+    assert segments.shape[0] == len(engine.loop_closing.closer.closures)

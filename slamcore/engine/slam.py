@@ -414,6 +414,12 @@ class SlamEngine:
         poses = compose(anchors, np.asarray(self._records_offset, dtype=np.float64))
         return np.column_stack((np.asarray(self._records_t), poses))
 
+    def loop_segments(self) -> np.ndarray:
+        """``(anchor xy, node xy)`` (k, 2, 2) of every accepted loop closure, map frame."""
+        if self.loop_closing is None:
+            return np.zeros((0, 2, 2))
+        return self.loop_closing.loop_segments()
+
     def particles(self) -> tuple[np.ndarray, np.ndarray]:
         """Particle poses (N, 3) and normalized weights (N,)."""
         return self.particle_set.poses.copy(), self.particle_set.weights()
