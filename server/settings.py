@@ -83,6 +83,14 @@ class Settings(BaseSettings):
     checkpoint_interval_s: float = Field(
         60.0, ge=0, description="Seconds between session checkpoints (0 = never)."
     )
+    session_memory_mb: float | None = Field(
+        300.0,
+        gt=0,
+        description=(
+            "Map memory (MiB) a mapping session may hold; at the cap it halves its particles "
+            "and says so in its status warnings (None = no cap)."
+        ),
+    )
     default_particles: int | None = Field(
         None, ge=1, description="Particle count for sessions that do not set one (None = engine)."
     )

@@ -217,3 +217,20 @@ def test_config_defaults_are_gmapping_and_round_trip_through_yaml(tmp_path):
         EngineConfig.model_validate({"filter": {"particles": 0}})
     with pytest.raises(ValueError):
         EngineConfig.model_validate({"filter": {"bogus": 1}})
+
+
+def test_reduce_particles_keeps_the_best_map_and_frees_tiles():
+    config = EngineConfig().with_overrides({"filter": {"particles": 8, "resample_threshold": 0.1}})
+    engine = build_engine(config, laser=LASER, seed=3)
+    events = list(stream(40, seed=5))
+    feed(engine, events[:50])
+    best_map = engine.occupancy_grid().log_odds.copy()
+    before = engine.memory_bytes()
+    assert engine.reduce_particles(2) == 2
+    assert len(engine.particles()[1]) == 2
+    np.testing.assert_array_equal(engine.occupancy_grid().log_odds, best_map)
+    assert engine.memory_bytes() < before
+    estimates = feed(engine, events[50:])  # the filter goes on with two particles
+    assert estimates and all(np.isfinite(e.x) for e in estimates)
+    with pytest.raises(ValueError, match="count"):
+        engine.reduce_particles(0)

@@ -35,7 +35,7 @@ class _SessionCollector(Collector):
         )
         warnings = GaugeMetricFamily(
             "slam_session_warnings",
-            "Input warnings a session has raised (laser_model: undeclared no-return code)",
+            "Warnings a session raised (laser_model: undeclared no-return code; memory: at its cap)",
             labels=["session", "topic"],
         )
         count = 0
@@ -43,7 +43,7 @@ class _SessionCollector(Collector):
             count += 1
             depth.add_metric([session.id], session.queue.depth)
             lag.add_metric([session.id], session.queue.oldest_age())
-            for topic in ("laser_model",):
+            for topic in ("laser_model", "memory"):
                 warnings.add_metric([session.id, topic], int(topic in session.warnings))
         live = GaugeMetricFamily("slam_sessions", "Live sessions (replay jobs included)")
         live.add_metric([], count)

@@ -208,8 +208,9 @@ class SessionPublic(BaseModel):
     warnings: dict[str, str] = Field(
         default_factory=dict,
         description=(
-            "Input problems that are not fatal, by topic: `laser_model` when the scans show a "
-            "no-return code below the declared range_max (those readings are mapped as walls)."
+            "Problems that are not fatal, by topic: `laser_model` when the scans show a "
+            "no-return code below the declared range_max (those readings are mapped as walls); "
+            "`memory` when the engine reached the session memory cap and shed particles."
         ),
     )
 

@@ -113,6 +113,7 @@ def _print_run(stats, engine) -> None:
     table.add_column("value", justify="right")
     rate = stats.scans / stats.wall_s if stats.wall_s > 0 else float("nan")
     realtime = stats.log_duration_s / stats.wall_s if stats.wall_s > 0 else float("nan")
+    memory = engine.maps.memory_breakdown()
     rows = [
         ("particles", f"{engine.config.filter.particles}"),
         ("scans / filter updates", f"{stats.scans} / {stats.updates}"),
@@ -124,8 +125,18 @@ def _print_run(stats, engine) -> None:
          f"{stats.percentile_ms('update', 99):.1f} ms"),
         ("tracking p50 / p99", f"{stats.percentile_ms('tracking', 50):.2f} / "
          f"{stats.percentile_ms('tracking', 99):.2f} ms"),
-        ("map memory", f"{engine.maps.memory_bytes() / 2**20:.1f} MiB"),
+        ("map memory (high water)", f"{engine.maps.memory_bytes() / 2**20:.1f} MiB"),
+        ("map tiles shared / per particle",
+         f"{memory['shared_bytes'] / 2**20:.1f} / "
+         f"{memory['exclusive_bytes_per_particle'] / 2**20:.2f} MiB"),
     ]  # fmt: skip
+    if engine.loop_closing is not None:
+        loops = engine.loop_closing.diagnostics()
+        rows.append(
+            ("loop closures / corrections", f"{loops['closures']} / {loops['corrections']}")
+        )
+        rows.append(("pose graph", f"{loops['nodes']} nodes, "
+                     f"{engine.loop_closing.memory_bytes() / 2**20:.1f} MiB"))  # fmt: skip
     for name, value in rows:
         table.add_row(name, value)
     console.print(table)

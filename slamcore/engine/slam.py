@@ -414,6 +414,37 @@ class SlamEngine:
         poses = compose(anchors, np.asarray(self._records_offset, dtype=np.float64))
         return np.column_stack((np.asarray(self._records_t), poses))
 
+    def memory_bytes(self) -> int:
+        """Bytes the map state holds now: live map tiles, tile tables, the pose graph."""
+        maps = self.maps.memory_breakdown()
+        live = (maps["shared_tiles"] + maps["exclusive_tiles"]) * maps["tile_bytes"]
+        graph = 0 if self.loop_closing is None else self.loop_closing.memory_bytes()
+        return int(live + maps["table_bytes"] + graph)
+
+    def reduce_particles(self, count: int) -> int:
+        """Keep only the ``count`` heaviest particles (their maps' tiles are freed for reuse).
+
+        What a session does when its memory reaches its cap: fewer hypotheses, the same map.
+        Returns the new particle count.
+        """
+        count = int(count)
+        if count < 1:
+            raise ValueError(f"count must be >= 1, got {count}")
+        particles = self.particle_set
+        if count >= len(particles):
+            return len(particles)
+        order = np.argsort(-particles.log_weights, kind="stable")
+        keep = np.sort(order[:count])
+        if self._best not in keep:
+            keep[0] = self._best
+            keep = np.sort(keep)
+        particles.resample(keep)
+        self.maps.resample(keep)
+        self._best = int(np.flatnonzero(keep == self._best)[0])
+        self._lineage_version = self.maps.version
+        self._grid_cache = None
+        return count
+
     def loop_segments(self) -> np.ndarray:
         """``(anchor xy, node xy)`` (k, 2, 2) of every accepted loop closure, map frame."""
         if self.loop_closing is None:
