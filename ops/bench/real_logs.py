@@ -10,13 +10,14 @@ What each log is scored against (the inputs use only the odometry fields):
 
 - ``intel``: the raw-odometry log, relations metric (97 relations within 1 ms);
 - ``fr079``: the corrected log drifted with ``slam perturb --seed s+1``, relations metric;
-- ``csail``: the raw-odometry log, ATE against GMapping's corrected poses;
+- ``csail``: the raw-odometry log, ATE against GMapping's corrected poses (its logged poses);
 - ``aces`` and the five ``radish-more`` buildings: the corrected log drifted with
   ``slam perturb --seed s+1``, ATE (SE(2)-aligned) against the corrected poses, which are
   GMapping's answer, not ground truth.
 
-Each run is its own process, so that its peak RSS (``ru_maxrss``, numba runtime included) is
-its own. The map of each run is written as ``NAME_sS.png`` with the trajectory drawn on it.
+Each run is its own process, so that its peak RSS (``ru_maxrss``, numba runtime included,
+read when the replay ends, before scoring and drawing) is its own. The map of each run is
+written as ``NAME_sS.png`` with the trajectory drawn on it.
 """
 
 from __future__ import annotations
@@ -53,12 +54,11 @@ LOGS: dict[str, tuple[str, bool]] = {
     "freiburg-campus": ("radish-more/freiburg-campus-corrected-retimed.log.gz", True),
 }
 # Relations files (file, offset s, tolerance s); every other log is scored by ATE against the
-# corrected poses: of its own input, or of the log named here.
+# corrected poses its lines log (FLASER x y theta; the CSAIL raw-odometry file logs them too).
 RELATIONS = {
     "intel": ("intel/intel.relations", 0.0, 0.001),
     "fr079": ("fr079/fr079.relations", 1211.40, 0.12),
 }
-CORRECTED = {"csail": "mit-csail/csail-corrected.log"}
 
 
 def run_one(name: str, seed: int, particles: int, overrides: dict, maps: Path | None) -> dict:
@@ -77,6 +77,7 @@ def run_one(name: str, seed: int, particles: int, overrides: dict, maps: Path | 
         started = time.perf_counter()
         stats = replay_log(engine, log)
         wall = time.perf_counter() - started
+        peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before scoring
     trajectory = engine.trajectory()
     result = {
         "log": name,
@@ -93,7 +94,7 @@ def run_one(name: str, seed: int, particles: int, overrides: dict, maps: Path | 
         result.update(metric="relations", error_m=scored.trans_mean, error_std=scored.trans_std)
         result["matched"] = scored.n_matched
     else:
-        truth = log_trajectory(root / CORRECTED.get(name, source), pose="logged")
+        truth = log_trajectory(root / source, pose="logged")
         scored = ate(trajectory, truth, align=True, max_dt=0.05)
         result.update(metric="ate_rmse", error_m=scored.translation.rmse)
         result.update(error_max=scored.translation.max, matched=scored.n_matched)
@@ -101,7 +102,7 @@ def run_one(name: str, seed: int, particles: int, overrides: dict, maps: Path | 
         picture = maps / f"{name}_s{seed}.png"
         save_png(engine.occupancy_grid(), picture, crop=True, trajectory=trajectory[:, 1:3])
         result["map_png"] = str(picture)
-    result["peak_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    result["peak_rss_mib"] = round(peak_rss, 1)
     return result
 
 
