@@ -42,7 +42,10 @@ class YawChoice(StrEnum):
 @friendly_errors
 def sim_command(
     world: str = typer.Argument(
-        ..., help="Built-in world (hospital, corridor, loop, office) or a ROS map .yaml path."
+        ...,
+        help="Built-in world (hospital, corridor, loop, office), a generated one "
+        "(gen:KIND[:SEED], KIND hospital_wing, office, ring, atrium or random) "
+        "or a ROS map .yaml path.",
     ),
     out: Path = typer.Option(Path("sim_out"), "--out", "-o", help="Output folder."),
     duration: float | None = typer.Option(

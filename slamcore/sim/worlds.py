@@ -1,4 +1,8 @@
-"""Built-in worlds: ``hospital``, ``corridor``, ``loop`` and ``office``.
+"""Built-in worlds: ``hospital``, ``corridor``, ``loop`` and ``office``; generated ones.
+
+``make_world("gen:KIND:SEED")`` builds a procedurally generated world
+(:mod:`slamcore.sim.generator`): KIND is ``hospital_wing``, ``office``, ``ring``, ``atrium`` or
+``random``; without ``:SEED`` the ``seed`` argument is used.
 
 Built-in worlds are drawn at ``DEFAULT_RESOLUTION_M`` (0.025 m), finer than the 0.05 m SLAM
 grid, so that simulated ranges are not quantised to the map's cells. The space outside the
@@ -15,6 +19,7 @@ import numpy as np
 
 from slamcore.sim._kernels import flood_fill
 from slamcore.sim.floorplan import EXTERIOR_WALL_M, INTERIOR_WALL_M, FloorPlan
+from slamcore.sim.generator import generate_world, parse_generated_name
 from slamcore.sim.hospital import build_hospital
 from slamcore.sim.mapfile import world_from_ros_map
 from slamcore.sim.world import World
@@ -28,9 +33,14 @@ def make_world(name: str, seed: int = 0, resolution: float = DEFAULT_RESOLUTION_
 
     ``seed`` varies the details (door states, furniture, recesses), never the route's rooms.
     A ROS map gets a generated exploration route (:func:`slamcore.sim.routes.exploration_route`).
+    ``gen:KIND[:SEED]`` is a generated world (:func:`slamcore.sim.generator.generate_world`);
+    its seed, when the name has none, is ``seed``.
     """
     if name.endswith((".yaml", ".yml")) or Path(name).suffix in (".yaml", ".yml"):
         return world_from_ros_map(name)
+    generated = parse_generated_name(name, seed)
+    if generated is not None:
+        return generate_world(*generated, resolution=resolution)
     builders = {
         "hospital": _hospital,
         "corridor": _corridor,
@@ -39,8 +49,8 @@ def make_world(name: str, seed: int = 0, resolution: float = DEFAULT_RESOLUTION_
     }
     if name not in builders:
         raise ValueError(
-            f"unknown world {name!r}: choose one of {', '.join(WORLD_NAMES)} "
-            "or give a ROS map .yaml path"
+            f"unknown world {name!r}: choose one of {', '.join(WORLD_NAMES)}, "
+            "gen:KIND[:SEED] or give a ROS map .yaml path"
         )
     return _mark_outside(builders[name](seed, resolution))
 
