@@ -18,7 +18,8 @@ What varies per seed (lengths in m):
   core holding a room or two; rooms outside the long sides, plain short sides. The route
   drives the ring twice, so it passes its start twice (a loop closure, then an overlap).
 - ``atrium``: an open hall 14 to 28 by 12 to 22 with a grid of pillars, tables and sofas, and
-  one or two corridors with rooms leading off it; the route laps the hall, then drives each
+  one or two corridors with rooms leading off it (hall and corridors together
+  ``corridor_m`` long, each corridor at least 10); the route laps the hall, then drives each
   corridor to its end and back.
 
 Every route starts and ends at the same point, drives each corridor both ways, and keeps
@@ -310,7 +311,7 @@ def _atrium(rng: np.random.Generator, options: GeneratorOptions, resolution: flo
     hall_w = float(rng.uniform(14.0, 28.0))
     hall_h = float(rng.uniform(12.0, 22.0))
     width = float(rng.uniform(*options.corridor_width_m))
-    total = float(rng.uniform(*options.corridor_m))
+    total = float(rng.uniform(*options.corridor_m)) - hall_w  # the hall is part of the way
     west = total >= 30.0 and rng.random() < 0.5
     east_length = max(10.0, 0.6 * total if west else total)
     west_length = max(10.0, 0.4 * total) if west else 0.0

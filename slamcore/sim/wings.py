@@ -91,7 +91,8 @@ def rooms_along(
     x, x_end = x_range
     while x < x_end:
         room_width = spacing * float(rng.uniform(0.9, 1.1)) - t
-        blocked = [b for a, b in keep_plain if a < x + room_width + t and x - t < b]
+        # A room and its partitions may not overlap a plain span (1e-9: rounding of x - t).
+        blocked = [b for a, b in keep_plain if a < x + room_width + t and x - t < b - 1e-9]
         if blocked:
             x = max(blocked) + t
             continue
