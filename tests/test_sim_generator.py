@@ -7,7 +7,9 @@ import math
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from slamcore.cli import app
 from slamcore.grid.mapio import save_ros_map_data
 from slamcore.sim import ROUTE_CLEARANCE_M, ImuNoise, LidarModel, Simulator, make_world
 from slamcore.sim._route_kernels import weighted_geodesic_distance
@@ -200,3 +202,13 @@ def test_exploration_route_on_a_wing_sized_ros_map_covers_its_rooms_and_corridor
     on_corridor = samples[np.abs(samples[:, 1] - corridor_y) < 1.0]
     assert on_corridor[:, 0].min() < 2.0
     assert samples[:, 0].max() > free[:, 0].max() - 3.0
+
+
+def test_slam_sim_drives_a_generated_world_and_names_its_files_without_colons(tmp_path):
+    result = CliRunner().invoke(
+        app, ["sim", "gen:ring:3", "--duration", "1", "--people", "2", "-o", str(tmp_path),
+              "--no-png"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "gen_ring_3.clf").is_file()
+    assert make_world(str(tmp_path / "gen_ring_3_map.yaml")).occupied.any()

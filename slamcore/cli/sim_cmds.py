@@ -133,6 +133,8 @@ def sim_command(
     )
     if repeat and duration is None:
         raise ValueError("--repeat needs --duration")
+    # File names: a generated world's "gen:KIND:SEED" becomes "gen_KIND_SEED".
+    name = name or sim_world.name.replace(":", "_")
     bar = progress_bar()
     task = bar.add_task("simulating", total=duration, rate="")
     with bar:
@@ -145,7 +147,7 @@ def sim_command(
         bar.update(task, completed=duration if duration is not None else None)
     if png:
         truth = np.loadtxt(paths["truth"], usecols=(1, 2), ndmin=2)
-        paths["png"] = render_world(sim_world, out / f"{name or sim_world.name}.png", truth)
+        paths["png"] = render_world(sim_world, out / f"{name}.png", truth)
     for key, path in paths.items():
         console.print(f"{key:>9}: {path}")
     if sim.slip_events:
