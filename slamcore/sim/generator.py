@@ -154,37 +154,22 @@ def _hospital_wing(rng: np.random.Generator, options: GeneratorOptions, resoluti
     y = width / 2.0
     start = (_END_TURN_M + 0.3, y)
     route = [start]
-    side_visit = []
-    if side is not None:
-        x0, x1, extra = side
-        top = width + 2 * t + depth_max + extra
-        layout.carve(x0, width - 0.01, x1, top)
-        store = (x0 - 2.0, top, x1 + 2.0, top + 5.0)
-        layout.carve(*store)
-        for sx in (store[0] + 0.1, store[2] - 0.6):
-            layout.furniture_box(sx, store[1] + 0.5, sx + 0.5, store[3] - 0.1)  # shelving
-        centre = 0.5 * (x0 + x1)
-        side_visit = [(centre, y), (centre, top + 2.5), (centre, y)]
-    out_rooms = list(north_visits)
-    east_end = length - _END_TURN_M
+    side_visit = _side_corridor(layout, side, width, width + 2 * t + depth_max) if side else []
     if day_room:
         hall = (length, -t - spec.depth[0], length + day_room, width + t + spec.depth[0])
         layout.carve(*hall)
         furnish_hall(layout, rng, hall, None)
-        east_end = length + 0.5 * day_room
     # Out along the corridor (north rooms, the side corridor), back along it (south rooms).
-    for room in sorted(out_rooms, key=lambda r: r.door_x):
+    for room in sorted(north_visits, key=lambda r: r.door_x):
         if side_visit and side_visit[0][0] < room.door_x:
             route += side_visit
             side_visit = []
         route += room.visit(y)
     route += side_visit
     if day_room:
-        route.append((length + 0.5, y))
-        route += hall_lap(*hall, y, west=True)
-        route.append((length + 0.5, y))
+        route += [(length + 0.5, y), *hall_lap(*hall, y, west=True), (length + 0.5, y)]
     else:
-        route.append((east_end, y))
+        route.append((length - _END_TURN_M, y))
     _pass(route, south_visits, y, route[-1][0], start[0])
     if rng.random() < 0.6 and width >= 2.4:  # carts parked against the corridor walls
         for _ in range(int(rng.integers(1, 4))):
@@ -199,6 +184,21 @@ def _hospital_wing(rng: np.random.Generator, options: GeneratorOptions, resoluti
         + (", a side corridor" if side else "")
         + (", a day room" if day_room else "")
     )
+
+
+def _side_corridor(layout: Layout, side, width: float, beyond_rooms: float) -> list:
+    """Carve a side corridor north from the main one, past the rooms, to a store room with
+    shelving; return the route's visit to the store and back. ``side`` is (x0, x1, extra):
+    the corridor's west and east walls and how far (m) it reaches past ``beyond_rooms`` (y)."""
+    x0, x1, extra = side
+    top = beyond_rooms + extra
+    layout.carve(x0, width - 0.01, x1, top)
+    store = (x0 - 2.0, top, x1 + 2.0, top + 5.0)
+    layout.carve(*store)
+    for shelf_x in (store[0] + 0.1, store[2] - 0.6):
+        layout.furniture_box(shelf_x, store[1] + 0.5, shelf_x + 0.5, store[3] - 0.1)
+    centre, y = 0.5 * (x0 + x1), 0.5 * width
+    return [(centre, y), (centre, top + 2.5), (centre, y)]
 
 
 def _office(rng: np.random.Generator, options: GeneratorOptions, resolution: float):

@@ -186,9 +186,13 @@ def furnish_hall(layout: Layout, rng: np.random.Generator, box, pillar_spacing: 
                     layout.furniture_box(px - radius, py - radius, px + radius, py + radius)
                 else:
                     layout.furniture_disc(float(px), float(py), radius)
-    for _ in range(int(rng.integers(2, 5))):  # round tables with four chairs
+    tables: list[tuple[float, float]] = []
+    for _ in range(int(rng.integers(2, 5))):  # round tables with four chairs, not overlapping
         tx = float(rng.uniform(x0 + 3.5, x1 - 3.5))
         ty = float(rng.uniform(y0 + 3.5, y1 - 3.5))
+        if any(np.hypot(tx - ox, ty - oy) < 2.6 for ox, oy in tables):
+            continue
+        tables.append((tx, ty))
         layout.furniture_disc(tx, ty, 0.5)
         for angle in np.linspace(0.0, 2.0 * np.pi, 4, endpoint=False) + np.pi / 4:
             layout.furniture_disc(tx + 0.85 * np.cos(angle), ty + 0.85 * np.sin(angle), 0.22)
