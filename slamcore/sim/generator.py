@@ -12,8 +12,8 @@ What varies per seed (lengths in m):
   (8 to 25 m of plain wall on both sides: the degenerate case for scan matching); sometimes a
   side corridor to a store room, a day room at the east end, and parked carts.
 - ``office``: a corridor with offices on the south side and, on the north, offices, meeting
-  rooms and an open-plan area (desk clusters, chairs, pillars) that the route returns through,
-  so that it closes a loop; sometimes a side corridor to a kitchen.
+  rooms and an open-plan area (desk clusters, chairs, pillars; 12 to 30 by 8 to 12) that the
+  route returns through, so that it closes a loop.
 - ``ring``: a rectangular ring corridor (total length ``corridor_m``, at least 48) round a
   core holding a room or two; rooms outside the long sides, plain short sides. The route
   drives the ring twice, so it passes its start twice (a loop closure, then an overlap).
