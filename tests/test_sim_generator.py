@@ -202,6 +202,9 @@ def test_exploration_route_on_a_wing_sized_ros_map_covers_its_rooms_and_corridor
     on_corridor = samples[np.abs(samples[:, 1] - corridor_y) < 1.0]
     assert on_corridor[:, 0].min() < 2.0
     assert samples[:, 0].max() > free[:, 0].max() - 3.0
+    # Pure pursuit cuts corners, through doorways too, but keeps clear of the walls.
+    poses = drive_poses(loaded)
+    assert loaded.clearance_at(poses[:, :2]).min() >= ROUTE_CLEARANCE_M - 0.05
 
 
 def test_slam_sim_drives_a_generated_world_and_names_its_files_without_colons(tmp_path):
