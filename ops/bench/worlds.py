@@ -6,7 +6,7 @@ Usage::
         [--worlds 40] [--first-seed 100] [--seeds 2] [--odometry calibrated uncalibrated]
         [--kinds hospital_wing office ring atrium] [--particles 30] [--jobs 4]
         [--config '{"filter": {"particles": 50}}'] [--people 0] [--dropout P]
-        [--corridor 20 40] [--room-visits 2] [--duration 240] [--json out.json]
+        [--corridor 20 40] [--room-visits 2] [--duration 300] [--json out.json]
 
 Seeds: **0-19 are for tuning, 100 and up for reports** (the default ``--first-seed 100``), so
 that a setting tuned on some worlds is judged on others. World ``i`` (0-based) is
@@ -14,8 +14,9 @@ that a setting tuned on some worlds is judged on others. World ``i`` (0-based) i
 driven ``--seeds`` times (noise seeds 0, 1, ...) with each odometry preset
 (``slamcore.sim.scenario.ODOMETRY_PRESETS``: a calibrated and a worn, uncalibrated robot).
 
-The worlds are kept small (corridors ``--corridor`` m, ``--room-visits`` rooms, drives cut at
-``--duration`` s of simulated time) so that one run takes well under a minute on one core. The
+The worlds are kept small (corridors ``--corridor`` m, ``--room-visits`` rooms; the default
+routes take 110 to 290 s, and a drive is cut at ``--duration`` s of simulated time) so that one
+run takes well under a minute on one core. The
 engine (``build_engine``, default config with ``--particles``, then ``--config`` overrides)
 gets odometry, IMU and scans through ``feed`` as from a robot, as in ``engine_sim.py``.
 
@@ -64,7 +65,12 @@ def run_one(job: dict) -> dict:
     engine = build_engine(config, sim.laser_spec, job["seed"])
     estimates, truth = [], []
     started = time.perf_counter()
-    for event in sim.stream(duration_s=job["duration"]):
+    # The drive ends with the route, or at the time limit (stream(duration_s) would keep the
+    # robot standing at the route's end until then).
+    end_time = sim.start_time + job["duration"]
+    for event in sim.stream():
+        if event.true_time > end_time:
+            break
         estimate = feed(engine, event.message)
         if event.kind == "scan":
             t = event.message.timestamp
@@ -149,7 +155,7 @@ def main() -> None:
     parser.add_argument("--dropout", type=float, default=None, help="beam dropout probability")
     parser.add_argument("--corridor", type=float, nargs=2, default=(20.0, 40.0), metavar="M")
     parser.add_argument("--room-visits", type=int, default=2)
-    parser.add_argument("--duration", type=float, default=240.0, help="simulated s per drive")
+    parser.add_argument("--duration", type=float, default=300.0, help="most simulated s a drive")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes")
     parser.add_argument("--json", type=Path, default=Path("worlds_bench.json"))
     args = parser.parse_args()
