@@ -415,6 +415,64 @@ def test_degradation_degree_from_the_stream_shows_a_plot_and_amber_trail(page):
     assert page.locator("#val-degradation").inner_text() == "0.80 · corridor"
 
 
+LOOP_RGB = (217, 70, 239)  # OVERLAY_COLORS.loop in overlay.js
+
+# Every scene the stream hands the page gets two loop-closure edges beside the robot, and one pose
+# message carries the loop-closure counters: the page's own stream path (dispatch -> handlers).
+INJECT_LOOPS_JS = """() => {
+  const live = window.wardslam.live;
+  const { x, y } = live.view.pose;
+  const loops = [[x - 1.5, y - 1.0, x + 1.5, y + 1.0], [x - 1.5, y + 1.0, x + 1.5, y - 1.0]];
+  const original = live.stream.handlers.onScene;
+  live.stream.handlers.onScene = (scene) => original({ ...scene, loops });
+  window.restoreScenes = () => { live.stream.handlers.onScene = original; };
+  const scene = live.view.scene || { particles: [], weights: [], trajectory: [], scan: [] };
+  live.stream.dispatch(JSON.stringify({ ...scene, type: "scene" }));
+  live.stream.dispatch(JSON.stringify({ type: "pose", timestamp: 1, x, y, theta: 0,
+    covariance: [0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.001], n_effective: 5, match_score: 0.5,
+    elapsed_s: 0.01, sensor_weights: {},
+    loop_closure: { closures: 2, corrections: 1, optimizations: 1, nodes: 40 } }));
+  return loops;
+}"""
+
+LOOP_PIXELS_JS = """([r, g, b]) => {
+  const canvas = window.wardslam.live.view.overlay;
+  const pixels = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height).data;
+  let count = 0;
+  for (let i = 0; i < pixels.length; i += 4) {
+    const [dr, dg, db] = [pixels[i] - r, pixels[i + 1] - g, pixels[i + 2] - b];
+    if (pixels[i + 3] > 200 && Math.abs(dr) + Math.abs(dg) + Math.abs(db) < 60) count += 1;
+  }
+  return count;
+}"""
+
+
+def test_loop_closure_edges_draw_on_the_live_map_and_the_toggle_hides_them(page):
+    page.click(".tab[data-view=live]")
+    wait_for_poses(page, 1)
+    page.evaluate("window.wardslam.live.view.follow = false")
+    page.evaluate(ZOOM_TO_ROBOT_JS)
+    try:
+        page.evaluate(INJECT_LOOPS_JS)
+        page.wait_for_function("window.wardslam.live.view.stats.loopsDrawn === 2", timeout=5_000)
+        assert page.evaluate(LOOP_PIXELS_JS, list(LOOP_RGB)) > 100
+        page.wait_for_selector("#stat-loops:not(.hidden)", timeout=2_000)
+        assert page.locator("#loop-closures").inner_text() == "2"
+        assert page.locator("#loop-corrections").inner_text() == "1"
+        page.screenshot(path=str(ARTIFACTS / "dashboard-loops.png"))
+
+        page.click("label:has(#layer-loops)")
+        page.wait_for_function("window.wardslam.live.view.stats.loopsDrawn === 0", timeout=5_000)
+        page.wait_for_timeout(300)  # a scene or two more, still carrying the edges
+        assert page.evaluate("window.wardslam.live.view.scene.loops.length") == 2
+        assert page.evaluate(LOOP_PIXELS_JS, list(LOOP_RGB)) == 0
+        page.click("label:has(#layer-loops)")
+        page.wait_for_function("window.wardslam.live.view.stats.loopsDrawn === 2", timeout=5_000)
+    finally:
+        page.evaluate("window.restoreScenes && window.restoreScenes()")
+    assert unexpected_errors(page) == []
+
+
 def test_api_errors_appear_as_readable_messages(page):
     page.click(".tab[data-view=replay]")
     page.select_option("#replay-log", "ward-short.clf")

@@ -10,7 +10,7 @@ import pytest
 from websockets.sync.client import connect
 
 from server.sessions.warmup import room_grid
-from tests.server_fixtures import FAST_CONFIG, LASER, N_BEAMS, running_server
+from tests.server_fixtures import FAST_CONFIG, LASER, N_BEAMS, running_server, simulated_drive
 
 
 @pytest.fixture(scope="module")
@@ -214,3 +214,21 @@ def test_scans_with_an_undeclared_no_return_code_raise_a_status_warning_and_a_me
 
 def test_scans_within_the_declared_range_raise_no_warning(client, session_id):
     assert client.get(f"/api/v1/sessions/{session_id}").json()["warnings"] == {}
+
+
+def test_a_session_at_its_memory_cap_sheds_particles_and_says_so(tmp_path):
+    with running_server(tmp_path, session_memory_mb=0.05) as capped, capped.client() as http:
+        body = {"robot_id": "big-floor", "laser": LASER, "config": {"filter": {"particles": 8}}}
+        session = http.post("/api/v1/sessions", json=body).json()["id"]
+        odometry, scans = [], []
+        for kind, message in simulated_drive(45, step_m=0.1):
+            (odometry if kind == "odometry" else scans).append(message)
+        assert http.post(f"/api/v1/sessions/{session}/odometry", json=odometry).status_code == 200
+        response = http.post(f"/api/v1/sessions/{session}/scans?wait=true", json=scans)
+        assert response.status_code == 200
+        public = http.get(f"/api/v1/sessions/{session}").json()
+        assert "cap of 0.1 MiB: particles reduced from" in public["warnings"]["memory"]
+        assert public["status"] == "running"
+        assert public["n_effective"] <= 4  # N_eff <= N: particles were shed
+        line = f'slam_session_warnings{{session="{session}",topic="memory"}} 1.0'
+        assert line in http.get("/metrics").text

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
+from server.sessions import engine_io
 from server.sessions.tiles import decode_cells
 from tests.server_fixtures import FAST_CONFIG, LASER, running_server, simulated_drive
 
@@ -86,6 +87,49 @@ def test_300_scans_each_get_a_pose_and_the_stream_rebuilds_the_map(server):
     with server.client() as client:
         stats = client.get(f"/api/v1/sessions/{session_id}").json()["stats"]
     assert stats["scans_processed"] == 300 and stats["scans_dropped"] == 0
+
+
+def test_loop_closure_session_optimizes_in_background_and_streams_loops(server):
+    config = FAST_CONFIG | {"loop_closure": {"enabled": True}}
+    session_id = _create(server, robot_id="loop-robot", config=config)
+    engine_config = server.app.state.manager.get(session_id).engine.config
+    assert engine_config.loop_closure.enabled and engine_config.loop_closure.background
+    viewer = connect(f"{server.ws_url}/api/v1/sessions/{session_id}/stream", max_size=None)
+    poses = []
+    with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
+        for index, (kind, body) in enumerate(simulated_drive(80)):
+            robot.send(json.dumps({"type": kind, "id": index, **body}))
+            if kind == "scan":
+                poses.append(json.loads(robot.recv(timeout=30)))
+    counters = [p["loop_closure"] for p in poses if p.get("loop_closure") is not None]
+    assert counters, "filter updates carry the loop-closure counters"
+    assert {"closures", "corrections", "optimizations", "nodes"} <= set(counters[-1])
+    assert counters[-1]["nodes"] >= 1 and counters[-1]["closures"] >= 0
+    scene = None
+    deadline = time.monotonic() + 15
+    while scene is None and time.monotonic() < deadline:
+        message = json.loads(viewer.recv(timeout=5))
+        scene = message if message["type"] == "scene" else None
+    viewer.close()
+    assert scene is not None, "no scene message"
+    assert isinstance(scene["loops"], list)
+    for edge in scene["loops"]:
+        assert len(edge) == 4 and np.isfinite(edge).all(), edge
+
+
+def test_loop_closure_background_default_yields_to_the_client_and_localizers_have_no_loops():
+    assert engine_io.build_config({}).loop_closure.background is True
+    explicit = engine_io.build_config({"loop_closure": {"enabled": True, "background": False}}, 7)
+    assert explicit.loop_closure.background is False and explicit.filter.particles == 7
+    assert engine_io.build_config({"filter": {"particles": 3}}, 7).filter.particles == 3
+    no_loops = engine_io.export_loops(object())
+    assert no_loops.shape == (0, 4)
+
+    class Engine:
+        def loop_segments(self):
+            return np.array([[[0.0, 1.0], [2.0, 3.0]], [[np.nan, 0.0], [1.0, 1.0]]])
+
+    np.testing.assert_array_equal(engine_io.export_loops(Engine()), [[0.0, 1.0, 2.0, 3.0]])
 
 
 def test_rest_ingest_takes_batches_and_returns_poses_when_asked(server):

@@ -35,7 +35,7 @@ class _SessionCollector(Collector):
         )
         warnings = GaugeMetricFamily(
             "slam_session_warnings",
-            "Warnings a session raised (laser_model: undeclared no-return code; memory: at its cap)",
+            "Session warnings (laser_model: undeclared no-return code; memory: at its cap)",
             labels=["session", "topic"],
         )
         count = 0

@@ -20,7 +20,7 @@ from slamcore.engine import EngineConfig
 from slamcore.engine.build import build_engine as _build_mapping_engine
 from slamcore.engine.build import build_localizer as _build_localizer
 from slamcore.engine.build import load_engine, load_localizer
-from slamcore.engine.config import LocalizationSessionConfig
+from slamcore.engine.config import LocalizationSessionConfig, merge
 from slamcore.engine.localization import MonteCarloLocalizer
 from slamcore.engine.protocol import Engine, SensorMessage, feed
 from slamcore.engine.replay import laser_spec_from_log, log_records
@@ -36,6 +36,7 @@ __all__ = [
     "build_engine",
     "build_localizer",
     "export_grid_and_trajectory",
+    "export_loops",
     "export_map",
     "export_scene",
     "feed",
@@ -44,9 +45,11 @@ __all__ = [
     "load_checkpoint",
     "log_records",
     "map_version",
+    "memory_bytes",
     "pose_to_dict",
     "save_checkpoint",
     "set_initial_pose",
+    "shed_particles",
     "start_global_localization",
 ]
 
@@ -78,13 +81,19 @@ class MapSnapshot:
 
 @dataclass(frozen=True, slots=True)
 class Scene:
-    """Particles (N, 3) and weights (N,), trajectory (n, 4) t x y theta, scan end points (m, 2)."""
+    """Particles (N, 3) and weights (N,), trajectory (n, 4) t x y theta, scan end points (m, 2),
+    loop-closure edges (k, 4) anchor x y, node x y (map frame, m; empty without loop closure)."""
 
     seq: int
     particle_poses: np.ndarray
     particle_weights: np.ndarray
     trajectory: np.ndarray
     scan_world: np.ndarray
+    loops: np.ndarray
+
+
+# Counters of ``diagnostics["loop_closure"]`` that pose messages carry.
+LOOP_CLOSURE_COUNTERS = ("closures", "corrections", "optimizations", "nodes")
 
 
 # --- configuration and building -----------------------------------------------------------
@@ -93,12 +102,14 @@ class Scene:
 def build_config(overrides: dict[str, Any], default_particles: int | None = None) -> EngineConfig:
     """Mapping config from nested overrides; raises pydantic ``ValidationError`` on bad fields.
 
-    ``default_particles`` sets ``filter.particles`` unless the overrides set it.
+    ``default_particles`` sets ``filter.particles`` unless the overrides set it. Loop closure
+    optimizes in a worker thread (``loop_closure.background``) unless the overrides say
+    otherwise: a live session's filter never waits for an optimization.
     """
-    config = EngineConfig()
-    if default_particles is not None and "particles" not in overrides.get("filter", {}):
-        config = config.with_overrides({"filter": {"particles": default_particles}})
-    return config.with_overrides(overrides) if overrides else config
+    defaults: dict[str, Any] = {"loop_closure": {"background": True}}
+    if default_particles is not None:
+        defaults["filter"] = {"particles": default_particles}
+    return EngineConfig().with_overrides(merge(defaults, overrides))
 
 
 def build_engine(config: EngineConfig, laser: LaserSpec | None, seed: int) -> Engine:
@@ -184,6 +195,7 @@ def pose_to_dict(estimate: PoseEstimate, latency_s: float | None = None) -> dict
         "sensor_weights": {str(k): finite_or_none(v) for k, v in estimate.sensor_weights.items()},
         "degradation": _degradation(estimate.diagnostics),
         "slip": bool(_frontend(estimate.diagnostics).get("slip", False)),
+        "loop_closure": _loop_closure(estimate.diagnostics),
     }
 
 
@@ -198,7 +210,31 @@ def _degradation(diagnostics: dict[str, Any]) -> float | None:
     return None if value is None else finite_or_none(value)
 
 
+def _loop_closure(diagnostics: dict[str, Any]) -> dict[str, int] | None:
+    """Loop-closure counters (closures, corrections, optimizations, nodes) when the engine
+    closes loops and this estimate came from a filter update, else None."""
+    report = diagnostics.get("loop_closure")
+    if not isinstance(report, dict):
+        return None
+    return {key: int(report.get(key, 0)) for key in LOOP_CLOSURE_COUNTERS}
+
+
 # --- reading an engine (worker thread) ------------------------------------------------------
+
+
+def memory_bytes(engine: Engine) -> int:
+    """Map memory the engine holds now (0 for engines that do not say)."""
+    measure = getattr(engine, "memory_bytes", None)
+    return int(measure()) if measure is not None else 0
+
+
+def shed_particles(engine: Engine) -> tuple[int, int]:
+    """Halve a mapping engine's particles (at least one stays): ``(before, after)``."""
+    before = len(engine.particles()[1])
+    reduce = getattr(engine, "reduce_particles", None)
+    if reduce is None or before <= 1:
+        return before, before
+    return before, int(reduce(max(before // 2, 1)))
 
 
 def map_version(engine: Engine) -> int:
@@ -235,7 +271,18 @@ def export_scene(engine: Engine, seq: int, max_particles: int, max_trajectory: i
         index = np.unique(np.linspace(0, trajectory.shape[0] - 1, max_trajectory).astype(np.int64))
         trajectory = trajectory[index]
     scan = np.asarray(engine.last_scan_world(), dtype=np.float64).reshape(-1, 2)
-    return Scene(seq, poses.copy(), weights.copy(), trajectory.copy(), scan.copy())
+    loops = export_loops(engine)
+    return Scene(seq, poses.copy(), weights.copy(), trajectory.copy(), scan.copy(), loops)
+
+
+def export_loops(engine: Engine) -> np.ndarray:
+    """Accepted loop closures as (k, 4) anchor x y, node x y in the map frame (m), finite rows
+    only; empty for engines without loop closure (a localizer, or ``loop_closure.enabled`` off)."""
+    segments = getattr(engine, "loop_segments", None)
+    if segments is None:
+        return np.zeros((0, 4))
+    loops = np.asarray(segments(), dtype=np.float64).reshape(-1, 4)
+    return np.ascontiguousarray(loops[np.isfinite(loops).all(axis=1)])
 
 
 def export_grid_and_trajectory(engine: Engine) -> tuple[OccupancyGrid, np.ndarray]:

@@ -125,6 +125,7 @@ class SessionManager:
             checkpoint=self._write_checkpoint if persist else None,
             job_id=job_id,
             seed=seed,
+            memory_cap_mb=self.settings.session_memory_mb if mode == "mapping" else None,
         )
         session.map_id = map_id
         with self._lock:

@@ -38,6 +38,8 @@ from slamcore.types import (
 log = logging.getLogger("slam.server")
 
 LATENCY_WINDOW = 2048
+MEMORY_CHECK_EVERY = 20
+"""Scans between two looks at the engine's memory against the session's cap."""
 LASER_CHECK_EVERY = 50
 """Scans between two looks at the laser-model histogram for an undeclared no-return code."""
 
@@ -89,6 +91,7 @@ class Session:
         job_id: str | None = None,
         created_at: float | None = None,
         seed: int = 0,
+        memory_cap_mb: float | None = None,
     ) -> None:
         self.id = session_id
         self.robot_id = robot_id
@@ -108,6 +111,8 @@ class Session:
         self.warnings: dict[str, str] = {}
         """What is wrong with the input but not fatal, by topic (``laser_model``)."""
         self._laser_monitor: LaserModelMonitor | None = None
+        self.memory_cap_mb = memory_cap_mb
+        """Engine map memory (MiB) at which the session sheds particles (None = no cap)."""
         self._metrics = metrics
         self._checkpoint = checkpoint
         self._guard = TimestampGuard()
@@ -300,6 +305,7 @@ class Session:
         if estimate is None:
             return None  # odometry and IMU produce no pose
         self._watch_laser(item.payload)
+        self._watch_memory()
         engine_s = time.perf_counter() - started
         now = time.monotonic()
         latency = now - item.received
@@ -329,6 +335,26 @@ class Session:
         message = monitor.warning()
         if message is not None:
             self.warnings["laser_model"] = message
+            log.warning("session %s: %s", self.id, message)
+
+    def _watch_memory(self) -> None:
+        """At the memory cap, halve the particles (down to one) and say so in the status."""
+        cap = self.memory_cap_mb
+        if cap is None or self._counts["scans_processed"] % MEMORY_CHECK_EVERY:
+            return
+        used = engine_io.memory_bytes(self.engine) / 2**20
+        if used <= cap:
+            return
+        before, after = engine_io.shed_particles(self.engine)
+        if after == before:
+            message = f"map memory {used:.1f} MiB is over the cap of {cap:.1f} MiB (1 particle)"
+        else:
+            message = (
+                f"map memory {used:.1f} MiB reached the cap of {cap:.1f} MiB: particles "
+                f"reduced from {before} to {after}"
+            )
+        if self.warnings.get("memory") != message:
+            self.warnings["memory"] = message
             log.warning("session %s: %s", self.id, message)
 
     def _maybe_checkpoint(self) -> None:

@@ -71,6 +71,7 @@ def scene_message(session: Session, have_seq: int | None) -> tuple[str | None, i
             "weights": scene.particle_weights.round(6).tolist(),
             "trajectory": scene.trajectory[:, 1:3].round(3).tolist(),
             "scan": scene.scan_world.round(3).tolist(),
+            "loops": scene.loops.round(3).tolist(),
         }
         cached = json.dumps(body, separators=(",", ":"), allow_nan=False)
         session.cache_message(key, cached)

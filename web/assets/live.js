@@ -62,7 +62,7 @@ export class LivePanel {
   }
 
   installControls() {
-    for (const name of ["scan", "trail", "particles", "grid"]) {
+    for (const name of ["scan", "trail", "loops", "particles", "grid"]) {
       const input = $(`#layer-${name}`);
       input.addEventListener("change", () => this.view.setLayer(name, input.checked));
       this.view.setLayer(name, input.checked);
@@ -98,6 +98,9 @@ export class LivePanel {
     this.view.reset();
     for (const plot of Object.values(this.plots)) plot.clear();
     this.firstPoseAt = null;
+    this.loopCounters = null;
+    this.loopEdges = 0;
+    $("#stat-loops").classList.add("hidden");
     $("#map-empty").innerHTML = "<strong>Waiting for the first map…</strong><span>The robot's map appears here as soon as the server sends it.</span>";
     $("#map-empty").classList.remove("hidden");
     if (session) this.updateSession(session);
@@ -112,7 +115,10 @@ export class LivePanel {
         if (this.view.applyDelta(message, tiles)) this.showMapMeta();
       },
       onPose: (pose) => this.onPose(pose),
-      onScene: (scene) => this.view.setScene(scene),
+      onScene: (scene) => {
+        this.view.setScene(scene);
+        this.showLoops(scene.loops, null);
+      },
       onStatus: (session) => this.updateSession(session),
       onError: (error) => this.dashboard.reportOnce(`stream-${sessionId}`, "Live stream problem", error.message),
     });
@@ -173,12 +179,26 @@ export class LivePanel {
     this.plots.score.push(t, { match_score: pose.match_score });
     $("#val-score").textContent = formatNumber(pose.match_score, 2);
     this.pushWeights(t, pose.sensor_weights || {});
+    if (pose.loop_closure) this.showLoops(null, pose.loop_closure);
     const degree = degradationDegree(pose);
     if (Number.isFinite(degree)) {
       $("#card-degradation").classList.remove("hidden");
       this.plots.degradation.push(t, { degree });
       $("#val-degradation").textContent = `${degree.toFixed(2)}${degree >= 0.5 ? " · corridor" : ""}`;
     }
+  }
+
+  // Loop-closure read-out: edges on the map from scene messages, counters from pose messages
+  // (only filter updates carry them; the card stays hidden for sessions without loop closure).
+  showLoops(loops, counters) {
+    if (counters) this.loopCounters = counters;
+    if (Array.isArray(loops)) this.loopEdges = loops.length;
+    if (!this.loopCounters && !this.loopEdges) return;
+    $("#stat-loops").classList.remove("hidden");
+    const closures = this.loopCounters?.closures ?? this.loopEdges;
+    const corrections = this.loopCounters?.corrections;
+    $("#loop-closures").textContent = String(closures ?? "—");
+    $("#loop-corrections").textContent = corrections == null ? "—" : String(corrections);
   }
 
   pushWeights(t, weights) {

@@ -1,10 +1,10 @@
 // Live occupancy-grid view: a cell-per-pixel offscreen canvas holds the grid (updated only from
 // map_full / map_delta), and two stacked screen canvases draw it: the base layer (grid blit,
 // metric grid) redraws only when the view or the map changes; the overlay layer (pose, covariance,
-// trail, scan, particles) redraws per pose. Nothing decodes or repaints the whole grid per pose.
+// trail, loop closures, scan, particles) redraws per pose. Nothing decodes or repaints the whole grid per pose.
 
 import { MAP_COLORS, knownBounds, paintCells, unionBounds } from "./gridimage.js";
-import { OVERLAY_COLORS, drawParticles, drawPoints, drawPose, drawTrail } from "./overlay.js";
+import { OVERLAY_COLORS, drawLoops, drawParticles, drawPoints, drawPose, drawTrail } from "./overlay.js";
 
 const GRID_COLORS = {
   line: "rgba(90, 110, 130, 0.16)",
@@ -26,7 +26,7 @@ export class MapView {
     this.offscreen = document.createElement("canvas");
     this.scale = 20; // screen px per metre
     this.center = [0, 0];
-    this.layers = { scan: true, trail: true, particles: false, grid: true };
+    this.layers = { scan: true, trail: true, loops: true, particles: false, grid: true };
     this.follow = false;
     this.autoFit = true; // keep the growing map fitted until the user pans or zooms
     this.pose = null;
@@ -36,7 +36,8 @@ export class MapView {
     this.baseDirty = true;
     this.overlayDirty = true;
     // Counters for tests and the benchmark: frames drawn per layer and time spent drawing (ms).
-    this.stats = { baseFrames: 0, overlayFrames: 0, baseMs: 0, overlayMs: 0, poses: 0, markerScreen: null };
+    // loopsDrawn: loop-closure edges in the last overlay frame (0 when the layer is off).
+    this.stats = { baseFrames: 0, overlayFrames: 0, baseMs: 0, overlayMs: 0, poses: 0, markerScreen: null, loopsDrawn: 0 };
     this.resize();
     new ResizeObserver(() => this.resize()).observe(wrap);
     this.installInput();
@@ -330,6 +331,8 @@ export class MapView {
     this.stats.overlayFrames += 1;
     const scene = this.scene;
     if (this.layers.trail) drawTrail(this, context, scene);
+    this.stats.loopsDrawn = 0;
+    if (this.layers.loops && scene?.loops?.length) drawLoops(this, context, scene.loops);
     if (this.layers.particles && scene?.particles) drawParticles(this, context, scene.particles);
     if (this.layers.scan && scene?.scan) {
       drawPoints(this, context, scene.scan, OVERLAY_COLORS.scan, 1.8);

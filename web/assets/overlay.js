@@ -1,11 +1,12 @@
-// Overlay layer of the live map: trail (corridor stretches amber), scan points, particles, and
-// the pose marker with its covariance ellipse. Each function draws with ``view.worldToScreen``.
+// Overlay layer of the live map: trail (corridor stretches amber), loop-closure edges, scan
+// points, particles, and the pose marker with its covariance ellipse. Each function draws with ``view.worldToScreen``.
 
 export const OVERLAY_COLORS = {
   trail: "#0891b2",
   degraded: "#d97706",
   scan: "rgba(225, 29, 72, 0.85)",
   particle: "rgba(109, 40, 217, 0.55)",
+  loop: "#d946ef",
   pose: "#0b5f76",
   ellipse: "rgba(14, 116, 144, 0.16)",
   ellipseEdge: "rgba(14, 116, 144, 0.75)",
@@ -47,6 +48,32 @@ export function drawTrail(view, context, scene) {
     context.lineTo(bx, by);
   }
   context.stroke();
+}
+
+// Loop closures: a thin line from each closure's anchor node to the node that closed it, with a
+// dot at both ends. ``loops`` is the scene's [[x0, y0, x1, y1], ...] (map frame, m).
+export function drawLoops(view, context, loops) {
+  context.strokeStyle = OVERLAY_COLORS.loop;
+  context.fillStyle = OVERLAY_COLORS.loop;
+  context.lineWidth = 1.25;
+  context.beginPath();
+  for (const [x0, y0, x1, y1] of loops) {
+    const [ax, ay] = view.worldToScreen(x0, y0);
+    const [bx, by] = view.worldToScreen(x1, y1);
+    context.moveTo(ax, ay);
+    context.lineTo(bx, by);
+  }
+  context.stroke();
+  context.beginPath();
+  for (const [x0, y0, x1, y1] of loops) {
+    for (const [x, y] of [[x0, y0], [x1, y1]]) {
+      const [sx, sy] = view.worldToScreen(x, y);
+      context.moveTo(sx + 2.2, sy);
+      context.arc(sx, sy, 2.2, 0, 2 * Math.PI);
+    }
+  }
+  context.fill();
+  view.stats.loopsDrawn = loops.length;
 }
 
 export function drawPoints(view, context, points, color, size) {
