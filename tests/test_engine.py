@@ -67,7 +67,7 @@ def test_map_api_reports_the_room_walls_and_deltas(loop_run):
     assert version == engine.map_version
     assert tiles is None or len(tiles) > 0
     assert engine.changed_tiles(engine.map_version)[1] in ([], None)
-    assert engine.tile_size == 64
+    assert engine.tile_size == engine.config.map.tile_size == 32
     poses, weights = engine.particles()
     assert poses.shape == (8, 3) and weights.shape == (8,)
     assert weights.sum() == pytest.approx(1.0)

@@ -131,7 +131,7 @@ class LaserConfig(_Section):
         description="clear free space along no-return beams up to this, m (0 = off, GMapping)",
     )
     max_free_range: float | None = Field(
-        None,
+        20.0,
         gt=0,
         description=(
             "free space is written only this far from the laser, m; a longer beam still marks "
@@ -230,7 +230,15 @@ class MapConfig(_Section):
     """Per-particle occupancy maps (log-odds, copy-on-write tiles)."""
 
     resolution: float = Field(0.05, gt=0, description="cell edge (GMapping delta), m")
-    tile_size: int = Field(64, ge=8, le=1024, description="cells per tile side")
+    tile_size: int = Field(
+        32,
+        ge=8,
+        le=1024,
+        description=(
+            "cells per tile side: the unit of copy-on-write sharing between particles (32: "
+            "a third less map memory than 64, same speed, same maps; docs/benchmarks.md)"
+        ),
+    )
     l_occ: float = Field(2.1972246, gt=0, description="log-odds added to a hit cell (log(0.9/0.1))")
     l_free: float = Field(
         -0.8472979, lt=0, description="log-odds added to a traversed cell (log(0.3/0.7))"

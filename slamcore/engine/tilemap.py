@@ -46,12 +46,14 @@ DEFAULT_L_OCC = L_OCC
 DEFAULT_L_FREE = L_FREE
 DEFAULT_L_MIN = L_MIN
 DEFAULT_L_MAX = L_MAX
-# Slots reserved up front: 256 + 48 per particle (30 particles: 1,696 slots, 9 MB of address
-# space at T = 32). np.empty memory is only resident once touched, and slots are handed out
-# lowest first, so the reservation costs no RSS; it saves copying the whole pool when it grows
-# (a 10 ms spike for 30 particles on the hospital world at T = 64).
+# Slots reserved up front: at least 256 + 48 per particle, and as many as fit in
+# _RESERVED_BYTES of address space. np.empty memory is only resident once touched, and slots
+# are handed out lowest first, so the reservation costs no RSS. It saves growing the pool,
+# which copies it: the old and the new pool are both resident for a moment, so a growth would
+# double the map's share of the peak RSS (acapulco: 160 MiB of tiles).
 _RESERVED_SLOTS = 256
 _RESERVED_SLOTS_PER_PARTICLE = 48
+_RESERVED_BYTES = 512 << 20
 _STATE_FORMAT = 1
 _TABLE_ENTRY_BYTES = 12  # int32 slot + int64 stamp per particle and tile
 MAX_TABLE_BYTES = 1 << 30
@@ -79,7 +81,7 @@ class TiledMapSet:
         self,
         n_particles: int,
         resolution: float = 0.05,
-        tile_size: int = 64,
+        tile_size: int = 32,
         l_occ: float = DEFAULT_L_OCC,
         l_free: float = DEFAULT_L_FREE,
         l_min: float = DEFAULT_L_MIN,
@@ -108,7 +110,13 @@ class TiledMapSet:
         self._rebased = np.zeros(n_particles, dtype=np.int64)
         self._tile_origin = np.zeros(2, dtype=np.int64)  # world tile (otx, oty) of entry (0, 0)
         self._high_water = 0  # slots below this have been used (are resident)
-        self._grow_pool(_RESERVED_SLOTS + _RESERVED_SLOTS_PER_PARTICLE * n_particles)
+        slot_bytes = 4 * (tile_size * tile_size + _pyramid_size(tile_size))
+        self._grow_pool(
+            max(
+                _RESERVED_SLOTS + _RESERVED_SLOTS_PER_PARTICLE * n_particles,
+                _RESERVED_BYTES // slot_bytes,
+            )
+        )
 
     def empty_like(self) -> TiledMapSet:
         """A new set of empty maps with the same particle count, resolution and log-odds."""
