@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -231,3 +232,30 @@ def test_restart_after_a_crash_mid_save_cleans_up_and_reindexes(tmp_path):
         assert [m["id"] for m in maps] == [saved["id"]]
         assert client.get(saved["files"]["pgm"]).status_code == 200
         assert not half.exists()
+
+
+def test_concurrent_saves_under_one_name_acknowledge_exactly_one(tmp_path):
+    with running_server(tmp_path) as server:
+        session_id = _drive(server, "racer", 15)
+        body = {"session_id": session_id, "name": "ward-7"}
+
+        def save(_):
+            with server.client() as client:
+                return client.post("/api/v1/maps", json=body)
+
+        with ThreadPoolExecutor(8) as pool:
+            responses = list(pool.map(save, range(8)))
+        codes = sorted(r.status_code for r in responses)
+        assert codes == [201] + [409] * 7, [r.text for r in responses]
+        for response in responses:
+            if response.status_code == 409:
+                assert response.json()["field"] == "name" and "ward-7" in response.json()["detail"]
+        (winner,) = [r.json() for r in responses if r.status_code == 201]
+        with server.client() as client:
+            assert client.get(f"/api/v1/maps/{winner['id']}").status_code == 200
+            assert client.get(winner["files"]["pgm"]).status_code == 200
+    folders = [p.name for p in (tmp_path / "maps").iterdir()]
+    assert folders == [winner["id"]]
+    with running_server(tmp_path) as server, server.client() as client:
+        maps = client.get("/api/v1/maps").json()["maps"]
+        assert [(m["id"], m["name"]) for m in maps] == [(winner["id"], "ward-7")]

@@ -158,9 +158,7 @@ async def delete_session(
 
 async def save_session_map(session: Session, maps, name: str) -> dict:
     """Take the map and trajectory in the session's worker, write files in another thread."""
-    if maps.store.map_name_taken(name):
-        raise Conflict(f"a map named {name!r} exists", "name")
-
+    maps.check_available(name)  # fail fast; the save itself reserves the name
     try:
         grid, trajectory = await asyncio.wrap_future(
             session.call(engine_io.export_grid_and_trajectory)

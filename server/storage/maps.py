@@ -2,16 +2,21 @@
 
 Layout: ``<data>/maps/<map_id>/{<name>.yaml, <name>.pgm, <name>.png, trajectory.tum, meta.json}``.
 Each folder is built under a temporary name and renamed into place (:func:`atomic_directory`), so
-an interrupted save leaves no half map; at startup, folders and index are reconciled.
+an interrupted save leaves no half map; at startup, folders and index are reconciled. A name is
+reserved for the whole save and the index row is inserted, never replaced, so of two saves under
+one name exactly one succeeds and the other gets 409.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import shutil
+import threading
 import time
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +39,8 @@ class MapStore:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
         self.store = store
+        self._saving: set[str] = set()
+        self._saving_lock = threading.Lock()
 
     def reconcile(self) -> None:
         """Drop half-written folders, index complete folders, forget rows without files."""
@@ -44,19 +51,37 @@ class MapStore:
             meta_path = folder / "meta.json"
             if folder.is_dir() and meta_path.exists() and self.store.get_map(folder.name) is None:
                 meta = json.loads(meta_path.read_text())
-                self.store.put_map(meta["id"], meta["name"], meta)
+                if not self.store.insert_map(meta["id"], meta["name"], meta):
+                    log.warning("map folder %s: the name %r belongs to another map; not indexed",
+                                folder.name, meta["name"])  # fmt: skip
         for meta in self.store.list_maps():
             if not (self.root / meta["id"] / "meta.json").exists():
                 self.store.delete_map(meta["id"])
 
-    def _new(self, name: str) -> str:
+    def check_available(self, name: str) -> None:
+        """Raise :class:`BadInput` for a bad name, :class:`Conflict` for a taken one."""
         try:
             check_name(name)
         except ValueError as exc:
             raise BadInput(str(exc), "name") from None
-        if self.store.map_name_taken(name):
+        with self._saving_lock:
+            saving = name in self._saving
+        if saving or self.store.map_name_taken(name):
             raise Conflict(f"a map named {name!r} exists", "name")
-        return uuid.uuid4().hex[:12]
+
+    @contextlib.contextmanager
+    def _reserved(self, name: str) -> Iterator[None]:
+        """Hold ``name`` for one save; a second save under it meanwhile gets :class:`Conflict`."""
+        self.check_available(name)
+        with self._saving_lock:
+            if name in self._saving or self.store.map_name_taken(name):
+                raise Conflict(f"a map named {name!r} exists", "name")
+            self._saving.add(name)
+        try:
+            yield
+        finally:
+            with self._saving_lock:
+                self._saving.discard(name)
 
     def save_grid(
         self,
@@ -68,7 +93,11 @@ class MapStore:
         extra: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
         """Write a grid (and trajectory (n, 4) t x y theta) as a new map; return its metadata."""
-        map_id = self._new(name)
+        with self._reserved(name):
+            return self._write(name, grid, trajectory, source, source_session, extra)
+
+    def _write(self, name, grid, trajectory, source, source_session, extra) -> dict[str, Any]:
+        map_id = uuid.uuid4().hex[:12]
         trajectory = np.zeros((0, 4)) if trajectory is None else np.asarray(trajectory)
         meta = {
             "id": map_id,
@@ -88,12 +117,14 @@ class MapStore:
             save_png(grid, folder / f"{name}.png")
             write_tum(folder / "trajectory.tum", trajectory)
             (folder / "meta.json").write_text(json.dumps(meta, indent=2))
-        self.store.put_map(map_id, name, meta)
+        if not self.store.insert_map(map_id, name, meta):
+            shutil.rmtree(self.root / map_id, ignore_errors=True)
+            raise Conflict(f"a map named {name!r} exists", "name")
         return meta
 
     def import_ros(self, name: str, yaml_bytes: bytes, image_bytes: bytes, image_name: str):
         """Import a ROS map (YAML + PGM/PNG image); it is re-saved in the canonical format."""
-        self._new(name)
+        self.check_available(name)
         try:
             description = yaml.safe_load(yaml_bytes.decode("utf-8"))
         except (UnicodeDecodeError, yaml.YAMLError) as exc:

@@ -63,12 +63,20 @@ class Store:
 
     # --- maps ---------------------------------------------------------------------------
 
-    def put_map(self, map_id: str, name: str, meta: dict[str, Any]) -> None:
+    def insert_map(self, map_id: str, name: str, meta: dict[str, Any]) -> bool:
+        """Index a new map; ``False`` (and nothing written) when its id or name is taken.
+
+        Never replaces a row: an acknowledged map keeps its name.
+        """
         with self._lock:
-            self._db.execute(
-                "INSERT OR REPLACE INTO maps (id, name, created_at, meta) VALUES (?, ?, ?, ?)",
-                (map_id, name, float(meta.get("created_at", time.time())), json.dumps(meta)),
-            )
+            try:
+                self._db.execute(
+                    "INSERT INTO maps (id, name, created_at, meta) VALUES (?, ?, ?, ?)",
+                    (map_id, name, float(meta.get("created_at", time.time())), json.dumps(meta)),
+                )
+            except sqlite3.IntegrityError:
+                return False
+        return True
 
     def get_map(self, map_id: str) -> dict[str, Any] | None:
         with self._lock:
