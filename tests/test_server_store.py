@@ -259,3 +259,17 @@ def test_concurrent_saves_under_one_name_acknowledge_exactly_one(tmp_path):
     with running_server(tmp_path) as server, server.client() as client:
         maps = client.get("/api/v1/maps").json()["maps"]
         assert [(m["id"], m["name"]) for m in maps] == [(winner["id"], "ward-7")]
+
+
+def test_saving_a_map_before_any_scan_is_a_conflict_and_leaves_the_session_running(tmp_path):
+    with running_server(tmp_path) as server, server.client() as client:
+        body = {"robot_id": "fresh", "laser": LASER, "config": FAST_CONFIG}
+        session_id = client.post("/api/v1/sessions", json=body).json()["id"]
+        saved = client.post("/api/v1/maps", json={"session_id": session_id, "name": "empty"})
+        assert saved.status_code == 409, saved.text
+        assert saved.json()["field"] == "session_id" and "no map yet" in saved.json()["detail"]
+        stopped = client.delete(f"/api/v1/sessions/{session_id}?save_map_as=empty")
+        assert stopped.status_code == 409, stopped.text
+        assert client.get(f"/api/v1/sessions/{session_id}").json()["status"] == "running"
+        assert client.get("/api/v1/maps").json()["maps"] == []
+        assert client.delete(f"/api/v1/sessions/{session_id}").status_code == 200

@@ -146,7 +146,7 @@ async def delete_session(
         str | None, Query(max_length=64, description="Save the map under this name first.")
     ] = None,
 ):
-    """Stop a session, optionally saving its map first."""
+    """Stop a session, optionally saving its map first (if the save fails, nothing is stopped)."""
     session = manager.get(session_id)
     if save_map_as is not None:
         await save_session_map(session, maps, save_map_as)

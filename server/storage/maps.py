@@ -92,7 +92,12 @@ class MapStore:
         source_session: str | None = None,
         extra: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
-        """Write a grid (and trajectory (n, 4) t x y theta) as a new map; return its metadata."""
+        """Write a grid (and trajectory (n, 4) t x y theta) as a new map; return its metadata.
+
+        Raises :class:`Conflict` for a grid of no cells (a session before its first scan).
+        """
+        if grid.width * grid.height == 0:
+            raise Conflict("the session has no map yet: send it scans first", "session_id")
         with self._reserved(name):
             return self._write(name, grid, trajectory, source, source_session, extra)
 
