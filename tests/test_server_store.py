@@ -273,3 +273,12 @@ def test_saving_a_map_before_any_scan_is_a_conflict_and_leaves_the_session_runni
         assert client.get(f"/api/v1/sessions/{session_id}").json()["status"] == "running"
         assert client.get("/api/v1/maps").json()["maps"] == []
         assert client.delete(f"/api/v1/sessions/{session_id}").status_code == 200
+
+
+def test_a_log_name_longer_than_a_file_name_can_be_is_a_422_naming_the_field(tmp_path):
+    with running_server(tmp_path) as server, server.client() as client:
+        for field, value in (("log", "a" * 300), ("ground_truth", "intel/" + "b" * 300)):
+            body = {"log": "room.log", field: value}
+            response = client.post("/api/v1/jobs", json=body)
+            assert response.status_code == 422, response.text
+            assert response.json()["field"] == field

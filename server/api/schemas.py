@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from slamcore.types import ImuSample, Odometry
 
@@ -14,6 +14,16 @@ Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", max_le
 RobotId = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.:-]{0,63}$", max_length=64)]
 MAX_BEAMS = 16384
 MAX_BATCH = 2000
+NAME_MAX_BYTES = 255  # longest file or folder name (Linux NAME_MAX)
+
+
+def _check_path_parts(path: str) -> str:
+    if any(len(part.encode()) > NAME_MAX_BYTES for part in path.split("/")):
+        raise ValueError(f"each part of the path must be at most {NAME_MAX_BYTES} bytes")
+    return path
+
+
+LogPath = Annotated[str, Field(max_length=512), AfterValidator(_check_path_parts)]
 
 
 class Strict(BaseModel):
@@ -268,9 +278,9 @@ Speed = Literal["realtime", "max"] | Annotated[float, Field(gt=0, le=1000, allow
 class JobCreate(Strict):
     """Replay a log from the data folder (path relative to the logs folder)."""
 
-    log: str = Field(max_length=512, description="Log path relative to the logs folder.")
-    ground_truth: str | None = Field(
-        None, max_length=512, description="Relations or TUM file relative to the logs folder."
+    log: LogPath = Field(description="Log path relative to the logs folder.")
+    ground_truth: LogPath | None = Field(
+        None, description="Relations or TUM file relative to the logs folder."
     )
     relations_offset: Finite = Field(
         0.0, description="Seconds subtracted from relation stamps (FR079: 1211.40)."

@@ -35,9 +35,10 @@ def _check_config(config: dict) -> None:
 def _under_logs(settings, relative: str, field: str) -> Path:
     try:
         path = resolve_under(settings.resolved_logs_dir, relative)
-    except ValueError as exc:
+        found = path.is_file()
+    except (ValueError, OSError) as exc:  # OSError: e.g. a name too long for the file system
         raise BadInput(str(exc), field) from None
-    if not path.is_file():
+    if not found:
         raise NotFound(f"no log {relative!r} in the logs folder", field)
     return path
 
