@@ -74,7 +74,7 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         metrics = Metrics()
         manager = SessionManager(settings, store, metrics)
         metrics.watch_sessions(manager.list_sessions)
-        map_store = MapStore(data / "maps", store)
+        map_store = MapStore(data / "maps", store, settings.max_import_cells)
         map_store.reconcile()
         job_manager = JobManager(
             store, manager, map_store, data / "jobs", settings.max_concurrent_jobs

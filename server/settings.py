@@ -69,6 +69,11 @@ class Settings(BaseSettings):
     upload_limit_bytes: int = Field(
         256 * MIB, ge=1024, description="Largest upload (log files, imported maps)."
     )
+    max_import_cells: int = Field(
+        25_000_000,
+        ge=1,
+        description="Largest imported map image, in cells (pixels); checked before decoding.",
+    )
     queue_size: int = Field(
         32, ge=1, le=100_000, description="Unprocessed scans a session queues before dropping."
     )

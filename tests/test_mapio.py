@@ -12,7 +12,12 @@ from PIL import Image
 
 from slamcore.grid import OccupancyGrid, load_ros_map, save_png, save_ros_map
 from slamcore.grid.image import UNKNOWN_RGB, render_grid
-from slamcore.grid.mapio import load_ros_map_data, save_ros_map_data
+from slamcore.grid.mapio import (
+    MapMetadata,
+    image_to_occupancy,
+    load_ros_map_data,
+    save_ros_map_data,
+)
 
 
 def random_grid(seed: int, width: int, height: int) -> OccupancyGrid:
@@ -291,3 +296,55 @@ def test_sixteen_bit_pgm_is_scaled_by_its_full_range(tmp_path):
     )
     data, _ = load_ros_map_data(tmp_path / "map.yaml")
     np.testing.assert_array_equal(data, [[100, 100, -1, -1, 0, 0]])
+
+
+def nav2_reference(image: Image.Image, metadata: MapMetadata) -> np.ndarray:
+    """nav2 ``loadMapFromFile`` in plain float64, pixel by pixel arrays (the slow, obvious way)."""
+    if image.mode in ("I;16", "I"):
+        colour, alpha, full = np.asarray(image, dtype=np.float64)[:, :, None], None, 65535.0
+    else:
+        values = np.asarray(image, dtype=np.float64)
+        values = values[:, :, None] if values.ndim == 2 else values
+        has_alpha = image.mode in ("LA", "RGBA")
+        colour = values[:, :, :-1] if has_alpha else values
+        alpha, full = (values[:, :, -1] if has_alpha else None), 255.0
+    total = colour.sum(axis=2) * (3.0 / colour.shape[2])
+    count = 3.0
+    if metadata.mode == "trinary" and alpha is not None:
+        total, count = total + alpha, 4.0
+    shade = total / count / full
+    occ = shade if metadata.negate else 1.0 - shade
+    out = np.full(shade.shape, -1, dtype=np.int64)
+    for (row, col), value in np.ndenumerate(occ):
+        if metadata.mode == "raw":
+            percent = math.floor(shade[row, col] * 255.0 + 0.5)
+            out[row, col] = percent if 0 <= percent <= 100 else -1
+        elif metadata.occupied_thresh < value:
+            out[row, col] = 100
+        elif value < metadata.free_thresh:
+            out[row, col] = 0
+        elif metadata.mode == "scale":
+            span = metadata.occupied_thresh - metadata.free_thresh
+            out[row, col] = round((value - metadata.free_thresh) / span * 100.0)
+        if metadata.mode == "scale" and alpha is not None and alpha[row, col] != full:
+            out[row, col] = -1
+    return out[::-1].astype(np.int8)
+
+
+@pytest.mark.parametrize("pil_mode", ["L", "LA", "RGB", "RGBA", "I;16"])
+@pytest.mark.parametrize("map_mode", ["trinary", "scale", "raw"])
+@pytest.mark.parametrize("negate", [False, True])
+def test_integer_table_conversion_matches_the_float_reference(pil_mode, map_mode, negate):
+    rng = np.random.default_rng(7)
+    if pil_mode == "I;16":
+        image = Image.fromarray(rng.integers(0, 65536, (13, 17), dtype=np.uint16))
+    else:
+        bands = len(pil_mode)
+        pixels = rng.integers(0, 256, (13, 17, bands), dtype=np.uint8)
+        pixels[0, :, -1] = 255  # some opaque pixels in the alpha modes
+        image = Image.fromarray(pixels[:, :, 0] if bands == 1 else pixels)
+    assert image.mode == pil_mode
+    metadata = MapMetadata(Path("x.png"), 0.05, (0.0, 0.0, 0.0), negate, 0.65, 0.196, map_mode)
+    result = image_to_occupancy(image, metadata)
+    assert result.dtype == np.int8 and result.flags.c_contiguous
+    np.testing.assert_array_equal(result, nav2_reference(image, metadata))

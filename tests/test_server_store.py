@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -282,3 +283,43 @@ def test_a_log_name_longer_than_a_file_name_can_be_is_a_422_naming_the_field(tmp
             response = client.post("/api/v1/jobs", json=body)
             assert response.status_code == 422, response.text
             assert response.json()["field"] == field
+
+
+def _png(width: int, height: int) -> bytes:
+    buffer = io.BytesIO()
+    Image.new("L", (width, height), 254).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _import(client, name: str, image: bytes, resolution=0.05, origin=(0.0, 0.0, 0.0)):
+    description = {"image": "map.png", "resolution": resolution, "origin": list(origin),
+                   "negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196}  # fmt: skip
+    files = {"yaml_file": ("map.yaml", yaml.safe_dump(description).encode()),
+             "image_file": ("map.png", image)}  # fmt: skip
+    return client.post("/api/v1/maps/import", data={"name": name}, files=files)
+
+
+def test_map_import_refuses_too_many_cells_before_decoding_and_bounds_resolution_and_origin(
+    tmp_path,
+):
+    with running_server(tmp_path, max_import_cells=10_000) as server, server.client() as client:
+        assert _import(client, "small", _png(100, 100)).status_code == 201
+        refused = _import(client, "big", _png(101, 100))
+        assert refused.status_code == 413, refused.text
+        assert refused.json()["field"] == "image_file" and "10000" in refused.json()["detail"]
+        for field, value in (("resolution", 1e-9), ("resolution", 1000.0), ("origin", 1e12)):
+            options = {"resolution": value} if field == "resolution" else {"origin": (value, 0, 0)}
+            response = _import(client, f"bad-{field}", _png(10, 10), **options)
+            assert response.status_code == 400, response.text
+            assert response.json()["field"] == f"yaml_file.{field}"
+        assert [m["name"] for m in client.get("/api/v1/maps").json()["maps"]] == ["small"]
+
+
+def test_png_bomb_import_is_refused_at_once_by_the_default_cell_cap(tmp_path):
+    bomb = _png(9000, 9000)  # 81 M cells in about 100 kB
+    assert len(bomb) < 200_000
+    with running_server(tmp_path) as server, server.client() as client:
+        started = time.monotonic()
+        response = _import(client, "bomb", bomb)
+        assert response.status_code == 413, response.text
+        assert time.monotonic() - started < 2.0

@@ -10,6 +10,7 @@ one name exactly one succeeds and the other gets 409.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import logging
 import shutil
@@ -22,8 +23,9 @@ from typing import Any
 
 import numpy as np
 import yaml
+from PIL import Image
 
-from server.errors import BadInput, Conflict, NotFound
+from server.errors import BadInput, Conflict, NotFound, TooLarge
 from server.storage.files import atomic_directory, check_name, remove_temporaries
 from server.storage.store import Store
 from slamcore.grid import OccupancyGrid, load_ros_map, save_png, save_ros_map
@@ -32,11 +34,17 @@ log = logging.getLogger("slam.server")
 
 MAP_FILES = ("yaml", "pgm", "png")
 MEDIA_TYPES = {"yaml": "application/x-yaml", "pgm": "image/x-portable-graymap", "png": "image/png"}
+DEFAULT_MAX_IMPORT_CELLS = 25_000_000
+IMPORT_RESOLUTION_M = (0.001, 10.0)  # m per cell an imported map may have
+IMPORT_ORIGIN_LIMIT_M = 100_000.0  # |origin x|, |origin y| of an imported map, m
 
 
 class MapStore:
-    def __init__(self, root: Path, store: Store) -> None:
+    def __init__(
+        self, root: Path, store: Store, max_import_cells: int = DEFAULT_MAX_IMPORT_CELLS
+    ) -> None:
         self.root = Path(root)
+        self.max_import_cells = max_import_cells
         self.root.mkdir(parents=True, exist_ok=True)
         self.store = store
         self._saving: set[str] = set()
@@ -136,9 +144,11 @@ class MapStore:
             raise BadInput(f"map YAML does not parse: {exc}", "yaml_file") from None
         if not isinstance(description, dict) or "resolution" not in description:
             raise BadInput("map YAML must be a mapping with image, resolution, origin", "yaml_file")
+        check_import_bounds(description)
         suffix = Path(image_name or "map.pgm").suffix.lower()
         if suffix not in (".pgm", ".png"):
             raise BadInput("the image must be .pgm or .png", "image_file")
+        self._check_image_size(image_bytes)
         scratch = self.root / f".tmp-import-{uuid.uuid4().hex}"
         scratch.mkdir()
         try:
@@ -152,6 +162,22 @@ class MapStore:
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
         return self.save_grid(name, grid, None, source="import")
+
+    def _check_image_size(self, image_bytes: bytes) -> None:
+        """Refuse an image of too many cells from its header, before decoding a pixel."""
+        try:
+            with Image.open(io.BytesIO(image_bytes)) as image:
+                width, height = image.size
+        except Image.DecompressionBombError:
+            width = height = None
+        except Exception as exc:  # Pillow raises many kinds for a broken header
+            raise BadInput(f"cannot read the map image: {exc}", "image_file") from None
+        if width is None or width * height > self.max_import_cells:
+            size = "" if width is None else f" ({width} x {height})"
+            raise TooLarge(
+                f"image_file has too many cells{size}: at most {self.max_import_cells}",
+                "image_file",
+            )
 
     def get(self, map_id: str) -> dict[str, Any]:
         meta = self.store.get_map(map_id)
@@ -178,6 +204,32 @@ class MapStore:
         self.get(map_id)
         self.store.delete_map(map_id)
         shutil.rmtree(self.root / map_id, ignore_errors=True)
+
+
+def check_import_bounds(description: dict[str, Any]) -> None:
+    """Refuse a map YAML whose resolution or origin is out of range (:class:`BadInput`).
+
+    Values of the wrong type are left to the map reader, which names them.
+    """
+
+    def number(value: Any) -> bool:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+
+    resolution = description.get("resolution")
+    low, high = IMPORT_RESOLUTION_M
+    if number(resolution) and not low <= resolution <= high:
+        raise BadInput(
+            f"resolution must be {low} to {high} m per cell, got {resolution}",
+            "yaml_file.resolution",
+        )
+    origin = description.get("origin")
+    if isinstance(origin, list | tuple) and any(
+        number(value) and not abs(value) <= IMPORT_ORIGIN_LIMIT_M for value in origin[:2]
+    ):
+        raise BadInput(
+            f"origin x and y must be within {IMPORT_ORIGIN_LIMIT_M:g} m, got {origin}",
+            "yaml_file.origin",
+        )
 
 
 def public_map(meta: dict[str, Any], prefix: str = "/api/v1/maps") -> dict[str, Any]:

@@ -139,35 +139,30 @@ def read_map_yaml(yaml_path: str | Path) -> MapMetadata:
     )
 
 
-def _channels(image: Image.Image) -> tuple[np.ndarray, np.ndarray | None, float]:
-    """Colour channels (H, W, c) as float64, the alpha channel or None, and the full-scale value."""
+def _channels(image: Image.Image) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """Colour channels (H, W, c) as integers (no copy to float), the alpha channel or None, and
+    the full-scale value (255, or 65535 for 16-bit images)."""
     if image.mode in ("I;16", "I;16B", "I;16L", "I"):
-        values = np.asarray(image, dtype=np.float64)
-        return values[:, :, None], None, 65535.0
+        # PGM and PNG hold no negative or wider values; the clip keeps the table at 2^16 keys.
+        values = np.clip(np.asarray(image), 0, 65535).astype(np.uint16)
+        return values[:, :, None], None, 65535
     if image.mode == "P":
         image = image.convert("RGBA" if "transparency" in image.info else "RGB")
     elif image.mode == "1":
         image = image.convert("L")
     elif image.mode not in ("L", "LA", "RGB", "RGBA"):
         image = image.convert("RGBA" if "A" in image.mode else "RGB")
-    values = np.asarray(image, dtype=np.float64)
+    values = np.asarray(image, dtype=np.uint8)
     if values.ndim == 2:
         values = values[:, :, None]
     if image.mode in ("LA", "RGBA"):
-        return values[:, :, :-1], values[:, :, -1], 255.0
-    return values, None, 255.0
+        return values[:, :, :-1], values[:, :, -1], 255
+    return values, None, 255
 
 
-def image_to_occupancy(image: Image.Image, metadata: MapMetadata) -> np.ndarray:
-    """ROS occupancy values (int8, (H, W), row 0 = lowest y) of a map image, as nav2 reads it."""
-    colour, alpha, full_scale = _channels(image)
-    # A grey pixel stands for three equal colour channels, as ImageMagick's pixelColor gives it.
-    channel_sum = colour.sum(axis=2) * (3.0 / colour.shape[2])
-    channel_count = 3.0
-    if metadata.mode == "trinary" and alpha is not None:
-        channel_sum = channel_sum + alpha
-        channel_count = 4.0
-    shade = channel_sum / channel_count / full_scale
+def _occupancy_table(keys: np.ndarray, count: float, full_scale: int, metadata: MapMetadata):
+    """ROS value (int8) for each channel sum in ``keys``, by nav2's per-pixel formula."""
+    shade = keys / count / full_scale
     occ = shade if metadata.negate else 1.0 - shade
     occupied = metadata.occupied_thresh < occ
     free = occ < metadata.free_thresh
@@ -178,12 +173,35 @@ def image_to_occupancy(image: Image.Image, metadata: MapMetadata) -> np.ndarray:
         with np.errstate(divide="ignore", invalid="ignore"):
             between = np.rint((occ - metadata.free_thresh) / span * 100.0)
         data = np.where(occupied, 100, np.where(free, 0, np.nan_to_num(between, nan=-1.0)))
-        if alpha is not None:
-            data = np.where(alpha != full_scale, -1, data)
     else:
         percent = np.floor(shade * 255.0 + 0.5)  # std::round of a non-negative number
         data = np.where((percent >= 0) & (percent <= 100), percent, -1)
-    return np.ascontiguousarray(data[::-1].astype(np.int8))
+    return data.astype(np.int8)
+
+
+def image_to_occupancy(image: Image.Image, metadata: MapMetadata) -> np.ndarray:
+    """ROS occupancy values (int8, (H, W), row 0 = lowest y) of a map image, as nav2 reads it.
+
+    A pixel's value depends only on its integer channel sum, so the formula runs once per
+    possible sum (a lookup table) and the image is never copied to floating point: memory is
+    a few bytes per cell.
+    """
+    colour, alpha, full_scale = _channels(image)
+    # A grey pixel stands for three equal colour channels, as ImageMagick's pixelColor gives it.
+    weight = 3 // colour.shape[2]
+    key_type = np.uint32 if full_scale > 255 else np.uint16
+    keys = colour.sum(axis=2, dtype=key_type)
+    if weight != 1:
+        keys *= key_type(weight)
+    count = 3.0
+    if metadata.mode == "trinary" and alpha is not None:
+        keys += alpha
+        count = 4.0
+    table = _occupancy_table(np.arange(int(keys.max(initial=0)) + 1), count, full_scale, metadata)
+    data = table[keys[::-1]]
+    if metadata.mode == "scale" and alpha is not None:
+        data[alpha[::-1] != full_scale] = -1
+    return np.ascontiguousarray(data)
 
 
 def load_ros_map_data(yaml_path: str | Path) -> tuple[np.ndarray, MapMetadata]:
