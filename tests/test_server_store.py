@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import socket
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -323,3 +324,36 @@ def test_png_bomb_import_is_refused_at_once_by_the_default_cell_cap(tmp_path):
         response = _import(client, "bomb", bomb)
         assert response.status_code == 413, response.text
         assert time.monotonic() - started < 2.0
+
+
+def _status_before_the_body_is_sent(url: str, path: str, token: str | None) -> int | None:
+    """Send an upload's headers and its first 64 kB of 8 MB; the status that comes back (None
+    if the server waits for the rest of the body)."""
+    host, port = url.removeprefix("http://").split(":")
+    auth = f"Authorization: Bearer {token}\r\n" if token else ""
+    head = (f"POST {path} HTTP/1.1\r\nHost: {host}\r\n{auth}Content-Length: {8 << 20}\r\n"
+            "Content-Type: multipart/form-data; boundary=xyz\r\n\r\n"
+            "--xyz\r\nContent-Disposition: form-data; name=\"file\"; filename=\"a.log\"\r\n"
+            "Content-Type: application/octet-stream\r\n\r\n")  # fmt: skip
+    with socket.create_connection((host, int(port)), timeout=5) as sock:
+        sock.sendall(head.encode() + b"x" * 65536)
+        try:
+            status_line = sock.recv(4096).split(b"\r\n", 1)[0]
+        except TimeoutError:
+            return None
+    return int(status_line.split()[1])
+
+
+def test_unauthenticated_uploads_are_refused_before_the_body_is_read(tmp_path):
+    tokens = {"operator_tokens": ["op-token"], "viewer_tokens": ["view-token"]}
+    with running_server(tmp_path, **tokens) as server:
+        before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+        for path in ("/api/v1/jobs/upload", "/api/v1/maps/import"):
+            assert _status_before_the_body_is_sent(server.url, path, None) == 401
+            assert _status_before_the_body_is_sent(server.url, path, "view-token") == 403
+        with server.client() as client:
+            upload = client.post("/api/v1/jobs/upload", files={"file": ("a.log", b"x" * 50_000)})
+            assert upload.status_code == 401
+        assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+        with server.client("op-token") as client:
+            assert _import(client, "allowed", _png(10, 10)).status_code == 201

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from fastapi import HTTPException, Request, WebSocket, status
+from fastapi.routing import APIRoute
 
 from server.settings import Settings
 
@@ -113,3 +114,21 @@ def require_operator(request: Request) -> Principal:
     if not principal.can_operate():
         raise HTTPException(status.HTTP_403_FORBIDDEN, "operator token required")
     return principal
+
+
+class OperatorBeforeBodyRoute(APIRoute):
+    """A route that refuses a caller without an operator token before the body is read.
+
+    FastAPI parses a multipart body (spooling its files to disk) before it runs any dependency,
+    so an upload route's ``Operator`` dependency alone would answer 401 only after storing the
+    upload. This check runs first; the dependency still gives the handler its principal.
+    """
+
+    def get_route_handler(self):
+        handler = super().get_route_handler()
+
+        async def operator_first(request: Request):
+            require_operator(request)
+            return await handler(request)
+
+        return operator_first

@@ -13,6 +13,7 @@ from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
 from fastapi.responses import FileResponse
 from pydantic import ValidationError
 
+from server.api.auth import OperatorBeforeBodyRoute
 from server.api.schemas import JobCreate, JobPublic, JobsPublic
 from server.errors import BadInput, NotFound, TooLarge
 from server.routes.deps import JobsDep, Operator, SettingsDep, Viewer, config_error
@@ -55,7 +56,6 @@ async def create_job(body: JobCreate, jobs: JobsDep, settings: SettingsDep, prin
     )
 
 
-@router.post("/jobs/upload", response_model=JobPublic, status_code=status.HTTP_201_CREATED)
 async def upload_job(
     jobs: JobsDep,
     settings: SettingsDep,
@@ -85,6 +85,16 @@ async def upload_job(
         raise BadInput("the uploaded file is empty", "file")
     return jobs.submit(path, f"upload:{safe}", body.config, body.speed, body.seed, None,
                        body.max_scans)  # fmt: skip
+
+
+router.add_api_route(
+    "/jobs/upload",
+    upload_job,
+    methods=["POST"],
+    response_model=JobPublic,
+    status_code=status.HTTP_201_CREATED,
+    route_class_override=OperatorBeforeBodyRoute,
+)
 
 
 def _store_upload(source: BinaryIO, path: Path, limit: int) -> int:

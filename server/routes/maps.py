@@ -8,6 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, UploadFile, status
 from fastapi.responses import FileResponse
 
+from server.api.auth import OperatorBeforeBodyRoute
 from server.api.schemas import MapCreate, MapPublic, MapsPublic, Name
 from server.errors import TooLarge
 from server.routes.deps import ManagerDep, MapsDep, Operator, SettingsDep, Viewer
@@ -37,7 +38,6 @@ async def _read_upload(upload: UploadFile, limit: int, field: str) -> bytes:
     return data
 
 
-@router.post("/maps/import", response_model=MapPublic, status_code=status.HTTP_201_CREATED)
 async def import_map(
     maps: MapsDep,
     settings: SettingsDep,
@@ -54,6 +54,16 @@ async def import_map(
         maps.import_ros, name, yaml_bytes, image_bytes, image_file.filename or "map.pgm"
     )
     return public_map(meta)
+
+
+router.add_api_route(
+    "/maps/import",
+    import_map,
+    methods=["POST"],
+    response_model=MapPublic,
+    status_code=status.HTTP_201_CREATED,
+    route_class_override=OperatorBeforeBodyRoute,
+)
 
 
 def _file_route(kind: str):
