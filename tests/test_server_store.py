@@ -357,3 +357,20 @@ def test_unauthenticated_uploads_are_refused_before_the_body_is_read(tmp_path):
         assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
         with server.client("op-token") as client:
             assert _import(client, "allowed", _png(10, 10)).status_code == 201
+
+
+def test_log_list_hides_symlinks_that_lead_out_of_the_logs_folder(tmp_path):
+    logs = tmp_path / "logs"
+    (logs / "ward").mkdir(parents=True)
+    (logs / "room.log").write_text("x\n")
+    (tmp_path / "secret.log").write_text("not for viewers\n")
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "other.log").write_text("x\n")
+    (logs / "alias.log").symlink_to(logs / "room.log")
+    (logs / "outside.log").symlink_to(tmp_path / "secret.log")
+    (logs / "ward" / "far").symlink_to(tmp_path / "elsewhere", target_is_directory=True)
+    with running_server(tmp_path / "data", logs_dir=logs) as server, server.client() as client:
+        names = [log["name"] for log in client.get("/api/v1/logs").json()["logs"]]
+        assert names == ["alias.log", "room.log"]
+        refused = client.post("/api/v1/jobs", json={"log": "outside.log"})
+        assert refused.status_code == 400 and refused.json()["field"] == "log"

@@ -9,6 +9,7 @@ from prometheus_client import CONTENT_TYPE_LATEST
 from server.api.schemas import ConfigPublic, LogsPublic
 from server.routes.deps import SettingsDep, Viewer
 from server.routes.jobs import LOG_SUFFIXES
+from server.storage.files import is_inside
 
 router = APIRouter(tags=["operations"])
 
@@ -47,13 +48,15 @@ async def get_config(request: Request, settings: SettingsDep):
 
 @router.get("/api/v1/logs", response_model=LogsPublic)
 async def list_logs(settings: SettingsDep, principal: Viewer):
-    """Replayable logs in the logs folder (paths relative to it)."""
+    """Replayable logs in the logs folder (paths relative to it; no symlinks out of it)."""
     root = settings.resolved_logs_dir
     logs = []
     if root.is_dir():
         for path in sorted(root.rglob("*")):
             relative = path.relative_to(root)
             if any(part.startswith(".") for part in relative.parts):
+                continue
+            if not is_inside(root, path):  # a symlink out of the folder
                 continue
             if path.is_file() and path.suffix.lower() in LOG_SUFFIXES:
                 logs.append({"name": relative.as_posix(), "size": path.stat().st_size})

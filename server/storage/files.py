@@ -97,9 +97,15 @@ def resolve_under(root: Path, relative: str) -> Path:
         raise ValueError("hidden paths are not allowed")
     root = Path(root).resolve()
     resolved = (root / candidate).resolve()
-    if resolved != root and root not in resolved.parents:
+    if not is_inside(root, resolved):
         raise ValueError("path leaves the logs folder")
     return resolved
+
+
+def is_inside(root: Path, path: Path) -> bool:
+    """Whether ``path``, with its symlinks followed, lies in the folder ``root`` (resolved)."""
+    resolved = Path(path).resolve()
+    return resolved == root or root in resolved.parents
 
 
 def check_name(name: str) -> str:
