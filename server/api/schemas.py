@@ -8,8 +8,10 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from slamcore.types import ImuSample, Odometry
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-OptionalFinite = Annotated[float | None, Field(default=None, allow_inf_nan=False)]
+# Numbers are strict: JSON numbers only, so ``true`` or ``"1"`` is a 422, not 1.0.
+Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+OptionalFinite = Annotated[float | None, Field(default=None, strict=True, allow_inf_nan=False)]
+Reading = Annotated[float, Field(strict=True)]  # a range or intensity: NaN and inf allowed
 Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", max_length=64)]
 RobotId = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.:-]{0,63}$", max_length=64)]
 MAX_BEAMS = 16384
@@ -85,12 +87,12 @@ class ScanIn(Strict):
     """One laser scan. Geometry defaults to the session's laser; null/NaN/inf = no return."""
 
     timestamp: Finite
-    ranges: list[float | None] = Field(min_length=1, max_length=MAX_BEAMS)
+    ranges: list[Reading | None] = Field(min_length=1, max_length=MAX_BEAMS)
     angle_min: OptionalFinite = None
     angle_increment: OptionalFinite = None
     range_min: OptionalFinite = None
     range_max: OptionalFinite = None
-    intensities: list[float | None] | None = Field(None, max_length=MAX_BEAMS)
+    intensities: list[Reading | None] | None = Field(None, max_length=MAX_BEAMS)
 
 
 OdometryBody = OdometryIn | Annotated[list[OdometryIn], Field(min_length=1, max_length=MAX_BATCH)]
@@ -141,6 +143,7 @@ class InitialPoseSet(InitialPoseIn):
         None,
         gt=0,
         le=100,
+        strict=True,
         allow_inf_nan=False,
         description="Position std. dev., m (default: config).",
     )
@@ -148,6 +151,7 @@ class InitialPoseSet(InitialPoseIn):
         None,
         gt=0,
         le=10,
+        strict=True,
         allow_inf_nan=False,
         description="Heading std. dev., rad (default: config).",
     )
@@ -272,7 +276,10 @@ class MapsPublic(BaseModel):
 
 # --- jobs ----------------------------------------------------------------------------------
 
-Speed = Literal["realtime", "max"] | Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)]
+Speed = (
+    Literal["realtime", "max"]
+    | Annotated[float, Field(gt=0, le=1000, strict=True, allow_inf_nan=False)]
+)
 
 
 class JobCreate(Strict):
