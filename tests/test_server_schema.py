@@ -49,3 +49,32 @@ def test_integers_still_count_as_numbers(client, session_id):
     body = {"timestamp": 100, "x": 0, "y": 0, "theta": 0}
     response = client.post(f"/api/v1/sessions/{session_id}/odometry", json=body)
     assert response.status_code == 200, response.text
+
+
+DOCUMENTED_ERRORS = {
+    ("post", "/api/v1/sessions"): {"400", "404", "413", "422", "503"},
+    ("delete", "/api/v1/sessions/{session_id}"): {"400", "404", "409", "422"},
+    ("post", "/api/v1/sessions/{session_id}/scans"): {"400", "404", "409", "413", "422", "503"},
+    ("post", "/api/v1/sessions/{session_id}/odometry"): {"400", "404", "409", "413", "503"},
+    ("post", "/api/v1/checkpoints/{session_id}/resume"): {"400", "404", "503"},
+    ("post", "/api/v1/maps"): {"400", "404", "409", "413", "422"},
+    ("post", "/api/v1/maps/import"): {"400", "409", "413", "422"},
+    ("get", "/api/v1/maps/{map_id}.pgm"): {"404"},
+    ("post", "/api/v1/jobs"): {"400", "404", "413", "422"},
+    ("post", "/api/v1/jobs/upload"): {"400", "413", "422"},
+    ("post", "/api/v1/jobs/{job_id}/cancel"): {"404", "409"},
+    ("post", "/api/v1/orders/{order_id}/cancel"): {"404", "409"},
+    ("get", "/readyz"): {"503"},
+}
+
+
+def test_openapi_documents_the_error_statuses_each_route_answers(client):
+    paths = client.get("/openapi.json").json()["paths"]
+    for (method, path), codes in DOCUMENTED_ERRORS.items():
+        documented = set(paths[path][method]["responses"])
+        assert codes <= documented, (method, path, codes - documented)
+    public = {"/healthz", "/readyz", "/metrics", "/api/v1/config"}
+    for path, operations in paths.items():
+        for method, operation in operations.items():
+            if path not in public:
+                assert {"401", "403"} <= set(operation["responses"]), (method, path)

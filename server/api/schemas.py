@@ -395,3 +395,19 @@ class LogsPublic(BaseModel):
 class Problem(BaseModel):
     detail: str
     field: str | None = None
+
+
+PROBLEM_DESCRIPTIONS = {
+    400: "Bad data for this session or resource (`field` names it).",
+    401: "Missing or unknown bearer token.",
+    403: "This token's role or robot may not do this.",
+    404: "Unknown id (`field` names it).",
+    409: "Conflicts with the current state: a taken name, a timestamp going backwards, ...",
+    413: "Body or upload too large.",
+    503: "Busy: the session limit is reached, or the session is stopping.",
+}
+
+
+def problems(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses=`` entries for the error statuses a route answers."""
+    return {code: {"model": Problem, "description": PROBLEM_DESCRIPTIONS[code]} for code in codes}

@@ -14,13 +14,13 @@ from fastapi.responses import FileResponse
 from pydantic import ValidationError
 
 from server.api.auth import OperatorBeforeBodyRoute
-from server.api.schemas import JobCreate, JobPublic, JobsPublic
+from server.api.schemas import JobCreate, JobPublic, JobsPublic, problems
 from server.errors import BadInput, NotFound, TooLarge
 from server.routes.deps import JobsDep, Operator, SettingsDep, Viewer, config_error
 from server.sessions import engine_io
 from server.storage.files import TEMP_PREFIX, resolve_under
 
-router = APIRouter(prefix="/api/v1", tags=["jobs"])
+router = APIRouter(prefix="/api/v1", tags=["jobs"], responses=problems(401, 403))
 
 LOG_SUFFIXES = (".log", ".clf", ".carmen", ".gz", ".txt")
 UPLOAD_CHUNK = 1 << 20
@@ -44,7 +44,12 @@ def _under_logs(settings, relative: str, field: str) -> Path:
     return path
 
 
-@router.post("/jobs", response_model=JobPublic, status_code=status.HTTP_201_CREATED)
+@router.post(
+    "/jobs",
+    response_model=JobPublic,
+    status_code=status.HTTP_201_CREATED,
+    responses=problems(400, 404, 413),
+)
 async def create_job(body: JobCreate, jobs: JobsDep, settings: SettingsDep, principal: Operator):
     """Replay a log from the logs folder."""
     _check_config(body.config)
@@ -93,6 +98,7 @@ router.add_api_route(
     methods=["POST"],
     response_model=JobPublic,
     status_code=status.HTTP_201_CREATED,
+    responses=problems(400, 413),
     route_class_override=OperatorBeforeBodyRoute,
 )
 
@@ -123,19 +129,19 @@ async def list_jobs(jobs: JobsDep, principal: Viewer):
     return {"jobs": jobs.list()}
 
 
-@router.get("/jobs/{job_id}", response_model=JobPublic)
+@router.get("/jobs/{job_id}", response_model=JobPublic, responses=problems(404))
 async def get_job(job_id: str, jobs: JobsDep, principal: Viewer):
     """Progress (%, scans/s, ETA) and results of one job."""
     return jobs.get(job_id)
 
 
-@router.post("/jobs/{job_id}/cancel", response_model=JobPublic)
+@router.post("/jobs/{job_id}/cancel", response_model=JobPublic, responses=problems(404, 409))
 async def cancel_job(job_id: str, jobs: JobsDep, principal: Operator):
     """Ask a queued or running job to stop."""
     return jobs.cancel(job_id)
 
 
-@router.get("/jobs/{job_id}/trajectory", response_class=FileResponse)
+@router.get("/jobs/{job_id}/trajectory", response_class=FileResponse, responses=problems(404))
 async def get_job_trajectory(job_id: str, jobs: JobsDep, principal: Viewer):
     """The job's estimated trajectory as a TUM file."""
     path = jobs.trajectory_path(job_id)

@@ -9,16 +9,21 @@ from fastapi import APIRouter, File, Form, UploadFile, status
 from fastapi.responses import FileResponse
 
 from server.api.auth import OperatorBeforeBodyRoute
-from server.api.schemas import MapCreate, MapPublic, MapsPublic, Name
+from server.api.schemas import MapCreate, MapPublic, MapsPublic, Name, problems
 from server.errors import TooLarge
 from server.routes.deps import ManagerDep, MapsDep, Operator, SettingsDep, Viewer
 from server.routes.sessions import save_session_map
 from server.storage.maps import MEDIA_TYPES, public_map
 
-router = APIRouter(prefix="/api/v1", tags=["maps"])
+router = APIRouter(prefix="/api/v1", tags=["maps"], responses=problems(401, 403))
 
 
-@router.post("/maps", response_model=MapPublic, status_code=status.HTTP_201_CREATED)
+@router.post(
+    "/maps",
+    response_model=MapPublic,
+    status_code=status.HTTP_201_CREATED,
+    responses=problems(400, 404, 409, 413),
+)
 async def create_map(body: MapCreate, manager: ManagerDep, maps: MapsDep, principal: Operator):
     """Save a session's current map under a name (ROS YAML + PGM, PNG preview, trajectory)."""
     session = manager.get(body.session_id)
@@ -62,6 +67,7 @@ router.add_api_route(
     methods=["POST"],
     response_model=MapPublic,
     status_code=status.HTTP_201_CREATED,
+    responses=problems(400, 409, 413),
     route_class_override=OperatorBeforeBodyRoute,
 )
 
@@ -84,17 +90,17 @@ for _kind in ("yaml", "pgm", "png"):
         response_class=FileResponse,
         name=f"get_map_{_kind}",
         summary=f"The map's {_kind.upper()} file",
-        responses={200: {"content": {MEDIA_TYPES[_kind]: {}}}},
+        responses={200: {"content": {MEDIA_TYPES[_kind]: {}}}} | problems(404),
     )
 
 
-@router.get("/maps/{map_id}", response_model=MapPublic)
+@router.get("/maps/{map_id}", response_model=MapPublic, responses=problems(404))
 async def get_map(map_id: str, maps: MapsDep, principal: Viewer):
     """Metadata of one saved map."""
     return public_map(maps.get(map_id))
 
 
-@router.delete("/maps/{map_id}", status_code=status.HTTP_204_NO_CONTENT)
+@router.delete("/maps/{map_id}", status_code=status.HTTP_204_NO_CONTENT, responses=problems(404))
 async def delete_map(map_id: str, maps: MapsDep, principal: Operator):
     """Delete a saved map and its files."""
     await asyncio.to_thread(maps.delete, map_id)

@@ -6,7 +6,7 @@ from fastapi import APIRouter, Request, Response, status
 from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST
 
-from server.api.schemas import ConfigPublic, LogsPublic
+from server.api.schemas import ConfigPublic, LogsPublic, problems
 from server.routes.deps import SettingsDep, Viewer
 from server.routes.jobs import LOG_SUFFIXES
 from server.storage.files import is_inside
@@ -20,7 +20,7 @@ async def healthz():
     return {"status": "ok"}
 
 
-@router.get("/readyz")
+@router.get("/readyz", responses={503: {"description": "Warming up, or the warm-up failed."}})
 async def readyz(request: Request):
     """Ready once the numba kernels are compiled and an engine ran (503 before, or on failure)."""
     finished = request.app.state.ready.is_set()
@@ -46,7 +46,7 @@ async def get_config(request: Request, settings: SettingsDep):
     }
 
 
-@router.get("/api/v1/logs", response_model=LogsPublic)
+@router.get("/api/v1/logs", response_model=LogsPublic, responses=problems(401, 403))
 async def list_logs(settings: SettingsDep, principal: Viewer):
     """Replayable logs in the logs folder (paths relative to it; no symlinks out of it)."""
     root = settings.resolved_logs_dir

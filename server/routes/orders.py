@@ -7,11 +7,11 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, status
 
 from server.api.auth import Principal, principal_for_request
-from server.api.schemas import OrderCreate, OrderPublic, OrdersPublic
+from server.api.schemas import OrderCreate, OrderPublic, OrdersPublic, problems
 from server.features.orders import OrderBook
 from server.routes.deps import Operator
 
-router = APIRouter(prefix="/api/v1", tags=["orders"])
+router = APIRouter(prefix="/api/v1", tags=["orders"], responses=problems(401, 403))
 
 
 def get_orders(request: Request) -> OrderBook:
@@ -27,7 +27,12 @@ def _readable(principal: Principal, robot_id: str) -> None:
         raise HTTPException(status.HTTP_403_FORBIDDEN, "this token may not read this order")
 
 
-@router.post("/orders", response_model=OrderPublic, status_code=status.HTTP_201_CREATED)
+@router.post(
+    "/orders",
+    response_model=OrderPublic,
+    status_code=status.HTTP_201_CREATED,
+    responses=problems(413),
+)
 async def create_order(body: OrderCreate, orders: OrdersDep, principal: Operator):
     """Give a robot a delivery: go to the pickup, then to the drop-off."""
     return orders.create(
@@ -47,7 +52,7 @@ async def list_orders(
     return {"orders": orders.list(robot_id)}
 
 
-@router.get("/orders/{order_id}", response_model=OrderPublic)
+@router.get("/orders/{order_id}", response_model=OrderPublic, responses=problems(403, 404))
 async def get_order(order_id: str, orders: OrdersDep, principal: AnyRole):
     """One order with its nodes and progress."""
     order = orders.get(order_id)
@@ -55,7 +60,7 @@ async def get_order(order_id: str, orders: OrdersDep, principal: AnyRole):
     return order
 
 
-@router.post("/orders/{order_id}/cancel", response_model=OrderPublic)
+@router.post("/orders/{order_id}/cancel", response_model=OrderPublic, responses=problems(404, 409))
 async def cancel_order(order_id: str, orders: OrdersDep, principal: Operator):
     """Cancel an open order."""
     return orders.cancel(order_id)

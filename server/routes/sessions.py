@@ -20,6 +20,7 @@ from server.api.schemas import (
     SessionCreate,
     SessionPublic,
     SessionsPublic,
+    problems,
 )
 from server.errors import BadInput, Conflict
 from server.routes.deps import (
@@ -37,12 +38,17 @@ from server.sessions.ingest_queue import QueueClosed
 from server.sessions.session import Session
 from slamcore.types import LaserSpec, Pose2D
 
-router = APIRouter(prefix="/api/v1", tags=["sessions"])
+router = APIRouter(prefix="/api/v1", tags=["sessions"], responses=problems(401, 403))
 
 WAIT_TIMEOUT_S = 30.0
 
 
-@router.post("/sessions", response_model=SessionPublic, status_code=status.HTTP_201_CREATED)
+@router.post(
+    "/sessions",
+    response_model=SessionPublic,
+    status_code=status.HTTP_201_CREATED,
+    responses=problems(400, 404, 413, 503),
+)
 async def create_session(
     body: SessionCreate, manager: ManagerDep, maps: MapsDep, principal: AnyRole
 ):
@@ -84,7 +90,11 @@ async def create_session(
     return session.public()
 
 
-@router.post("/sessions/{session_id}/initial_pose", response_model=SessionPublic)
+@router.post(
+    "/sessions/{session_id}/initial_pose",
+    response_model=SessionPublic,
+    responses=problems(400, 404, 409, 413),
+)
 async def set_initial_pose(
     session_id: str, body: InitialPoseSet, manager: ManagerDep, principal: AnyRole
 ):
@@ -99,7 +109,11 @@ async def set_initial_pose(
     return session.public()
 
 
-@router.post("/sessions/{session_id}/global_localization", response_model=SessionPublic)
+@router.post(
+    "/sessions/{session_id}/global_localization",
+    response_model=SessionPublic,
+    responses=problems(400, 404, 409),
+)
 async def start_global_localization(session_id: str, manager: ManagerDep, principal: AnyRole):
     """Spread a localization session's particles over the map's free space (AMCL's service)."""
     session = session_for_ingest(manager, session_id, principal)
@@ -130,13 +144,15 @@ async def list_sessions(manager: ManagerDep, principal: AnyRole):
     return {"sessions": sessions}
 
 
-@router.get("/sessions/{session_id}", response_model=SessionPublic)
+@router.get("/sessions/{session_id}", response_model=SessionPublic, responses=problems(404))
 async def get_session(session_id: str, manager: ManagerDep, principal: AnyRole):
     """Status and statistics of one session."""
     return session_for_read(manager, session_id, principal).public()
 
 
-@router.delete("/sessions/{session_id}", response_model=SessionPublic)
+@router.delete(
+    "/sessions/{session_id}", response_model=SessionPublic, responses=problems(400, 404, 409)
+)
 async def delete_session(
     session_id: str,
     manager: ManagerDep,
@@ -168,7 +184,9 @@ async def save_session_map(session: Session, maps, name: str) -> dict:
     return await asyncio.to_thread(maps.save_grid, name, grid, trajectory, "session", session.id)
 
 
-@router.get("/sessions/{session_id}/pose", response_model=PosePublic | None)
+@router.get(
+    "/sessions/{session_id}/pose", response_model=PosePublic | None, responses=problems(404)
+)
 async def get_pose(session_id: str, manager: ManagerDep, principal: AnyRole):
     """The latest pose of the session (null before the first scan)."""
     return session_for_read(manager, session_id, principal).pose_dict()
@@ -180,7 +198,11 @@ async def list_checkpoints(manager: ManagerDep, principal: Viewer):
     return {"checkpoints": await asyncio.to_thread(manager.checkpoints)}
 
 
-@router.post("/checkpoints/{session_id}/resume", response_model=SessionPublic)
+@router.post(
+    "/checkpoints/{session_id}/resume",
+    response_model=SessionPublic,
+    responses=problems(400, 404, 503),
+)
 async def resume_session(session_id: str, manager: ManagerDep, principal: Operator):
     """Resume a stored session from its last checkpoint, under the same id."""
     session = await asyncio.to_thread(manager.resume, session_id)
@@ -200,7 +222,11 @@ def _result(session: Session, accepted: int, poses=None) -> dict:
     }
 
 
-@router.post("/sessions/{session_id}/odometry", response_model=IngestResult)
+@router.post(
+    "/sessions/{session_id}/odometry",
+    response_model=IngestResult,
+    responses=problems(400, 404, 409, 413, 503),
+)
 async def post_odometry(
     session_id: str, body: OdometryBody, manager: ManagerDep, principal: AnyRole
 ):
@@ -212,7 +238,11 @@ async def post_odometry(
     return _result(session, len(messages))
 
 
-@router.post("/sessions/{session_id}/imu", response_model=IngestResult)
+@router.post(
+    "/sessions/{session_id}/imu",
+    response_model=IngestResult,
+    responses=problems(400, 404, 409, 413, 503),
+)
 async def post_imu(session_id: str, body: ImuBody, manager: ManagerDep, principal: AnyRole):
     """IMU samples: one message or a list (time-ordered)."""
     session = session_for_ingest(manager, session_id, principal)
@@ -222,7 +252,11 @@ async def post_imu(session_id: str, body: ImuBody, manager: ManagerDep, principa
     return _result(session, len(messages))
 
 
-@router.post("/sessions/{session_id}/scans", response_model=IngestResult)
+@router.post(
+    "/sessions/{session_id}/scans",
+    response_model=IngestResult,
+    responses=problems(400, 404, 409, 413, 503),
+)
 async def post_scans(
     session_id: str,
     body: ScanBody,
