@@ -48,7 +48,7 @@ class MapStore:
         self.root.mkdir(parents=True, exist_ok=True)
         self.store = store
         self._saving: set[str] = set()
-        self._saving_lock = threading.Lock()
+        self._saving_lock = threading.RLock()
 
     def reconcile(self) -> None:
         """Drop half-written folders, index complete folders, forget rows without files."""
@@ -60,30 +60,27 @@ class MapStore:
             if folder.is_dir() and meta_path.exists() and self.store.get_map(folder.name) is None:
                 meta = json.loads(meta_path.read_text())
                 if not self.store.insert_map(meta["id"], meta["name"], meta):
-                    log.warning("map folder %s: the name %r belongs to another map; not indexed",
-                                folder.name, meta["name"])  # fmt: skip
+                    name = meta["name"]
+                    log.warning("map %s not indexed: its name %r is taken", folder.name, name)
         for meta in self.store.list_maps():
             if not (self.root / meta["id"] / "meta.json").exists():
                 self.store.delete_map(meta["id"])
 
     def check_available(self, name: str) -> None:
-        """Raise :class:`BadInput` for a bad name, :class:`Conflict` for a taken one."""
+        """Raise :class:`BadInput` for a bad name, :class:`Conflict` for one saved or in saving."""
         try:
             check_name(name)
         except ValueError as exc:
             raise BadInput(str(exc), "name") from None
         with self._saving_lock:
-            saving = name in self._saving
-        if saving or self.store.map_name_taken(name):
-            raise Conflict(f"a map named {name!r} exists", "name")
+            if name in self._saving or self.store.map_name_taken(name):
+                raise Conflict(f"a map named {name!r} exists", "name")
 
     @contextlib.contextmanager
     def _reserved(self, name: str) -> Iterator[None]:
         """Hold ``name`` for one save; a second save under it meanwhile gets :class:`Conflict`."""
-        self.check_available(name)
         with self._saving_lock:
-            if name in self._saving or self.store.map_name_taken(name):
-                raise Conflict(f"a map named {name!r} exists", "name")
+            self.check_available(name)
             self._saving.add(name)
         try:
             yield
@@ -109,7 +106,15 @@ class MapStore:
         with self._reserved(name):
             return self._write(name, grid, trajectory, source, source_session, extra)
 
-    def _write(self, name, grid, trajectory, source, source_session, extra) -> dict[str, Any]:
+    def _write(
+        self,
+        name: str,
+        grid: OccupancyGrid,
+        trajectory: np.ndarray | None,
+        source: str,
+        source_session: str | None,
+        extra: dict[str, Any] | None,
+    ) -> dict[str, Any]:
         map_id = uuid.uuid4().hex[:12]
         trajectory = np.zeros((0, 4)) if trajectory is None else np.asarray(trajectory)
         meta = {
