@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import io
 import json
+import socket
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -231,3 +234,143 @@ def test_restart_after_a_crash_mid_save_cleans_up_and_reindexes(tmp_path):
         assert [m["id"] for m in maps] == [saved["id"]]
         assert client.get(saved["files"]["pgm"]).status_code == 200
         assert not half.exists()
+
+
+def test_concurrent_saves_under_one_name_acknowledge_exactly_one(tmp_path):
+    with running_server(tmp_path) as server:
+        session_id = _drive(server, "racer", 15)
+        body = {"session_id": session_id, "name": "ward-7"}
+
+        def save(_):
+            with server.client() as client:
+                return client.post("/api/v1/maps", json=body)
+
+        with ThreadPoolExecutor(8) as pool:
+            responses = list(pool.map(save, range(8)))
+        codes = sorted(r.status_code for r in responses)
+        assert codes == [201] + [409] * 7, [r.text for r in responses]
+        for response in responses:
+            if response.status_code == 409:
+                assert response.json()["field"] == "name" and "ward-7" in response.json()["detail"]
+        (winner,) = [r.json() for r in responses if r.status_code == 201]
+        with server.client() as client:
+            assert client.get(f"/api/v1/maps/{winner['id']}").status_code == 200
+            assert client.get(winner["files"]["pgm"]).status_code == 200
+    folders = [p.name for p in (tmp_path / "maps").iterdir()]
+    assert folders == [winner["id"]]
+    with running_server(tmp_path) as server, server.client() as client:
+        maps = client.get("/api/v1/maps").json()["maps"]
+        assert [(m["id"], m["name"]) for m in maps] == [(winner["id"], "ward-7")]
+
+
+def test_saving_a_map_before_any_scan_is_a_conflict_and_leaves_the_session_running(tmp_path):
+    with running_server(tmp_path) as server, server.client() as client:
+        body = {"robot_id": "fresh", "laser": LASER, "config": FAST_CONFIG}
+        session_id = client.post("/api/v1/sessions", json=body).json()["id"]
+        saved = client.post("/api/v1/maps", json={"session_id": session_id, "name": "empty"})
+        assert saved.status_code == 409, saved.text
+        assert saved.json()["field"] == "session_id" and "no map yet" in saved.json()["detail"]
+        stopped = client.delete(f"/api/v1/sessions/{session_id}?save_map_as=empty")
+        assert stopped.status_code == 409, stopped.text
+        assert client.get(f"/api/v1/sessions/{session_id}").json()["status"] == "running"
+        assert client.get("/api/v1/maps").json()["maps"] == []
+        assert client.delete(f"/api/v1/sessions/{session_id}").status_code == 200
+
+
+def test_a_log_name_longer_than_a_file_name_can_be_is_a_422_naming_the_field(tmp_path):
+    with running_server(tmp_path) as server, server.client() as client:
+        for field, value in (("log", "a" * 300), ("ground_truth", "intel/" + "b" * 300)):
+            body = {"log": "room.log", field: value}
+            response = client.post("/api/v1/jobs", json=body)
+            assert response.status_code == 422, response.text
+            assert response.json()["field"] == field
+
+
+def _png(width: int, height: int) -> bytes:
+    buffer = io.BytesIO()
+    Image.new("L", (width, height), 254).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _import(client, name: str, image: bytes, resolution=0.05, origin=(0.0, 0.0, 0.0)):
+    description = {"image": "map.png", "resolution": resolution, "origin": list(origin),
+                   "negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196}  # fmt: skip
+    files = {"yaml_file": ("map.yaml", yaml.safe_dump(description).encode()),
+             "image_file": ("map.png", image)}  # fmt: skip
+    return client.post("/api/v1/maps/import", data={"name": name}, files=files)
+
+
+def test_map_import_refuses_too_many_cells_before_decoding_and_bounds_resolution_and_origin(
+    tmp_path,
+):
+    with running_server(tmp_path, max_import_cells=10_000) as server, server.client() as client:
+        assert _import(client, "small", _png(100, 100)).status_code == 201
+        refused = _import(client, "big", _png(101, 100))
+        assert refused.status_code == 413, refused.text
+        assert refused.json()["field"] == "image_file" and "10000" in refused.json()["detail"]
+        for field, value in (("resolution", 1e-9), ("resolution", 1000.0), ("origin", 1e12)):
+            options = {"resolution": value} if field == "resolution" else {"origin": (value, 0, 0)}
+            response = _import(client, f"bad-{field}", _png(10, 10), **options)
+            assert response.status_code == 400, response.text
+            assert response.json()["field"] == f"yaml_file.{field}"
+        assert [m["name"] for m in client.get("/api/v1/maps").json()["maps"]] == ["small"]
+
+
+def test_png_bomb_import_is_refused_at_once_by_the_default_cell_cap(tmp_path):
+    bomb = _png(9000, 9000)  # 81 M cells in about 100 kB
+    assert len(bomb) < 200_000
+    with running_server(tmp_path) as server, server.client() as client:
+        started = time.monotonic()
+        response = _import(client, "bomb", bomb)
+        assert response.status_code == 413, response.text
+        assert time.monotonic() - started < 2.0
+
+
+def _status_before_the_body_is_sent(url: str, path: str, token: str | None) -> int | None:
+    """Send an upload's headers and its first 64 kB of 8 MB; the status that comes back (None
+    if the server waits for the rest of the body)."""
+    host, port = url.removeprefix("http://").split(":")
+    auth = f"Authorization: Bearer {token}\r\n" if token else ""
+    head = (f"POST {path} HTTP/1.1\r\nHost: {host}\r\n{auth}Content-Length: {8 << 20}\r\n"
+            "Content-Type: multipart/form-data; boundary=xyz\r\n\r\n"
+            "--xyz\r\nContent-Disposition: form-data; name=\"file\"; filename=\"a.log\"\r\n"
+            "Content-Type: application/octet-stream\r\n\r\n")  # fmt: skip
+    with socket.create_connection((host, int(port)), timeout=5) as sock:
+        sock.sendall(head.encode() + b"x" * 65536)
+        try:
+            status_line = sock.recv(4096).split(b"\r\n", 1)[0]
+        except TimeoutError:
+            return None
+    return int(status_line.split()[1])
+
+
+def test_unauthenticated_uploads_are_refused_before_the_body_is_read(tmp_path):
+    tokens = {"operator_tokens": ["op-token"], "viewer_tokens": ["view-token"]}
+    with running_server(tmp_path, **tokens) as server:
+        before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+        for path in ("/api/v1/jobs/upload", "/api/v1/maps/import"):
+            assert _status_before_the_body_is_sent(server.url, path, None) == 401
+            assert _status_before_the_body_is_sent(server.url, path, "view-token") == 403
+        with server.client() as client:
+            upload = client.post("/api/v1/jobs/upload", files={"file": ("a.log", b"x" * 50_000)})
+            assert upload.status_code == 401
+        assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+        with server.client("op-token") as client:
+            assert _import(client, "allowed", _png(10, 10)).status_code == 201
+
+
+def test_log_list_hides_symlinks_that_lead_out_of_the_logs_folder(tmp_path):
+    logs = tmp_path / "logs"
+    (logs / "ward").mkdir(parents=True)
+    (logs / "room.log").write_text("x\n")
+    (tmp_path / "secret.log").write_text("not for viewers\n")
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "other.log").write_text("x\n")
+    (logs / "alias.log").symlink_to(logs / "room.log")
+    (logs / "outside.log").symlink_to(tmp_path / "secret.log")
+    (logs / "ward" / "far").symlink_to(tmp_path / "elsewhere", target_is_directory=True)
+    with running_server(tmp_path / "data", logs_dir=logs) as server, server.client() as client:
+        names = [log["name"] for log in client.get("/api/v1/logs").json()["logs"]]
+        assert names == ["alias.log", "room.log"]
+        refused = client.post("/api/v1/jobs", json={"log": "outside.log"})
+        assert refused.status_code == 400 and refused.json()["field"] == "log"

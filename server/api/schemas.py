@@ -4,16 +4,28 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from slamcore.types import ImuSample, Odometry
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-OptionalFinite = Annotated[float | None, Field(default=None, allow_inf_nan=False)]
+# Numbers are strict: JSON numbers only, so ``true`` or ``"1"`` is a 422, not 1.0.
+Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+OptionalFinite = Annotated[float | None, Field(default=None, strict=True, allow_inf_nan=False)]
+Reading = Annotated[float, Field(strict=True)]  # a range or intensity: NaN and inf allowed
 Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", max_length=64)]
 RobotId = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.:-]{0,63}$", max_length=64)]
 MAX_BEAMS = 16384
 MAX_BATCH = 2000
+NAME_MAX_BYTES = 255  # longest file or folder name (Linux NAME_MAX)
+
+
+def _check_path_parts(path: str) -> str:
+    if any(len(part.encode()) > NAME_MAX_BYTES for part in path.split("/")):
+        raise ValueError(f"each part of the path must be at most {NAME_MAX_BYTES} bytes")
+    return path
+
+
+LogPath = Annotated[str, Field(max_length=512), AfterValidator(_check_path_parts)]
 
 
 class Strict(BaseModel):
@@ -75,12 +87,12 @@ class ScanIn(Strict):
     """One laser scan. Geometry defaults to the session's laser; null/NaN/inf = no return."""
 
     timestamp: Finite
-    ranges: list[float | None] = Field(min_length=1, max_length=MAX_BEAMS)
+    ranges: list[Reading | None] = Field(min_length=1, max_length=MAX_BEAMS)
     angle_min: OptionalFinite = None
     angle_increment: OptionalFinite = None
     range_min: OptionalFinite = None
     range_max: OptionalFinite = None
-    intensities: list[float | None] | None = Field(None, max_length=MAX_BEAMS)
+    intensities: list[Reading | None] | None = Field(None, max_length=MAX_BEAMS)
 
 
 OdometryBody = OdometryIn | Annotated[list[OdometryIn], Field(min_length=1, max_length=MAX_BATCH)]
@@ -131,6 +143,7 @@ class InitialPoseSet(InitialPoseIn):
         None,
         gt=0,
         le=100,
+        strict=True,
         allow_inf_nan=False,
         description="Position std. dev., m (default: config).",
     )
@@ -138,6 +151,7 @@ class InitialPoseSet(InitialPoseIn):
         None,
         gt=0,
         le=10,
+        strict=True,
         allow_inf_nan=False,
         description="Heading std. dev., rad (default: config).",
     )
@@ -262,15 +276,18 @@ class MapsPublic(BaseModel):
 
 # --- jobs ----------------------------------------------------------------------------------
 
-Speed = Literal["realtime", "max"] | Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)]
+Speed = (
+    Literal["realtime", "max"]
+    | Annotated[float, Field(gt=0, le=1000, strict=True, allow_inf_nan=False)]
+)
 
 
 class JobCreate(Strict):
     """Replay a log from the data folder (path relative to the logs folder)."""
 
-    log: str = Field(max_length=512, description="Log path relative to the logs folder.")
-    ground_truth: str | None = Field(
-        None, max_length=512, description="Relations or TUM file relative to the logs folder."
+    log: LogPath = Field(description="Log path relative to the logs folder.")
+    ground_truth: LogPath | None = Field(
+        None, description="Relations or TUM file relative to the logs folder."
     )
     relations_offset: Finite = Field(
         0.0, description="Seconds subtracted from relation stamps (FR079: 1211.40)."
@@ -378,3 +395,19 @@ class LogsPublic(BaseModel):
 class Problem(BaseModel):
     detail: str
     field: str | None = None
+
+
+PROBLEM_DESCRIPTIONS = {
+    400: "Bad data for this session or resource (`field` names it).",
+    401: "Missing or unknown bearer token.",
+    403: "This token's role or robot may not do this.",
+    404: "Unknown id (`field` names it).",
+    409: "Conflicts with the current state: a taken name, a timestamp going backwards, ...",
+    413: "Body or upload too large.",
+    503: "Busy: the session limit is reached, or the session is stopping.",
+}
+
+
+def problems(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses=`` entries for the error statuses a route answers."""
+    return {code: {"model": Problem, "description": PROBLEM_DESCRIPTIONS[code]} for code in codes}
