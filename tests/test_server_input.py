@@ -176,6 +176,17 @@ def test_bad_websocket_messages_get_error_replies_and_keep_the_connection(server
         assert reply["type"] == "pose" and reply["id"] == "last"
 
 
+def test_a_binary_websocket_frame_gets_an_error_reply_and_keeps_the_connection(server, session_id):
+    with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
+        robot.send(b"\x00\x01 not text")
+        reply = json.loads(robot.recv(timeout=10))
+        assert reply["type"] == "error" and reply["status"] == 400
+        assert "binary" in reply["message"]
+        robot.send(json.dumps({"type": "scan", "id": "after-binary", **_scan(96.0)}))
+        reply = json.loads(robot.recv(timeout=30))
+        assert reply["type"] == "pose" and reply["id"] == "after-binary"
+
+
 def test_websocket_to_unknown_session_is_closed_with_4404(server):
     with connect(f"{server.ws_url}/api/v1/sessions/nope/ingest") as robot:
         with pytest.raises(Exception) as excinfo:

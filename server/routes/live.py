@@ -98,8 +98,14 @@ async def ingest_socket(websocket: WebSocket, session_id: str):
     send_task = asyncio.create_task(sender())
     try:
         while True:
-            text = await websocket.receive_text()
-            reply = _handle(session, text, answer, pending)
+            frame = await websocket.receive()
+            if frame["type"] == "websocket.disconnect":
+                break
+            text = frame.get("text")
+            if text is None:  # a binary frame: the protocol is JSON text, answer and go on
+                reply = _error(400, "binary frames are not supported: send JSON text", None, None)
+            else:
+                reply = _handle(session, text, answer, pending)
             if reply is not None:
                 await outbox.put(reply)
     except (WebSocketDisconnect, RuntimeError):
@@ -156,9 +162,9 @@ async def stream_socket(websocket: WebSocket, session_id: str):
     session.watch(+1)
 
     async def drain() -> None:
-        # Viewers send nothing we need; reading notices when they leave.
-        while True:
-            await websocket.receive_text()
+        # Viewers send nothing we need (text or binary); reading notices when they leave.
+        while (await websocket.receive())["type"] != "websocket.disconnect":
+            pass
 
     reader = asyncio.create_task(drain())
     writer = asyncio.create_task(client.run())
