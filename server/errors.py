@@ -2,7 +2,8 @@
 
 Schema errors are FastAPI's 422 (naming the field). Everything here is a well-formed request the
 current state cannot accept: 400 (bad data for this session), 404 (unknown id), 409 (conflict,
-e.g. a timestamp going backwards or a taken name), 413 (too large), 503 (busy / full).
+e.g. a timestamp going backwards or a taken name), 413 (too large), 422 (a value the schema
+allows but the session cannot believe, e.g. a timestamp far in the future), 503 (busy / full).
 """
 
 from __future__ import annotations
@@ -31,6 +32,10 @@ class Conflict(ServiceError):
 
 class TooLarge(ServiceError):
     status_code = 413
+
+
+class Unprocessable(ServiceError):
+    status_code = 422
 
 
 class Unavailable(ServiceError):

@@ -73,6 +73,15 @@ class Settings(BaseSettings):
         32, ge=1, le=100_000, description="Unprocessed scans a session queues before dropping."
     )
     max_sessions: int = Field(64, ge=1, description="Live sessions at most (jobs included).")
+    max_time_jump_s: float | None = Field(
+        60.0,
+        gt=0,
+        description=(
+            "Live ingest: a timestamp (s) may run ahead of the session's newest accepted stamp by "
+            "at most this plus the wall time since that stamp arrived; further is refused (422). "
+            "None = no bound. Replay jobs are not bound (logs have gaps)."
+        ),
+    )
     max_concurrent_jobs: int = Field(1, ge=1, description="Replay jobs that run at once.")
     stream_map_hz: float = Field(2.0, gt=0, le=30, description="Map delta rate per viewer.")
     stream_pose_hz: float = Field(20.0, gt=0, le=100, description="Pose rate per viewer.")

@@ -90,6 +90,57 @@ def test_timestamps_going_backwards_are_409(client, session_id):
     assert response.status_code == 409 and "backwards" in response.json()["detail"]
 
 
+def _rejected_scans_metric(client) -> float:
+    for line in client.get("/metrics").text.splitlines():
+        if line.startswith('slam_messages_rejected_total{kind="scan"}'):
+            return float(line.split()[-1])
+    return 0.0
+
+
+def test_a_far_future_timestamp_is_422_naming_it_and_the_session_goes_on(server, client):
+    body = {"robot_id": "time-traveller", "laser": LASER, "config": FAST_CONFIG}
+    session = client.post("/api/v1/sessions", json=body).json()["id"]
+    scans = f"/api/v1/sessions/{session}/scans?wait=true"
+    assert client.post(scans, json=_scan(10.0)).status_code == 200
+    rejected_before = _rejected_scans_metric(client)
+    response = client.post(scans, json=_scan(1e15))
+    assert response.status_code == 422, response.text
+    assert response.json()["field"] == "timestamp" and "ahead" in response.json()["detail"]
+    odometry = {"timestamp": 1e15, "x": 0.0, "y": 0.0, "theta": 0.0}
+    response = client.post(f"/api/v1/sessions/{session}/odometry", json=odometry)
+    assert response.status_code == 422 and response.json()["field"] == "timestamp"
+    with connect(f"{server.ws_url}/api/v1/sessions/{session}/ingest") as robot:
+        robot.send(json.dumps({"type": "scan", "id": "future", **_scan(2e15)}))
+        reply = json.loads(robot.recv(timeout=10))
+        assert reply["type"] == "error" and reply["status"] == 422
+        assert reply["field"] == "timestamp"
+    response = client.post(scans, json=_scan(10.1))  # real scans still go through
+    assert response.status_code == 200 and response.json()["poses"][0] is not None
+    assert client.post(scans, json=_scan(50.0)).status_code == 200  # a gap under the bound
+    public = client.get(f"/api/v1/sessions/{session}").json()
+    assert public["stats"]["scans_rejected"] == 2 and public["stats"]["scans_processed"] == 3
+    assert _rejected_scans_metric(client) == rejected_before + 2
+    assert client.delete(f"/api/v1/sessions/{session}").status_code == 200
+
+
+def test_a_batch_with_one_bad_message_is_refused_whole(client):
+    body = {"robot_id": "batch-robot", "laser": LASER, "config": FAST_CONFIG}
+    session = client.post("/api/v1/sessions", json=body).json()["id"]
+    odometry = [{"timestamp": t, "x": 0.0, "y": 0.0, "theta": 0.0} for t in (10.0, 11.0, 5.0)]
+    response = client.post(f"/api/v1/sessions/{session}/odometry", json=odometry)
+    assert response.status_code == 409 and response.json()["field"] == "timestamp"
+    scans = [_scan(12.0), _scan(13.0, [1.0] * 3)]
+    assert client.post(f"/api/v1/sessions/{session}/scans", json=scans).status_code == 400
+    stats = client.get(f"/api/v1/sessions/{session}").json()["stats"]
+    assert stats["odometry_received"] == 0 and stats["scans_received"] == 0
+    # Nothing of the refused batches counts: earlier stamps are still accepted.
+    response = client.post(f"/api/v1/sessions/{session}/odometry", json=odometry[2])
+    assert response.status_code == 200
+    response = client.post(f"/api/v1/sessions/{session}/scans?wait=true", json=_scan(6.0))
+    assert response.status_code == 200 and response.json()["poses"][0] is not None
+    assert client.delete(f"/api/v1/sessions/{session}").status_code == 200
+
+
 def test_nan_and_inf_ranges_mean_no_return_and_give_a_pose(client, session_id):
     ranges = [None, math.nan, math.inf] + [2.5] * (N_BEAMS - 3)
     body = json.dumps(_scan(60.0, ranges))  # Python writes NaN/Infinity literals

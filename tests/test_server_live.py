@@ -144,7 +144,7 @@ def test_rest_ingest_takes_batches_and_returns_poses_when_asked(server):
         assert response.status_code == 200, response.text
         poses = response.json()["poses"]
         assert len(poses) == 5 and all(p is not None for p in poses)
-        imu = {"timestamp": 200.0, "gyro_z": 0.01}
+        imu = {"timestamp": 101.0, "gyro_z": 0.01}
         assert client.post(f"/api/v1/sessions/{session_id}/imu", json=imu).status_code == 200
         pose = client.get(f"/api/v1/sessions/{session_id}/pose").json()
         assert pose["timestamp"] == pytest.approx(scans[-1]["timestamp"])

@@ -206,21 +206,19 @@ def _result(session: Session, accepted: int, poses=None) -> dict:
 async def post_odometry(
     session_id: str, body: OdometryBody, manager: ManagerDep, principal: AnyRole
 ):
-    """Wheel odometry: one message or a list (time-ordered)."""
+    """Wheel odometry: one message or a list (time-ordered; taken whole or not at all)."""
     session = session_for_ingest(manager, session_id, principal)
     messages = body if isinstance(body, list) else [body]
-    for message in messages:
-        session.submit(message.to_message())
+    session.submit_many([message.to_message() for message in messages])  # all or none
     return _result(session, len(messages))
 
 
 @router.post("/sessions/{session_id}/imu", response_model=IngestResult)
 async def post_imu(session_id: str, body: ImuBody, manager: ManagerDep, principal: AnyRole):
-    """IMU samples: one message or a list (time-ordered)."""
+    """IMU samples: one message or a list (time-ordered; taken whole or not at all)."""
     session = session_for_ingest(manager, session_id, principal)
     messages = body if isinstance(body, list) else [body]
-    for message in messages:
-        session.submit(message.to_message())
+    session.submit_many([message.to_message() for message in messages])  # all or none
     return _result(session, len(messages))
 
 
@@ -232,10 +230,10 @@ async def post_scans(
     principal: AnyRole,
     wait: Annotated[bool, Query(description="Wait for and return the pose of each scan.")] = False,
 ):
-    """Laser scans: one or a list. With ``wait=true`` the poses they produced come back."""
+    """Laser scans: one or a list (all or none). With ``wait=true`` their poses come back."""
     session = session_for_ingest(manager, session_id, principal)
     messages = body if isinstance(body, list) else [body]
-    futures = [session.submit_scan(message.model_dump()) for message in messages]
+    futures = session.submit_scans([message.model_dump() for message in messages])  # all or none
     poses = None
     if wait:
         poses = []

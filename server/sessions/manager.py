@@ -126,6 +126,7 @@ class SessionManager:
             job_id=job_id,
             seed=seed,
             memory_cap_mb=self.settings.session_memory_mb if mode == "mapping" else None,
+            max_time_jump_s=self.settings.max_time_jump_s if job_id is None else None,
         )
         session.map_id = map_id
         with self._lock:

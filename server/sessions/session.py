@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from server.errors import BadInput, Conflict, Unavailable
+from server.errors import BadInput, Conflict, Unavailable, Unprocessable
 from server.sessions import engine_io
 from server.sessions.engine_io import Engine, MapSnapshot, Scene, SensorMessage
 from server.sessions.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
@@ -92,6 +92,7 @@ class Session:
         created_at: float | None = None,
         seed: int = 0,
         memory_cap_mb: float | None = None,
+        max_time_jump_s: float | None = None,
     ) -> None:
         self.id = session_id
         self.robot_id = robot_id
@@ -116,6 +117,10 @@ class Session:
         self._metrics = metrics
         self._checkpoint = checkpoint
         self._guard = TimestampGuard()
+        self.max_time_jump_s = max_time_jump_s
+        """How far (s) a stamp may run ahead of the newest, beyond the wall time (None = any)."""
+        self._newest_stamp: float | None = None
+        self._newest_wall = 0.0
         self._lock = threading.Lock()
         self._counts = dict.fromkeys(
             ("scans_received", "scans_processed", "scans_dropped", "scans_rejected",
@@ -156,17 +161,40 @@ class Session:
         """Check and queue odometry, an IMU sample or a scan; a scan's future gets its pose.
 
         Raises :class:`BadInput` for a scan that does not fit the session's laser,
-        :class:`Conflict` for a timestamp going backwards, :class:`Unavailable` when stopping.
+        :class:`Conflict` for a timestamp going backwards, :class:`Unprocessable` for one too
+        far ahead (``max_time_jump_s``), :class:`Unavailable` when stopping.
         """
-        kind, counter = QUEUE_KINDS[type(message)]
-        if kind == SCAN:
-            self._check_laser(message)
-        self._check_time(kind, message.timestamp)
-        return self._enqueue(Item(kind, message), counter, block)
+        return self.submit_many([message], block)[0]
+
+    def submit_many(
+        self, messages: list[SensorMessage], block: bool = False
+    ) -> list[Future | None]:
+        """Check every message, then queue them all: a batch is taken whole or not at all.
+
+        Raises what :meth:`submit` raises, for the first message refused; nothing is queued then.
+        """
+        with self._lock:
+            saved = (self._guard.state_dict(), self._newest_stamp, self._newest_wall, self.laser)
+            try:
+                for message in messages:
+                    self._check(message)
+            except Exception:
+                guard, self._newest_stamp, self._newest_wall, self.laser = saved
+                self._guard.load_state_dict(guard)
+                raise
+        return [
+            self._enqueue(Item(QUEUE_KINDS[type(message)][0], message),
+                          QUEUE_KINDS[type(message)][1], block)
+            for message in messages
+        ]  # fmt: skip
 
     def submit_scan(self, fields: dict[str, Any], block: bool = False) -> Future:
         """Build a scan from ingest fields (geometry defaults to the session's laser), queue it."""
         return self.submit(self._build_scan(fields), block)
+
+    def submit_scans(self, batch: list[dict[str, Any]]) -> list[Future]:
+        """Build scans from ingest fields and queue them, all or none."""
+        return self.submit_many([self._build_scan(fields) for fields in batch])
 
     def call(self, function: Callable[[Engine], Any]) -> Future:
         """Run ``function(engine)`` in the worker thread, in order with the queued messages."""
@@ -206,27 +234,53 @@ class Session:
             self._reject(SCAN)
             raise BadInput(exc.message, exc.field) from None
 
+    def _check(self, message: SensorMessage) -> None:
+        """Laser fit (scans), then time checks; the caller holds ``self._lock``."""
+        kind = QUEUE_KINDS[type(message)][0]
+        if kind == SCAN:
+            self._check_laser(message)
+        self._check_time(kind, message.timestamp)
+
     def _check_laser(self, scan: LaserScan) -> None:
         """The first scan of a session without a laser sets it; every scan must then fit it."""
         try:
-            with self._lock:
-                if self.laser is None:
-                    self.laser = LaserSpec(
-                        scan.n_beams, scan.angle_min, scan.angle_increment,
-                        scan.range_min, scan.range_max,
-                    )  # fmt: skip
-                self.laser.check(scan)
+            if self.laser is None:
+                self.laser = LaserSpec(
+                    scan.n_beams, scan.angle_min, scan.angle_increment,
+                    scan.range_min, scan.range_max,
+                )  # fmt: skip
+            self.laser.check(scan)
         except SensorDataError as exc:
             self._reject(SCAN)
             raise BadInput(exc.message, exc.field) from None
 
     def _check_time(self, sensor: str, timestamp: float) -> None:
-        with self._lock:
-            try:
-                self._guard.check(sensor, timestamp)
-            except SensorDataError as exc:
+        """Refuse a stamp going backwards for its sensor, or running far ahead of the session.
+
+        A robot's clock cannot run ahead of the wall clock: a stamp may lead the session's
+        newest accepted stamp by ``max_time_jump_s`` plus the wall time since that stamp came,
+        so a paused robot resumes freely while one stamp from the far future (which would make
+        every later real stamp "go backwards") is refused. The first stamp has no reference.
+        """
+        now = time.monotonic()
+        newest, bound = self._newest_stamp, self.max_time_jump_s
+        if bound is not None and newest is not None:
+            ahead = timestamp - newest
+            if ahead > bound + (now - self._newest_wall):
                 self._reject(sensor)
-                raise Conflict(exc.message, "timestamp") from None
+                raise Unprocessable(
+                    f"{sensor} timestamp {timestamp!r} is {ahead:.3g} s ahead of the session's "
+                    f"newest ({newest:.6f}), more than max_time_jump_s ({bound:g} s) plus the "
+                    "time since",
+                    "timestamp",
+                )
+        try:
+            self._guard.check(sensor, timestamp)
+        except SensorDataError as exc:
+            self._reject(sensor)
+            raise Conflict(exc.message, "timestamp") from None
+        if newest is None or timestamp > newest:
+            self._newest_stamp, self._newest_wall = timestamp, now
 
     def _reject(self, kind: str) -> None:
         if kind == SCAN:
