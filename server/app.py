@@ -28,6 +28,7 @@ from server.sessions.warmup import warm_up
 from server.settings import Settings
 from server.storage.maps import MapStore
 from server.storage.store import Store
+from slamcore.io.carmen_format import LogLimits
 from slamcore.types import SensorDataError
 
 log = logging.getLogger("slam.server")
@@ -77,8 +78,9 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         map_store = MapStore(data / "maps", store)
         map_store.reconcile()
         job_manager = JobManager(
-            store, manager, map_store, data / "jobs", settings.max_concurrent_jobs
-        )
+            store, manager, map_store, data / "jobs", settings.max_concurrent_jobs,
+            LogLimits(settings.log_limit_bytes, settings.log_line_limit_bytes),
+        )  # fmt: skip
         job_manager.metrics = metrics
         job_manager.reconcile()
         app.state.store, app.state.metrics, app.state.manager = store, metrics, manager

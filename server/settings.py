@@ -69,6 +69,14 @@ class Settings(BaseSettings):
     upload_limit_bytes: int = Field(
         256 * MIB, ge=1024, description="Largest upload (log files, imported maps)."
     )
+    log_limit_bytes: int = Field(
+        2048 * MIB,
+        ge=1024,
+        description="Largest decompressed log a job reads (a gzip upload past it is refused, 413).",
+    )
+    log_line_limit_bytes: int = Field(
+        MIB, ge=1024, description="Longest line of a log (a longer one fails it, naming the line)."
+    )
     queue_size: int = Field(
         32, ge=1, le=100_000, description="Unprocessed scans a session queues before dropping."
     )

@@ -15,6 +15,8 @@ from slamcore.io.carmen import (
     CarmenFormatError,
     CarmenReader,
     CarmenWriter,
+    LogLimits,
+    LogTooLarge,
     flaser_geometry,
     log_trajectory,
     read_log,
@@ -407,3 +409,27 @@ def test_a_later_range_param_applies_to_the_lines_after_it(tmp_path):
     first, second = (record.message for record in read_log(path))
     assert (first.range_max, second.range_max) == (10.0, 20.0)
     assert not first.valid_mask().any() and second.valid_mask().all()
+
+
+# -- limits (gzip bombs) -------------------------------------------------------------------------
+
+
+def test_a_gzip_bomb_without_newlines_is_refused_naming_the_line_in_bounded_memory(tmp_path):
+    path = tmp_path / "bomb.log"
+    with gzip.open(path, "wb") as out:
+        out.write(b"FLASER 3 1 2 3 0 0 0 0 0 0 1.0 host 1.0\n")
+        out.write(b"7" * (4 << 20))  # 4 MiB without a newline, from a few KB on disk
+    limits = LogLimits(max_line_bytes=64 * 1024)
+    for lenient in (False, True):
+        with pytest.raises(CarmenFormatError, match=r"bomb.log:2: line longer than 65536 bytes"):
+            list(read_log(path, lenient=lenient, range_max=10.0, limits=limits))
+
+
+def test_a_log_inflating_past_max_bytes_is_refused(tmp_path):
+    path = tmp_path / "comments.log.gz"
+    with gzip.open(path, "wb") as out:
+        out.write(b"# nothing\n" * 100_000)  # 1 MB of text
+    with pytest.raises(LogTooLarge, match="inflates past 100000 bytes") as excinfo:
+        list(read_log(path, range_max=10.0, limits=LogLimits(max_bytes=100_000)))
+    assert excinfo.value.line == 10_001
+    assert list(read_log(path, range_max=10.0)) == []  # no size limit by default

@@ -2,7 +2,8 @@
 
 A job is a session (watchable on the stream) fed by a runner thread. Replays never drop scans:
 the runner waits for room in the session queue. Records are kept in SQLite; on restart a job that
-was running is marked ``interrupted``.
+was running is marked ``interrupted``. Every phase (waiting for a slot, counting the scans,
+feeding, waiting for the engine) watches the job's cancel flag.
 """
 
 from __future__ import annotations
@@ -11,19 +12,21 @@ import logging
 import threading
 import time
 import uuid
+import zlib
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from server.errors import BadInput, Conflict, NotFound, ServiceError
+from server.errors import BadInput, Conflict, NotFound, ServiceError, TooLarge, Unprocessable
 from server.sessions import engine_io
 from server.sessions.manager import SessionManager
 from server.storage.files import atomic_write_bytes
 from server.storage.maps import MapStore, write_tum
 from server.storage.store import Store
 from slamcore.eval import ate, score_relations
+from slamcore.io.carmen_format import CarmenFormatError, LogLimits, LogTooLarge, log_lines
 from slamcore.io.tum import read_tum
 
 log = logging.getLogger("slam.server")
@@ -32,13 +35,44 @@ PERSIST_EVERY_S = 2.0
 FINAL_WAIT_S = 600.0
 FINISHED = ("done", "failed", "cancelled", "interrupted")
 MAX_REPORTED_SKIPS = 10
+CANCEL_POLL_S = 0.2
+"""How often (s) a job waiting on something else looks at its cancel flag."""
+
+
+class JobCancelled(Exception):
+    """Raised inside a job's runner when its cancel flag is set."""
+
+
+def _check(cancel: threading.Event) -> None:
+    if cancel.is_set():
+        raise JobCancelled
+
+
+def _wait_result(future, cancel: threading.Event, timeout: float) -> Any:
+    """``future.result(timeout)``, giving up early when the job is cancelled."""
+    deadline = time.monotonic() + timeout
+    while True:
+        _check(cancel)
+        try:
+            return future.result(min(CANCEL_POLL_S, max(deadline - time.monotonic(), 0.0)))
+        except TimeoutError:
+            if time.monotonic() >= deadline:
+                raise
 
 
 class JobManager:
     def __init__(
-        self, store: Store, sessions: SessionManager, maps: MapStore, root: Path, max_running: int
+        self,
+        store: Store,
+        sessions: SessionManager,
+        maps: MapStore,
+        root: Path,
+        max_running: int,
+        limits: LogLimits = LogLimits(),
     ) -> None:
         self.store = store
+        self.limits = limits
+        """Decompressed size and line length of the logs a job reads."""
         self.sessions = sessions
         self.maps = maps
         self.root = Path(root)
@@ -144,32 +178,54 @@ class JobManager:
         if persist:
             self.store.put_job(dict(record))
 
+    def check_log(self, path: Path) -> None:
+        """Read a log's lines within the limits: :class:`TooLarge` or :class:`BadInput` if not.
+
+        Blocking (reads the whole file): call it from a worker thread.
+        """
+        try:
+            for _ in log_lines(path, self.limits):
+                pass
+        except LogTooLarge as exc:
+            raise TooLarge(f"line {exc.line}: {exc.reason}", "file") from None
+        except CarmenFormatError as exc:
+            raise Unprocessable(f"line {exc.line}: {exc.reason}", "file") from None
+        except (OSError, EOFError, zlib.error) as exc:  # BadGzipFile is an OSError
+            raise Unprocessable(f"not a readable log: {exc}", "file") from None
+
     def _run(self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel) -> None:
-        with self._slots:
+        try:
+            while not self._slots.acquire(timeout=CANCEL_POLL_S):
+                _check(cancel)
             try:
                 self._replay(record, log_path, config, speed, seed, ground_truth, max_scans, cancel)
-            except Exception as exc:
-                log.exception("job %s failed", record["id"])
-                self._update(
-                    record, persist=True, status="failed", error=str(exc) or repr(exc),
-                    finished_at=time.time(),
-                )  # fmt: skip
             finally:
-                if self.metrics is not None:
-                    self.metrics.jobs.labels(record["status"]).inc()
-                with self._lock:
-                    self._live.pop(record["id"], None)
+                self._slots.release()
+        except JobCancelled:
+            status = "interrupted" if self._stopping else "cancelled"
+            self._update(record, persist=True, status=status, finished_at=time.time())
+        except Exception as exc:
+            log.exception("job %s failed", record["id"])
+            self._update(
+                record, persist=True, status="failed", error=str(exc) or repr(exc),
+                finished_at=time.time(),
+            )  # fmt: skip
+        finally:
+            if self.metrics is not None:
+                self.metrics.jobs.labels(record["status"]).inc()
+            with self._lock:
+                self._live.pop(record["id"], None)
 
     def _replay(self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel):
-        records = partial(engine_io.log_records, log_path, lenient=True)
-        total = sum(1 for kind, _ in records() if kind == "scan")
-        if max_scans is not None:
-            total = min(total, max_scans)
+        records = partial(engine_io.log_records, log_path, lenient=True, limits=self.limits)
+        total = _count_scans(records(), max_scans, cancel)
         if total == 0:
             raise BadInput("the log has no laser scans", "log")
+        laser = engine_io.laser_spec_from_log(log_path, lenient=True, limits=self.limits)
+        _check(cancel)
         session = self.sessions.create(
             robot_id=f"replay-{record['id']}", config=config, seed=seed, job_id=record["id"],
-            persist=False, laser=engine_io.laser_spec_from_log(log_path, lenient=True),
+            persist=False, laser=laser,
         )  # fmt: skip
         started = time.time()
         self._update(
@@ -179,13 +235,8 @@ class JobManager:
         factor = None if speed == "max" else (1.0 if speed == "realtime" else float(speed))
         try:
             done = self._feed(record, records(), session, factor, total, started, cancel)
-            if cancel.is_set():
-                status = "interrupted" if self._stopping else "cancelled"
-                self._update(record, persist=True, status=status, finished_at=time.time())
-                return
-            grid, trajectory = session.call(engine_io.export_grid_and_trajectory).result(
-                FINAL_WAIT_S
-            )
+            exported = session.call(engine_io.export_grid_and_trajectory)
+            grid, trajectory = _wait_result(exported, cancel, FINAL_WAIT_S)
         finally:
             self.sessions.remove(session.id)
         result = self._results(record, grid, trajectory, ground_truth)
@@ -201,7 +252,8 @@ class JobManager:
         wall_start = time.monotonic()
         last_persist = 0.0
         for kind, message in records:
-            if cancel.is_set() or done >= total:
+            _check(cancel)
+            if done >= total:
                 break
             if factor is not None:
                 if first_stamp is None:
@@ -230,8 +282,7 @@ class JobManager:
                 record, persist=persist, scans_done=processed, progress=100.0 * processed / total,
                 scans_per_s=rate, eta_s=eta,
             )  # fmt: skip
-        if not cancel.is_set():
-            session.call(lambda engine: None).result(FINAL_WAIT_S)
+        _wait_result(session.call(lambda engine: None), cancel, FINAL_WAIT_S)
         return session.scans_processed
 
     def _results(self, record, grid, trajectory, ground_truth) -> dict[str, Any]:
@@ -264,6 +315,18 @@ class JobManager:
         if not path.exists():
             raise NotFound(f"job {job_id} has no trajectory yet", "job_id")
         return path
+
+
+def _count_scans(records, max_scans: int | None, cancel: threading.Event) -> int:
+    """The scans a replay will feed: those of the log, up to ``max_scans``; cancellable."""
+    total = 0
+    for kind, _ in records:
+        _check(cancel)
+        if kind == "scan":
+            total += 1
+            if max_scans is not None and total >= max_scans:
+                break
+    return total
 
 
 def evaluate(

@@ -14,7 +14,7 @@ from fastapi.responses import FileResponse
 from pydantic import ValidationError
 
 from server.api.schemas import JobCreate, JobPublic, JobsPublic
-from server.errors import BadInput, NotFound, TooLarge
+from server.errors import BadInput, NotFound, ServiceError, TooLarge
 from server.routes.deps import JobsDep, Operator, SettingsDep, Viewer, config_error
 from server.sessions import engine_io
 from server.storage.files import TEMP_PREFIX, resolve_under
@@ -82,6 +82,11 @@ async def upload_job(
     if size == 0:
         path.unlink(missing_ok=True)
         raise BadInput("the uploaded file is empty", "file")
+    try:
+        await asyncio.to_thread(jobs.check_log, path)  # a gzip bomb: 413 / 422 naming the line
+    except ServiceError:
+        path.unlink(missing_ok=True)
+        raise
     return jobs.submit(path, f"upload:{safe}", body.config, body.speed, body.seed, None,
                        body.max_scans)  # fmt: skip
 

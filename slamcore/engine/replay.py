@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from slamcore.engine.protocol import Engine, feed
-from slamcore.io.carmen import read_log
+from slamcore.io.carmen import LogLimits, read_log
 from slamcore.types import LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
 
 __all__ = ["ReplayStats", "replay_log", "log_records", "laser_spec_from_log"]
@@ -51,17 +51,20 @@ class ReplayStats:
         return float(np.percentile(values, q) * 1e3) if values else float("nan")
 
 
-def log_records(path: str | Path, lenient: bool = False) -> Iterator[tuple[str, object]]:
+def log_records(
+    path: str | Path, lenient: bool = False, limits: LogLimits = LogLimits()
+) -> Iterator[tuple[str, object]]:
     """``(kind, message)`` pairs of a CARMEN log in file order: odometry, imu, scan.
 
     When the laser lines carry odometry (FLASER ``odom_*``), that is the odometry used, one
     reading at each scan's timestamp, and ODOM lines are dropped: in the shared logs they are
     sparse and their stamps are rounded or zero. Otherwise ODOM lines are the odometry.
-    ``lenient`` skips malformed lines (counted by the reader) instead of raising.
+    ``lenient`` skips malformed lines (counted by the reader) instead of raising; ``limits``
+    bound the decompressed size and the line length (:class:`slamcore.io.carmen.LogLimits`).
     """
     pending: list[tuple[str, object]] = []
     laser_odometry: bool | None = None  # unknown until the first laser line
-    for rec in read_log(path, lenient=lenient, out_of_order="drop"):
+    for rec in read_log(path, lenient=lenient, out_of_order="drop", limits=limits):
         if rec.kind == "laser":
             if laser_odometry is None:
                 laser_odometry = rec.odom_pose is not None
@@ -79,14 +82,16 @@ def log_records(path: str | Path, lenient: bool = False) -> Iterator[tuple[str, 
     yield from pending
 
 
-def laser_spec_from_log(path: str | Path, lenient: bool = False) -> LaserSpec | None:
+def laser_spec_from_log(
+    path: str | Path, lenient: bool = False, limits: LogLimits = LogLimits()
+) -> LaserSpec | None:
     """The laser of a log: the first scan's geometry, mounted per ``robot_frontlaser_offset``.
 
     CARMEN records the front laser's forward offset from the base (m) as the PARAM
     ``robot_frontlaser_offset``; without it the laser sits at the base origin. None when the log
     has no scans.
     """
-    reader = read_log(path, lenient=lenient, out_of_order="drop")
+    reader = read_log(path, lenient=lenient, out_of_order="drop", limits=limits)
     for rec in reader:
         if rec.kind != "laser":
             continue

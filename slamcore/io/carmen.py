@@ -54,6 +54,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Iterator
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -66,8 +67,10 @@ from slamcore.io.carmen_format import (
     RAW_LASERS,
     SICK_NO_RETURN_M,
     CarmenFormatError,
+    LogLimits,
+    LogTooLarge,
     flaser_geometry,
-    open_log_text,
+    log_text_lines,
 )
 from slamcore.io.carmen_writer import CarmenWriter
 from slamcore.laser_model import LaserModel, infer_laser_model
@@ -78,7 +81,9 @@ __all__ = [
     "CarmenReader",
     "CarmenWriter",
     "LASER_SENSORS",
+    "LogLimits",
     "LogRecord",
+    "LogTooLarge",
     "SICK_NO_RETURN_M",
     "flaser_geometry",
     "log_trajectory",
@@ -192,6 +197,10 @@ class CarmenReader:
     out_of_order
         What to do with a record whose timestamp is earlier than the previous record of the same
         sensor: ``"keep"`` it, ``"drop"`` it, or raise an ``"error"``. Always counted.
+    limits
+        Decompressed size and line length the reader takes (:class:`LogLimits`; lines are
+        bounded by default). Passing them raises :class:`CarmenFormatError` naming the line
+        (:class:`LogTooLarge` for the size), lenient or not: such a file is not a log.
 
     Each iteration opens the file anew and resets the counters. Attributes after iterating:
     ``skipped`` (malformed lines), ``skipped_lines``, ``warnings``, ``unknown`` (Counter of
@@ -205,8 +214,10 @@ class CarmenReader:
         lenient: bool = False,
         range_max: float | None = None,
         out_of_order: OutOfOrderPolicy = "keep",
+        limits: LogLimits = LogLimits(),
     ) -> None:
         self.path = Path(path)
+        self.limits = limits
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: no such log file")
         if out_of_order not in ("keep", "drop", "error"):
@@ -242,8 +253,8 @@ class CarmenReader:
             self._probe_laser()
             self._probed = True
         self._reset()
-        with open_log_text(self.path) as stream:
-            for number, text in enumerate(stream, start=1):
+        with closing(log_text_lines(self.path, self.limits)) as lines:
+            for number, text in enumerate(lines, start=1):
                 self.lines_read = number
                 self.bytes_read += len(text)
                 record = self._read_line(text, number)
@@ -429,8 +440,8 @@ class CarmenReader:
         the SICK value is already covered by the default range_max.
         """
         scans: list[np.ndarray] = []
-        with open_log_text(self.path) as stream:
-            for text in stream:
+        with closing(log_text_lines(self.path, self.limits)) as lines:
+            for text in lines:
                 if len(scans) >= _PROBE_SCANS:
                     break
                 tokens = text.split()
@@ -480,9 +491,12 @@ def read_log(
     lenient: bool = False,
     range_max: float | None = None,
     out_of_order: OutOfOrderPolicy = "keep",
+    limits: LogLimits = LogLimits(),
 ) -> CarmenReader:
     """Return a :class:`CarmenReader` over ``path`` (iterate it for :class:`LogRecord`)."""
-    return CarmenReader(path, lenient=lenient, range_max=range_max, out_of_order=out_of_order)
+    return CarmenReader(
+        path, lenient=lenient, range_max=range_max, out_of_order=out_of_order, limits=limits
+    )
 
 
 def log_trajectory(

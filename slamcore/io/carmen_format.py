@@ -8,16 +8,23 @@ from __future__ import annotations
 
 import gzip
 import math
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, BinaryIO
 
 __all__ = [
     "CarmenFormatError",
     "LASER_SENSORS",
+    "LogLimits",
+    "LogTooLarge",
+    "MAX_LINE_BYTES",
     "OLD_STYLE_LASERS",
     "RAW_LASERS",
     "SICK_NO_RETURN_M",
     "flaser_geometry",
+    "log_lines",
+    "log_text_lines",
     "open_log_text",
 ]
 
@@ -28,6 +35,10 @@ OLD_STYLE_LASERS = ("FLASER", "RLASER")
 RAW_LASERS = tuple(f"RAWLASER{k}" for k in range(1, 5))
 LASER_SENSORS = (*OLD_STYLE_LASERS, "ROBOTLASER1", *RAW_LASERS)
 
+MAX_LINE_BYTES = 1 << 20
+"""Longest line (bytes) a log may have: a 16384-beam ROBOTLASER1 line with remissions is about
+300 KB, so anything longer is not a log (a gzip bomb without newlines, a binary file)."""
+
 
 class CarmenFormatError(ValueError):
     """A malformed line in a CARMEN log; the message reads ``file:line: what was wrong``."""
@@ -37,6 +48,61 @@ class CarmenFormatError(ValueError):
         self.line = line
         self.reason = reason
         super().__init__(f"{path}:{line}: {reason}")
+
+
+class LogTooLarge(CarmenFormatError):
+    """The log inflates past :attr:`LogLimits.max_bytes` (``line`` is where it crossed)."""
+
+
+@dataclass(frozen=True, slots=True)
+class LogLimits:
+    """What a reader takes from one log: decompressed bytes in all and bytes per line.
+
+    Lines are read at most ``max_line_bytes`` at a time, so memory stays bounded whatever the
+    file holds; ``max_bytes`` (None = no limit) bounds the work a small gzip file can cause.
+    """
+
+    max_bytes: int | None = None
+    max_line_bytes: int = MAX_LINE_BYTES
+
+
+def _open_binary(path: Path) -> BinaryIO:
+    with path.open("rb") as raw:
+        magic = raw.read(2)
+    if magic == b"\x1f\x8b":
+        return gzip.open(path, "rb")
+    return path.open("rb")
+
+
+def log_lines(path: str | Path, limits: LogLimits = LogLimits()) -> Iterator[bytes]:
+    """Yield the raw lines of a log (plain or gzip), each with its newline, within ``limits``.
+
+    Raises :class:`CarmenFormatError` naming the line that is longer than
+    ``limits.max_line_bytes``, :class:`LogTooLarge` when the decompressed text passes
+    ``limits.max_bytes``, and ``EOFError`` / ``gzip.BadGzipFile`` for a broken gzip stream.
+    """
+    path = Path(path)
+    total = 0
+    with _open_binary(path) as stream:
+        number = 0
+        while line := stream.readline(limits.max_line_bytes + 1):
+            number += 1
+            total += len(line)
+            if limits.max_bytes is not None and total > limits.max_bytes:
+                raise LogTooLarge(
+                    path, number, f"the log inflates past {limits.max_bytes} bytes (max_bytes)"
+                )
+            if len(line) > limits.max_line_bytes and not line.endswith(b"\n"):
+                raise CarmenFormatError(
+                    path, number, f"line longer than {limits.max_line_bytes} bytes (max_line_bytes)"
+                )
+            yield line
+
+
+def log_text_lines(path: str | Path, limits: LogLimits = LogLimits()) -> Iterator[str]:
+    """:func:`log_lines` decoded as UTF-8 (undecodable bytes replaced)."""
+    for line in log_lines(path, limits):
+        yield line.decode("utf-8", errors="replace")
 
 
 def flaser_geometry(n_beams: int) -> tuple[float, float]:
