@@ -34,6 +34,7 @@ from slamcore.types import SensorDataError
 log = logging.getLogger("slam.server")
 
 VERSION = "0.1.0"
+IDLE_CHECK_MAX_PERIOD_S = 30.0
 
 
 def web_root() -> Path:
@@ -87,6 +88,7 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         app.state.maps, app.state.jobs = map_store, job_manager
         app.state.orders = OrderBook(store, manager)
         tracker = asyncio.create_task(_track_orders(app.state.orders))
+        reaper = asyncio.create_task(_expire_idle_sessions(manager, settings))
         app.state.viser_url = None
         viewer = _start_viewer(app, settings, manager)
 
@@ -106,6 +108,7 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
             yield
         finally:
             tracker.cancel()
+            reaper.cancel()
             job_manager.shutdown()
             manager.shutdown()
             if viewer is not None:
@@ -146,6 +149,19 @@ async def _track_orders(book: OrderBook) -> None:
             book.track()
         except Exception as exc:  # tracking must outlive any bad record
             log.warning("order tracking failed: %r", exc)
+
+
+async def _expire_idle_sessions(manager: SessionManager, settings: Settings) -> None:
+    timeout = settings.session_idle_timeout_s
+    if timeout <= 0:
+        return
+    period = min(timeout / 4, IDLE_CHECK_MAX_PERIOD_S)
+    while True:
+        await asyncio.sleep(period)
+        try:
+            await asyncio.to_thread(manager.expire_idle)
+        except Exception as exc:  # expiry must outlive any one session
+            log.warning("idle session expiry failed: %r", exc)
 
 
 def _add_error_handlers(app: FastAPI) -> None:

@@ -38,5 +38,9 @@ class Unprocessable(ServiceError):
     status_code = 422
 
 
+class TooMany(ServiceError):
+    status_code = 429
+
+
 class Unavailable(ServiceError):
     status_code = 503

@@ -90,6 +90,22 @@ class Settings(BaseSettings):
             "None = no bound. Replay jobs are not bound (logs have gaps)."
         ),
     )
+    max_sessions_per_token: int | None = Field(
+        4,
+        ge=1,
+        description=(
+            "Live sessions one robot token may hold (429 beyond; None = no quota). Operators are "
+            "bounded by max_sessions only."
+        ),
+    )
+    session_idle_timeout_s: float = Field(
+        600.0,
+        ge=0,
+        description=(
+            "A live session without sensor input for this long (s) is checkpointed and stopped; "
+            "it can be resumed (0 = never). Replay jobs are exempt."
+        ),
+    )
     max_concurrent_jobs: int = Field(1, ge=1, description="Replay jobs that run at once.")
     stream_map_hz: float = Field(2.0, gt=0, le=30, description="Map delta rate per viewer.")
     stream_pose_hz: float = Field(20.0, gt=0, le=100, description="Pose rate per viewer.")

@@ -43,6 +43,11 @@ class Principal:
     def can_read_robot(self, robot_id: str) -> bool:
         return self.can_read() or self.can_ingest(robot_id)
 
+    @property
+    def quota_key(self) -> str | None:
+        """What the sessions this caller starts count against: its robot token (else None)."""
+        return f"robot:{self.robot_id}" if self.role is Role.robot else None
+
 
 OPEN = Principal(Role.operator, open_access=True)
 

@@ -102,6 +102,11 @@ class Metrics:
         self.ingest_clients = Gauge(
             "slam_ingest_clients", "Connected ingest WebSockets", registry=self.registry
         )
+        self.sessions_expired = Counter(
+            "slam_sessions_expired",
+            "Sessions checkpointed and stopped for lack of input",
+            registry=self.registry,
+        )
         self.jobs = Counter("slam_jobs", "Replay jobs finished", ["status"], registry=self.registry)
 
     def watch_sessions(self, sessions: Callable[[], Iterable]) -> None:

@@ -172,6 +172,13 @@ class SessionCreate(Strict):
         ),
     )
     seed: int = Field(0, ge=0, le=2**31 - 1)
+    allow_concurrent: bool = Field(
+        False,
+        description=(
+            "Mapping: start even when the robot already has a live mapping session (else 409 "
+            "naming robot_id)."
+        ),
+    )
 
 
 class StatsPublic(BaseModel):

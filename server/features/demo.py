@@ -87,7 +87,9 @@ class DemoRobot:
     def _drive(self) -> None:
         world = make_world(self.world_name, seed=0)
         simulator = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=0, repeat=True)
-        body = {"robot_id": ROBOT_ID, "laser": simulator.laser_spec.to_dict()}
+        # A reconnect may find the last session still live (it expires when idle).
+        body = {"robot_id": ROBOT_ID, "laser": simulator.laser_spec.to_dict(),
+                "allow_concurrent": True}  # fmt: skip
         response = httpx.post(
             f"{self.base_url}/api/v1/sessions", json=body, headers=self._headers(), timeout=120
         )

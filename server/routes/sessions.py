@@ -77,6 +77,8 @@ async def create_session(
                 map_grid=map_grid,
                 map_id=body.map_id,
                 initial_pose=initial_pose,
+                exclusive=not body.allow_concurrent,
+                owner=principal.quota_key,
             )
         )
     except ValidationError as exc:

@@ -10,7 +10,7 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from server.errors import BadInput, NotFound, Unavailable
+from server.errors import BadInput, Conflict, NotFound, TooMany, Unavailable
 from server.sessions import engine_io
 from server.sessions.engine_io import Engine
 from server.sessions.publisher import Rates
@@ -24,6 +24,7 @@ from slamcore.types import LaserSpec, Pose2D
 log = logging.getLogger("slam.server")
 
 CHECKPOINT_FILE = "engine.npz"
+CHECKPOINT_WAIT_S = 30.0
 
 
 class SessionManager:
@@ -89,15 +90,21 @@ class SessionManager:
         map_grid: OccupancyGrid | None = None,
         map_id: str | None = None,
         initial_pose: Pose2D | None = None,
+        exclusive: bool = True,
+        owner: str | None = None,
     ) -> Session:
         """Build the engine (may compile kernels: seconds on a cold cache) and start a session.
 
         ``mapping`` builds a SLAM engine; ``localization`` a Monte Carlo localizer on
         ``map_grid`` (the saved map ``map_id``), starting at ``initial_pose`` (map frame) or,
-        without one, by global localization.
+        without one, by global localization. ``exclusive``: refuse a second live mapping
+        session for ``robot_id``. ``owner``: the robot token whose quota the session counts
+        against (``max_sessions_per_token``).
 
         Raises pydantic ``ValidationError`` for bad config overrides, :class:`BadInput` for a
-        mode the engine cannot run, :class:`Unavailable` when the session limit is reached.
+        mode the engine cannot run, :class:`Conflict` naming ``robot_id`` when the robot already
+        maps, :class:`TooMany` past the token's quota, :class:`Unavailable` when the session
+        limit is reached.
         """
         config = dict(config or {})
         if mode not in ("mapping", "localization"):
@@ -105,8 +112,7 @@ class SessionManager:
         if mode == "localization" and engine is None and map_grid is None:
             raise BadInput("localization needs map_id: the id of a saved map", "map_id")
         with self._lock:
-            if len(self._sessions) >= self.settings.max_sessions:
-                raise Unavailable(f"session limit reached ({self.settings.max_sessions})")
+            self._admit(robot_id, mode, exclusive, owner)
         if engine is None and mode == "localization":
             engine = engine_io.build_localizer(config, map_grid, laser, seed, initial_pose)
         elif engine is None:
@@ -125,6 +131,7 @@ class SessionManager:
             checkpoint=self._write_checkpoint if persist else None,
             job_id=job_id,
             seed=seed,
+            owner=owner,
             memory_cap_mb=self.settings.session_memory_mb if mode == "mapping" else None,
             max_time_jump_s=self.settings.max_time_jump_s if job_id is None else None,
         )
@@ -132,12 +139,58 @@ class SessionManager:
         with self._lock:
             if session.id in self._sessions:
                 raise BadInput(f"session {session.id} is already live", "session_id")
+            self._admit(robot_id, mode, exclusive, owner)  # again: the engine took a while
             self._sessions[session.id] = session
         if persist:
             self.store.put_session(self._record(session))
         session.start()
         log.info("session %s started for robot %s (%s)", session.id, robot_id, mode)
         return session
+
+    def _admit(self, robot_id: str, mode: str, exclusive: bool, owner: str | None) -> None:
+        """Refuse a session over the limits (the caller holds ``self._lock``)."""
+        if len(self._sessions) >= self.settings.max_sessions:
+            raise Unavailable(f"session limit reached ({self.settings.max_sessions})")
+        if exclusive and mode == "mapping":
+            for other in self._sessions.values():
+                if other.robot_id == robot_id and other.mode == "mapping":
+                    raise Conflict(
+                        f"robot {robot_id!r} already has a live mapping session ({other.id}): "
+                        "stop it first, or set allow_concurrent",
+                        "robot_id",
+                    )
+        quota = self.settings.max_sessions_per_token
+        if owner is not None and quota is not None:
+            held = sum(1 for other in self._sessions.values() if other.owner == owner)
+            if held >= quota:
+                raise TooMany(f"this token holds {held} live sessions, its quota ({quota})")
+
+    def expire_idle(self) -> list[str]:
+        """Checkpoint and stop live sessions idle past ``session_idle_timeout_s``; their ids.
+
+        Blocking (waits for each checkpoint): call it from a worker thread. Replay jobs are
+        exempt. An expired session keeps its checkpoint, so ``resume`` brings it back.
+        """
+        timeout = self.settings.session_idle_timeout_s
+        if timeout <= 0:
+            return []
+        expired = []
+        for session in self.list_sessions():
+            if session.job_id is not None or session.idle_s() < timeout:
+                continue
+            try:
+                session.call(lambda _engine, s=session: s.checkpoint_now()).result(
+                    CHECKPOINT_WAIT_S
+                )
+            except Exception as exc:  # expire it anyway: the slot matters more
+                log.warning("checkpoint of idle session %s failed: %r", session.id, exc)
+            self.remove(session.id)
+            log.info("session %s of robot %s expired after %.0f s without input",
+                     session.id, session.robot_id, session.idle_s())  # fmt: skip
+            if self.metrics is not None:
+                self.metrics.sessions_expired.inc()
+            expired.append(session.id)
+        return expired
 
     def remove(self, session_id: str, forget: bool = False) -> Session:
         """Stop a session and drop it from the live list; ``forget`` deletes its checkpoint."""

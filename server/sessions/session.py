@@ -93,6 +93,7 @@ class Session:
         seed: int = 0,
         memory_cap_mb: float | None = None,
         max_time_jump_s: float | None = None,
+        owner: str | None = None,
     ) -> None:
         self.id = session_id
         self.robot_id = robot_id
@@ -102,6 +103,9 @@ class Session:
         self.config_overrides = config_overrides
         self.seed = seed
         self.job_id = job_id
+        self.owner = owner
+        """The robot token whose quota this session counts against (None: an operator's)."""
+        self._last_input = time.monotonic()
         self.map_id: str | None = None  # the saved map a localization session runs on
         self.created_at = created_at or time.time()
         self.rates = rates
@@ -150,6 +154,10 @@ class Session:
                 item.future.set_exception(QueueClosed("session stopped"))
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
+
+    def idle_s(self) -> float:
+        """Seconds since the last sensor message was queued (or since the session started)."""
+        return time.monotonic() - self._last_input
 
     @property
     def alive(self) -> bool:
@@ -298,6 +306,7 @@ class Session:
         with self._lock:
             if counter is not None:
                 self._counts[counter] += 1
+                self._last_input = item.received
             for old in dropped:
                 if old.kind == SCAN:
                     self._counts["scans_dropped"] += 1
