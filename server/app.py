@@ -35,6 +35,8 @@ log = logging.getLogger("slam.server")
 
 VERSION = "0.1.0"
 IDLE_CHECK_MAX_PERIOD_S = 30.0
+SWEEP_PERIOD_S = 3600.0
+"""Seconds between two sweeps of finished jobs' files (also one at startup)."""
 
 
 def web_root() -> Path:
@@ -81,14 +83,21 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         job_manager = JobManager(
             store, manager, map_store, data / "jobs", settings.max_concurrent_jobs,
             LogLimits(settings.log_limit_bytes, settings.log_line_limit_bytes),
+            uploads=data / "uploads", retention_days=settings.job_retention_days,
+            retention_count=settings.job_retention_count,
         )  # fmt: skip
         job_manager.metrics = metrics
         job_manager.reconcile()
+        job_manager.sweep(startup=True)
         app.state.store, app.state.metrics, app.state.manager = store, metrics, manager
         app.state.maps, app.state.jobs = map_store, job_manager
         app.state.orders = OrderBook(store, manager)
         tracker = asyncio.create_task(_track_orders(app.state.orders))
-        reaper = asyncio.create_task(_expire_idle_sessions(manager, settings))
+        housekeeping = [asyncio.create_task(_every(SWEEP_PERIOD_S, job_manager.sweep, "job sweep"))]
+        if settings.session_idle_timeout_s > 0:
+            period = min(settings.session_idle_timeout_s / 4, IDLE_CHECK_MAX_PERIOD_S)
+            expiry = _every(period, manager.expire_idle, "idle session expiry")
+            housekeeping.append(asyncio.create_task(expiry))
         app.state.viser_url = None
         viewer = _start_viewer(app, settings, manager)
 
@@ -108,7 +117,8 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
             yield
         finally:
             tracker.cancel()
-            reaper.cancel()
+            for task in housekeeping:
+                task.cancel()
             job_manager.shutdown()
             manager.shutdown()
             if viewer is not None:
@@ -151,17 +161,14 @@ async def _track_orders(book: OrderBook) -> None:
             log.warning("order tracking failed: %r", exc)
 
 
-async def _expire_idle_sessions(manager: SessionManager, settings: Settings) -> None:
-    timeout = settings.session_idle_timeout_s
-    if timeout <= 0:
-        return
-    period = min(timeout / 4, IDLE_CHECK_MAX_PERIOD_S)
+async def _every(period_s: float, work, what: str) -> None:
+    """Run the blocking ``work()`` in a worker thread every ``period_s`` seconds."""
     while True:
-        await asyncio.sleep(period)
+        await asyncio.sleep(period_s)
         try:
-            await asyncio.to_thread(manager.expire_idle)
-        except Exception as exc:  # expiry must outlive any one session
-            log.warning("idle session expiry failed: %r", exc)
+            await asyncio.to_thread(work)
+        except Exception as exc:  # housekeeping must outlive any one failure
+            log.warning("%s failed: %r", what, exc)
 
 
 def _add_error_handlers(app: FastAPI) -> None:

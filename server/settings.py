@@ -106,6 +106,19 @@ class Settings(BaseSettings):
             "it can be resumed (0 = never). Replay jobs are exempt."
         ),
     )
+    job_retention_days: float = Field(
+        7.0,
+        ge=0,
+        description=(
+            "Finished jobs' files (trajectory, uploaded log) older than this (days) are deleted; "
+            "the job record stays (0 = keep by age)."
+        ),
+    )
+    job_retention_count: int | None = Field(
+        100,
+        ge=0,
+        description="Finished jobs that keep their files, newest first (None = any number).",
+    )
     max_concurrent_jobs: int = Field(1, ge=1, description="Replay jobs that run at once.")
     stream_map_hz: float = Field(2.0, gt=0, le=30, description="Map delta rate per viewer.")
     stream_pose_hz: float = Field(20.0, gt=0, le=100, description="Pose rate per viewer.")

@@ -83,3 +83,33 @@ def test_cancel_while_counting_the_scans_of_a_big_log_ends_the_job_promptly(tmp_
     assert final["status"] == "cancelled"
     assert final["session_id"] is None  # it never got to feeding
     assert elapsed < 1.5, elapsed
+
+
+def test_finished_jobs_past_retention_lose_their_files_and_uploads(tmp_path):
+    log = _flaser_log(tmp_path / "short.log", 5).read_bytes()
+    settings = {"job_retention_count": 1, "job_retention_days": 0.0}
+    with running_server(tmp_path / "data", **settings) as server, server.client() as client:
+        ids = []
+        for name in ("first.log", "second.log"):
+            response = _upload(client, name, log)
+            assert response.status_code == 201, response.text
+            ids.append(response.json()["id"])
+            assert _wait_finished(client, ids[-1])["status"] == "done"
+        uploads = tmp_path / "data" / "uploads"
+        assert len(list(uploads.iterdir())) == 2
+        assert server.app.state.jobs.sweep() == 1  # what the hourly sweep does
+        (kept,) = uploads.iterdir()
+        assert kept.name.endswith("second.log")
+        assert not (tmp_path / "data" / "jobs" / ids[0]).exists()
+        assert client.get(f"/api/v1/jobs/{ids[0]}/trajectory").status_code == 404
+        assert client.get(f"/api/v1/jobs/{ids[1]}/trajectory").status_code == 200
+        assert {job["id"] for job in client.get("/api/v1/jobs").json()["jobs"]} == set(ids)
+
+
+def test_leftovers_of_interrupted_uploads_are_removed_at_start(tmp_path):
+    uploads = tmp_path / "uploads"
+    uploads.mkdir()
+    (uploads / ".tmp-0123456789ab-cut.log").write_bytes(b"ODOM 0 0 0 0 0 0 1.0 host")
+    (uploads / "0123456789ab-orphan.log").write_bytes(b"no job names this file")
+    with running_server(tmp_path):
+        assert list(uploads.iterdir()) == []

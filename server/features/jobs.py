@@ -8,7 +8,9 @@ feeding, waiting for the engine) watches the job's cancel flag.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import shutil
 import threading
 import time
 import uuid
@@ -22,7 +24,7 @@ import numpy as np
 from server.errors import BadInput, Conflict, NotFound, ServiceError, TooLarge, Unprocessable
 from server.sessions import engine_io
 from server.sessions.manager import SessionManager
-from server.storage.files import atomic_write_bytes
+from server.storage.files import TEMP_PREFIX, atomic_write_bytes
 from server.storage.maps import MapStore, write_tum
 from server.storage.store import Store
 from slamcore.eval import ate, score_relations
@@ -35,6 +37,9 @@ PERSIST_EVERY_S = 2.0
 FINAL_WAIT_S = 600.0
 FINISHED = ("done", "failed", "cancelled", "interrupted")
 MAX_REPORTED_SKIPS = 10
+ORPHAN_GRACE_S = 3600.0
+"""An upload no job names is left alone this long (s): its job may be about to start."""
+DAY_S = 86400.0
 CANCEL_POLL_S = 0.2
 """How often (s) a job waiting on something else looks at its cancel flag."""
 
@@ -69,8 +74,15 @@ class JobManager:
         root: Path,
         max_running: int,
         limits: LogLimits = LogLimits(),
+        uploads: Path | None = None,
+        retention_days: float = 0.0,
+        retention_count: int | None = None,
     ) -> None:
         self.store = store
+        self.uploads = uploads
+        """Folder of uploaded logs; each belongs to the job that names it in ``upload``."""
+        self.retention_days = retention_days
+        self.retention_count = retention_count
         self.limits = limits
         """Decompressed size and line length of the logs a job reads."""
         self.sessions = sessions
@@ -104,7 +116,9 @@ class JobManager:
         ground_truth: Path | None = None,
         max_scans: int | None = None,
         truth_options: dict[str, float] | None = None,
+        upload: bool = False,
     ) -> dict[str, Any]:
+        """Queue a replay of ``log_path``; ``upload``: the file is an upload this job owns."""
         job_id = uuid.uuid4().hex[:12]
         record = {
             "id": job_id,
@@ -123,6 +137,7 @@ class JobManager:
             "result": None,
             "error": None,
             "config": config,
+            "upload": log_path.name if upload else None,
         }
         self.store.put_job(record)
         cancel = threading.Event()
@@ -177,6 +192,49 @@ class JobManager:
             record.update(changes)
         if persist:
             self.store.put_job(dict(record))
+
+    def sweep(self, startup: bool = False) -> int:
+        """Delete finished jobs' files past retention and uploads no job needs; how many.
+
+        A finished job keeps its folder (trajectory) and its uploaded log while it is among the
+        newest ``retention_count`` finished jobs and younger than ``retention_days``; its record
+        stays, marked ``files_removed_at``. Leftovers of interrupted uploads (temporary files)
+        and uploads no job names go too: at ``startup`` all of them, later those older than
+        :data:`ORPHAN_GRACE_S`. Blocking: call it from a worker thread.
+        """
+        now = time.time()
+        removed = 0
+        records = self.store.list_jobs()  # newest first
+        finished = [r for r in records if r["status"] in FINISHED]
+        for index, record in enumerate(finished):
+            age = now - (record.get("finished_at") or record["created_at"])
+            too_old = self.retention_days > 0 and age > self.retention_days * DAY_S
+            too_many = self.retention_count is not None and index >= self.retention_count
+            if record.get("files_removed_at") or not (too_old or too_many):
+                continue
+            shutil.rmtree(self.root / record["id"], ignore_errors=True)
+            if record.get("upload") and self.uploads is not None:
+                (self.uploads / record["upload"]).unlink(missing_ok=True)
+            record["files_removed_at"] = now
+            with self._lock:
+                live = self._live.get(record["id"])
+                if live is not None:
+                    live["files_removed_at"] = now
+            self.store.put_job(record)
+            removed += 1
+        if self.uploads is None or not self.uploads.is_dir():
+            return removed
+        needed = {r["upload"] for r in records if r.get("upload") and not r.get("files_removed_at")}
+        for item in self.uploads.iterdir():
+            if item.name in needed or not item.is_file():
+                continue
+            with contextlib.suppress(FileNotFoundError):
+                if startup or now - item.stat().st_mtime > ORPHAN_GRACE_S:
+                    item.unlink()
+                    removed += 1
+                    log.info("removed %s upload %s", "partial" if item.name.startswith(
+                        TEMP_PREFIX) else "orphan", item.name)  # fmt: skip
+        return removed
 
     def check_log(self, path: Path) -> None:
         """Read a log's lines within the limits: :class:`TooLarge` or :class:`BadInput` if not.
@@ -312,6 +370,8 @@ class JobManager:
     def trajectory_path(self, job_id: str) -> Path:
         self.get(job_id)
         path = self.root / job_id / "trajectory.tum"
+        if self.get(job_id).get("files_removed_at"):
+            raise NotFound(f"job {job_id}'s files were removed (job_retention_*)", "job_id")
         if not path.exists():
             raise NotFound(f"job {job_id} has no trajectory yet", "job_id")
         return path

@@ -88,7 +88,7 @@ async def upload_job(
         path.unlink(missing_ok=True)
         raise
     return jobs.submit(path, f"upload:{safe}", body.config, body.speed, body.seed, None,
-                       body.max_scans)  # fmt: skip
+                       body.max_scans, upload=True)  # fmt: skip
 
 
 def _store_upload(source: BinaryIO, path: Path, limit: int) -> int:
