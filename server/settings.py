@@ -42,6 +42,15 @@ def _split_map(value: Any) -> Any:
     return value
 
 
+def _check_token(token: str) -> None:
+    # A blank token would match "Bearer " with nothing after it; one with surrounding spaces
+    # could never match, since the header value is stripped.
+    if not token.strip():
+        raise ValueError("tokens must not be blank")
+    if token != token.strip():
+        raise ValueError("tokens must not start or end with whitespace")
+
+
 class Settings(BaseSettings):
     """Everything the server reads from the environment (prefix ``SLAM_``), with defaults."""
 
@@ -153,6 +162,22 @@ class Settings(BaseSettings):
     @classmethod
     def _parse_map(cls, value: Any) -> Any:
         return _split_map(value)
+
+    @field_validator("viewer_tokens", "operator_tokens")
+    @classmethod
+    def _check_tokens(cls, tokens: list[str]) -> list[str]:
+        for token in tokens:
+            _check_token(token)
+        return tokens
+
+    @field_validator("robot_tokens")
+    @classmethod
+    def _check_robot_tokens(cls, tokens: dict[str, str]) -> dict[str, str]:
+        for robot_id, token in tokens.items():
+            if not robot_id.strip():
+                raise ValueError("robot tokens need a robot id")
+            _check_token(token)
+        return tokens
 
     @property
     def auth_required(self) -> bool:

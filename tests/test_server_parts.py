@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from server.sessions.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
 from server.sessions.tiles import changed_tiles, decode_cells, encode_cells, encode_tiles
+from server.settings import Settings
 from server.storage.files import check_name, resolve_under
 
 
@@ -158,3 +160,24 @@ def test_a_session_survives_an_engine_that_raises():
         assert session.alive and session.last_error is not None
     finally:
         session.stop()
+
+
+@pytest.mark.parametrize(
+    "tokens",
+    [
+        {"operator_tokens": [""]},
+        {"viewer_tokens": ["   "]},
+        {"operator_tokens": ["good", " padded "]},
+        {"robot_tokens": {"cart-1": ""}},
+        {"robot_tokens": {"  ": "secret"}},
+    ],
+)
+def test_blank_or_padded_tokens_are_refused_by_the_settings(tokens):
+    with pytest.raises(ValidationError, match="tokens"):
+        Settings(**tokens)
+
+
+def test_blank_tokens_from_the_environment_are_refused(monkeypatch):
+    monkeypatch.setenv("SLAM_ROBOT_TOKENS", '{"cart-1": " "}')
+    with pytest.raises(ValidationError, match="blank"):
+        Settings()
