@@ -141,6 +141,21 @@ def test_a_batch_with_one_bad_message_is_refused_whole(client):
     assert client.delete(f"/api/v1/sessions/{session}").status_code == 200
 
 
+def test_an_ignored_odometry_jump_is_counted_and_reported(client):
+    body = {"robot_id": "teleported", "laser": LASER, "config": FAST_CONFIG}
+    session = client.post("/api/v1/sessions", json=body).json()["id"]
+    for t, x in ((1.0, 0.0), (1.1, 0.01), (1.2, 25.0)):  # 25 m in 0.1 s: a jump
+        odometry = {"timestamp": t, "x": x, "y": 0.0, "theta": 0.0}
+        assert client.post(f"/api/v1/sessions/{session}/odometry", json=odometry).status_code == 200
+        response = client.post(f"/api/v1/sessions/{session}/scans?wait=true", json=_scan(t))
+        assert response.json()["poses"][0] is not None
+    public = client.get(f"/api/v1/sessions/{session}").json()
+    assert public["stats"]["odometry_jumps"] == 1
+    assert "jump of 24.99 m" in public["last_error"]
+    assert "slam_odometry_jumps_total 1.0" in client.get("/metrics").text
+    assert client.delete(f"/api/v1/sessions/{session}").status_code == 200
+
+
 def test_nan_and_inf_ranges_mean_no_return_and_give_a_pose(client, session_id):
     ranges = [None, math.nan, math.inf] + [2.5] * (N_BEAMS - 3)
     body = json.dumps(_scan(60.0, ranges))  # Python writes NaN/Infinity literals

@@ -102,6 +102,11 @@ class Metrics:
         self.ingest_clients = Gauge(
             "slam_ingest_clients", "Connected ingest WebSockets", registry=self.registry
         )
+        self.odometry_jumps = Counter(
+            "slam_odometry_jumps",
+            "Odometry steps too long to be driven, taken as no motion",
+            registry=self.registry,
+        )
         self.sessions_expired = Counter(
             "slam_sessions_expired",
             "Sessions checkpointed and stopped for lack of input",

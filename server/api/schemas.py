@@ -189,6 +189,7 @@ class StatsPublic(BaseModel):
     odometry_received: int = 0
     imu_received: int = 0
     engine_errors: int = 0
+    odometry_jumps: int = Field(0, description="Odometry steps ignored as jumps (no motion).")
     queue_depth: int = 0
     processing_lag_s: float = Field(0.0, description="Age of the oldest unprocessed message (s).")
     latency_p50_s: float | None = None

@@ -128,7 +128,7 @@ class Session:
         self._lock = threading.Lock()
         self._counts = dict.fromkeys(
             ("scans_received", "scans_processed", "scans_dropped", "scans_rejected",
-             "odometry_received", "imu_received", "engine_errors"), 0,
+             "odometry_received", "imu_received", "engine_errors", "odometry_jumps"), 0,
         )  # fmt: skip
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self._processed_times: deque[float] = deque(maxlen=256)
@@ -369,6 +369,7 @@ class Session:
             return None  # odometry and IMU produce no pose
         self._watch_laser(item.payload)
         self._watch_memory()
+        self._watch_odometry_jump(estimate)
         engine_s = time.perf_counter() - started
         now = time.monotonic()
         latency = now - item.received
@@ -399,6 +400,22 @@ class Session:
         if message is not None:
             self.warnings["laser_model"] = message
             log.warning("session %s: %s", self.id, message)
+
+    def _watch_odometry_jump(self, estimate: PoseEstimate) -> None:
+        """Count an odometry step the engine took as no motion (too long to be driven)."""
+        jump = estimate.diagnostics.get("odometry_jump")
+        if not isinstance(jump, dict):
+            return
+        message = (
+            f"odometry: a jump of {jump['translation']:.2f} m, {jump['rotation']:.2f} rad was "
+            "ignored (taken as no motion)"
+        )
+        with self._lock:
+            self._counts["odometry_jumps"] += 1
+            self.last_error = message
+        if self._metrics is not None:
+            self._metrics.odometry_jumps.inc()
+        log.warning("session %s: %s", self.id, message)
 
     def _watch_memory(self) -> None:
         """At the memory cap, halve the particles (down to one) and say so in the status."""
