@@ -20,6 +20,7 @@ from server.api.metrics import Metrics
 from server.errors import ServiceError
 from server.features.jobs import JobManager
 from server.features.orders import TRACK_PERIOD_S, OrderBook
+from server.features.retention import Retention
 from server.features.viewer3d import Viewer3D
 from server.routes import jobs, live, maps, ops, orders, sessions
 from server.sessions.ingest_queue import QueueClosed
@@ -83,8 +84,8 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         job_manager = JobManager(
             store, manager, map_store, data / "jobs", settings.max_concurrent_jobs,
             LogLimits(settings.log_limit_bytes, settings.log_line_limit_bytes),
-            uploads=data / "uploads", retention_days=settings.job_retention_days,
-            retention_count=settings.job_retention_count,
+            uploads=data / "uploads",
+            retention=Retention(settings.job_retention_days, settings.job_retention_count),
         )  # fmt: skip
         job_manager.metrics = metrics
         job_manager.reconcile()

@@ -8,9 +8,7 @@ feeding, waiting for the engine) watches the job's cancel flag.
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import shutil
 import threading
 import time
 import uuid
@@ -22,9 +20,10 @@ from typing import Any
 import numpy as np
 
 from server.errors import BadInput, Conflict, NotFound, ServiceError, TooLarge, Unprocessable
+from server.features.retention import FINISHED, Retention, sweep_job_files
 from server.sessions import engine_io
 from server.sessions.manager import SessionManager
-from server.storage.files import TEMP_PREFIX, atomic_write_bytes
+from server.storage.files import atomic_write_bytes
 from server.storage.maps import MapStore, write_tum
 from server.storage.store import Store
 from slamcore.eval import ate, score_relations
@@ -35,11 +34,7 @@ log = logging.getLogger("slam.server")
 
 PERSIST_EVERY_S = 2.0
 FINAL_WAIT_S = 600.0
-FINISHED = ("done", "failed", "cancelled", "interrupted")
 MAX_REPORTED_SKIPS = 10
-ORPHAN_GRACE_S = 3600.0
-"""An upload no job names is left alone this long (s): its job may be about to start."""
-DAY_S = 86400.0
 CANCEL_POLL_S = 0.2
 """How often (s) a job waiting on something else looks at its cancel flag."""
 
@@ -75,14 +70,12 @@ class JobManager:
         max_running: int,
         limits: LogLimits = LogLimits(),
         uploads: Path | None = None,
-        retention_days: float = 0.0,
-        retention_count: int | None = None,
+        retention: Retention = Retention(),
     ) -> None:
         self.store = store
         self.uploads = uploads
         """Folder of uploaded logs; each belongs to the job that names it in ``upload``."""
-        self.retention_days = retention_days
-        self.retention_count = retention_count
+        self.retention = retention
         self.limits = limits
         """Decompressed size and line length of the logs a job reads."""
         self.sessions = sessions
@@ -194,50 +187,11 @@ class JobManager:
             self.store.put_job(dict(record))
 
     def sweep(self, startup: bool = False) -> int:
-        """Delete finished jobs' files past retention and uploads no job needs; how many.
-
-        A finished job keeps its folder (trajectory) and its uploaded log while it is among the
-        newest ``retention_count`` finished jobs and younger than ``retention_days``; its record
-        stays, marked ``files_removed_at``. Leftovers of interrupted uploads (temporary files)
-        and uploads no job names go too: at ``startup`` all of them, later those older than
-        :data:`ORPHAN_GRACE_S`. Blocking: call it from a worker thread.
-        """
-        now = time.time()
-        removed = 0
-        records = self.store.list_jobs()  # newest first
-        finished = [r for r in records if r["status"] in FINISHED]
-        for index, record in enumerate(finished):
-            age = now - (record.get("finished_at") or record["created_at"])
-            too_old = self.retention_days > 0 and age > self.retention_days * DAY_S
-            too_many = self.retention_count is not None and index >= self.retention_count
-            if record.get("files_removed_at") or not (too_old or too_many):
-                continue
-            shutil.rmtree(self.root / record["id"], ignore_errors=True)
-            if record.get("upload") and self.uploads is not None:
-                (self.uploads / record["upload"]).unlink(missing_ok=True)
-            record["files_removed_at"] = now
-            with self._lock:
-                live = self._live.get(record["id"])
-                if live is not None:
-                    live["files_removed_at"] = now
-            self.store.put_job(record)
-            removed += 1
-        if self.uploads is None or not self.uploads.is_dir():
-            return removed
-        needed = {r["upload"] for r in records if r.get("upload") and not r.get("files_removed_at")}
-        for item in self.uploads.iterdir():
-            if item.name in needed or not item.is_file():
-                continue
-            with contextlib.suppress(FileNotFoundError):
-                if startup or now - item.stat().st_mtime > ORPHAN_GRACE_S:
-                    item.unlink()
-                    removed += 1
-                    log.info("removed %s upload %s", "partial" if item.name.startswith(
-                        TEMP_PREFIX) else "orphan", item.name)  # fmt: skip
-        return removed
+        """Apply the retention policy to finished jobs' files and uploads (see ``retention``)."""
+        return sweep_job_files(self.store, self.root, self.uploads, self.retention, startup)
 
     def check_log(self, path: Path) -> None:
-        """Read a log's lines within the limits: :class:`TooLarge` or :class:`BadInput` if not.
+        """Read a log's lines within the limits: :class:`TooLarge` or :class:`Unprocessable`.
 
         Blocking (reads the whole file): call it from a worker thread.
         """

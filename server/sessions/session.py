@@ -190,11 +190,11 @@ class Session:
                 guard, self._newest_stamp, self._newest_wall, self.laser = saved
                 self._guard.load_state_dict(guard)
                 raise
-        return [
-            self._enqueue(Item(QUEUE_KINDS[type(message)][0], message),
-                          QUEUE_KINDS[type(message)][1], block)
-            for message in messages
-        ]  # fmt: skip
+        futures = []
+        for message in messages:
+            kind, counter = QUEUE_KINDS[type(message)]
+            futures.append(self._enqueue(Item(kind, message), counter, block))
+        return futures
 
     def submit_scan(self, fields: dict[str, Any], block: bool = False) -> Future:
         """Build a scan from ingest fields (geometry defaults to the session's laser), queue it."""
