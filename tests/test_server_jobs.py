@@ -85,6 +85,25 @@ def test_cancel_while_counting_the_scans_of_a_big_log_ends_the_job_promptly(tmp_
     assert elapsed < 1.5, elapsed
 
 
+def test_cancel_of_a_job_waiting_for_the_only_slot_ends_it_promptly(tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    _flaser_log(logs / "slow.log", 100)  # 10 s at real time
+    settings = {"logs_dir": logs, "max_concurrent_jobs": 1}
+    with running_server(tmp_path / "data", **settings) as server, server.client() as client:
+        body = {"log": "slow.log", "config": FAST_CONFIG, "speed": "realtime"}
+        running = client.post("/api/v1/jobs", json=body).json()
+        waiting = client.post("/api/v1/jobs", json=body).json()
+        time.sleep(0.5)
+        cancelled_at = time.monotonic()
+        assert client.post(f"/api/v1/jobs/{waiting['id']}/cancel").status_code == 200
+        assert _wait_finished(client, waiting["id"], timeout=30)["status"] == "cancelled"
+        assert time.monotonic() - cancelled_at < 1.5
+        assert client.get(f"/api/v1/jobs/{running['id']}").json()["status"] == "running"
+        assert client.post(f"/api/v1/jobs/{running['id']}/cancel").status_code == 200
+        assert _wait_finished(client, running["id"], timeout=30)["status"] == "cancelled"
+
+
 def test_finished_jobs_past_retention_lose_their_files_and_uploads(tmp_path):
     log = _flaser_log(tmp_path / "short.log", 5).read_bytes()
     settings = {"job_retention_count": 1, "job_retention_days": 0.0}
