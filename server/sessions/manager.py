@@ -184,7 +184,10 @@ class SessionManager:
                 )
             except Exception as exc:  # expire it anyway: the slot matters more
                 log.warning("checkpoint of idle session %s failed: %r", session.id, exc)
-            self.remove(session.id)
+            try:
+                self.remove(session.id)
+            except NotFound:  # stopped meanwhile by its operator
+                continue
             log.info("session %s of robot %s expired after %.0f s without input",
                      session.id, session.robot_id, session.idle_s())  # fmt: skip
             if self.metrics is not None:
