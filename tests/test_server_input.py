@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -120,6 +121,22 @@ def test_a_far_future_timestamp_is_422_naming_it_and_the_session_goes_on(server,
     public = client.get(f"/api/v1/sessions/{session}").json()
     assert public["stats"]["scans_rejected"] == 2 and public["stats"]["scans_processed"] == 3
     assert _rejected_scans_metric(client) == rejected_before + 2
+    assert client.delete(f"/api/v1/sessions/{session}").status_code == 200
+
+
+def test_a_real_step_of_the_robot_clock_is_followed_after_a_second(client):
+    body = {"robot_id": "ntp-step", "laser": LASER, "config": FAST_CONFIG}
+    session = client.post("/api/v1/sessions", json=body).json()["id"]
+    scans = f"/api/v1/sessions/{session}/scans?wait=true"
+    assert client.post(scans, json=_scan(10.0)).status_code == 200
+    started = time.monotonic()
+    assert client.post(scans, json=_scan(500.0)).status_code == 422  # the clock stepped
+    time.sleep(1.2)
+    stamp = 500.0 + (time.monotonic() - started)  # it ticks on like a clock: followed
+    response = client.post(scans, json=_scan(stamp))
+    assert response.status_code == 200 and response.json()["poses"][0] is not None
+    assert client.post(scans, json=_scan(stamp + 0.1)).status_code == 200
+    assert client.post(scans, json=_scan(10.2)).status_code == 409  # the old clock is behind
     assert client.delete(f"/api/v1/sessions/{session}").status_code == 200
 
 

@@ -42,6 +42,11 @@ MEMORY_CHECK_EVERY = 20
 """Scans between two looks at the engine's memory against the session's cap."""
 LASER_CHECK_EVERY = 50
 """Scans between two looks at the laser-model histogram for an undeclared no-return code."""
+CLOCK_JUMP_CONFIRM_S = 1.0
+"""Wall time (s) for which stamps refused as too far ahead must tick like a clock before the
+session takes them as a real jump of the robot's clock (an NTP step) and follows it."""
+CLOCK_JUMP_TOLERANCE_S = 0.5
+"""How far (s) such stamps may stray from the wall clock and still count as ticking with it."""
 
 # Per sensor message type: its queue kind (also its timestamp guard sensor and metrics label)
 # and the counter of received messages.
@@ -125,6 +130,8 @@ class Session:
         """How far (s) a stamp may run ahead of the newest, beyond the wall time (None = any)."""
         self._newest_stamp: float | None = None
         self._newest_wall = 0.0
+        self._jump_candidate: tuple[float, float] | None = None
+        """(stamp, wall time) of the first of the far-ahead stamps refused since the newest."""
         self._lock = threading.Lock()
         self._counts = dict.fromkeys(
             ("scans_received", "scans_processed", "scans_dropped", "scans_rejected",
@@ -268,13 +275,16 @@ class Session:
         A robot's clock cannot run ahead of the wall clock: a stamp may lead the session's
         newest accepted stamp by ``max_time_jump_s`` plus the wall time since that stamp came,
         so a paused robot resumes freely while one stamp from the far future (which would make
-        every later real stamp "go backwards") is refused. The first stamp has no reference.
+        every later real stamp "go backwards") is refused. Far-ahead stamps that keep ticking
+        with the wall clock for :data:`CLOCK_JUMP_CONFIRM_S` are a real clock step: followed.
+        The first stamp has no reference.
         """
         now = time.monotonic()
         newest, bound = self._newest_stamp, self.max_time_jump_s
         if bound is not None and newest is not None:
             ahead = timestamp - newest
-            if ahead > bound + (now - self._newest_wall):
+            too_far = ahead > bound + (now - self._newest_wall)
+            if too_far and not self._clock_stepped(timestamp, now):
                 self._reject(sensor)
                 raise Unprocessable(
                     f"{sensor} timestamp {timestamp!r} is {ahead:.3g} s ahead of the session's "
@@ -289,6 +299,17 @@ class Session:
             raise Conflict(exc.message, "timestamp") from None
         if newest is None or timestamp > newest:
             self._newest_stamp, self._newest_wall = timestamp, now
+        self._jump_candidate = None
+
+    def _clock_stepped(self, timestamp: float, now: float) -> bool:
+        """Whether refused far-ahead stamps have ticked like a clock long enough to follow."""
+        if self._jump_candidate is not None:
+            stamp, wall = self._jump_candidate
+            waited = now - wall
+            if abs((timestamp - stamp) - waited) <= max(CLOCK_JUMP_TOLERANCE_S, 0.5 * waited):
+                return waited >= CLOCK_JUMP_CONFIRM_S
+        self._jump_candidate = (timestamp, now)
+        return False
 
     def _reject(self, kind: str) -> None:
         if kind == SCAN:
