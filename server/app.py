@@ -20,6 +20,7 @@ from server.api.metrics import Metrics
 from server.errors import ServiceError
 from server.features.jobs import JobManager
 from server.features.orders import TRACK_PERIOD_S, OrderBook
+from server.features.retention import Retention
 from server.features.viewer3d import Viewer3D
 from server.routes import jobs, live, maps, ops, orders, sessions
 from server.sessions.ingest_queue import QueueClosed
@@ -28,11 +29,15 @@ from server.sessions.warmup import warm_up
 from server.settings import Settings
 from server.storage.maps import MapStore
 from server.storage.store import Store
+from slamcore.io.carmen_format import LogLimits
 from slamcore.types import SensorDataError
 
 log = logging.getLogger("slam.server")
 
 VERSION = "0.1.0"
+IDLE_CHECK_MAX_PERIOD_S = 30.0
+SWEEP_PERIOD_S = 3600.0
+"""Seconds between two sweeps of finished jobs' files (also one at startup)."""
 
 
 def web_root() -> Path:
@@ -77,14 +82,23 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         map_store = MapStore(data / "maps", store, settings.max_import_cells)
         map_store.reconcile()
         job_manager = JobManager(
-            store, manager, map_store, data / "jobs", settings.max_concurrent_jobs
-        )
+            store, manager, map_store, data / "jobs", settings.max_concurrent_jobs,
+            LogLimits(settings.log_limit_bytes, settings.log_line_limit_bytes),
+            uploads=data / "uploads",
+            retention=Retention(settings.job_retention_days, settings.job_retention_count),
+        )  # fmt: skip
         job_manager.metrics = metrics
         job_manager.reconcile()
+        job_manager.sweep(startup=True)
         app.state.store, app.state.metrics, app.state.manager = store, metrics, manager
         app.state.maps, app.state.jobs = map_store, job_manager
         app.state.orders = OrderBook(store, manager)
         tracker = asyncio.create_task(_track_orders(app.state.orders))
+        housekeeping = [asyncio.create_task(_every(SWEEP_PERIOD_S, job_manager.sweep, "job sweep"))]
+        if settings.session_idle_timeout_s > 0:
+            period = min(settings.session_idle_timeout_s / 4, IDLE_CHECK_MAX_PERIOD_S)
+            expiry = _every(period, manager.expire_idle, "idle session expiry")
+            housekeeping.append(asyncio.create_task(expiry))
         app.state.viser_url = None
         viewer = _start_viewer(app, settings, manager)
 
@@ -104,6 +118,8 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
             yield
         finally:
             tracker.cancel()
+            for task in housekeeping:
+                task.cancel()
             job_manager.shutdown()
             manager.shutdown()
             if viewer is not None:
@@ -144,6 +160,16 @@ async def _track_orders(book: OrderBook) -> None:
             book.track()
         except Exception as exc:  # tracking must outlive any bad record
             log.warning("order tracking failed: %r", exc)
+
+
+async def _every(period_s: float, work, what: str) -> None:
+    """Run the blocking ``work()`` in a worker thread every ``period_s`` seconds."""
+    while True:
+        await asyncio.sleep(period_s)
+        try:
+            await asyncio.to_thread(work)
+        except Exception as exc:  # housekeeping must outlive any one failure
+            log.warning("%s failed: %r", what, exc)
 
 
 def _add_error_handlers(app: FastAPI) -> None:

@@ -42,6 +42,15 @@ def _split_map(value: Any) -> Any:
     return value
 
 
+def _check_token(token: str) -> None:
+    # A blank token would match "Bearer " with nothing after it; one with surrounding spaces
+    # could never match, since the header value is stripped.
+    if not token.strip():
+        raise ValueError("tokens must not be blank")
+    if token != token.strip():
+        raise ValueError("tokens must not start or end with whitespace")
+
+
 class Settings(BaseSettings):
     """Everything the server reads from the environment (prefix ``SLAM_``), with defaults."""
 
@@ -74,10 +83,56 @@ class Settings(BaseSettings):
         ge=1,
         description="Largest imported map image, in cells (pixels); checked before decoding.",
     )
+    log_limit_bytes: int = Field(
+        2048 * MIB,
+        ge=1024,
+        description="Largest decompressed log a job reads (a gzip upload past it is refused, 413).",
+    )
+    log_line_limit_bytes: int = Field(
+        MIB, ge=1024, description="Longest line of a log (a longer one fails it, naming the line)."
+    )
     queue_size: int = Field(
         32, ge=1, le=100_000, description="Unprocessed scans a session queues before dropping."
     )
     max_sessions: int = Field(64, ge=1, description="Live sessions at most (jobs included).")
+    max_time_jump_s: float | None = Field(
+        60.0,
+        gt=0,
+        description=(
+            "Live ingest: a timestamp (s) may run ahead of the session's newest accepted stamp by "
+            "at most this plus the wall time since that stamp arrived; further is refused (422). "
+            "None = no bound. Replay jobs are not bound (logs have gaps)."
+        ),
+    )
+    max_sessions_per_token: int | None = Field(
+        4,
+        ge=1,
+        description=(
+            "Live sessions one robot token may hold (429 beyond; None = no quota). Operators are "
+            "bounded by max_sessions only."
+        ),
+    )
+    session_idle_timeout_s: float = Field(
+        600.0,
+        ge=0,
+        description=(
+            "A live session without sensor input for this long (s) is checkpointed and stopped; "
+            "it can be resumed (0 = never). Replay jobs are exempt."
+        ),
+    )
+    job_retention_days: float = Field(
+        7.0,
+        ge=0,
+        description=(
+            "Finished jobs' files (trajectory, uploaded log) older than this (days) are deleted; "
+            "the job record stays (0 = keep by age)."
+        ),
+    )
+    job_retention_count: int | None = Field(
+        100,
+        ge=0,
+        description="Finished jobs that keep their files, newest first (None = any number).",
+    )
     max_concurrent_jobs: int = Field(1, ge=1, description="Replay jobs that run at once.")
     stream_map_hz: float = Field(2.0, gt=0, le=30, description="Map delta rate per viewer.")
     stream_pose_hz: float = Field(20.0, gt=0, le=100, description="Pose rate per viewer.")
@@ -112,6 +167,22 @@ class Settings(BaseSettings):
     @classmethod
     def _parse_map(cls, value: Any) -> Any:
         return _split_map(value)
+
+    @field_validator("viewer_tokens", "operator_tokens")
+    @classmethod
+    def _check_tokens(cls, tokens: list[str]) -> list[str]:
+        for token in tokens:
+            _check_token(token)
+        return tokens
+
+    @field_validator("robot_tokens")
+    @classmethod
+    def _check_robot_tokens(cls, tokens: dict[str, str]) -> dict[str, str]:
+        for robot_id, token in tokens.items():
+            if not robot_id.strip():
+                raise ValueError("robot tokens need a robot id")
+            _check_token(token)
+        return tokens
 
     @property
     def auth_required(self) -> bool:

@@ -102,6 +102,16 @@ class Metrics:
         self.ingest_clients = Gauge(
             "slam_ingest_clients", "Connected ingest WebSockets", registry=self.registry
         )
+        self.odometry_jumps = Counter(
+            "slam_odometry_jumps",
+            "Odometry steps too long to be driven, taken as no motion",
+            registry=self.registry,
+        )
+        self.sessions_expired = Counter(
+            "slam_sessions_expired",
+            "Sessions checkpointed and stopped for lack of input",
+            registry=self.registry,
+        )
         self.jobs = Counter("slam_jobs", "Replay jobs finished", ["status"], registry=self.registry)
 
     def watch_sessions(self, sessions: Callable[[], Iterable]) -> None:

@@ -186,6 +186,13 @@ class SessionCreate(Strict):
         ),
     )
     seed: int = Field(0, ge=0, le=2**31 - 1)
+    allow_concurrent: bool = Field(
+        False,
+        description=(
+            "Mapping: start even when the robot already has a live mapping session (else 409 "
+            "naming robot_id)."
+        ),
+    )
 
 
 class StatsPublic(BaseModel):
@@ -196,6 +203,7 @@ class StatsPublic(BaseModel):
     odometry_received: int = 0
     imu_received: int = 0
     engine_errors: int = 0
+    odometry_jumps: int = Field(0, description="Odometry steps ignored as jumps (no motion).")
     queue_depth: int = 0
     processing_lag_s: float = Field(0.0, description="Age of the oldest unprocessed message (s).")
     latency_p50_s: float | None = None

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from server.errors import BadInput, Conflict, Unavailable
+from server.errors import BadInput, Conflict, Unavailable, Unprocessable
 from server.sessions import engine_io
 from server.sessions.engine_io import Engine, MapSnapshot, Scene, SensorMessage
 from server.sessions.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
@@ -42,6 +42,11 @@ MEMORY_CHECK_EVERY = 20
 """Scans between two looks at the engine's memory against the session's cap."""
 LASER_CHECK_EVERY = 50
 """Scans between two looks at the laser-model histogram for an undeclared no-return code."""
+CLOCK_JUMP_CONFIRM_S = 1.0
+"""Wall time (s) for which stamps refused as too far ahead must tick like a clock before the
+session takes them as a real jump of the robot's clock (an NTP step) and follows it."""
+CLOCK_JUMP_TOLERANCE_S = 0.5
+"""How far (s) such stamps may stray from the wall clock and still count as ticking with it."""
 
 # Per sensor message type: its queue kind (also its timestamp guard sensor and metrics label)
 # and the counter of received messages.
@@ -92,6 +97,8 @@ class Session:
         created_at: float | None = None,
         seed: int = 0,
         memory_cap_mb: float | None = None,
+        max_time_jump_s: float | None = None,
+        owner: str | None = None,
     ) -> None:
         self.id = session_id
         self.robot_id = robot_id
@@ -101,6 +108,9 @@ class Session:
         self.config_overrides = config_overrides
         self.seed = seed
         self.job_id = job_id
+        self.owner = owner
+        """The robot token whose quota this session counts against (None: an operator's)."""
+        self._last_input = time.monotonic()
         self.map_id: str | None = None  # the saved map a localization session runs on
         self.created_at = created_at or time.time()
         self.rates = rates
@@ -116,10 +126,16 @@ class Session:
         self._metrics = metrics
         self._checkpoint = checkpoint
         self._guard = TimestampGuard()
+        self.max_time_jump_s = max_time_jump_s
+        """How far (s) a stamp may run ahead of the newest, beyond the wall time (None = any)."""
+        self._newest_stamp: float | None = None
+        self._newest_wall = 0.0
+        self._jump_candidate: tuple[float, float] | None = None
+        """(stamp, wall time) of the first of the far-ahead stamps refused since the newest."""
         self._lock = threading.Lock()
         self._counts = dict.fromkeys(
             ("scans_received", "scans_processed", "scans_dropped", "scans_rejected",
-             "odometry_received", "imu_received", "engine_errors"), 0,
+             "odometry_received", "imu_received", "engine_errors", "odometry_jumps"), 0,
         )  # fmt: skip
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self._processed_times: deque[float] = deque(maxlen=256)
@@ -146,6 +162,10 @@ class Session:
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
 
+    def idle_s(self) -> float:
+        """Seconds since the last sensor message was queued (or since the session started)."""
+        return time.monotonic() - self._last_input
+
     @property
     def alive(self) -> bool:
         return self._thread.is_alive() and not self.queue.closed
@@ -156,17 +176,40 @@ class Session:
         """Check and queue odometry, an IMU sample or a scan; a scan's future gets its pose.
 
         Raises :class:`BadInput` for a scan that does not fit the session's laser,
-        :class:`Conflict` for a timestamp going backwards, :class:`Unavailable` when stopping.
+        :class:`Conflict` for a timestamp going backwards, :class:`Unprocessable` for one too
+        far ahead (``max_time_jump_s``), :class:`Unavailable` when stopping.
         """
-        kind, counter = QUEUE_KINDS[type(message)]
-        if kind == SCAN:
-            self._check_laser(message)
-        self._check_time(kind, message.timestamp)
-        return self._enqueue(Item(kind, message), counter, block)
+        return self.submit_many([message], block)[0]
+
+    def submit_many(
+        self, messages: list[SensorMessage], block: bool = False
+    ) -> list[Future | None]:
+        """Check every message, then queue them all: a batch is taken whole or not at all.
+
+        Raises what :meth:`submit` raises, for the first message refused; nothing is queued then.
+        """
+        with self._lock:
+            saved = (self._guard.state_dict(), self._newest_stamp, self._newest_wall, self.laser)
+            try:
+                for message in messages:
+                    self._check(message)
+            except Exception:
+                guard, self._newest_stamp, self._newest_wall, self.laser = saved
+                self._guard.load_state_dict(guard)
+                raise
+        futures = []
+        for message in messages:
+            kind, counter = QUEUE_KINDS[type(message)]
+            futures.append(self._enqueue(Item(kind, message), counter, block))
+        return futures
 
     def submit_scan(self, fields: dict[str, Any], block: bool = False) -> Future:
         """Build a scan from ingest fields (geometry defaults to the session's laser), queue it."""
         return self.submit(self._build_scan(fields), block)
+
+    def submit_scans(self, batch: list[dict[str, Any]]) -> list[Future]:
+        """Build scans from ingest fields and queue them, all or none."""
+        return self.submit_many([self._build_scan(fields) for fields in batch])
 
     def call(self, function: Callable[[Engine], Any]) -> Future:
         """Run ``function(engine)`` in the worker thread, in order with the queued messages."""
@@ -206,27 +249,67 @@ class Session:
             self._reject(SCAN)
             raise BadInput(exc.message, exc.field) from None
 
+    def _check(self, message: SensorMessage) -> None:
+        """Laser fit (scans), then time checks; the caller holds ``self._lock``."""
+        kind = QUEUE_KINDS[type(message)][0]
+        if kind == SCAN:
+            self._check_laser(message)
+        self._check_time(kind, message.timestamp)
+
     def _check_laser(self, scan: LaserScan) -> None:
         """The first scan of a session without a laser sets it; every scan must then fit it."""
         try:
-            with self._lock:
-                if self.laser is None:
-                    self.laser = LaserSpec(
-                        scan.n_beams, scan.angle_min, scan.angle_increment,
-                        scan.range_min, scan.range_max,
-                    )  # fmt: skip
-                self.laser.check(scan)
+            if self.laser is None:
+                self.laser = LaserSpec(
+                    scan.n_beams, scan.angle_min, scan.angle_increment,
+                    scan.range_min, scan.range_max,
+                )  # fmt: skip
+            self.laser.check(scan)
         except SensorDataError as exc:
             self._reject(SCAN)
             raise BadInput(exc.message, exc.field) from None
 
     def _check_time(self, sensor: str, timestamp: float) -> None:
-        with self._lock:
-            try:
-                self._guard.check(sensor, timestamp)
-            except SensorDataError as exc:
+        """Refuse a stamp going backwards for its sensor, or running far ahead of the session.
+
+        A robot's clock cannot run ahead of the wall clock: a stamp may lead the session's
+        newest accepted stamp by ``max_time_jump_s`` plus the wall time since that stamp came,
+        so a paused robot resumes freely while one stamp from the far future (which would make
+        every later real stamp "go backwards") is refused. Far-ahead stamps that keep ticking
+        with the wall clock for :data:`CLOCK_JUMP_CONFIRM_S` are a real clock step: followed.
+        The first stamp has no reference.
+        """
+        now = time.monotonic()
+        newest, bound = self._newest_stamp, self.max_time_jump_s
+        if bound is not None and newest is not None:
+            ahead = timestamp - newest
+            too_far = ahead > bound + (now - self._newest_wall)
+            if too_far and not self._clock_stepped(timestamp, now):
                 self._reject(sensor)
-                raise Conflict(exc.message, "timestamp") from None
+                raise Unprocessable(
+                    f"{sensor} timestamp {timestamp!r} is {ahead:.3g} s ahead of the session's "
+                    f"newest ({newest:.6f}), more than max_time_jump_s ({bound:g} s) plus the "
+                    "time since",
+                    "timestamp",
+                )
+        try:
+            self._guard.check(sensor, timestamp)
+        except SensorDataError as exc:
+            self._reject(sensor)
+            raise Conflict(exc.message, "timestamp") from None
+        if newest is None or timestamp > newest:
+            self._newest_stamp, self._newest_wall = timestamp, now
+        self._jump_candidate = None
+
+    def _clock_stepped(self, timestamp: float, now: float) -> bool:
+        """Whether refused far-ahead stamps have ticked like a clock long enough to follow."""
+        if self._jump_candidate is not None:
+            stamp, wall = self._jump_candidate
+            waited = now - wall
+            if abs((timestamp - stamp) - waited) <= max(CLOCK_JUMP_TOLERANCE_S, 0.5 * waited):
+                return waited >= CLOCK_JUMP_CONFIRM_S
+        self._jump_candidate = (timestamp, now)
+        return False
 
     def _reject(self, kind: str) -> None:
         if kind == SCAN:
@@ -244,6 +327,7 @@ class Session:
         with self._lock:
             if counter is not None:
                 self._counts[counter] += 1
+                self._last_input = item.received
             for old in dropped:
                 if old.kind == SCAN:
                     self._counts["scans_dropped"] += 1
@@ -306,6 +390,7 @@ class Session:
             return None  # odometry and IMU produce no pose
         self._watch_laser(item.payload)
         self._watch_memory()
+        self._watch_odometry_jump(estimate)
         engine_s = time.perf_counter() - started
         now = time.monotonic()
         latency = now - item.received
@@ -336,6 +421,22 @@ class Session:
         if message is not None:
             self.warnings["laser_model"] = message
             log.warning("session %s: %s", self.id, message)
+
+    def _watch_odometry_jump(self, estimate: PoseEstimate) -> None:
+        """Count an odometry step the engine took as no motion (too long to be driven)."""
+        jump = estimate.diagnostics.get("odometry_jump")
+        if not isinstance(jump, dict):
+            return
+        message = (
+            f"odometry: a jump of {jump['translation']:.2f} m, {jump['rotation']:.2f} rad was "
+            "ignored (taken as no motion)"
+        )
+        with self._lock:
+            self._counts["odometry_jumps"] += 1
+            self.last_error = message
+        if self._metrics is not None:
+            self._metrics.odometry_jumps.inc()
+        log.warning("session %s: %s", self.id, message)
 
     def _watch_memory(self) -> None:
         """At the memory cap, halve the particles (down to one) and say so in the status."""
