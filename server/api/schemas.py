@@ -412,6 +412,7 @@ PROBLEM_DESCRIPTIONS = {
     404: "Unknown id (`field` names it).",
     409: "Conflicts with the current state: a taken name, a timestamp going backwards, ...",
     413: "Body or upload too large.",
+    429: "This robot token is at its session quota (`max_sessions_per_token`).",
     503: "Busy: the session limit is reached, or the session is stopping.",
 }
 

@@ -47,7 +47,7 @@ WAIT_TIMEOUT_S = 30.0
     "/sessions",
     response_model=SessionPublic,
     status_code=status.HTTP_201_CREATED,
-    responses=problems(400, 404, 413, 503),
+    responses=problems(400, 404, 409, 413, 429, 503),
 )
 async def create_session(
     body: SessionCreate, manager: ManagerDep, maps: MapsDep, principal: AnyRole
