@@ -32,11 +32,11 @@ from slamcore.sim._kernels import (
     cast_rays_skipping,
     descend,
     flood_fill,
-    geodesic_distance,
     noisy_readings,
     occlude_with_discs,
     squared_distance_transform,
 )
+from slamcore.sim._route_kernels import weighted_geodesic_distance
 from slamcore.sim.mapfile import write_ros_map
 from slamcore.sim.people import Person
 from slamcore.sim.robot import integrate_arc, split_legs
@@ -213,11 +213,11 @@ def dijkstra_reference(passable, start):
     return dist
 
 
-def test_geodesic_distance_matches_dijkstra_and_descent_reaches_the_start():
+def test_unit_cost_geodesic_distance_matches_dijkstra_and_descent_reaches_the_start():
     rng = np.random.default_rng(3)
     passable = rng.random((25, 30)) > 0.25
     passable[2, 3] = True
-    field = geodesic_distance(passable, np.array([2]), np.array([3]))
+    field = weighted_geodesic_distance(np.where(passable, 1.0, np.inf), 2, 3)
     np.testing.assert_allclose(field, dijkstra_reference(passable, (2, 3)))
     reachable = np.argwhere(np.isfinite(field))
     far = tuple(reachable[np.argmax(field[np.isfinite(field)])])

@@ -301,62 +301,6 @@ def squared_distance_transform(occupied):
 
 
 @njit(cache=True, nogil=True)
-def geodesic_distance(passable, start_rows, start_cols):
-    """8-connected shortest-path length (cells) over ``passable`` from a set of start cells.
-
-    Diagonal steps cost sqrt(2). Unreachable or impassable cells get ``inf``. Uses Dijkstra
-    with a binary heap; ``passable`` is bool (H, W). Returns float64 (H, W).
-    """
-    height, width = passable.shape
-    dist = np.full((height, width), np.inf)
-    capacity = height * width + 16  # grows by doubling: a cell may be pushed more than once
-    heap_d = np.empty(capacity, dtype=np.float64)
-    heap_i = np.empty(capacity, dtype=np.int64)
-    size = 0
-    for s in range(start_rows.shape[0]):
-        r, c = start_rows[s], start_cols[s]
-        if passable[r, c] and dist[r, c] > 0.0:
-            dist[r, c] = 0.0
-            heap_d[size] = 0.0
-            heap_i[size] = r * width + c
-            size += 1
-    # heapify
-    for i in range(size // 2 - 1, -1, -1):
-        _sift_down(heap_d, heap_i, size, i)
-    diagonal = math.sqrt(2.0)
-    while size > 0:
-        d = heap_d[0]
-        index = heap_i[0]
-        size -= 1
-        heap_d[0] = heap_d[size]
-        heap_i[0] = heap_i[size]
-        _sift_down(heap_d, heap_i, size, 0)
-        r = index // width
-        c = index - r * width
-        if d > dist[r, c]:
-            continue
-        for dr in range(-1, 2):
-            for dc in range(-1, 2):
-                if dr == 0 and dc == 0:
-                    continue
-                rr = r + dr
-                cc = c + dc
-                if rr < 0 or rr >= height or cc < 0 or cc >= width or not passable[rr, cc]:
-                    continue
-                nd = d + (diagonal if dr != 0 and dc != 0 else 1.0)
-                if nd < dist[rr, cc]:
-                    dist[rr, cc] = nd
-                    if size == heap_d.shape[0]:
-                        heap_d = np.concatenate((heap_d, np.empty_like(heap_d)))
-                        heap_i = np.concatenate((heap_i, np.empty_like(heap_i)))
-                    heap_d[size] = nd
-                    heap_i[size] = rr * width + cc
-                    size += 1
-                    _sift_up(heap_d, heap_i, size - 1)
-    return dist
-
-
-@njit(cache=True, nogil=True)
 def _sift_up(heap_d, heap_i, i):
     while i > 0:
         parent = (i - 1) // 2
