@@ -19,7 +19,14 @@ from slamcore.geometry import transform_points, wrap_angles
 from slamcore.state import prefixed, section
 from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, PoseEstimate, TimestampGuard
 
-__all__ = ["RangeLimits", "ScanIntake", "SensorIntake", "cloud_covariance", "subsample"]
+__all__ = [
+    "IntakeInput",
+    "RangeLimits",
+    "ScanIntake",
+    "SensorIntake",
+    "cloud_covariance",
+    "subsample",
+]
 
 
 @dataclass(frozen=True)
@@ -199,3 +206,28 @@ def subsample(points: np.ndarray, limit: int) -> np.ndarray:
 @lru_cache(maxsize=256)
 def _subsample_index(count: int, limit: int) -> np.ndarray:
     return np.linspace(0, count - 1, limit).round().astype(np.int64)
+
+
+class IntakeInput:
+    """The sensor-input half of :class:`slamcore.engine.protocol.Engine`, for an engine whose
+    ``intake`` is a :class:`SensorIntake`: both engines take odometry and IMU the same way."""
+
+    intake: SensorIntake
+
+    @property
+    def laser(self) -> LaserSpec | None:
+        """The LiDAR (None until the first scan when none was given)."""
+        return self.intake.laser
+
+    @property
+    def frontend(self):
+        """The odometry front-end (:mod:`slamcore.fusion`)."""
+        return self.intake.frontend
+
+    def add_odometry(self, odom: Odometry) -> None:
+        """Feed a wheel odometry reading; timestamps must not go backwards."""
+        self.intake.add_odometry(odom)
+
+    def add_imu(self, imu: ImuSample) -> None:
+        """Feed an IMU sample; timestamps must not go backwards."""
+        self.intake.add_imu(imu)

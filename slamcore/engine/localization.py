@@ -20,12 +20,12 @@ import numpy as np
 from slamcore.engine import _localization_kernels as kernels
 from slamcore.engine.checkpoint import save_state
 from slamcore.engine.config import LocalizationConfig, LocalizationSessionConfig
-from slamcore.engine.intake import SensorIntake, subsample
+from slamcore.engine.intake import IntakeInput, SensorIntake, subsample
 from slamcore.engine.motion import OdometryMotionModel, decompose
 from slamcore.engine.resampling import n_effective, normalize_log_weights, systematic_resample
 from slamcore.geometry import between, compose, transform_points, wrap_angles
 from slamcore.grid import OccupancyGrid
-from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
+from slamcore.types import LaserScan, Pose2D, PoseEstimate
 
 __all__ = [
     "LOCALIZER_CHECKPOINT",
@@ -47,7 +47,7 @@ OCCUPIED_THRESHOLD = 0.65
 """Cells above this are walls in the distance transform (map_server's occupied_thresh)."""
 
 
-class MonteCarloLocalizer:
+class MonteCarloLocalizer(IntakeInput):
     """Localize a robot on a fixed grid; feed odometry, IMU and scans like a :class:`SlamEngine`.
 
     Build one with :func:`slamcore.engine.build.build_localizer`.
@@ -126,25 +126,7 @@ class MonteCarloLocalizer:
         self._update_odom = self._last_odom  # the pose holds now: motion counts from here
         self._force_update = True
 
-    @property
-    def laser(self) -> LaserSpec | None:
-        """The LiDAR (None until the first scan when none was given)."""
-        return self.intake.laser
-
-    @property
-    def frontend(self):
-        """The odometry front-end (:mod:`slamcore.fusion`)."""
-        return self.intake.frontend
-
     # ------------------------------------------------------------------ sensor input
-    def add_odometry(self, odom: Odometry) -> None:
-        """Feed a wheel odometry reading; timestamps must not go backwards."""
-        self.intake.add_odometry(odom)
-
-    def add_imu(self, imu: ImuSample) -> None:
-        """Feed an IMU sample; timestamps must not go backwards."""
-        self.intake.add_imu(imu)
-
     def add_scan(self, scan: LaserScan) -> PoseEstimate:
         """Process one scan; every scan gets a pose estimate in the map frame."""
         started = time.perf_counter()

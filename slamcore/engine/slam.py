@@ -18,7 +18,7 @@ import numpy as np
 from slamcore.degradation.monitor import DegradationMonitor
 from slamcore.engine.checkpoint import save_state
 from slamcore.engine.config import EngineConfig
-from slamcore.engine.intake import SensorIntake
+from slamcore.engine.intake import IntakeInput, SensorIntake
 from slamcore.engine.loop_closing import LoopClosing, ScanInsert
 from slamcore.engine.motion import OdometryIncrement, decompose
 from slamcore.engine.particles import ParticleSet
@@ -28,7 +28,7 @@ from slamcore.engine.tilemap import TiledMapSet
 from slamcore.engine.tracking import PoseTracker
 from slamcore.geometry import between, compose, inverse, transform_points
 from slamcore.state import prefixed, section
-from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, PoseEstimate
+from slamcore.types import LaserScan, PoseEstimate
 
 __all__ = ["SlamEngine", "UpdateRule", "ENGINE_CHECKPOINT"]
 
@@ -52,7 +52,7 @@ class UpdateRule:
     jump_rotation: float = 2.0
 
 
-class SlamEngine:
+class SlamEngine(IntakeInput):
     """RBPF SLAM: feed odometry, IMU and scans; read poses, maps and trajectories.
 
     Build one with :func:`slamcore.engine.build.build_engine`; the constructor takes the parts.
@@ -130,25 +130,7 @@ class SlamEngine:
         self._grid_cache: tuple[int, int, object] | None = None
         self._record_means = bool(record_means)
 
-    @property
-    def laser(self) -> LaserSpec | None:
-        """The LiDAR (None until the first scan when none was given)."""
-        return self.intake.laser
-
-    @property
-    def frontend(self):
-        """The odometry front-end (:mod:`slamcore.fusion`)."""
-        return self.intake.frontend
-
     # ------------------------------------------------------------------ sensor input
-    def add_odometry(self, odom: Odometry) -> None:
-        """Feed a wheel odometry reading; timestamps must not go backwards."""
-        self.intake.add_odometry(odom)
-
-    def add_imu(self, imu: ImuSample) -> None:
-        """Feed an IMU sample; timestamps must not go backwards."""
-        self.intake.add_imu(imu)
-
     def add_scan(self, scan: LaserScan) -> PoseEstimate:
         """Process one scan; every scan gets a pose estimate (see :class:`PoseEstimate`)."""
         started = time.perf_counter()

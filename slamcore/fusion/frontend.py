@@ -251,19 +251,23 @@ class FusionFrontEnd:
         }
         if self._last_icp is not None:
             state["last_icp_pose"] = self._last_icp[0]
-        for name, part in (
-            ("aligner", self.aligner),
-            ("buffer", self.buffer),
-            ("weights", self.weights),
-            ("gyro", self.gyro),
-            ("check", self.check),
-        ):
+        for name, part in self._parts():
             state.update(prefixed(name, part.state_dict()))
         if self.mount_estimator is not None:
             state.update(prefixed("mount_estimator", self.mount_estimator.state_dict()))
         if self._previous_scan is not None:
             state.update(prefixed("previous_scan", self._previous_scan.state_dict()))
         return state
+
+    def _parts(self) -> tuple[tuple[str, object], ...]:
+        """The parts with a state of their own, by checkpoint prefix."""
+        return (
+            ("aligner", self.aligner),
+            ("buffer", self.buffer),
+            ("weights", self.weights),
+            ("gyro", self.gyro),
+            ("check", self.check),
+        )
 
     def load_state_dict(self, state: dict[str, object]) -> None:
         """Continue from :meth:`state_dict` (of a front-end with the same configuration)."""
@@ -290,13 +294,7 @@ class FusionFrontEnd:
             if last_icp is None
             else (np.array(state["last_icp_pose"], dtype=np.float64), float(last_icp))
         )
-        for name, part in (
-            ("aligner", self.aligner),
-            ("buffer", self.buffer),
-            ("weights", self.weights),
-            ("gyro", self.gyro),
-            ("check", self.check),
-        ):
+        for name, part in self._parts():
             part.load_state_dict(section(state, name))
         if self.mount_estimator is not None:
             self.mount_estimator.load_state_dict(section(state, "mount_estimator"))
