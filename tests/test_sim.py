@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import heapq
 import math
 from collections import deque
 
@@ -30,13 +29,11 @@ from slamcore.sim import (
 from slamcore.sim._kernels import (
     cast_rays,
     cast_rays_skipping,
-    descend,
     flood_fill,
     noisy_readings,
     occlude_with_discs,
     squared_distance_transform,
 )
-from slamcore.sim._route_kernels import weighted_geodesic_distance
 from slamcore.sim.mapfile import write_ros_map
 from slamcore.sim.people import Person
 from slamcore.sim.robot import integrate_arc, split_legs
@@ -191,40 +188,6 @@ def test_distance_transform_matches_brute_force():
 
 def test_distance_transform_of_an_empty_grid_is_huge():
     assert squared_distance_transform(np.zeros((4, 5), dtype=bool)).min() > 1e18
-
-
-def dijkstra_reference(passable, start):
-    height, width = passable.shape
-    dist = np.full(passable.shape, np.inf)
-    dist[start] = 0.0
-    heap = [(0.0, start)]
-    while heap:
-        d, (r, c) = heapq.heappop(heap)
-        if d > dist[r, c]:
-            continue
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                rr, cc = r + dr, c + dc
-                if (dr or dc) and 0 <= rr < height and 0 <= cc < width and passable[rr, cc]:
-                    nd = d + (math.sqrt(2.0) if dr and dc else 1.0)
-                    if nd < dist[rr, cc]:
-                        dist[rr, cc] = nd
-                        heapq.heappush(heap, (nd, (rr, cc)))
-    return dist
-
-
-def test_unit_cost_geodesic_distance_matches_dijkstra_and_descent_reaches_the_start():
-    rng = np.random.default_rng(3)
-    passable = rng.random((25, 30)) > 0.25
-    passable[2, 3] = True
-    field = weighted_geodesic_distance(np.where(passable, 1.0, np.inf), 2, 3)
-    np.testing.assert_allclose(field, dijkstra_reference(passable, (2, 3)))
-    reachable = np.argwhere(np.isfinite(field))
-    far = tuple(reachable[np.argmax(field[np.isfinite(field)])])
-    path = descend(field, far[0], far[1])
-    assert tuple(path[0]) == far and tuple(path[-1]) == (2, 3)
-    assert np.all(passable[path[:, 0], path[:, 1]])
-    assert np.all(np.abs(np.diff(path, axis=0)) <= 1)
 
 
 def test_flood_fill_matches_a_breadth_first_reference():

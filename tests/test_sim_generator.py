@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from slamcore.cli import app
 from slamcore.grid.mapio import save_ros_map_data
 from slamcore.sim import ROUTE_CLEARANCE_M, ImuNoise, LidarModel, Simulator, make_world
+from slamcore.sim._kernels import descend
 from slamcore.sim._route_kernels import weighted_geodesic_distance
 from slamcore.sim.generator import GENERATED_KINDS, GeneratorOptions, generate_world
 from slamcore.sim.layout import _dense
@@ -163,6 +164,22 @@ def _reference_weighted_distance(cost, start):
                         dist[rr, cc] = nd
                         heapq.heappush(heap, (nd, (rr, cc)))
     return dist
+
+
+def test_unit_cost_geodesic_distance_matches_dijkstra_and_descent_reaches_the_start():
+    rng = np.random.default_rng(3)
+    passable = rng.random((25, 30)) > 0.25
+    passable[2, 3] = True
+    field = weighted_geodesic_distance(np.where(passable, 1.0, np.inf), 2, 3)
+    np.testing.assert_allclose(
+        field, _reference_weighted_distance(np.where(passable, 1.0, np.inf), (2, 3))
+    )
+    reachable = np.argwhere(np.isfinite(field))
+    far = tuple(reachable[np.argmax(field[np.isfinite(field)])])
+    path = descend(field, far[0], far[1])
+    assert tuple(path[0]) == far and tuple(path[-1]) == (2, 3)
+    assert np.all(passable[path[:, 0], path[:, 1]])
+    assert np.all(np.abs(np.diff(path, axis=0)) <= 1)
 
 
 def test_weighted_geodesic_distance_matches_a_plain_dijkstra():
