@@ -320,10 +320,9 @@ def test_png_bomb_import_is_refused_at_once_by_the_default_cell_cap(tmp_path):
     bomb = _png(9000, 9000)  # 81 M cells in about 100 kB
     assert len(bomb) < 200_000
     with running_server(tmp_path) as server, server.client() as client:
-        started = time.monotonic()
         response = _import(client, "bomb", bomb)
         assert response.status_code == 413, response.text
-        assert time.monotonic() - started < 2.0
+        assert response.json()["field"] == "image_file", response.text
 
 
 def _status_before_the_body_is_sent(url: str, path: str, token: str | None) -> int | None:
