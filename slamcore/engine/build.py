@@ -179,6 +179,7 @@ def make_matcher(config: EngineConfig) -> ScanMatcher:
         max_iterations=m.max_iterations,
         max_match_points=m.max_match_points,
         max_score_points=m.max_score_points,
+        sampling=m.sampling,
         likelihood_model=m.likelihood_model,
         likelihood_level=m.likelihood_level,
         sigma=m.sigma,

@@ -164,6 +164,13 @@ class MatcherConfig(_Section):
     max_score_points: int = Field(
         90, ge=0, description="end points used for score and likelihood (0 = all) [lskip]"
     )
+    sampling: Literal["even", "normal_space"] = Field(
+        "even",
+        description=(
+            "how those end points are picked: even (over the scan) or normal_space (as many per "
+            "surface-normal direction: keeps a corridor's few end-wall and recess points)"
+        ),
+    )
     likelihood_model: Literal["surface", "field"] = Field(
         "surface", description="scan likelihood: surface (occupancy surface) or field (distance)"
     )

@@ -14,6 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from slamcore.engine._sampling_kernels import normal_space_index
 from slamcore.fusion.base import MotionFrontEnd
 from slamcore.geometry import transform_points, wrap_angles
 from slamcore.state import prefixed, section
@@ -25,6 +26,7 @@ __all__ = [
     "ScanIntake",
     "SensorIntake",
     "cloud_covariance",
+    "normal_space_subsample",
     "subsample",
 ]
 
@@ -201,6 +203,16 @@ def subsample(points: np.ndarray, limit: int) -> np.ndarray:
     if limit <= 0 or points.shape[0] <= limit:
         return points
     return points[_subsample_index(points.shape[0], limit)]
+
+
+def normal_space_subsample(points: np.ndarray, limit: int, n_bins: int = 8) -> np.ndarray:
+    """At most ``limit`` rows of ``points`` (m, k >= 2, in beam order), the same number from
+    each direction of surface normal (Rusinkiewicz and Levoy 2001), so that the few points on
+    an end wall or a door recess of a corridor survive (0 = all)."""
+    if limit <= 0 or points.shape[0] <= limit:
+        return points
+    xy = np.ascontiguousarray(points[:, :2], dtype=np.float64)
+    return points[normal_space_index(xy, int(limit), int(n_bins))]
 
 
 @lru_cache(maxsize=256)

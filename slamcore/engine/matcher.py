@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slamcore.engine import _match_kernels as kernels
-from slamcore.engine.intake import subsample
+from slamcore.engine.intake import normal_space_subsample, subsample
 from slamcore.engine.tilemap import TiledMapSet
 
 __all__ = ["MatchResult", "MatchBatch", "ScanMatcher", "METHODS", "motion_prior_sigma"]
@@ -108,6 +108,8 @@ class ScanMatcher:
     max_iterations : Gauss-Newton iterations per level.
     max_match_points : end points used to optimize (evenly subsampled; 0 = all).
     max_score_points : end points used for the score and the log-likelihood (0 = all).
+    sampling : how those are picked: ``even`` (evenly over the scan) or ``normal_space`` (the
+        same number per surface-normal direction, Rusinkiewicz and Levoy 2001).
     likelihood_model : ``"surface"`` (default; d = (1 - M) x block size on the occupancy
         surface of ``likelihood_level``: smooth, sub-cell) or ``"field"`` (d = distance to the
         nearest occupied cell centre within ``kernel_size``, GMapping's; snaps to cell
@@ -145,6 +147,7 @@ class ScanMatcher:
         max_iterations: int = 8,
         max_match_points: int = 120,
         max_score_points: int = 90,
+        sampling: str = "even",
         likelihood_model: str = "surface",
         sigma: float = 0.05,
         likelihood_level: int = 0,
@@ -177,6 +180,9 @@ class ScanMatcher:
         self.max_iterations = int(max_iterations)
         self.max_match_points = int(max_match_points)
         self.max_score_points = int(max_score_points)
+        if sampling not in ("even", "normal_space"):
+            raise ValueError(f"sampling must be 'even' or 'normal_space', got {sampling!r}")
+        self.sampling = sampling
         self.likelihood_model = likelihood_model
         self.sigma = float(sigma)
         self.likelihood_level = int(likelihood_level)
@@ -234,8 +240,8 @@ class ScanMatcher:
                 poses0.copy(), np.zeros(n), np.zeros((n, 3, 3)), unknown, int(valid.shape[0]),
                 np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
             )  # fmt: skip
-        match_points = subsample(valid, self.max_match_points)
-        score_points = subsample(valid, self.max_score_points)
+        match_points = self._subsample(valid, self.max_match_points)
+        score_points = self._subsample(valid, self.max_score_points)
         axis_sigma, axis_gate = 0.0, 0.0
         if prior_covariance is not None and prior_scale > 0.0 and prior_gate > 0.0:
             axis_sigma, _ = motion_prior_sigma(
@@ -296,7 +302,7 @@ class ScanMatcher:
         valid = self._valid_points(points)
         if valid.shape[0] == 0:
             return np.zeros(poses.shape[0])
-        score_points = subsample(valid, self.max_score_points)
+        score_points = self._subsample(valid, self.max_score_points)
         pool, pyramid, tables, base_x, base_y, tile_shift = maps.kernel_view()
         return kernels.log_likelihoods(
             pool, pyramid, tables[particle], base_x, base_y, tile_shift, maps.resolution, poses,
@@ -321,7 +327,7 @@ class ScanMatcher:
         valid = self._valid_points(points)
         if valid.shape[0] == 0 or n == 0:
             return np.zeros(poses.shape[:2])
-        score_points = subsample(valid, self.max_score_points)
+        score_points = self._subsample(valid, self.max_score_points)
         pool, pyramid, tables, base_x, base_y, tile_shift = maps.kernel_view()
         return kernels.log_likelihoods_all(
             pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution, poses,
@@ -330,6 +336,11 @@ class ScanMatcher:
         )  # fmt: skip
 
     # ------------------------------------------------------------------ internals
+    def _subsample(self, points: np.ndarray, limit: int) -> np.ndarray:
+        if self.sampling == "normal_space":
+            return normal_space_subsample(points, limit)
+        return subsample(points, limit)
+
     def _max_distance(self, maps: TiledMapSet) -> float:
         if self.likelihood_max_distance is not None:
             return float(self.likelihood_max_distance)
