@@ -173,6 +173,19 @@ def test_see_through_flags_beams_that_cross_a_wall():
     np.testing.assert_array_equal(crossed, [False, True, True, False, False])
 
 
+def test_a_beam_grazing_a_wall_before_its_end_does_not_see_through():
+    # a corridor wall along y = 1.25 m; a far beam ends on it at 10 m, 7 degrees off the wall
+    builder = SubmapBuilder(0, 0, np.zeros(3), 0.05)
+    wall = np.column_stack((np.linspace(0.0, 12.0, 241), np.full(241, 1.25)))
+    builder.insert(0, np.zeros(3), wall)
+    submap = builder.finish()
+    grazing = np.array([[10.0, 1.25]])
+    across = np.array([[1.0, 3.0]])  # through the wall into the space beyond it
+    args = (submap.distance, submap.origin[0], submap.origin[1], 0.05)
+    assert not see_through(*args, grazing, np.zeros(3), 0.3, 4)[0]
+    assert see_through(*args, across, np.zeros(3), 0.3, 4)[0]
+
+
 def test_see_through_matches_a_numpy_reference_on_random_beams():
     rng = np.random.default_rng(5)
     distance = rng.integers(0, 40, size=(60, 70)).astype(np.uint8)
@@ -194,6 +207,9 @@ def test_see_through_matches_a_numpy_reference_on_random_beams():
         t = np.linspace(0.0, 1.0, n)
         cells = np.floor(start + t[:, None] * delta).astype(int)
         inside = (cells[:, 0] >= 0) & (cells[:, 0] < 70) & (cells[:, 1] >= 0) & (cells[:, 1] < 60)
-        expected[k] = np.any(distance[cells[inside, 1], cells[inside, 0]] <= wall_steps)
+        values = distance[cells[inside, 1], cells[inside, 0]]
+        walls = np.flatnonzero(values <= wall_steps)
+        # through a wall and out clear of it beyond
+        expected[k] = walls.size > 0 and np.any(values[walls[0] :] > 4 * wall_steps)
     np.testing.assert_array_equal(crossed, expected)
     assert 0 < crossed.sum() < 40

@@ -6,8 +6,9 @@ Usage (from the repository root)::
         --world loop --seed 1 [--config '{"loop_closure": {"min_initial_overlap": 0.1}}']
 
 The engine runs with ``loop_closure.enabled`` (plus the overrides), 30 particles and the TiM781
-over the world's whole route. Printed: ATE (unaligned) of the pose at every scan, the loop
-closer's counters, and the refusal reasons of the closure search, counted over the run.
+over the world's whole route. Printed: ATE (unaligned) of the pose at every scan as it was
+reported and of the final trajectory (after the last correction), the loop closer's counters,
+and the refusal reasons of the closure search, counted over the run.
 """
 
 from __future__ import annotations
@@ -51,13 +52,20 @@ def main() -> None:
         estimates.append([t, estimate.x, estimate.y, estimate.theta])
         pose = event.true_pose
         truth.append([t, pose.x, pose.y, pose.theta])
+        if engine.loop_closing is None:
+            continue
         report = engine.loop_closing.closer.last_search
         if estimate.updated and report is not None and report.node == engine.step:
             refused.update(report.rejected.values())
     wall = time.perf_counter() - started
     result = ate(np.array(estimates), np.array(truth), align=False)
-    print(f"{args.world} seed {args.seed}: ATE {result.rmse:.3f} m, max {result.max:.3f} m, "
-          f"wall {wall:.1f} s")  # fmt: skip
+    final = ate(engine.trajectory(), np.array(truth), align=False)
+    print(
+        f"{args.world} seed {args.seed}: ATE online {result.rmse:.3f} m (max {result.max:.3f}), "
+        f"final trajectory {final.rmse:.3f} m (max {final.max:.3f}), wall {wall:.1f} s"
+    )
+    if engine.loop_closing is None:
+        return
     print("loop closer:", engine.loop_closing.diagnostics())
     print("candidates refused:", dict(refused.most_common()))
 

@@ -341,8 +341,11 @@ def see_through(distance, origin_x, origin_y, resolution, points, pose, margin, 
 
     Returns
     -------
-    bool (m,): True where a wall cell lies on the beam, more than ``margin`` before its end:
-    the scan sees through what the grid says is solid (a free-space contradiction).
+    bool (m,): True where the beam, more than ``margin`` before its end, passes a wall cell and
+    then a cell clear of walls (more than ``4 wall_steps`` from a hit, two cells with the
+    default steps): the scan sees through what the grid says is solid (a free-space
+    contradiction). A beam that grazes a wall near its end, as the far beams of a corridor
+    do, runs along the wall without coming out clear of it, and is not counted.
     """
     n_points = points.shape[0]
     height, width = distance.shape
@@ -361,11 +364,17 @@ def see_through(distance, origin_x, origin_y, resolution, points, pose, margin, 
         dx = (end_x - start_x) * scale
         dy = (end_y - start_y) * scale
         n_samples = int(math.ceil(math.hypot(dx, dy) * 2.0)) + 1
+        in_wall = False
         for i in range(n_samples):
             t = i / max(n_samples - 1, 1)
             col = int(math.floor(start_x + t * dx))
             row = int(math.floor(start_y + t * dy))
-            if 0 <= col < width and 0 <= row < height and distance[row, col] <= wall_steps:
-                out[k] = True
+            if not (0 <= col < width and 0 <= row < height):
+                continue
+            value = distance[row, col]
+            if value <= wall_steps:
+                in_wall = True
+            elif in_wall and value > 4 * wall_steps:
+                out[k] = True  # through the wall and out clear of it on the far side
                 break
     return out

@@ -84,6 +84,22 @@ class LoopClosureConfig(BaseModel):
         le=1,
         description="reject when the best distinct second peak scores above this fraction",
     )
+    weak_axis_closures: bool = Field(
+        True,
+        description=(
+            "an ambiguous match whose second peak is the scan slid along a corridor still "
+            "closes the loop across it and in heading, with no information along it"
+        ),
+    )
+    weak_axis_max_turn: float = Field(
+        math.radians(2.0),
+        ge=0,
+        le=math.pi,
+        description="... when the second peak turns at most this much from the best, rad",
+    )
+    weak_axis_min_inliers: float = Field(
+        0.7, ge=0, le=1, description="... and at least this share of points lies on a wall"
+    )
     ambiguity_exclusion: float = Field(
         1.0, gt=0, le=20, description="a second peak is distinct beyond this distance, m"
     )

@@ -50,12 +50,13 @@ class MatchResult:
     ``pose`` (3,) is the scan frame's pose in the submap (anchor) frame (m, rad). ``score`` in
     [0, 1] is the mean likelihood of the points in observed cells at the branch-and-bound
     optimum; ``second_score`` the best score farther than ``exclusion`` from it (0 when below
-    half of ``score``). ``at_border`` says the peak lies on the window's edge (within a quarter
-    of the exclusion radius), where the true optimum may be outside the window.
-    ``information`` (3, 3) is the match's information in the coordinates ``(x, y, theta)`` of
-    the submap frame (1/m^2, 1/rad^2). ``inlier_fraction`` is the share of points within
-    3 ``likelihood_sigma`` of a wall at the final pose; ``see_through_fraction`` the share of
-    beams that cross a submap wall more than 3 ``likelihood_sigma`` before their end.
+    half of ``score``), ``second_pose`` that peak's pose (None when there is none).
+    ``at_border`` says the peak lies on the window's edge (within a quarter of the exclusion
+    radius), where the true optimum may be outside the window. ``information`` (3, 3) is the
+    match's information in the coordinates ``(x, y, theta)`` of the submap frame (1/m^2,
+    1/rad^2). ``inlier_fraction`` is the share of points within 3 ``likelihood_sigma`` of a
+    wall at the final pose; ``see_through_fraction`` the share of beams that cross a submap
+    wall more than 3 ``likelihood_sigma`` before their end.
     """
 
     pose: np.ndarray
@@ -66,6 +67,7 @@ class MatchResult:
     see_through_fraction: float
     at_border: bool
     elapsed_s: float
+    second_pose: np.ndarray | None = None
 
     @property
     def ambiguity(self) -> float:
@@ -183,6 +185,15 @@ class CorrelativeMatcher:
             exclusion,
         )
         second_score = float(second[3]) if second[0] >= 0 else 0.0
+        second_pose = None
+        if second[0] >= 0:
+            second_pose = np.array(
+                [
+                    initial_pose[0] + (int(second[1]) - half_cells) * resolution,
+                    initial_pose[1] + (int(second[2]) - half_cells) * resolution,
+                    angles[int(second[0])],
+                ]
+            )
         pose = np.array(
             [
                 initial_pose[0] + (offset_x - half_cells) * resolution,
@@ -203,6 +214,7 @@ class CorrelativeMatcher:
             see_through_fraction=self.see_through_fraction(submap, points, pose),
             at_border=bool(at_border < border),
             elapsed_s=time.perf_counter() - start,
+            second_pose=second_pose,
         )
 
     def overlap(self, submap: Submap, points: np.ndarray, pose: np.ndarray) -> float:

@@ -38,7 +38,13 @@ from slamcore.graph.state import (
     submap_state,
 )
 from slamcore.graph.submap import Submap, SubmapBuilder, voxel_filter
-from slamcore.graph.verification import Closure, drift_covariance, mahalanobis2, pairwise_loop_error
+from slamcore.graph.verification import (
+    Closure,
+    drift_covariance,
+    mahalanobis2,
+    pairwise_loop_error,
+    without_axis,
+)
 
 __all__ = ["LoopCloser", "odometry_information"]
 
@@ -356,6 +362,11 @@ class LoopCloser:
             travel, self.config.drift_per_metre, self.config.heading_drift_per_metre
         )
         error = pairwise_loop_error(first, second, poses)
+        # Along a closure's weak axis (a corridor) the two need not agree.
+        heading = float(first.measurement[2])
+        error = without_axis(error, first.weak_axis, -heading)
+        turn = float(between(poses[first.anchor], poses[second.anchor])[2])
+        error = without_axis(error, second.weak_axis, turn - heading)
         return mahalanobis2(error, covariance) <= self.config.gate_chi2
 
     def _accept(self, closure: Closure) -> None:

@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slamcore.geometry import between, transform_points
+from slamcore.geometry import between, transform_points, wrap_angles
 from slamcore.graph.config import LoopClosureConfig
 from slamcore.graph.correlative import CorrelativeMatcher, MatchResult
 from slamcore.graph.submap import Submap
-from slamcore.graph.verification import Closure, drift_covariance, mahalanobis2
+from slamcore.graph.verification import Closure, drift_covariance, mahalanobis2, without_axis
 
 __all__ = ["ClosureSearch", "SearchReport", "matcher_from_config"]
 
@@ -137,23 +137,33 @@ class ClosureSearch:
                 angular_window=angular,
             )
             reason = self._reject_reason(match)
+            weak_axis = None
+            if reason == "ambiguous":
+                weak_axis = self._weak_axis(match)
+                reason = "ambiguous" if weak_axis is None else self._reject_reason(match, True)
             gate = 0.0
             if reason is None:
-                gate = mahalanobis2(between(initial, match.pose), covariance)
+                correction = between(initial, match.pose)
+                correction = without_axis(correction, weak_axis, -float(initial[2]))
+                gate = mahalanobis2(correction, covariance)
                 reason = "gate" if gate > config.gate_chi2 else None
             if reason is not None:
                 report.rejected[index] = reason
                 continue
+            information = match.information
+            if weak_axis is not None:
+                information = _without_axis_information(information, weak_axis)
             closures.append(
                 Closure(
                     anchor=submap.anchor_node,
                     node=node,
                     submap=index,
                     measurement=match.pose,
-                    information=edge_information(match.information, match.pose),
+                    information=edge_information(information, match.pose),
                     score=match.score,
                     ambiguity=match.ambiguity,
                     mahalanobis2=gate,
+                    weak_axis=weak_axis,
                 )
             )
             report.elapsed_s += match.elapsed_s
@@ -199,6 +209,20 @@ class ClosureSearch:
                 found.append((distance, submap.index))
         return [index for _, index in sorted(found)[: config.max_candidates]]
 
+    def _weak_axis(self, match: MatchResult) -> np.ndarray | None:
+        """The unit vector (anchor frame) from the best to the second peak, when that peak is
+        the scan slid without turning (a corridor); None otherwise or when switched off."""
+        config = self.config
+        second = match.second_pose
+        if not config.weak_axis_closures or second is None:
+            return None
+        turn = abs(float(wrap_angles(np.array([second[2] - match.pose[2]]))[0]))
+        shift = second[:2] - match.pose[:2]
+        length = float(np.hypot(*shift))
+        if turn > config.weak_axis_max_turn or length == 0.0:
+            return None
+        return shift / length
+
     def _initial_overlap(
         self, submap: Submap, points: np.ndarray, initial: np.ndarray, tolerance: float
     ) -> float:
@@ -213,17 +237,28 @@ class ClosureSearch:
             for dy in shifts
         )
 
-    def _reject_reason(self, match: MatchResult | None) -> str | None:
-        """The first single-match check that ``match`` fails, or None."""
+    def _reject_reason(self, match: MatchResult | None, weak_axis: bool = False) -> str | None:
+        """The first single-match check that ``match`` fails, or None (``weak_axis``: the
+        ambiguity is along a corridor, and the inlier share must then be higher)."""
         config = self.config
         if match is None:
             return "score"
         if match.at_border:
             return "border"
-        if match.ambiguity > config.max_ambiguity:
+        if match.ambiguity > config.max_ambiguity and not weak_axis:
             return "ambiguous"
-        if match.inlier_fraction < config.min_inlier_fraction:
+        inliers = config.weak_axis_min_inliers if weak_axis else config.min_inlier_fraction
+        if match.inlier_fraction < inliers:
             return "inliers"
         if match.see_through_fraction > config.max_see_through:
             return "see-through"
         return None
+
+
+def _without_axis_information(information: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """``information`` (3, 3, x, y, theta) with nothing left along the unit vector ``axis``
+    (2,) of the translation: ``P^T I P`` with ``P`` the projection onto the rest."""
+    projection = np.eye(3)
+    projection[:2, :2] -= np.outer(axis, axis)
+    projected = projection.T @ information @ projection
+    return 0.5 * (projected + projected.T)

@@ -31,22 +31,36 @@ def closures_state(prefix: str, closures: list[Closure]) -> dict[str, np.ndarray
         f"{prefix}_quality": np.array(
             [(c.score, c.ambiguity, c.mahalanobis2) for c in closures]
         ).reshape(-1, 3),
+        f"{prefix}_weak_axes": np.array(
+            [np.zeros(2) if c.weak_axis is None else c.weak_axis for c in closures]
+        ).reshape(-1, 2),
     }
 
 
 def closures_from_state(prefix: str, state: dict[str, np.ndarray]) -> list[Closure]:
+    ids = state[f"{prefix}_ids"]
+    weak = state.get(f"{prefix}_weak_axes", np.zeros((len(ids), 2)))  # absent before 2026-12-18
     rows = zip(
-        state[f"{prefix}_ids"],
+        ids,
         state[f"{prefix}_measurements"],
         state[f"{prefix}_information"],
         state[f"{prefix}_quality"],
+        weak,
         strict=True,
     )
     return [
         Closure(
-            int(a), int(j), int(s), z.copy(), info.copy(), float(q[0]), float(q[1]), float(q[2])
-        )
-        for (a, j, s), z, info, q in rows
+            int(a),
+            int(j),
+            int(s),
+            z.copy(),
+            info.copy(),
+            float(q[0]),
+            float(q[1]),
+            float(q[2]),
+            w.copy() if np.any(w) else None,
+        )  # fmt: skip
+        for (a, j, s), z, info, q, w in rows
     ]
 
 

@@ -22,7 +22,13 @@ import numpy as np
 
 from slamcore.geometry import between, compose
 
-__all__ = ["Closure", "drift_covariance", "mahalanobis2", "pairwise_loop_error"]
+__all__ = [
+    "Closure",
+    "drift_covariance",
+    "mahalanobis2",
+    "pairwise_loop_error",
+    "without_axis",
+]
 
 _DRIFT_FLOOR_XY = 0.1  # m: even right after a closure the estimate is not exact
 _DRIFT_FLOOR_THETA = 0.02  # rad
@@ -33,7 +39,9 @@ class Closure:
     """A verified match of node ``node`` in submap anchored at node ``anchor``.
 
     ``measurement`` (3,) is the node's pose in the anchor frame; ``information`` (3, 3) is in
-    the graph's edge-error coordinates (translation in the node's frame).
+    the graph's edge-error coordinates (translation in the node's frame). ``weak_axis`` (2,),
+    a unit vector in the anchor frame, is set for a closure along a corridor: the scan fits
+    as well slid along it, so the closure has no information along it (None: fixes all three).
     """
 
     anchor: int
@@ -44,6 +52,7 @@ class Closure:
     score: float
     ambiguity: float
     mahalanobis2: float
+    weak_axis: np.ndarray | None = None
 
 
 def drift_covariance(travel: float, drift_per_metre: float, heading_per_metre: float) -> np.ndarray:
@@ -61,6 +70,18 @@ def mahalanobis2(error: np.ndarray, covariance: np.ndarray) -> float:
     """Squared Mahalanobis norm ``e^T C^-1 e`` of ``error`` (3,) under ``covariance`` (3, 3)."""
     error = np.asarray(error, dtype=np.float64)
     return float(error @ np.linalg.solve(covariance, error))
+
+
+def without_axis(error: np.ndarray, axis: np.ndarray | None, heading: float = 0.0) -> np.ndarray:
+    """``error`` (3,) with its translation along ``axis`` removed (axis (2,) given in a frame
+    turned by ``heading`` from the error's frame; None leaves the error as it is)."""
+    error = np.array(error, dtype=np.float64)
+    if axis is None:
+        return error
+    c, s = np.cos(heading), np.sin(heading)
+    u = np.array([c * axis[0] - s * axis[1], s * axis[0] + c * axis[1]])
+    error[:2] -= u * float(u @ error[:2])
+    return error
 
 
 def pairwise_loop_error(first: Closure, second: Closure, poses: np.ndarray) -> np.ndarray:
