@@ -97,6 +97,21 @@ class LoopClosureConfig(BaseModel):
         le=math.pi,
         description="... when the second peak turns at most this much from the best, rad",
     )
+    weak_axis_max_ratio: float = Field(
+        0.1,
+        gt=0,
+        le=1,
+        description=(
+            "... and the match's translation information is degenerate: smallest over largest "
+            "eigenvalue at most this"
+        ),
+    )
+    weak_axis_max_angle: float = Field(
+        math.radians(20.0),
+        ge=0,
+        le=math.pi / 2,
+        description="... along its weakest direction, within this angle, rad",
+    )
     weak_axis_min_inliers: float = Field(
         0.7, ge=0, le=1, description="... and at least this share of points lies on a wall"
     )

@@ -211,7 +211,8 @@ class ClosureSearch:
 
     def _weak_axis(self, match: MatchResult) -> np.ndarray | None:
         """The unit vector (anchor frame) from the best to the second peak, when that peak is
-        the scan slid without turning (a corridor); None otherwise or when switched off."""
+        the scan slid without turning along the direction that the match's information says
+        is unconstrained (a corridor); None otherwise (an alias) or when switched off."""
         config = self.config
         second = match.second_pose
         if not config.weak_axis_closures or second is None:
@@ -221,7 +222,13 @@ class ClosureSearch:
         length = float(np.hypot(*shift))
         if turn > config.weak_axis_max_turn or length == 0.0:
             return None
-        return shift / length
+        axis = shift / length
+        values, vectors = np.linalg.eigh(match.information[:2, :2])
+        weakest = vectors[:, 0]
+        degenerate = values[0] <= config.weak_axis_max_ratio * max(values[1], 1e-12)
+        if not degenerate or abs(float(axis @ weakest)) < np.cos(config.weak_axis_max_angle):
+            return None
+        return axis
 
     def _initial_overlap(
         self, submap: Submap, points: np.ndarray, initial: np.ndarray, tolerance: float
