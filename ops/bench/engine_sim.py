@@ -14,6 +14,8 @@ LiDAR. The engine gets odometry, IMU and scans exactly as a robot would send the
 - ATE RMSE (m) of the engine's pose at every scan against the true base pose, without alignment
   (the simulator's odometry frame is the world frame at the start, and so is the engine's) and
   SE(2)-aligned (evo's ``-a``), and raw odometry's unaligned ATE;
+- the final trajectory's ATE (unaligned): ``engine.trajectory()`` at the end, what
+  ``slam replay`` writes, after the last loop-closure correction;
 - map error: distance of each occupied cell of the engine's final map (p >= 0.65) to the nearest
   true wall (mean, median, p95, m) and the share of true wall surface covered;
 - wall time and scans per second.
@@ -69,6 +71,7 @@ def run(
     slam = ate(np.array(estimates), np.array(truth), align=False)
     aligned = ate(np.array(estimates), np.array(truth), align=True)
     raw = ate(np.array(odometry), np.array(truth), align=False)
+    final = ate(engine.trajectory(), np.array(truth), align=False)
     grid = engine.occupancy_grid()
     occupied = grid.probabilities() >= 0.65
     error = map_error(
@@ -83,6 +86,7 @@ def run(
         "ate_rmse": slam.rmse,
         "ate_max": slam.max,
         "ate_aligned": aligned.rmse,
+        "ate_final": final.rmse,
         "odom_rmse": raw.rmse,
         "map_mean": error.mean,
         "map_median": error.median,
@@ -105,16 +109,17 @@ def main() -> None:
     overrides = json.loads(args.config) if args.config else None
     print(
         "| world | seed | scans | wall s | ATE RMSE m | ATE max m | ATE RMSE SE(2)-aligned m | "
-        "odometry RMSE m | "
+        "final trajectory ATE m | odometry RMSE m | "
         "map error mean / median / p95 m | wall coverage |"
     )
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |")
     for world in args.worlds:
         for seed in args.seeds:
             r = run(world, seed, args.particles, args.duration, args.lidar, overrides)
             print(
                 f"| {r['world']} | {r['seed']} | {r['scans']} | {r['wall_s']:.0f} | "
                 f"{r['ate_rmse']:.3f} | {r['ate_max']:.3f} | {r['ate_aligned']:.3f} | "
+                f"{r['ate_final']:.3f} | "
                 f"{r['odom_rmse']:.2f} | "
                 f"{r['map_mean']:.3f} / {r['map_median']:.3f} / {r['map_p95']:.3f} | "
                 f"{r['coverage']:.2f} |",

@@ -84,6 +84,7 @@ def run_one(job: dict) -> dict:
         world.occupied, world.resolution, tuple(world.origin),
     )  # fmt: skip
     slam = ate(np.array(estimates), np.array(truth), align=False)
+    final = ate(engine.trajectory(), np.array(truth), align=False)
     return {
         "world": world.name,
         "kind": job["kind"],
@@ -95,6 +96,7 @@ def run_one(job: dict) -> dict:
         "wall_s": wall,
         "ate_rmse": slam.rmse,
         "ate_max": slam.max,
+        "ate_final": final.rmse,
         "map_mean": error.mean,
         "map_p95": error.p95,
         "coverage": error.coverage,
@@ -110,6 +112,8 @@ def summarise(runs: list[dict]) -> dict:
         "ate_median": float(np.median(ate_rmse)),
         "ate_p90": float(np.percentile(ate_rmse, 90)),
         "ate_max": float(ate_rmse.max()),
+        "final_median": float(np.median([r["ate_final"] for r in runs])),
+        "final_p90": float(np.percentile([r["ate_final"] for r in runs], 90)),
         "map_mean_median": float(np.nanmedian([r["map_mean"] for r in runs])),
         "map_p95_median": float(np.nanmedian(p95)),
         "coverage_median": float(np.nanmedian([r["coverage"] for r in runs])),
@@ -121,14 +125,16 @@ def summarise(runs: list[dict]) -> dict:
 
 def markdown(groups: dict[str, dict]) -> str:
     lines = [
-        "| group | runs | ATE median / p90 / max m | map error mean / p95 m (median) | "
-        "wall coverage | consistent maps | wall s total / median |",
-        "| --- | ---: | --- | --- | ---: | ---: | --- |",
+        "| group | runs | ATE median / p90 / max m | final trajectory ATE median / p90 m | "
+        "map error mean / p95 m (median) | wall coverage | consistent maps | "
+        "wall s total / median |",
+        "| --- | ---: | --- | --- | --- | ---: | ---: | --- |",
     ]
     for name, s in groups.items():
         lines.append(
             f"| {name} | {s['runs']} | {s['ate_median']:.3f} / {s['ate_p90']:.3f} / "
-            f"{s['ate_max']:.3f} | {s['map_mean_median']:.3f} / {s['map_p95_median']:.3f} | "
+            f"{s['ate_max']:.3f} | {s['final_median']:.3f} / {s['final_p90']:.3f} | "
+            f"{s['map_mean_median']:.3f} / {s['map_p95_median']:.3f} | "
             f"{s['coverage_median']:.2f} | {100 * s['consistent']:.0f} % | "
             f"{s['wall_s_total']:.0f} / {s['wall_s_median']:.0f} |"
         )

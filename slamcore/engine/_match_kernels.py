@@ -321,14 +321,15 @@ def _add_axis_prior(cost, hessian, gradient, pose, pose0, weight, axis):
 @njit(cache=True, nogil=True)
 def _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level, pose,
                   pose0, points, max_iterations, prior_sigma_xy, prior_sigma_theta, axis_sigma,
-                  axis_gate, hessian, work):  # fmt: skip
+                  axis_gate, remap_axis, hessian, work):  # fmt: skip
     """Levenberg-Marquardt on one pyramid level from ``pose`` (updated in place).
 
     Returns ``(cost, evaluations)``; ``hessian`` holds the data ``J^T J`` at the final pose.
     ``work`` is scratch, float64 (5, 3). With ``axis_sigma`` > 0 the level also gets a prior
     toward ``pose0`` along the weak axis of the data Hessian at the level's first pose
     (:func:`_weak_axis`, gated by ``axis_gate``), in the units of ``prior_sigma_xy``;
-    ``axis_gate`` >= 1 applies it in both translation directions.
+    ``axis_gate`` >= 1 applies it in both translation directions. A non-zero unit
+    ``remap_axis`` (2,) takes no step along that translation direction (solution remapping).
     """
     block = 1 << level
     weight_xy = 0.0
@@ -344,6 +345,9 @@ def _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 
     damped = np.empty((3, 3))
     cost = surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution, level,
                           pose, points, hessian, gradient)  # fmt: skip
+    # Solution remapping (Zhang, Kaess and Singh 2016): no step along ``remap_axis`` (2,) when
+    # it is non-zero (the weak axis found by gauss_newton_match).
+    remap = remap_axis[0] != 0.0 or remap_axis[1] != 0.0
     axis = np.zeros(2)
     weight_axis = 0.0
     if axis_sigma > 0.0 and axis_gate >= 1.0:  # no gate: the prior holds in every direction
@@ -363,6 +367,10 @@ def _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 
             damped[i, i] += damping * hessian[i, i] + 1e-9
         if not solve3(damped, gradient, step):
             break
+        if remap:
+            along = remap_axis[0] * step[0] + remap_axis[1] * step[1]
+            step[0] -= along * remap_axis[0]
+            step[1] -= along * remap_axis[1]
         # Converged: the step is far below the level's cell size.
         if (
             math.hypot(step[0], step[1]) < 0.002 * block * resolution
@@ -403,7 +411,7 @@ def _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution, 
 @njit(cache=True, nogil=True)
 def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0,
                        points, levels, max_iterations, prior_sigma_xy, prior_sigma_theta,
-                       axis_sigma, axis_gate, out_pose, out_hessian):  # fmt: skip
+                       axis_sigma, axis_gate, remap_ratio, out_pose, out_hessian):  # fmt: skip
     """Coarse-to-fine Levenberg-Marquardt on the occupancy surface, one pass per ``levels``.
 
     ``levels`` int64 (L,) pyramid levels, coarse first (e.g. [3, 2, 1, 0]). Writes the optimum
@@ -422,17 +430,29 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
     constrain (a corridor's axis) where odometry put them, as Cartographer's translation and
     rotation weights do. Its weight per point is ``(block sigma)^-2``, the same fraction of a
     sharp wall's ``(block res)^-2`` on every level. ``axis_sigma`` > 0 adds a second prior along
-    the scan's weak axis only (see :func:`_refine_level`).
+    the scan's weak axis only (see :func:`_refine_level`). ``remap_ratio`` > 0: where the
+    finest level's Hessian at the start has ``lambda_min / lambda_max`` of its translation
+    block at most that, no level steps along its weak axis (the start is kept there).
     """
     pose = pose0.copy()
     work = np.empty((5, 3))
     evaluations = 0
     cost = 0.0
+    # The weak axis for solution remapping comes from the finest level at the start: there
+    # only points within a cell of where a mapped wall ends feel its end, while a coarse level
+    # would pull the scan back along a corridor towards the end of the mapped walls.
+    remap_axis = np.zeros(2)
+    if remap_ratio > 0.0:
+        surface_system(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
+                       levels[-1], pose0, points, out_hessian, work[0])  # fmt: skip
+        evaluations += 1
+        if _weak_axis(out_hessian, 2.0 * remap_ratio, remap_axis) < 1.0:
+            remap_axis[:] = 0.0
     for index in range(levels.shape[0]):
         cost, used = _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
                                    levels[index], pose, pose0, points, max_iterations,
                                    prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate,
-                                   out_hessian, work)  # fmt: skip
+                                   remap_axis, out_hessian, work)  # fmt: skip
         evaluations += used
     finest = levels[-1]
     if levels.shape[0] > 1:
@@ -445,7 +465,7 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
             other_cost, used = _refine_level(pool, pyramid, table, base_x, base_y, tile_shift,
                                              resolution, finest, other, pose0, points,
                                              max_iterations, prior_sigma_xy, prior_sigma_theta,
-                                             axis_sigma, axis_gate, other_hessian,
+                                             axis_sigma, axis_gate, remap_axis, other_hessian,
                                              work)  # fmt: skip
             evaluations += used
             if other_cost < cost:
@@ -664,8 +684,9 @@ def hill_climb_match(pool, pyramid, table, base_x, base_y, tile_shift, resolutio
 @njit(cache=True, nogil=True)
 def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, match_points,
               score_points, method, levels, max_iterations, prior_sigma_xy, prior_sigma_theta,
-              axis_sigma, axis_gate, model, window, occupied_log_odds, sigma, max_distance,
-              linear_step, angular_step, refinements, out_pose, out_hessian):  # fmt: skip
+              axis_sigma, axis_gate, remap_ratio, model, window, occupied_log_odds, sigma,
+              max_distance, linear_step, angular_step, refinements, out_pose,
+              out_hessian):  # fmt: skip
     """Match one pose against one map; returns ``(iterations, score, known points)``.
 
     ``method`` ``METHOD_GAUSS_NEWTON``, ``METHOD_HILL_CLIMB`` or ``METHOD_CORRELATIVE``.
@@ -678,7 +699,7 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
         iterations = gauss_newton_match(
             pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose0, match_points,
             levels, max_iterations, prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate,
-            out_pose, out_hessian,
+            remap_ratio, out_pose, out_hessian,
         )  # fmt: skip
     elif method == METHOD_CORRELATIVE:
         # search on level 2 (blocks of 4 cells) with a subset of the points, then refine
@@ -692,7 +713,7 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
         iterations += gauss_newton_match(
             pool, pyramid, table, base_x, base_y, tile_shift, resolution, start, match_points,
             levels[levels <= 1], max_iterations, prior_sigma_xy, prior_sigma_theta, axis_sigma,
-            axis_gate, out_pose, out_hessian,
+            axis_gate, remap_ratio, out_pose, out_hessian,
         )  # fmt: skip
     else:
         iterations = hill_climb_match(
@@ -711,8 +732,8 @@ def match_one(pool, pyramid, table, base_x, base_y, tile_shift, resolution, pose
 @njit(cache=True, nogil=True)
 def match_particles(pool, pyramid, tables, particles, base_x, base_y, tile_shift, resolution,
                     poses0, match_points, score_points, method, levels, max_iterations,
-                    prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate, model, window,
-                    occupied_log_odds, sigma, max_distance, linear_step, angular_step,
+                    prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate, remap_ratio, model,
+                    window, occupied_log_odds, sigma, max_distance, linear_step, angular_step,
                     refinements, out_poses, out_hessians, out_scores, out_iterations,
                     out_known):  # fmt: skip
     """:func:`match_one` of ``poses0[i]`` against the map of ``particles[i]`` for every i."""
@@ -720,8 +741,8 @@ def match_particles(pool, pyramid, tables, particles, base_x, base_y, tile_shift
         out_iterations[i], out_scores[i], out_known[i] = match_one(
             pool, pyramid, tables[particles[i]], base_x, base_y, tile_shift, resolution,
             poses0[i], match_points, score_points, method, levels, max_iterations,
-            prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate, model, window,
-            occupied_log_odds, sigma, max_distance, linear_step, angular_step, refinements,
+            prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate, remap_ratio, model,
+            window, occupied_log_odds, sigma, max_distance, linear_step, angular_step, refinements,
             out_poses[i], out_hessians[i],
         )  # fmt: skip
 
@@ -730,15 +751,16 @@ def match_particles(pool, pyramid, tables, particles, base_x, base_y, tile_shift
 def match_particles_parallel(pool, pyramid, tables, particles, base_x, base_y, tile_shift,
                              resolution, poses0, match_points, score_points, method, levels,
                              max_iterations, prior_sigma_xy, prior_sigma_theta, axis_sigma,
-                             axis_gate, model, window, occupied_log_odds, sigma, max_distance,
-                             linear_step, angular_step, refinements, out_poses, out_hessians,
+                             axis_gate, remap_ratio, model, window, occupied_log_odds, sigma,
+                             max_distance, linear_step, angular_step, refinements, out_poses,
+                             out_hessians,
                              out_scores, out_iterations, out_known):  # fmt: skip
     """:func:`match_particles` with a prange over particles (each writes its own slot)."""
     for i in prange(particles.shape[0]):
         out_iterations[i], out_scores[i], out_known[i] = match_one(
             pool, pyramid, tables[particles[i]], base_x, base_y, tile_shift, resolution,
             poses0[i], match_points, score_points, method, levels, max_iterations,
-            prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate, model, window,
-            occupied_log_odds, sigma, max_distance, linear_step, angular_step, refinements,
+            prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate, remap_ratio, model,
+            window, occupied_log_odds, sigma, max_distance, linear_step, angular_step, refinements,
             out_poses[i], out_hessians[i],
         )  # fmt: skip

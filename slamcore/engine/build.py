@@ -180,6 +180,7 @@ def make_matcher(config: EngineConfig) -> ScanMatcher:
         max_match_points=m.max_match_points,
         max_score_points=m.max_score_points,
         sampling=m.sampling,
+        degenerate_ratio=m.degenerate_ratio,
         likelihood_model=m.likelihood_model,
         likelihood_level=m.likelihood_level,
         sigma=m.sigma,

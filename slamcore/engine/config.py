@@ -171,6 +171,16 @@ class MatcherConfig(_Section):
             "surface-normal direction: keeps a corridor's few end-wall and recess points)"
         ),
     )
+    degenerate_ratio: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description=(
+            "Gauss-Newton takes no step along a translation direction the scan does not "
+            "constrain (Hessian eigenvalue ratio at most this; a corridor's axis keeps the "
+            "odometry; Zhang, Kaess and Singh 2016); 0 = off"
+        ),
+    )
     likelihood_model: Literal["surface", "field"] = Field(
         "surface", description="scan likelihood: surface (occupancy surface) or field (distance)"
     )

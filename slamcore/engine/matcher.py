@@ -110,6 +110,9 @@ class ScanMatcher:
     max_score_points : end points used for the score and the log-likelihood (0 = all).
     sampling : how those are picked: ``even`` (evenly over the scan) or ``normal_space`` (the
         same number per surface-normal direction, Rusinkiewicz and Levoy 2001).
+    degenerate_ratio : > 0: Gauss-Newton takes no step along the translation direction that
+        the scan does not constrain (its Hessian's eigenvalue ratio at most this: a corridor's
+        axis), so the match keeps the start (odometry) there (Zhang et al. 2016).
     likelihood_model : ``"surface"`` (default; d = (1 - M) x block size on the occupancy
         surface of ``likelihood_level``: smooth, sub-cell) or ``"field"`` (d = distance to the
         nearest occupied cell centre within ``kernel_size``, GMapping's; snaps to cell
@@ -148,6 +151,7 @@ class ScanMatcher:
         max_match_points: int = 120,
         max_score_points: int = 90,
         sampling: str = "even",
+        degenerate_ratio: float = 0.0,
         likelihood_model: str = "surface",
         sigma: float = 0.05,
         likelihood_level: int = 0,
@@ -183,6 +187,9 @@ class ScanMatcher:
         if sampling not in ("even", "normal_space"):
             raise ValueError(f"sampling must be 'even' or 'normal_space', got {sampling!r}")
         self.sampling = sampling
+        if not 0.0 <= degenerate_ratio < 1.0:
+            raise ValueError(f"degenerate_ratio must be in [0, 1), got {degenerate_ratio}")
+        self.degenerate_ratio = float(degenerate_ratio)
         self.likelihood_model = likelihood_model
         self.sigma = float(sigma)
         self.likelihood_level = int(likelihood_level)
@@ -267,7 +274,8 @@ class ScanMatcher:
             pool, pyramid, tables, particles, base_x, base_y, tile_shift, maps.resolution,
             poses0, match_points, score_points, method, self._levels,
             self.hill_max_iterations if is_hill else self.max_iterations, self.prior_sigma[0],
-            self.prior_sigma[1], axis_sigma, axis_gate, self._model, self.kernel_size,
+            self.prior_sigma[1], axis_sigma, axis_gate, self.degenerate_ratio, self._model,
+            self.kernel_size,
             self.occupied_log_odds, self.sigma, self._max_distance(maps), steps[0],
             steps[1],
             self.iterations, out_poses, out_hessians, out_scores, out_iterations,
