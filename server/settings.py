@@ -95,6 +95,27 @@ class Settings(BaseSettings):
         32, ge=1, le=100_000, description="Unprocessed scans a session queues before dropping."
     )
     max_sessions: int = Field(64, ge=1, description="Live sessions at most (jobs included).")
+    max_scan_rate_hz: float | None = Field(
+        100.0,
+        gt=0,
+        description=(
+            "Scans per second a live session takes (2-D LiDARs scan at 5-50 Hz), in bursts of "
+            "up to rate_burst_s at that rate; more are dropped unparsed and counted "
+            "(scans_rate_limited). None = no limit. Replay jobs are not limited."
+        ),
+    )
+    max_odometry_rate_hz: float | None = Field(
+        1000.0, gt=0, description="Odometry messages per second a live session takes (as above)."
+    )
+    max_imu_rate_hz: float | None = Field(
+        2000.0, gt=0, description="IMU samples per second a live session takes (as above)."
+    )
+    rate_burst_s: float = Field(
+        5.0,
+        gt=0,
+        le=3600,
+        description="Seconds of messages at the rate limit a session may send at once (s).",
+    )
     max_time_jump_s: float | None = Field(
         60.0,
         gt=0,

@@ -68,6 +68,12 @@ class Metrics:
             ["kind"],
             registry=self.registry,
         )
+        self.rate_limited = Counter(
+            "slam_messages_rate_limited",
+            "Sensor messages dropped over a session's rate limit (max_*_rate_hz)",
+            ["kind"],
+            registry=self.registry,
+        )
         self.dropped = Counter(
             "slam_scans_dropped",
             "Scans dropped because a session queue was full",

@@ -120,6 +120,9 @@ class IngestResult(BaseModel):
     """What an ingest call did. ``poses`` is filled for scans sent with ``wait=true``."""
 
     accepted: int
+    rate_limited: int = Field(
+        0, description="Messages of this call dropped over the session's rate limit (the last)."
+    )
     dropped_total: int
     queue_depth: int
     poses: list[PosePublic | None] | None = None
@@ -204,6 +207,9 @@ class StatsPublic(BaseModel):
     imu_received: int = 0
     engine_errors: int = 0
     odometry_jumps: int = Field(0, description="Odometry steps ignored as jumps (no motion).")
+    scans_rate_limited: int = Field(0, description="Scans dropped over max_scan_rate_hz.")
+    odometry_rate_limited: int = Field(0, description="Odometry over max_odometry_rate_hz.")
+    imu_rate_limited: int = Field(0, description="IMU samples over max_imu_rate_hz.")
     queue_depth: int = 0
     processing_lag_s: float = Field(0.0, description="Age of the oldest unprocessed message (s).")
     latency_p50_s: float | None = None

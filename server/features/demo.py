@@ -38,12 +38,14 @@ WIRE_FIELDS: dict[type, tuple[str, tuple[str, ...]]] = {
 def message_json(message: SensorMessage) -> dict[str, Any]:
     """The ingest WebSocket message for a sensor message (what a robot client sends).
 
-    No-return ranges (NaN, inf) go out as JSON ``NaN``/``Infinity`` literals, which the server
-    reads as "no return", like ``null``.
+    No-return ranges (NaN, inf) go out as ``null``: strict JSON, which the server parses on
+    its fast path (``NaN``/``Infinity`` literals are read too, more slowly).
     """
     if isinstance(message, LaserScan):
-        ranges = np.round(message.ranges.astype(np.float64), 4).tolist()
-        return {"type": "scan", "timestamp": message.timestamp, "ranges": ranges}
+        ranges = np.round(message.ranges.astype(np.float64), 4)
+        wire = ranges.astype(object)
+        wire[~np.isfinite(ranges)] = None
+        return {"type": "scan", "timestamp": message.timestamp, "ranges": wire.tolist()}
     wire_type, fields = WIRE_FIELDS[type(message)]
     return {"type": wire_type, **{name: getattr(message, name) for name in fields}}
 

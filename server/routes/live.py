@@ -5,26 +5,35 @@ Ingest protocol (JSON text frames, one message each):
 - robot -> server: ``{"type": "odometry" | "imu" | "scan", ...fields as in the REST bodies}``,
   optionally with ``"id"`` (any JSON value), echoed in the answer.
 - server -> robot: for every scan ``{"type": "pose", "id": ..., ...pose}``, or
-  ``{"type": "dropped", "id": ...}`` when the session queue was full; for a bad message
+  ``{"type": "dropped", "id": ..., "reason": "queue_full" | "rate_limit"}`` when the session
+  queue was full or the robot sent faster than ``max_scan_rate_hz``; for a bad message
   ``{"type": "error", "status": 400 | 409 | 422, "field": ..., "message": ..., "id": ...}``.
   Bad messages never close the connection.
+
+A message is parsed (orjson), then checked against the session's rate limit before it is
+validated, so a flooding robot's excess costs the event loop one parse each.
+
+The connection closes with 1008 when the token may not use the session; with 4404 when the
+session does not exist and the token may read every session (a robot token gets 1008 for an
+unknown session too, so it cannot probe for other robots' session ids).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
+from server.api import wire
 from server.api.auth import principal_for_websocket
 from server.api.schemas import ImuIn, OdometryIn, ScanIn
 from server.errors import NotFound, ServiceError
 from server.sessions import engine_io
+from server.sessions.ingest_queue import SCAN
 from server.sessions.stream import StreamClient
 
 log = logging.getLogger("slam.server")
@@ -40,25 +49,33 @@ async def _accept_session(websocket: WebSocket, session_id: str, ingest: bool):
     principal = principal_for_websocket(websocket)
     manager = websocket.app.state.manager
     await websocket.accept()
+    if principal is None:  # the token first: an unknown caller learns nothing about ids
+        await websocket.close(code=POLICY_VIOLATION, reason="missing or unknown token")
+        return None
     try:
         session = manager.get(session_id)
     except NotFound as exc:
-        await websocket.close(code=4404, reason=exc.message[:120])
+        if principal.can_read():  # viewers and operators may list the sessions anyway
+            await websocket.close(code=4404, reason=exc.message[:120])
+        else:
+            await websocket.close(code=POLICY_VIOLATION, reason="not allowed")
         return None
     allowed = (
-        principal is not None
-        and (principal.can_ingest(session.robot_id) if ingest
-             else principal.can_read_robot(session.robot_id))
+        principal.can_ingest(session.robot_id) if ingest
+        else principal.can_read_robot(session.robot_id)
     )  # fmt: skip
     if not allowed:
-        reason = "missing or unknown token" if principal is None else "not allowed"
-        await websocket.close(code=POLICY_VIOLATION, reason=reason)
+        await websocket.close(code=POLICY_VIOLATION, reason="not allowed")
         return None
     return session
 
 
 def _error(status: int, message: str, field: str | None, message_id: Any) -> dict[str, Any]:
     return {"type": "error", "status": status, "field": field, "message": message, "id": message_id}
+
+
+def _dropped(message_id: Any, reason: str) -> dict[str, Any]:
+    return {"type": "dropped", "id": message_id, "reason": reason}
 
 
 def _validation_error(exc: ValidationError, message_id: Any) -> dict[str, Any]:
@@ -81,7 +98,7 @@ async def ingest_socket(websocket: WebSocket, session_id: str):
     async def sender() -> None:
         while True:
             reply = await outbox.get()
-            await websocket.send_text(json.dumps(reply, allow_nan=False))
+            await websocket.send_text(wire.dumps(reply))
 
     async def answer(future, message_id: Any) -> None:
         try:
@@ -90,7 +107,7 @@ async def ingest_socket(websocket: WebSocket, session_id: str):
             reply = _error(400, str(exc) or "scan failed", None, message_id)
         else:
             if result is None:
-                reply = {"type": "dropped", "id": message_id}
+                reply = _dropped(message_id, "queue_full")
             else:
                 reply = {"type": "pose", "id": message_id, **engine_io.pose_to_dict(*result)}
         await outbox.put(reply)
@@ -122,19 +139,22 @@ async def ingest_socket(websocket: WebSocket, session_id: str):
 def _handle(session, text: str, answer, pending: set) -> dict[str, Any] | None:
     """Validate and queue one ingest message; return an immediate error reply, if any."""
     try:
-        data = json.loads(text)
-    except (json.JSONDecodeError, RecursionError):
+        data = wire.loads(text)
+    except (ValueError, RecursionError):  # json.JSONDecodeError is a ValueError
         return _error(400, "message is not JSON", None, None)
     if not isinstance(data, dict):
         return _error(422, "message must be a JSON object with a type", "type", None)
     message_id = data.pop("id", None)
     kind = data.pop("type", None)
     sensor_body = SENSOR_BODIES.get(kind) if isinstance(kind, str) else None
+    if (sensor_body is not None or kind == SCAN) and not session.admit(kind):
+        # Over the rate limit: counted by the session, never validated; a scan gets an answer.
+        return _dropped(message_id, "rate_limit") if kind == SCAN else None
     try:
         if sensor_body is not None:
             session.submit(sensor_body.model_validate(data).to_message())
-        elif kind == "scan":
-            future = session.submit_scan(ScanIn.model_validate(data).model_dump())
+        elif kind == SCAN:
+            future = session.submit_scan(dict(ScanIn.model_validate(data)))
             task = asyncio.get_running_loop().create_task(answer(future, message_id))
             pending.add(task)
             task.add_done_callback(pending.discard)

@@ -22,6 +22,7 @@ from server.api.schemas import (
     SessionsPublic,
     problems,
 )
+from server.api.wire import FastJsonRoute
 from server.errors import BadInput, Conflict
 from server.routes.deps import (
     AnyRole,
@@ -34,13 +35,17 @@ from server.routes.deps import (
     session_for_read,
 )
 from server.sessions import engine_io
-from server.sessions.ingest_queue import QueueClosed
+from server.sessions.ingest_queue import IMU, ODOMETRY, SCAN, QueueClosed
 from server.sessions.session import Session
 from slamcore.types import LaserSpec, Pose2D
 
-router = APIRouter(prefix="/api/v1", tags=["sessions"], responses=problems(401, 403))
+router = APIRouter(
+    prefix="/api/v1", tags=["sessions"], responses=problems(401, 403), route_class=FastJsonRoute
+)
 
 WAIT_TIMEOUT_S = 30.0
+THREAD_BATCH = 8
+"""Batches longer than this are checked and queued in a worker thread, not on the event loop."""
 
 
 @router.post(
@@ -214,10 +219,11 @@ async def resume_session(session_id: str, manager: ManagerDep, principal: Operat
 # --- REST ingest ---------------------------------------------------------------------------
 
 
-def _result(session: Session, accepted: int, poses=None) -> dict:
+def _result(session: Session, accepted: int, rate_limited: int, poses=None) -> dict:
     stats = session.stats()
     return {
         "accepted": accepted,
+        "rate_limited": rate_limited,
         "dropped_total": stats["scans_dropped"],
         "queue_depth": stats["queue_depth"],
         "poses": poses,
@@ -234,9 +240,7 @@ async def post_odometry(
 ):
     """Wheel odometry: one message or a list (time-ordered; taken whole or not at all)."""
     session = session_for_ingest(manager, session_id, principal)
-    messages = body if isinstance(body, list) else [body]
-    session.submit_many([message.to_message() for message in messages])  # all or none
-    return _result(session, len(messages))
+    return await _submit_sensor(session, ODOMETRY, body)
 
 
 @router.post(
@@ -247,9 +251,22 @@ async def post_odometry(
 async def post_imu(session_id: str, body: ImuBody, manager: ManagerDep, principal: AnyRole):
     """IMU samples: one message or a list (time-ordered; taken whole or not at all)."""
     session = session_for_ingest(manager, session_id, principal)
+    return await _submit_sensor(session, IMU, body)
+
+
+async def _off_loop(batch: list, work):
+    """``work()`` inline for a short batch, in a worker thread for a long one."""
+    if len(batch) > THREAD_BATCH:
+        return await asyncio.to_thread(work)
+    return work()
+
+
+async def _submit_sensor(session: Session, kind: str, body) -> dict:
+    """Queue odometry or IMU messages up to the rate limit, all or none of those."""
     messages = body if isinstance(body, list) else [body]
-    session.submit_many([message.to_message() for message in messages])  # all or none
-    return _result(session, len(messages))
+    admitted = messages[: session.admit(kind, len(messages))]
+    await _off_loop(admitted, lambda: session.submit_many([m.to_message() for m in admitted]))
+    return _result(session, len(admitted), len(messages) - len(admitted))
 
 
 @router.post(
@@ -267,14 +284,21 @@ async def post_scans(
     """Laser scans: one or a list (all or none). With ``wait=true`` their poses come back."""
     session = session_for_ingest(manager, session_id, principal)
     messages = body if isinstance(body, list) else [body]
-    futures = session.submit_scans([message.model_dump() for message in messages])  # all or none
+    admitted = messages[: session.admit(SCAN, len(messages))]
+    futures = await _off_loop(
+        admitted, lambda: session.submit_scans([dict(message) for message in admitted])
+    )  # all or none of the admitted ones
+    futures += [None] * (len(messages) - len(admitted))  # over the rate limit: no pose
     poses = None
     if wait:
         poses = []
         for future in futures:
+            if future is None:
+                poses.append(None)
+                continue
             try:
                 result = await asyncio.wait_for(asyncio.wrap_future(future), WAIT_TIMEOUT_S)
             except Exception:  # dropped, stopped, timed out, or the engine refused it
                 result = None
             poses.append(None if result is None else engine_io.pose_to_dict(*result))
-    return _result(session, len(messages), poses)
+    return _result(session, len(admitted), len(messages) - len(admitted), poses)

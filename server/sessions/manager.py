@@ -14,6 +14,7 @@ from server.errors import BadInput, Conflict, NotFound, TooMany, Unavailable
 from server.sessions import engine_io
 from server.sessions.engine_io import Engine
 from server.sessions.publisher import Rates
+from server.sessions.rate_limit import RateLimits
 from server.sessions.session import Session
 from server.settings import Settings
 from server.storage.files import atomic_directory
@@ -76,6 +77,15 @@ class SessionManager:
             checkpoint_interval_s=s.checkpoint_interval_s,
         )
 
+    def _rate_limits(self) -> RateLimits:
+        s = self.settings
+        return RateLimits(
+            scan_hz=s.max_scan_rate_hz,
+            odometry_hz=s.max_odometry_rate_hz,
+            imu_hz=s.max_imu_rate_hz,
+            burst_s=s.rate_burst_s,
+        )
+
     def create(
         self,
         robot_id: str,
@@ -134,6 +144,7 @@ class SessionManager:
             owner=owner,
             memory_cap_mb=self.settings.session_memory_mb if mode == "mapping" else None,
             max_time_jump_s=self.settings.max_time_jump_s if job_id is None else None,
+            rate_limits=self._rate_limits() if job_id is None else None,
         )
         session.map_id = map_id
         with self._lock:

@@ -23,6 +23,7 @@ from server.sessions import engine_io
 from server.sessions.engine_io import Engine, MapSnapshot, Scene, SensorMessage
 from server.sessions.ingest_queue import CALL, IMU, ODOMETRY, SCAN, IngestQueue, Item, QueueClosed
 from server.sessions.publisher import Publisher, Rates
+from server.sessions.rate_limit import RateLimits, buckets_for
 from slamcore.grid import OccupancyGrid
 from slamcore.laser_model import LaserModelMonitor
 from slamcore.types import (
@@ -55,6 +56,14 @@ QUEUE_KINDS: dict[type, tuple[str, str]] = {
     ImuSample: (IMU, "imu_received"),
     LaserScan: (SCAN, "scans_received"),
 }
+
+
+RATE_LIMITED = {
+    SCAN: "scans_rate_limited",
+    ODOMETRY: "odometry_rate_limited",
+    IMU: "imu_rate_limited",
+}
+"""Per queue kind: the counter of its messages dropped over the session's rate limit."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,6 +108,7 @@ class Session:
         memory_cap_mb: float | None = None,
         max_time_jump_s: float | None = None,
         owner: str | None = None,
+        rate_limits: RateLimits | None = None,
     ) -> None:
         self.id = session_id
         self.robot_id = robot_id
@@ -133,9 +143,12 @@ class Session:
         self._jump_candidate: tuple[float, float] | None = None
         """(stamp, wall time) of the first of the far-ahead stamps refused since the newest."""
         self._lock = threading.Lock()
+        self._buckets = buckets_for(rate_limits)
+        """Token bucket per rate-limited sensor kind (none for replay jobs)."""
         self._counts = dict.fromkeys(
             ("scans_received", "scans_processed", "scans_dropped", "scans_rejected",
-             "odometry_received", "imu_received", "engine_errors", "odometry_jumps"), 0,
+             "odometry_received", "imu_received", "engine_errors", "odometry_jumps",
+             *RATE_LIMITED.values()), 0,
         )  # fmt: skip
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self._processed_times: deque[float] = deque(maxlen=256)
@@ -171,6 +184,23 @@ class Session:
         return self._thread.is_alive() and not self.queue.closed
 
     # --- ingest (any thread; cheap checks, then enqueue) -------------------------------
+
+    def admit(self, kind: str, count: int = 1) -> int:
+        """How many of ``count`` messages of ``kind`` the rate limit lets in (the first ones).
+
+        Call it before parsing a message into arrays: the rest are dropped and counted here
+        (``scans_rate_limited``, ...). A kind without a limit (or a replay job) takes all.
+        """
+        bucket = self._buckets.get(kind)
+        if bucket is None:
+            return count
+        with self._lock:
+            admitted = bucket.take(count)
+            if admitted < count:
+                self._counts[RATE_LIMITED[kind]] += count - admitted
+        if admitted < count and self._metrics is not None:
+            self._metrics.rate_limited.labels(kind).inc(count - admitted)
+        return admitted
 
     def submit(self, message: SensorMessage, block: bool = False) -> Future | None:
         """Check and queue odometry, an IMU sample or a scan; a scan's future gets its pose.
