@@ -127,3 +127,34 @@ def test_slam_serve_refuses_a_public_address_without_tokens(monkeypatch, tmp_pat
     _register_server_commands()
     result = CliRunner().invoke(app, ["serve", "--host", "0.0.0.0", "--data-dir", str(tmp_path)])
     assert result.exit_code == 1 and "refusing" in result.output
+
+
+def test_metrics_need_a_reading_token_when_tokens_are_set(server):
+    with server.client() as anonymous:
+        assert anonymous.get("/metrics").status_code == 401
+    with server.client("robot-a-token") as robot:
+        assert robot.get("/metrics").status_code == 403  # the series name every session
+    with server.client("view-token") as viewer:
+        response = viewer.get("/metrics")
+        assert response.status_code == 200 and "slam_sessions" in response.text
+
+
+def _close_code(url: str) -> int:
+    with connect(url) as socket:
+        with pytest.raises(Exception) as excinfo:
+            socket.recv(timeout=10)
+    return excinfo.value.rcvd.code
+
+
+@pytest.mark.parametrize("route", ["ingest", "stream"])
+def test_websocket_close_codes_do_not_reveal_to_strangers_whether_a_session_exists(
+    server, session_a, route
+):
+    unknown = f"{server.ws_url}/api/v1/sessions/{'0' * 12}/{route}"
+    known = f"{server.ws_url}/api/v1/sessions/{session_a}/{route}"
+    # No token, or another robot's token: the same answer for a live and an unknown id.
+    assert _close_code(unknown) == _close_code(known) == 1008
+    assert _close_code(f"{unknown}?token=robot-b-token") == 1008
+    assert _close_code(f"{known}?token=robot-b-token") == 1008
+    # A viewer or operator may list the sessions anyway: it is told the id is unknown.
+    assert _close_code(f"{unknown}?token=op-token") == 4404

@@ -30,9 +30,9 @@ async def readyz(request: Request):
     return JSONResponse(body, status_code=status.HTTP_200_OK if ready else 503)
 
 
-@router.get("/metrics")
-async def metrics(request: Request):
-    """Prometheus text format."""
+@router.get("/metrics", responses=problems(401, 403))
+async def metrics(request: Request, principal: Viewer):
+    """Prometheus text format (a viewer or operator token when tokens are set)."""
     return Response(request.app.state.metrics.render(), media_type=CONTENT_TYPE_LATEST)
 
 
