@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import re
 import threading
 from contextlib import asynccontextmanager
 from importlib import resources
 from pathlib import Path
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api.auth import TokenAuth
 from server.api.limits import BodyLimitMiddleware
@@ -175,7 +178,23 @@ async def _every(period_s: float, work, what: str) -> None:
 def _add_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(ServiceError)
     async def service_error(request: Request, exc: ServiceError):
+        if exc.status_code == 422:  # every 422 has one shape, the schema's HTTPValidationError
+            loc = ["body", *(exc.field.split(".") if exc.field else [])]
+            detail = [{"loc": loc, "msg": exc.message, "type": "value_error"}]
+            return JSONResponse({"detail": detail, "field": exc.field}, 422)
         return JSONResponse({"detail": exc.message, "field": exc.field}, exc.status_code)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException):
+        if exc.status_code == 400 and exc.detail == BODY_PARSE_ERROR:
+            # A body that is not UTF-8 fails before FastAPI's JSON parse: the same 422.
+            detail = [{"loc": ["body"], "msg": "JSON decode error", "type": "json_invalid"}]
+            return JSONResponse({"detail": detail, "field": None}, 422)
+        allowed = _allowed_methods(request) if exc.status_code == 405 else []
+        if allowed:
+            headers = dict(exc.headers or {}) | {"Allow": ", ".join(allowed)}
+            exc = StarletteHTTPException(405, exc.detail, headers)
+        return await http_exception_handler(request, exc)
 
     @app.exception_handler(SensorDataError)
     async def sensor_error(request: Request, exc: SensorDataError):
@@ -194,6 +213,35 @@ def _add_error_handlers(app: FastAPI) -> None:
         first = errors[0]["loc"] if errors else []
         field = ".".join(str(part) for part in first[1:]) or None
         return JSONResponse({"detail": errors, "field": field}, 422)
+
+
+BODY_PARSE_ERROR = "There was an error parsing the body"
+"""FastAPI's 400 detail for a JSON body it could not decode (e.g. not UTF-8)."""
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """The methods of the path's most specific OpenAPI path (Starlette names one route's).
+
+    Most specific: the fewest parameters, then the most literal characters, so that
+    ``/jobs/upload`` is not taken for ``/jobs/{job_id}``, nor ``/maps/1.pgm`` for ``/maps/{id}``.
+    """
+    paths = getattr(request.app.state, "path_methods", None)
+    if paths is None:
+        paths = []
+        for template, operations in request.app.openapi()["paths"].items():
+            pattern = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
+            methods = {method.upper() for method in operations}
+            if "GET" in methods:
+                methods.add("HEAD")
+            literal = re.sub(r"\{[^/]+?\}", "", template)
+            specificity = (template.count("{"), -len(literal))
+            paths.append((specificity, re.compile(f"^{pattern}$"), methods))
+        request.app.state.path_methods = sorted(paths, key=lambda entry: entry[0])
+    path = request.url.path
+    matching = [(rank, methods) for rank, pattern, methods in paths if pattern.match(path)]
+    if not matching:  # a route outside the OpenAPI document (the dashboard page)
+        return []
+    return sorted({m for rank, methods in matching if rank == matching[0][0] for m in methods})
 
 
 def _add_dashboard(app: FastAPI) -> None:

@@ -106,7 +106,9 @@ def test_a_far_future_timestamp_is_422_naming_it_and_the_session_goes_on(server,
     rejected_before = _rejected_scans_metric(client)
     response = client.post(scans, json=_scan(1e15))
     assert response.status_code == 422, response.text
-    assert response.json()["field"] == "timestamp" and "ahead" in response.json()["detail"]
+    assert (
+        response.json()["field"] == "timestamp" and "ahead" in response.json()["detail"][0]["msg"]
+    )
     odometry = {"timestamp": 1e15, "x": 0.0, "y": 0.0, "theta": 0.0}
     response = client.post(f"/api/v1/sessions/{session}/odometry", json=odometry)
     assert response.status_code == 422 and response.json()["field"] == "timestamp"

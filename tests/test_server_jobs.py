@@ -48,7 +48,9 @@ def test_gzip_bomb_uploads_are_refused_and_leave_no_file(tmp_path):
         response = _upload(client, "long.log.gz", one_line)
         assert response.status_code == 422, response.text
         assert response.json()["field"] == "file"
-        assert response.json()["detail"].startswith("line 1: line longer than 16384 bytes")
+        assert response.json()["detail"][0]["msg"].startswith(
+            "line 1: line longer than 16384 bytes"
+        )
         assert client.get("/api/v1/jobs").json()["jobs"] == []
     assert list((tmp_path / "uploads").iterdir()) == []
 

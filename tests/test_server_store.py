@@ -199,7 +199,7 @@ def test_checkpointed_session_resumes_after_restart(tmp_path):
         assert resumed.json()["robot_id"] == "night-shift"
         pose = client.get(f"/api/v1/sessions/{session_id}").json()
         assert pose["status"] == "running"
-        assert client.post(f"/api/v1/checkpoints/{session_id}/resume").status_code == 400
+        assert client.post(f"/api/v1/checkpoints/{session_id}/resume").status_code == 409
 
 
 def test_interrupted_writes_leave_no_half_files(tmp_path):

@@ -9,13 +9,13 @@ import uuid
 from pathlib import Path
 from typing import Annotated, BinaryIO
 
-from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
+from fastapi import APIRouter, File, Form, UploadFile, status
 from fastapi.responses import FileResponse
 from pydantic import ValidationError
 
 from server.api.auth import OperatorBeforeBodyRoute
 from server.api.schemas import JobCreate, JobPublic, JobsPublic, problems
-from server.errors import BadInput, NotFound, ServiceError, TooLarge
+from server.errors import BadInput, NotFound, ServiceError, TooLarge, Unprocessable
 from server.routes.deps import JobsDep, Operator, SettingsDep, Viewer, config_error
 from server.sessions import engine_io
 from server.storage.files import TEMP_PREFIX, resolve_under
@@ -79,7 +79,7 @@ async def upload_job(
     except ValueError as exc:
         if isinstance(exc, ValidationError):
             raise config_error(exc, ("body", "options")) from None
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"options: {exc}") from None
+        raise Unprocessable(f"options: {exc}", "options") from None
     _check_config(body.config)
     name = Path(file.filename or "log").name
     safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in name)[:64] or "log"

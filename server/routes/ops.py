@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response, status
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, PlainTextResponse
 from prometheus_client import CONTENT_TYPE_LATEST
 
 from server.api.schemas import ConfigPublic, LogsPublic, problems
@@ -30,7 +30,12 @@ async def readyz(request: Request):
     return JSONResponse(body, status_code=status.HTTP_200_OK if ready else 503)
 
 
-@router.get("/metrics", responses=problems(401, 403))
+@router.get(
+    "/metrics",
+    response_class=PlainTextResponse,
+    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}}
+    | problems(401, 403),
+)
 async def metrics(request: Request, principal: Viewer):
     """Prometheus text format (a viewer or operator token when tokens are set)."""
     return Response(request.app.state.metrics.render(), media_type=CONTENT_TYPE_LATEST)

@@ -208,7 +208,7 @@ async def list_checkpoints(manager: ManagerDep, principal: Viewer):
 @router.post(
     "/checkpoints/{session_id}/resume",
     response_model=SessionPublic,
-    responses=problems(400, 404, 503),
+    responses=problems(400, 404, 409, 503),
 )
 async def resume_session(session_id: str, manager: ManagerDep, principal: Operator):
     """Resume a stored session from its last checkpoint, under the same id."""

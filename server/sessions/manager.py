@@ -149,7 +149,7 @@ class SessionManager:
         session.map_id = map_id
         with self._lock:
             if session.id in self._sessions:
-                raise BadInput(f"session {session.id} is already live", "session_id")
+                raise Conflict(f"session {session.id} is already live", "session_id")
             self._admit(robot_id, mode, exclusive, owner)  # again: the engine took a while
             self._sessions[session.id] = session
         if persist:
@@ -278,7 +278,7 @@ class SessionManager:
             raise NotFound(f"no stored session {session_id!r}", "session_id")
         with self._lock:
             if session_id in self._sessions:
-                raise BadInput(f"session {session_id} is already live", "session_id")
+                raise Conflict(f"session {session_id} is already live", "session_id")
         path = self._find_checkpoint(session_id)
         if path is None:
             raise NotFound(f"session {session_id} has no checkpoint yet", "session_id")

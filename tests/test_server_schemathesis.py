@@ -1,0 +1,104 @@
+"""Schemathesis (4.x) over ``/openapi.json`` against a real server: every check, every phase.
+
+The run has real ids to work on (a live session with a map, a saved map, a second session and
+map for the DELETE routes), so the session routes are exercised beyond their 404s. It must end
+with zero failures: no 5xx, no undocumented status or content type, no response outside its
+schema, no wrong ``Allow`` header, nothing the schema refuses accepted.
+
+``positive_data_acceptance`` allows 400 and 422 besides the defaults: the schema cannot say
+everything a session refuses (a scan whose beam count does not fit the session's laser, a stamp
+far ahead of the session's newest, a ``config`` key the engine does not have), and those answers
+are documented on each route. Two checks are narrowed to one route each, for reasons outside
+the server: ``POST /sessions`` may answer its documented 503 when ``max_sessions`` (8 here, so
+that the run reaches it) are live; and ``POST /jobs/upload`` skips ``negative_data_rejection``,
+because the "invalid" ``options`` it generates (an empty array) go out as no part at all, which
+is the valid default. The examples are bounded and the seed fixed, so that the run takes well
+under a minute and a failure replays.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from tests.server_fixtures import FAST_CONFIG, LASER, running_server, simulated_drive
+
+MAX_EXAMPLES = 25
+SEED = 20261218
+RUN_TIMEOUT_S = 240
+ACCEPTED_STATUSES = [200, 201, 204, 400, 401, 403, 404, 409, 422, 429, 503]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    with running_server(tmp_path_factory.mktemp("schemathesis"), max_sessions=8) as running:
+        yield running
+
+
+def _session_with_map(client, robot_id: str) -> str:
+    body = {"robot_id": robot_id, "laser": LASER, "config": FAST_CONFIG}
+    session_id = client.post("/api/v1/sessions", json=body).json()["id"]
+    drive = list(simulated_drive(5))
+    odometry = [body for kind, body in drive if kind == "odometry"]
+    scans = [body for kind, body in drive if kind == "scan"]
+    client.post(f"/api/v1/sessions/{session_id}/odometry", json=odometry)
+    response = client.post(f"/api/v1/sessions/{session_id}/scans?wait=true", json=scans)
+    assert response.status_code == 200 and None not in response.json()["poses"], response.text
+    return session_id
+
+
+def _config(session_id: str, doomed_session: str, map_id: str, doomed_map: str) -> str:
+    statuses = ", ".join(str(status) for status in ACCEPTED_STATUSES)
+    return f"""
+[checks]
+enabled = true  # every check (what `--checks all` does, but the operations below may narrow)
+positive_data_acceptance.expected-statuses = [{statuses}]
+
+[parameters]
+session_id = "{session_id}"
+map_id = "{map_id}"
+
+[[operations]]
+include-method = "DELETE"
+include-path = "/api/v1/sessions/{{session_id}}"
+parameters = {{ session_id = "{doomed_session}" }}
+
+[[operations]]
+include-method = "DELETE"
+include-path = "/api/v1/maps/{{map_id}}"
+parameters = {{ map_id = "{doomed_map}" }}
+
+[[operations]]
+include-method = "POST"
+include-path = "/api/v1/sessions"
+checks.not_a_server_error.expected-statuses = ["2xx", "3xx", "4xx", "503"]
+
+[[operations]]
+include-method = "POST"
+include-path = "/api/v1/jobs/upload"
+checks.negative_data_rejection.enabled = false
+"""
+
+
+def test_schemathesis_finds_nothing_with_all_checks(server, tmp_path):
+    with server.client() as client:
+        session_id = _session_with_map(client, "st-robot")
+        doomed_session = _session_with_map(client, "st-doomed")
+        maps = [
+            client.post("/api/v1/maps", json={"session_id": session_id, "name": name}).json()["id"]
+            for name in ("st-map", "st-doomed-map")
+        ]
+    config = tmp_path / "schemathesis.toml"
+    config.write_text(_config(session_id, doomed_session, *maps))
+    command = [
+        sys.executable, "-m", "schemathesis.cli", "--config-file", str(config),
+        "run", f"{server.url}/openapi.json",
+        "--max-examples", str(MAX_EXAMPLES), "--seed", str(SEED), "--workers", "1",
+        "--no-color",
+    ]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    report = result.stdout[-12000:] + result.stderr[-2000:]
+    assert result.returncode == 0, report
+    assert " passed" in report and "failures" not in report.rsplit("SUMMARY", 1)[-1], report
