@@ -9,6 +9,10 @@ serve``), whose CPU and peak RSS are read from /proc.
     NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/load.py --robots 1 2 4 8
 
 Prints one JSON line per N, and the largest N with zero dropped scans and p99 < 100 ms.
+``--profile DIR`` also samples the server with py-spy during each N (dev dependency): once for
+the thread holding the GIL (``-g``) and once for every thread that is not idle, writes the raw
+stacks to DIR, and adds to the JSON line the share of the wall time the GIL was held, by whom
+(event loop, session workers, other threads) and the functions that held it most.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from slamcore.sim import LIDAR_PRESETS, Simulator, make_world  # noqa: E402
 from tests.server_fixtures import free_port  # noqa: E402
 
 P99_LIMIT_S = 0.100
+PROFILE_HZ = 50
 
 
 def simulate(duration_s: float, scan_hz: float, odom_hz: float, imu: bool):
@@ -56,11 +61,70 @@ def proc_cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def proc_schedstat(pid: int) -> tuple[float, float]:
+    """Seconds on a CPU and seconds runnable but waiting for one, summed over all threads.
+
+    The wait is the machine's doing (other processes, the load generator): a thread waiting
+    for the GIL or a lock sleeps, and is not counted.
+    """
+    on_cpu = waiting = 0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            fields = (task / "schedstat").read_text().split()
+        except OSError:  # the thread ended meanwhile
+            continue
+        on_cpu += int(fields[0])
+        waiting += int(fields[1])
+    return on_cpu / 1e9, waiting / 1e9
+
+
 def proc_rss_mib(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024
     return 0.0
+
+
+def thread_role(name: str) -> str:
+    """What a server thread is, from its name (uvicorn runs the event loop in MainThread)."""
+    if name == "MainThread":
+        return "event_loop"
+    if name.startswith("session-"):
+        return "session_workers"
+    return "other"
+
+
+def start_profilers(pid: int, seconds: float, out: Path, n_robots: int) -> list:
+    """py-spy on the server for ``seconds``: GIL holders, and every thread that is not idle."""
+    spy = Path(sys.executable).with_name("py-spy")
+    processes = []
+    for kind, flags in (("gil", ["-g"]), ("active", [])):
+        path = out / f"n{n_robots}-{kind}.txt"
+        command = [str(spy), "record", "-p", str(pid), "-d", str(int(seconds)), "-r",
+                   str(PROFILE_HZ), "-f", "raw", "-t", "--nolineno", "--nonblocking",
+                   "-o", str(path), *flags]  # fmt: skip
+        processes.append((kind, path, subprocess.Popen(command, stdout=subprocess.DEVNULL,
+                                                       stderr=subprocess.DEVNULL)))  # fmt: skip
+    return processes
+
+
+def summarize_profile(kind: str, path: Path, seconds: float) -> dict:
+    """Share of wall time per thread role (GIL held, or on CPU) and the top leaf functions."""
+    roles: dict[str, int] = {}
+    leaves: dict[str, int] = {}
+    for line in path.read_text().splitlines():
+        stack, _, count = line.rpartition(" ")
+        frames = stack.split(";")
+        role = thread_role(frames[0].split(": ", 1)[-1])
+        roles[role] = roles.get(role, 0) + int(count)
+        leaves[frames[-1]] = leaves.get(frames[-1], 0) + int(count)
+    samples = PROFILE_HZ * seconds
+    summary = {f"{kind}_{role}": round(n / samples, 3) for role, n in sorted(roles.items())}
+    if kind == "gil":
+        summary["gil_held"] = round(sum(roles.values()) / samples, 3)
+        top = sorted(leaves.items(), key=lambda item: -item[1])[:8]
+        summary["gil_top"] = {name: round(n / samples, 3) for name, n in top}
+    return summary
 
 
 async def robot(url: str, session_id: str, messages, latencies: list, start: float) -> None:
@@ -180,6 +244,7 @@ def main() -> None:
     parser.add_argument("--odom-hz", type=float, default=50.0)
     parser.add_argument("--imu", action="store_true", help="also send the 100 Hz IMU")
     parser.add_argument("--queue-size", type=int, default=32)
+    parser.add_argument("--profile", type=Path, help="sample the server with py-spy into DIR")
     args = parser.parse_args()
     messages, laser = simulate(args.duration, args.scan_hz, args.odom_hz, args.imu)
     best = 0
@@ -189,13 +254,28 @@ def main() -> None:
         try:
             for n_robots in args.robots:
                 cpu0, wall0 = proc_cpu_seconds(process.pid), time.perf_counter()
+                sched0, client0 = proc_schedstat(process.pid), time.process_time()
+                profilers = []
+                if args.profile is not None:
+                    args.profile.mkdir(parents=True, exist_ok=True)
+                    profilers = start_profilers(process.pid, args.duration, args.profile, n_robots)
                 result = asyncio.run(
                     run_load(f"http://127.0.0.1:{port}", n_robots, args.particles, messages, laser)
                 )
                 wall = time.perf_counter() - wall0
+                for kind, path, profiler in profilers:
+                    profiler.wait(60)
+                    result |= summarize_profile(kind, path, args.duration)
                 result["server_cpu_percent"] = round(
                     100 * (proc_cpu_seconds(process.pid) - cpu0) / wall, 1
                 )
+                # Server threads that were runnable but had no CPU, on average over the run.
+                waited = proc_schedstat(process.pid)[1] - sched0[1]
+                result["server_threads_waiting_for_cpu"] = round(waited / wall, 2)
+                result["client_cpu_percent"] = round(
+                    100 * (time.process_time() - client0) / wall, 1
+                )
+                result["loadavg_1m"] = round(os.getloadavg()[0], 2)
                 result["server_rss_mib"] = round(proc_rss_mib(process.pid), 1)
                 result["particles"] = args.particles
                 ok = result["dropped"] == 0 and (result["p99_ms"] or 1e9) < 1000 * P99_LIMIT_S

@@ -42,6 +42,8 @@ class IngestQueue:
         self._scans = 0
         self._closed = False
         self._cond = threading.Condition()
+        self._getters = 0  # threads waiting in get() for an item
+        self._putters = 0  # threads waiting in put(block=True) for room
 
     def put(self, item: Item, block: bool = False, timeout: float | None = None) -> list[Item]:
         """Enqueue ``item``; return the items dropped to make room (oldest scans first)."""
@@ -56,7 +58,11 @@ class IngestQueue:
                         remaining = None if deadline is None else deadline - time.monotonic()
                         if remaining is not None and remaining <= 0:
                             break
-                        self._cond.wait(remaining)
+                        self._putters += 1
+                        try:
+                            self._cond.wait(remaining)
+                        finally:
+                            self._putters -= 1
                     if self._closed:
                         raise QueueClosed("session is stopping")
                 while self._scans >= self.max_scans:
@@ -69,7 +75,10 @@ class IngestQueue:
             self._items.append(item)
             if item.kind == SCAN:
                 self._scans += 1
-            self._cond.notify_all()
+            if self._getters:
+                # Only a waiting worker needs waking: notifying a busy one costs a GIL handoff
+                # per message (the load profile's largest item on the event loop).
+                self._cond.notify_all()
         return dropped
 
     def _remove_oldest(self, kind: str) -> Item | None:
@@ -85,13 +94,18 @@ class IngestQueue:
         """Next item in arrival order, or None after ``timeout`` seconds (or when closed)."""
         with self._cond:
             if not self._items and not self._closed:
-                self._cond.wait(timeout)
+                self._getters += 1
+                try:
+                    self._cond.wait(timeout)
+                finally:
+                    self._getters -= 1
             if not self._items:
                 return None
             item = self._items.popleft()
             if item.kind == SCAN:
                 self._scans -= 1
-            self._cond.notify_all()
+                if self._putters:
+                    self._cond.notify_all()
             return item
 
     def close(self) -> list[Item]:
