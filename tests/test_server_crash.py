@@ -82,8 +82,8 @@ def _start_mapping_session(client: httpx.Client) -> str:
     return session_id
 
 
-def _save_until_killed(url: str, session_id: str, worker: int, acked: list, stop) -> None:
-    """Save maps one after another; record each acknowledged (201) save; stop at an error."""
+def _save_until_killed(url: str, session_id: str, worker: int, acked: list, refused: list, stop):
+    """Save maps one after another; record each acknowledged (201) save, and any refusal."""
     with httpx.Client(base_url=url, timeout=30) as client:
         for index in range(10_000):
             if stop.is_set():
@@ -95,7 +95,9 @@ def _save_until_killed(url: str, session_id: str, worker: int, acked: list, stop
                 )
             except httpx.HTTPError:  # the server died under this request: not acknowledged
                 return
-            assert response.status_code == 201, response.text
+            if response.status_code != 201:
+                refused.append(response.text)
+                return
             acked.append(response.json())
 
 
@@ -111,6 +113,7 @@ def test_kill_9_during_map_saves_and_a_replay_loses_nothing_acknowledged(tmp_pat
     (data_dir / "logs").mkdir(parents=True)
     _write_log(data_dir / "logs" / "long.log", 600)  # a minute at real time: still running
     acked: list[dict] = []
+    refused: list[str] = []
     with slam_serve(data_dir) as (url, process), httpx.Client(base_url=url, timeout=60) as client:
         job = client.post("/api/v1/jobs", json={"log": "long.log", "speed": "realtime",
                                                 "config": FAST_CONFIG})  # fmt: skip
@@ -119,21 +122,26 @@ def test_kill_9_during_map_saves_and_a_replay_loses_nothing_acknowledged(tmp_pat
         session_id = _start_mapping_session(client)
         stop = threading.Event()
         savers = [
-            threading.Thread(target=_save_until_killed, args=(url, session_id, w, acked, stop))
+            threading.Thread(
+                target=_save_until_killed, args=(url, session_id, w, acked, refused, stop)
+            )
             for w in range(SAVERS)
         ]
         for saver in savers:
             saver.start()
-        deadline = time.monotonic() + 120
-        while len(acked) < ACKS_BEFORE_KILL and time.monotonic() < deadline:
-            time.sleep(0.01)
+        deadline = time.monotonic() + 120  # generous: the job builds its engine first
         running = client.get(f"/api/v1/jobs/{job_id}").json()
+        while time.monotonic() < deadline and not refused:
+            if len(acked) >= ACKS_BEFORE_KILL and running["scans_done"] > 0:
+                break
+            time.sleep(0.05)
+            running = client.get(f"/api/v1/jobs/{job_id}").json()
         os.kill(process.pid, signal.SIGKILL)  # saves in flight, the job mid-replay
         process.wait(30)
         stop.set()
         for saver in savers:
             saver.join(60)
-    assert len(acked) >= ACKS_BEFORE_KILL, "the savers stopped before the kill"
+    assert refused == [] and len(acked) >= ACKS_BEFORE_KILL, refused
     assert running["status"] == "running" and running["scans_done"] < running["scans_total"]
 
     with slam_serve(data_dir) as (url, _), httpx.Client(base_url=url, timeout=60) as client:
