@@ -153,7 +153,31 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
     for module in (sessions, live, maps, jobs, orders, ops):
         app.include_router(module.router)
     _add_dashboard(app)
+    _declare_bearer(app)
     return app
+
+
+def _declare_bearer(app: FastAPI) -> None:
+    """Declare the bearer token in the OpenAPI document, on every route that answers 401.
+
+    The routes read the token themselves (``server.api.auth``: header or ``?token=``), so
+    FastAPI does not know about it; declaring it lets clients and API testers send it.
+    """
+    build = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = build()
+            schema.setdefault("components", {})["securitySchemes"] = {
+                "bearer": {"type": "http", "scheme": "bearer"}
+            }
+            for operations in schema["paths"].values():
+                for operation in operations.values():
+                    if "401" in operation.get("responses", {}):
+                        operation["security"] = [{"bearer": []}]
+        return app.openapi_schema
+
+    app.openapi = openapi
 
 
 async def _track_orders(book: OrderBook) -> None:

@@ -1,9 +1,12 @@
 """Schemathesis (4.x) over ``/openapi.json`` against a real server: every check, every phase.
 
-The run has real ids to work on (a live session with a map, a saved map, a second session and
-map for the DELETE routes), so the session routes are exercised beyond their 404s. It must end
-with zero failures: no 5xx, no undocumented status or content type, no response outside its
-schema, no wrong ``Allow`` header, nothing the schema refuses accepted.
+The server has tokens (as anywhere off loopback) and schemathesis sends the operator's, which
+the OpenAPI document declares as a bearer scheme: ``ignored_auth`` then checks that every route
+that says so refuses a request without it. The run has real ids to work on (a live session
+with a map, a saved map, a second session and map for the DELETE routes), so the session routes
+are exercised beyond their 404s. It must end with zero failures: no 5xx, no undocumented
+status or content type, no response outside its schema, no wrong ``Allow`` header, nothing the
+schema refuses accepted.
 
 ``positive_data_acceptance`` allows 400 and 422 besides the defaults: the schema cannot say
 everything a session refuses (a scan whose beam count does not fit the session's laser, a stamp
@@ -31,9 +34,14 @@ RUN_TIMEOUT_S = 240
 ACCEPTED_STATUSES = [200, 201, 204, 400, 401, 403, 404, 409, 422, 429, 503]
 
 
+OPERATOR = "st-operator-token"
+TOKENS = {"operator_tokens": [OPERATOR], "viewer_tokens": ["st-viewer-token"]}
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    with running_server(tmp_path_factory.mktemp("schemathesis"), max_sessions=8) as running:
+    data = tmp_path_factory.mktemp("schemathesis")
+    with running_server(data, token=OPERATOR, max_sessions=8, **TOKENS) as running:
         yield running
 
 
@@ -52,6 +60,8 @@ def _session_with_map(client, robot_id: str) -> str:
 def _config(session_id: str, doomed_session: str, map_id: str, doomed_map: str) -> str:
     statuses = ", ".join(str(status) for status in ACCEPTED_STATUSES)
     return f"""
+headers = {{ Authorization = "Bearer {OPERATOR}" }}
+
 [checks]
 enabled = true  # every check (what `--checks all` does, but the operations below may narrow)
 positive_data_acceptance.expected-statuses = [{statuses}]

@@ -426,3 +426,9 @@ PROBLEM_DESCRIPTIONS = {
 def problems(*codes: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses=`` entries for the error statuses a route answers."""
     return {code: {"model": Problem, "description": PROBLEM_DESCRIPTIONS[code]} for code in codes}
+
+
+def json_problems(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """:func:`problems` for a route whose own answer is not JSON (its errors still are)."""
+    content = {"application/json": {"schema": {"$ref": "#/components/schemas/Problem"}}}
+    return {code: {"description": PROBLEM_DESCRIPTIONS[code], "content": content} for code in codes}

@@ -6,7 +6,7 @@ from fastapi import APIRouter, Request, Response, status
 from fastapi.responses import JSONResponse, PlainTextResponse
 from prometheus_client import CONTENT_TYPE_LATEST
 
-from server.api.schemas import ConfigPublic, LogsPublic, problems
+from server.api.schemas import ConfigPublic, LogsPublic, json_problems, problems
 from server.routes.deps import SettingsDep, Viewer
 from server.routes.jobs import LOG_SUFFIXES
 from server.storage.files import is_inside
@@ -34,7 +34,7 @@ async def readyz(request: Request):
     "/metrics",
     response_class=PlainTextResponse,
     responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}}
-    | problems(401, 403),
+    | json_problems(401, 403),
 )
 async def metrics(request: Request, principal: Viewer):
     """Prometheus text format (a viewer or operator token when tokens are set)."""
