@@ -3,7 +3,8 @@
 Times (CPU seconds, so that a shared machine inflates them less) the steps the ingest socket
 runs on the event loop for an 811-beam TiM781 scan message: parsing (``json`` with the
 ``Infinity`` literals older clients sent, orjson with ``null``), validation (``ScanIn``), the
-field dict, and the float32 array; and the rate-limited path (parse, then drop).
+field dict, and the float32 array; the rate-limited path (parse, then drop); and the largest
+REST scan batch (2 MiB, 300 scans): parse, then parse and validate as ``ScanBody``.
 
     .venv/bin/python ops/bench/ingest_parse.py --repeat 2000
 """
@@ -21,12 +22,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from pydantic import TypeAdapter  # noqa: E402
+
 from server.api import wire  # noqa: E402
-from server.api.schemas import ScanIn  # noqa: E402
+from server.api.schemas import ScanBody, ScanIn  # noqa: E402
 from server.sessions.rate_limit import TokenBucket  # noqa: E402
 
 N_BEAMS = 811
 NO_RETURN_EVERY = 10  # one beam in ten without a return
+BATCH_SCANS = 300  # 2 MiB of 811-beam scans: the default body_limit_bytes
 
 
 def scan_texts() -> tuple[str, str]:
@@ -38,6 +42,14 @@ def scan_texts() -> tuple[str, str]:
     as_null = [None if not np.isfinite(r) else float(r) for r in ranges]
     null = json.dumps({"type": "scan", "id": 7, "timestamp": 123.4, "ranges": as_null})
     return literal, null
+
+
+def batch_text(null_text: str) -> bytes:
+    """A REST body of ``BATCH_SCANS`` scans (the scan fields only, stamps 0.1 s apart)."""
+    scan = json.loads(null_text)
+    del scan["type"], scan["id"]
+    batch = [dict(scan, timestamp=100.0 + 0.1 * i) for i in range(BATCH_SCANS)]
+    return json.dumps(batch).encode()
 
 
 def per_message_us(step, repeat: int) -> float:
@@ -84,6 +96,18 @@ def main() -> None:
         "now_null_total_us": per_message_us(now(null), args.repeat),
         "now_infinity_literals_total_us": per_message_us(now(literal), args.repeat),
         "rate_limited_drop_us": per_message_us(dropped, args.repeat),
+    }
+    body = batch_text(null)
+    body_adapter = TypeAdapter(ScanBody)
+    batches = max(1, args.repeat // 100)
+    result |= {
+        "batch_bytes": len(body),
+        "batch_json_ms": per_message_us(lambda: json.loads(body), batches) / 1000,
+        "batch_orjson_ms": per_message_us(lambda: wire.loads(body), batches) / 1000,
+        "batch_parse_validate_ms": per_message_us(
+            lambda: body_adapter.validate_python(wire.loads(body)), batches
+        )
+        / 1000,
     }
     print(json.dumps(result))
 
