@@ -108,7 +108,9 @@ def test_schemathesis_finds_nothing_with_all_checks(server, tmp_path):
         "--max-examples", str(MAX_EXAMPLES), "--seed", str(SEED), "--workers", "1",
         "--no-color",
     ]  # fmt: skip
-    result = subprocess.run(command, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    result = subprocess.run(  # in tmp_path: schemathesis keeps its cache in the working folder
+        command, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=tmp_path
+    )
     report = result.stdout[-12000:] + result.stderr[-2000:]
     assert result.returncode == 0, report
     assert " passed" in report and "failures" not in report.rsplit("SUMMARY", 1)[-1], report
