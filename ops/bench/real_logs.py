@@ -88,6 +88,13 @@ def run_one(name: str, seed: int, particles: int, overrides: dict, maps: Path | 
         "update_p99_ms": round(stats.percentile_ms("update", 99), 1),
         "map_mib": round(engine.maps.memory_bytes() / 2**20, 1),
     }
+    closing = engine.loop_closing
+    if closing is not None:
+        if closing.background:
+            closing.wait()
+        result["closures"] = len(closing.closer.closures)
+        result["graph_nodes"] = closing.closer.n_nodes
+        result["graph_mib"] = round(closing.memory_bytes() / 2**20, 1)
     if name in RELATIONS:
         relations, offset, tolerance = RELATIONS[name]
         scored = score_relations(trajectory, root / relations, offset, tolerance)
@@ -143,7 +150,13 @@ def main() -> None:
             print(
                 f"| {name} | {seed} | {row['metric']} | {row['error_m']:.3f} | "
                 f"{row.get('error_max', float('nan')):.3f} | {row['wall_s']:.1f} | "
-                f"{row['update_p99_ms']:.0f} | {row['map_mib']:.0f} | {row['peak_rss_mib']:.0f} |",
+                f"{row['update_p99_ms']:.0f} | {row['map_mib']:.0f} | {row['peak_rss_mib']:.0f} |"
+                + (
+                    f" closures {row['closures']}, {row['graph_nodes']} nodes, graph "
+                    f"{row['graph_mib']:.1f} MiB |"
+                    if "closures" in row
+                    else ""
+                ),
                 flush=True,
             )
     if args.json is not None:
