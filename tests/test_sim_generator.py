@@ -11,9 +11,9 @@ from typer.testing import CliRunner
 
 from slamcore.cli import app
 from slamcore.grid.mapio import save_ros_map_data
+from slamcore.planning._kernels import weighted_geodesic_distance
 from slamcore.sim import ROUTE_CLEARANCE_M, ImuNoise, LidarModel, Simulator, make_world
 from slamcore.sim._kernels import descend
-from slamcore.sim._route_kernels import weighted_geodesic_distance
 from slamcore.sim.generator import GENERATED_KINDS, GeneratorOptions, generate_world
 from slamcore.sim.layout import _dense
 from slamcore.sim.scenario import ODOMETRY_PRESETS, Scenario

@@ -13,6 +13,7 @@ Time starts at ``SIM_EPOCH_S`` (1e9 s). No-return LiDAR beams are ``inf`` (nothi
 or ``NaN`` (dropout). See :mod:`slamcore.sim.simulator` and :mod:`slamcore.sim.sensors`.
 """
 
+from slamcore.sim.hospital import hospital_places
 from slamcore.sim.mapfile import world_from_ros_map
 from slamcore.sim.robot import DriveLimits
 from slamcore.sim.sensors import (
@@ -40,6 +41,7 @@ __all__ = [
     "SlipEvent",
     "WORLD_NAMES",
     "World",
+    "hospital_places",
     "make_world",
     "world_from_ros_map",
 ]

@@ -301,33 +301,6 @@ def squared_distance_transform(occupied):
 
 
 @njit(cache=True, nogil=True)
-def _sift_up(heap_d, heap_i, i):
-    while i > 0:
-        parent = (i - 1) // 2
-        if heap_d[parent] <= heap_d[i]:
-            break
-        heap_d[parent], heap_d[i] = heap_d[i], heap_d[parent]
-        heap_i[parent], heap_i[i] = heap_i[i], heap_i[parent]
-        i = parent
-
-
-@njit(cache=True, nogil=True)
-def _sift_down(heap_d, heap_i, size, i):
-    while True:
-        left = 2 * i + 1
-        smallest = i
-        if left < size and heap_d[left] < heap_d[smallest]:
-            smallest = left
-        if left + 1 < size and heap_d[left + 1] < heap_d[smallest]:
-            smallest = left + 1
-        if smallest == i:
-            break
-        heap_d[smallest], heap_d[i] = heap_d[i], heap_d[smallest]
-        heap_i[smallest], heap_i[i] = heap_i[i], heap_i[smallest]
-        i = smallest
-
-
-@njit(cache=True, nogil=True)
 def descend(field, row, col):
     """Follow ``field`` (e.g. a geodesic distance) downhill over 8 neighbours to a zero.
 

@@ -224,3 +224,28 @@ def build_hospital(resolution: float, seed: int):
     chair_x = 39.0 + float(rng.uniform(-0.3, 0.3))
     plan.box(chair_x, CORRIDOR_NORTH_Y - 0.65, chair_x + 0.65, CORRIDOR_NORTH_Y)
     return plan.occupied, plan.origin, _route(), -np.pi / 2
+
+
+def hospital_places() -> list[dict]:
+    """Named stops of the ward (m, rad): the stations a delivery robot serves.
+
+    Each is ``{"name", "kind", "x", "y", "theta"}``: the nurses' station, a pharmacy hatch
+    beside the medication room, a charger at the west end of the corridor, the day room and the
+    patient rooms whose doors are always open (a stop inside each, by the door).
+    """
+    y = CORRIDOR_CENTRE_Y
+    places = [
+        {"name": "nurse-station", "kind": "nurse_station", "x": 24.0, "y": 9.3, "theta": 1.5708},
+        {"name": "pharmacy", "kind": "pharmacy", "x": 20.9, "y": 9.2, "theta": 1.5708},
+        {"name": "charger", "kind": "charger", "x": 1.6, "y": y, "theta": 3.1416},
+        {"name": "day-room", "kind": "room", "x": 50.6, "y": 7.0, "theta": 0.0},
+    ]
+    for north, rooms in ((True, _VISITED_NORTH), (False, _VISITED_SOUTH)):
+        for x0 in sorted(rooms):
+            door_x, inside_y = _room_visit(x0, north)[1]
+            wing = "N" if north else "S"
+            places.append(
+                {"name": f"room-{wing}{int(x0):02d}", "kind": "room", "x": door_x,
+                 "y": round(inside_y, 3), "theta": 1.5708 if north else -1.5708}
+            )  # fmt: skip
+    return places

@@ -20,8 +20,8 @@ import math
 
 import numpy as np
 
+from slamcore.planning._kernels import weighted_geodesic_distance
 from slamcore.sim._kernels import descend
-from slamcore.sim._route_kernels import weighted_geodesic_distance
 from slamcore.sim.world import ROUTE_CLEARANCE_M, World
 
 PLANNING_CELL_M = 0.1
