@@ -18,11 +18,13 @@ from server.api.auth import TokenAuth
 from server.api.limits import BodyLimitMiddleware
 from server.api.metrics import Metrics
 from server.errors import ServiceError
+from server.features.fleet import Fleet
 from server.features.jobs import JobManager
 from server.features.orders import TRACK_PERIOD_S, OrderBook
+from server.features.places import PlaceBook
 from server.features.retention import Retention
 from server.features.viewer3d import Viewer3D
-from server.routes import jobs, live, maps, ops, orders, sessions
+from server.routes import fleet, jobs, live, maps, ops, orders, places, sessions
 from server.sessions.ingest_queue import QueueClosed
 from server.sessions.manager import SessionManager
 from server.sessions.warmup import warm_up
@@ -93,7 +95,12 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         app.state.store, app.state.metrics, app.state.manager = store, metrics, manager
         app.state.maps, app.state.jobs = map_store, job_manager
         app.state.orders = OrderBook(store, manager)
-        tracker = asyncio.create_task(_track_orders(app.state.orders))
+        app.state.places = PlaceBook(store, map_store)
+        app.state.fleet = Fleet(
+            store, app.state.places, manager, settings.order_dwell_s,
+            settings.min_localization_score,
+        )  # fmt: skip
+        tracker = asyncio.create_task(_track_orders(app.state.orders, app.state.fleet))
         housekeeping = [asyncio.create_task(_every(SWEEP_PERIOD_S, job_manager.sweep, "job sweep"))]
         if settings.session_idle_timeout_s > 0:
             period = min(settings.session_idle_timeout_s / 4, IDLE_CHECK_MAX_PERIOD_S)
@@ -147,17 +154,18 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         upload_limit=settings.upload_limit_bytes,
     )
     _add_error_handlers(app)
-    for module in (sessions, live, maps, jobs, orders, ops):
+    for module in (sessions, live, maps, places, jobs, orders, fleet, ops):
         app.include_router(module.router)
     _add_dashboard(app)
     return app
 
 
-async def _track_orders(book: OrderBook) -> None:
+async def _track_orders(book: OrderBook, fleet: Fleet) -> None:
     while True:
         await asyncio.sleep(TRACK_PERIOD_S)
         try:
             book.track()
+            await asyncio.to_thread(fleet.tick)
         except Exception as exc:  # tracking must outlive any bad record
             log.warning("order tracking failed: %r", exc)
 

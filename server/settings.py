@@ -154,6 +154,15 @@ class Settings(BaseSettings):
     default_particles: int | None = Field(
         None, ge=1, description="Particle count for sessions that do not set one (None = engine)."
     )
+    order_dwell_s: float = Field(
+        5.0, ge=0, le=3600, description="Seconds a robot waits at a pick or drop node."
+    )
+    min_localization_score: float = Field(
+        0.2,
+        ge=0,
+        le=1,
+        description="A robot whose localizationScore falls below this pauses its order.",
+    )
     viser_enabled: bool = Field(True, description="Run the viser 3-D view beside the API.")
     viser_port: int = Field(8081, ge=0, le=65535, description="Port of the viser 3-D view.")
     warmup: bool = Field(True, description="Compile the numba kernels at startup (/readyz).")

@@ -208,6 +208,7 @@ class MapStore:
     def delete(self, map_id: str) -> None:
         self.get(map_id)
         self.store.delete_map(map_id)
+        self.store.delete_map_features(map_id)
         shutil.rmtree(self.root / map_id, ignore_errors=True)
 
 

@@ -1,4 +1,5 @@
-"""SQLite index (WAL mode) of saved maps, replay jobs, delivery orders and stored sessions.
+"""SQLite index (WAL mode) of saved maps (with their places and keep-out zones), replay jobs,
+delivery orders (the first kind and VDA 5050 orders) and stored sessions.
 
 The files themselves live in the data folder and are written atomically
 (:mod:`server.storage.files`); the index only points at them, so a restart finds every map and job
@@ -29,6 +30,22 @@ CREATE TABLE IF NOT EXISTS jobs (
 );
 CREATE TABLE IF NOT EXISTS orders (
     id TEXT PRIMARY KEY,
+    created_at REAL NOT NULL,
+    record TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS places (
+    map_id TEXT NOT NULL,
+    name TEXT NOT NULL,
+    record TEXT NOT NULL,
+    PRIMARY KEY (map_id, name)
+);
+CREATE TABLE IF NOT EXISTS zones (
+    id TEXT PRIMARY KEY,
+    map_id TEXT NOT NULL,
+    record TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS vda_orders (
+    order_id TEXT PRIMARY KEY,
     created_at REAL NOT NULL,
     record TEXT NOT NULL
 );
@@ -129,6 +146,70 @@ class Store:
     def list_orders(self) -> list[dict[str, Any]]:
         with self._lock:
             rows = self._db.execute("SELECT record FROM orders ORDER BY created_at").fetchall()
+        return [json.loads(row[0]) for row in rows]
+
+    # --- places and keep-out zones of saved maps -----------------------------------------
+
+    def put_place(self, map_id: str, record: dict[str, Any]) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT OR REPLACE INTO places (map_id, name, record) VALUES (?, ?, ?)",
+                (map_id, record["name"], json.dumps(record)),
+            )
+
+    def delete_place(self, map_id: str, name: str) -> bool:
+        with self._lock:
+            cursor = self._db.execute(
+                "DELETE FROM places WHERE map_id = ? AND name = ?", (map_id, name)
+            )
+        return cursor.rowcount > 0
+
+    def list_places(self, map_id: str) -> list[dict[str, Any]]:
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT record FROM places WHERE map_id = ? ORDER BY name", (map_id,)
+            ).fetchall()
+        return [json.loads(row[0]) for row in rows]
+
+    def put_zone(self, map_id: str, record: dict[str, Any]) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT OR REPLACE INTO zones (id, map_id, record) VALUES (?, ?, ?)",
+                (record["id"], map_id, json.dumps(record)),
+            )
+
+    def delete_zone(self, map_id: str, zone_id: str) -> bool:
+        with self._lock:
+            cursor = self._db.execute(
+                "DELETE FROM zones WHERE map_id = ? AND id = ?", (map_id, zone_id)
+            )
+        return cursor.rowcount > 0
+
+    def list_zones(self, map_id: str) -> list[dict[str, Any]]:
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT record FROM zones WHERE map_id = ? ORDER BY id", (map_id,)
+            ).fetchall()
+        return [json.loads(row[0]) for row in rows]
+
+    def delete_map_features(self, map_id: str) -> None:
+        """Forget a deleted map's places and zones."""
+        with self._lock:
+            self._db.execute("DELETE FROM places WHERE map_id = ?", (map_id,))
+            self._db.execute("DELETE FROM zones WHERE map_id = ?", (map_id,))
+
+    # --- VDA 5050 orders ------------------------------------------------------------------
+
+    def put_vda_order(self, record: dict[str, Any]) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT OR REPLACE INTO vda_orders (order_id, created_at, record) VALUES (?, ?, ?)",
+                (record["orderId"], record["created_at"], json.dumps(record)),
+            )
+
+    def list_vda_orders(self) -> list[dict[str, Any]]:
+        with self._lock:
+            rows = self._db.execute("SELECT record FROM vda_orders ORDER BY created_at").fetchall()
         return [json.loads(row[0]) for row in rows]
 
     # --- sessions (checkpoints) ---------------------------------------------------------

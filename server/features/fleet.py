@@ -1,0 +1,600 @@
+"""VDA 5050-shaped orders for a fleet of robots: validation, updates, queues, assignment, state.
+
+An order (VDA 5050 2.0, sec. 6.6) is a graph of ``nodes`` and ``edges`` with ``sequenceId``s
+that grow along the way; the ``released`` ones are the base the robot may drive, the rest the
+horizon. An update carries the same ``orderId`` and a higher ``orderUpdateId``; it must start at
+the last released node of the current base and replaces everything after it (sec. 6.6.3). A
+lower ``orderUpdateId`` is stale (409); an equal one is a repeat and changes nothing.
+
+Execution: each robot works its queue first in, first out. For the active order the server
+plans a route (:mod:`server.features.places`) from the robot's pose to the next released node
+and serves it in the robot's ``state``. The robot drives it and reports the node it reached
+(a real robot with ``POST .../progress``; the simulated courier does the same); a robot with a
+live session is also taken to have reached a node when its estimated pose comes within the
+node's ``allowedDeviationXY``. A report far from the node, or from the session's pose, is
+refused. At a node with ``pick`` / ``drop`` actions the robot dwells ``dwell_s`` while the
+actions run, then goes on. A ``localizationScore`` below ``min_localization_score`` pauses the
+order with an error until the score recovers.
+
+Everything is persisted in SQLite; after a restart an order that was being driven resumes from
+its last reached node.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+import uuid
+from datetime import UTC, datetime
+from typing import Any
+
+from server.errors import BadInput, Conflict, NotFound, Unprocessable
+from server.features.places import PlaceBook
+from server.sessions.manager import SessionManager
+from server.storage.store import Store
+
+OPEN = ("queued", "active", "paused")
+DEFAULT_DWELL_S = 5.0
+MIN_LOCALIZATION_SCORE = 0.2
+#: How far (m) a robot's reported position may be from its session's estimate.
+REPORT_TOLERANCE_M = 1.0
+
+
+class Fleet:
+    def __init__(
+        self,
+        store: Store,
+        places: PlaceBook,
+        sessions: SessionManager,
+        dwell_s: float = DEFAULT_DWELL_S,
+        min_localization_score: float = MIN_LOCALIZATION_SCORE,
+    ) -> None:
+        self.store = store
+        self.places = places
+        self.sessions = sessions
+        self.dwell_s = dwell_s
+        self.min_localization_score = min_localization_score
+        self._lock = threading.RLock()
+        self._changed = threading.Condition(self._lock)
+        self.version = 0
+        self.robots: dict[str, dict[str, Any]] = {}
+        self.orders: dict[str, dict[str, Any]] = {}
+        for record in store.list_vda_orders():
+            if record.get("kind") == "robot":
+                self.robots[record["robotId"]] = record
+            else:
+                self.orders[record["orderId"]] = record
+        for order in self.orders.values():  # an order being driven resumes from its last node
+            if order["status"] == "active":
+                order["route"] = []
+
+    # --- robots ----------------------------------------------------------------------
+
+    def register(self, robot_id: str, map_id: str, x: float, y: float, theta: float) -> dict:
+        self.places.maps.get(map_id)
+        now = time.time()
+        with self._lock:
+            robot = self.robots.get(robot_id) or {
+                "kind": "robot",
+                "orderId": f"robot:{robot_id}",
+                "robotId": robot_id,
+                "created_at": now,
+                "headerId": 0,
+                "errors": [],
+            }
+            robot.update(mapId=map_id, x=x, y=y, theta=theta, updated_at=now)
+            self.robots[robot_id] = robot
+            self._save(robot)
+        return self.state(robot_id)
+
+    def _robot(self, robot_id: str, field: str = "robotId") -> dict[str, Any]:
+        robot = self.robots.get(robot_id)
+        if robot is None:
+            raise NotFound(f"no robot {robot_id!r} in the fleet", field)
+        return robot
+
+    # --- orders ----------------------------------------------------------------------
+
+    def submit(self, body: dict[str, Any]) -> dict[str, Any]:
+        """A new order or an update of one (VDA rules on ``orderUpdateId``)."""
+        with self._lock:
+            current = self.orders.get(body["orderId"])
+            if current is not None:
+                return self._update(current, body)
+            robot_id, map_id = self._assignee(body)
+            nodes = self._nodes(body, map_id)
+            edges = self._edges(body, nodes)
+            now = time.time()
+            order = {
+                "orderId": body["orderId"],
+                "orderUpdateId": body["orderUpdateId"],
+                "robotId": robot_id,
+                "mapId": map_id,
+                "status": "queued",
+                "created_at": now,
+                "updated_at": now,
+                "nodes": nodes,
+                "edges": edges,
+                "route": [],
+                "errors": [],
+            }
+            self.orders[order["orderId"]] = order
+            self._save(order)
+        self.tick()
+        return self.get(order["orderId"])
+
+    def _update(self, order: dict[str, Any], body: dict[str, Any]) -> dict[str, Any]:
+        if body["orderUpdateId"] < order["orderUpdateId"]:
+            raise Conflict(
+                f"stale orderUpdateId {body['orderUpdateId']}: order {order['orderId']} is at "
+                f"{order['orderUpdateId']}",
+                "orderUpdateId",
+            )
+        if body["orderUpdateId"] == order["orderUpdateId"]:
+            return _copy(order)  # a repeat (VDA: discard)
+        if order["status"] not in OPEN:
+            raise Conflict(f"order {order['orderId']} is {order['status']}", "orderId")
+        if body.get("robotId") not in (None, order["robotId"]):
+            raise BadInput("an update cannot move the order to another robot", "robotId")
+        nodes = self._nodes(body, order["mapId"])
+        edges = self._edges(body, nodes)
+        base = [n for n in order["nodes"] if n["released"]]
+        last = base[-1]
+        first = nodes[0]
+        if (first["nodeId"], first["sequenceId"]) != (last["nodeId"], last["sequenceId"]):
+            raise BadInput(
+                f"an update must start at the last released node {last['nodeId']} "
+                f"(sequenceId {last['sequenceId']}), got {first['nodeId']} "
+                f"(sequenceId {first['sequenceId']})",
+                "nodes.0.sequenceId",
+            )
+        nodes[0] = last  # keeps its progress
+        kept = [n for n in order["nodes"] if n["sequenceId"] < last["sequenceId"]]
+        kept_edges = [e for e in order["edges"] if e["sequenceId"] < last["sequenceId"]]
+        self._set(
+            order, orderUpdateId=body["orderUpdateId"], nodes=kept + nodes, edges=kept_edges + edges
+        )
+        return _copy(order)
+
+    def _assignee(self, body: dict[str, Any]) -> tuple[str, str]:
+        map_id = body.get("mapId") or _first_map(body)
+        if body.get("robotId"):
+            robot = self._robot(body["robotId"])
+            map_id = map_id or robot["mapId"]
+            if map_id != robot["mapId"]:
+                raise BadInput(f"robot {robot['robotId']} is on map {robot['mapId']}", "mapId")
+            return robot["robotId"], map_id
+        if map_id is None:
+            raise BadInput("give mapId, a robotId, or nodePosition.mapId", "mapId")
+        self.places.maps.get(map_id)
+        candidates = [r for r in self.robots.values() if r["mapId"] == map_id]
+        if not candidates:
+            raise Conflict(f"no robot of the fleet is on map {map_id}", "robotId")
+        idle = [r for r in candidates if self._queue(r["robotId"]) == []] or candidates
+        goal = self._first_goal(body, map_id)
+        best, best_length = None, math.inf
+        for robot in idle:
+            try:
+                length = self.places.plan(map_id, (robot["x"], robot["y"]), goal).length_m
+            except Unprocessable:
+                continue
+            if length < best_length:
+                best, best_length = robot, length
+        if best is None:
+            raise Unprocessable("no robot on the map can reach the order's first node", "nodes")
+        return best["robotId"], map_id
+
+    def _first_goal(self, body: dict[str, Any], map_id: str) -> tuple[float, float]:
+        node = body["nodes"][0]
+        if node.get("place"):
+            return self.places.resolve(map_id, {"place": node["place"]}, "nodes.0")
+        return node["nodePosition"]["x"], node["nodePosition"]["y"]
+
+    def _nodes(self, body: dict[str, Any], map_id: str) -> list[dict[str, Any]]:
+        nodes, previous, seen_unreleased = [], -1, False
+        for i, node in enumerate(body["nodes"]):
+            if node["sequenceId"] <= previous:
+                raise BadInput(
+                    f"nodes[{i}].sequenceId {node['sequenceId']} goes backwards (after {previous})",
+                    f"nodes.{i}.sequenceId",
+                )
+            previous = node["sequenceId"]
+            if node["released"] and seen_unreleased:
+                raise BadInput("a released node follows an unreleased one", f"nodes.{i}.released")
+            seen_unreleased |= not node["released"]
+            position = dict(node.get("nodePosition") or {})
+            if node.get("place"):
+                try:
+                    place = self.places.place(map_id, node["place"])
+                except NotFound:
+                    raise NotFound(
+                        f"map {map_id} has no place {node['place']!r}", f"nodes.{i}.place"
+                    ) from None
+                position = {
+                    "x": place["x"],
+                    "y": place["y"],
+                    "theta": place["theta"],
+                    "mapId": map_id,
+                    "allowedDeviationTheta": 3.15,
+                    "allowedDeviationXY": node.get("allowed", 0.5),
+                }
+            elif not position:
+                raise BadInput(f"nodes[{i}] needs nodePosition or place", f"nodes.{i}")
+            if position.get("mapId") != map_id:
+                raise BadInput(
+                    f"nodes[{i}] is on map {position.get('mapId')}, the order on {map_id}",
+                    f"nodes.{i}.nodePosition.mapId",
+                )
+            meta = self.places.maps.get(map_id)
+            try:
+                self.places._check_on_map(meta, position["x"], position["y"], "")
+            except BadInput as exc:
+                raise BadInput(exc.message, f"nodes.{i}.nodePosition") from None
+            actions = [
+                {
+                    "actionId": a.get("actionId") or f"{node['nodeId']}-{a['actionType']}-{k}",
+                    "actionType": a["actionType"],
+                    "blockingType": a["blockingType"],
+                    "actionParameters": a.get("actionParameters", []),
+                }
+                for k, a in enumerate(node.get("actions", []))
+            ]
+            nodes.append(
+                {
+                    "nodeId": node["nodeId"],
+                    "sequenceId": node["sequenceId"],
+                    "released": node["released"],
+                    "nodePosition": position,
+                    "actions": actions,
+                    "reached_at": None,
+                    "deviation_m": None,
+                    "action_status": {a["actionId"]: "WAITING" for a in actions},
+                }
+            )
+        return nodes
+
+    @staticmethod
+    def _edges(body: dict[str, Any], nodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        by_id = {n["nodeId"]: n for n in nodes}
+        edges, previous = [], -1
+        for i, edge in enumerate(body.get("edges", [])):
+            if edge["sequenceId"] <= previous:
+                raise BadInput(
+                    f"edges[{i}].sequenceId {edge['sequenceId']} goes backwards",
+                    f"edges.{i}.sequenceId",
+                )
+            previous = edge["sequenceId"]
+            for end in ("startNodeId", "endNodeId"):
+                if edge[end] not in by_id:
+                    raise BadInput(f"edges[{i}].{end} {edge[end]!r} is no node", f"edges.{i}.{end}")
+            edges.append(dict(edge))
+        return edges
+
+    def delivery_order(self, body: dict[str, Any]) -> dict[str, Any]:
+        """The VDA order of a delivery between two places: pick at one, drop at the other."""
+        deviation = body["allowedDeviationXY"]
+        nodes = []
+        for k, (place, action) in enumerate(((body["pickup"], "pick"), (body["dropoff"], "drop"))):
+            nodes.append(
+                {
+                    "nodeId": place,
+                    "sequenceId": 2 * k,
+                    "released": True,
+                    "place": place,
+                    "nodePosition": None,
+                    "actions": [{"actionType": action, "blockingType": "HARD"}],
+                    "allowed": deviation,
+                }
+            )
+        edge = {
+            "edgeId": f"{body['pickup']}-{body['dropoff']}",
+            "sequenceId": 1,
+            "released": True,
+            "startNodeId": body["pickup"],
+            "endNodeId": body["dropoff"],
+        }
+        return {
+            "orderId": f"delivery-{uuid.uuid4().hex[:10]}",
+            "orderUpdateId": 0,
+            "robotId": body.get("robotId"),
+            "mapId": body["mapId"],
+            "nodes": nodes,
+            "edges": [edge],
+        }
+
+    def get(self, order_id: str) -> dict[str, Any]:
+        with self._lock:
+            order = self.orders.get(order_id)
+            if order is None:
+                raise NotFound(f"no order {order_id!r}", "order_id")
+            return _copy(order)
+
+    def list(self, robot_id: str | None = None) -> list[dict[str, Any]]:
+        with self._lock:
+            orders = sorted(self.orders.values(), key=lambda o: o["created_at"])
+            return [_copy(o) for o in orders if robot_id in (None, o["robotId"])]
+
+    def cancel(self, order_id: str) -> dict[str, Any]:
+        with self._lock:
+            order = self.orders.get(order_id)
+            if order is None:
+                raise NotFound(f"no order {order_id!r}", "order_id")
+            if order["status"] not in OPEN:
+                raise Conflict(f"order {order_id} is already {order['status']}", "order_id")
+            self._set(order, status="cancelled", route=[])
+        self.tick()
+        return self.get(order_id)
+
+    def pause(self, order_id: str, paused: bool) -> dict[str, Any]:
+        with self._lock:
+            order = self.orders.get(order_id)
+            if order is None:
+                raise NotFound(f"no order {order_id!r}", "order_id")
+            if order["status"] not in OPEN:
+                raise Conflict(f"order {order_id} is {order['status']}", "order_id")
+            order["operator_paused"] = paused
+            self._set(order, status="paused" if paused else "queued")
+        self.tick()
+        return self.get(order_id)
+
+    def _queue(self, robot_id: str) -> list[dict[str, Any]]:
+        orders = sorted(self.orders.values(), key=lambda o: o["created_at"])
+        return [o for o in orders if o["robotId"] == robot_id and o["status"] in OPEN]
+
+    # --- progress ----------------------------------------------------------------------
+
+    def report(
+        self, robot_id: str, node_id: str, sequence_id: int, x: float, y: float, theta: float
+    ) -> dict[str, Any]:
+        """A robot says it reached a node; refused if its pose is not within the node's
+        deviation, or (with a live session) far from the session's estimate."""
+        with self._lock:
+            robot = self._robot(robot_id)
+            session_pose = self._session_pose(robot_id)
+            if session_pose is not None:
+                gap = math.hypot(session_pose["x"] - x, session_pose["y"] - y)
+                if gap > REPORT_TOLERANCE_M:
+                    raise Unprocessable(
+                        f"reported position is {gap:.2f} m from the session's estimate", "x"
+                    )
+            robot.update(x=x, y=y, theta=theta, updated_at=time.time())
+            order, node = self._target(robot_id)
+            if node is None:
+                raise Conflict(f"robot {robot_id} has no node to reach", "lastNodeId")
+            if (node["nodeId"], node["sequenceId"]) != (node_id, sequence_id):
+                raise BadInput(
+                    f"the next node is {node['nodeId']} (sequenceId {node['sequenceId']})",
+                    "lastNodeSequenceId" if node["nodeId"] == node_id else "lastNodeId",
+                )
+            deviation = _distance(node, x, y)
+            allowed = node["nodePosition"]["allowedDeviationXY"]
+            if deviation > allowed:
+                raise Unprocessable(
+                    f"({x:.2f}, {y:.2f}) is {deviation:.2f} m from node {node_id}, more than "
+                    f"its allowedDeviationXY {allowed}",
+                    "lastNodeId",
+                )
+            self._reach(order, node, deviation)
+        self.tick()
+        return self.state(robot_id)
+
+    def _reach(self, order: dict[str, Any], node: dict[str, Any], deviation: float) -> None:
+        node["reached_at"] = time.time()
+        node["deviation_m"] = round(deviation, 3)
+        for action_id in node["action_status"]:
+            node["action_status"][action_id] = "RUNNING"
+        self._set(order, route=[])
+
+    def _session_pose(self, robot_id: str) -> dict[str, Any] | None:
+        session = None
+        for candidate in self.sessions.list_sessions():
+            if candidate.robot_id == robot_id and candidate.job_id is None:
+                session = candidate
+        if session is None:
+            return None
+        pose = session.pose_dict()
+        if pose is None or pose.get("x") is None:
+            return None
+        return pose
+
+    def _target(self, robot_id: str):
+        """The robot's active order and the next released node it has not reached."""
+        for order in self._queue(robot_id):
+            if order["status"] == "active":
+                node = next(
+                    (n for n in order["nodes"] if n["released"] and n["reached_at"] is None), None
+                )
+                return order, node
+        return None, None
+
+    # --- the tracker ---------------------------------------------------------------------
+
+    def tick(self) -> None:
+        """Advance every robot: localization, dwell at nodes, next node, next order."""
+        with self._lock:
+            for robot_id in list(self.robots):
+                self._advance(self.robots[robot_id])
+
+    def _advance(self, robot: dict[str, Any]) -> None:
+        robot_id = robot["robotId"]
+        pose = self._session_pose(robot_id)
+        score = None
+        if pose is not None:
+            robot.update(x=pose["x"], y=pose["y"], theta=pose.get("theta") or 0.0)
+            score = pose.get("localization_score", pose.get("localizationScore"))
+        robot["localizationScore"] = score
+        queue = self._queue(robot_id)
+        if not queue:
+            return
+        order = next((o for o in queue if o["status"] in ("active", "paused")), None)
+        if order is None:
+            order = queue[0]
+            if order.get("operator_paused"):
+                return
+            self._set(order, status="active")
+        lost = score is not None and score < self.min_localization_score
+        if order["status"] == "paused":
+            if order.get("operator_paused") or lost:
+                return
+            self._set(order, status="active", errors=[])
+        if lost:
+            error = {
+                "errorType": "localizationLost",
+                "errorLevel": "WARNING",
+                "errorDescription": f"localizationScore {score:.2f} is below "
+                f"{self.min_localization_score}",
+                "errorReferences": [
+                    {"referenceKey": "orderId", "referenceValue": order["orderId"]}
+                ],
+            }
+            self._set(order, status="paused", errors=[error])
+            return
+        now = time.time()
+        for node in order["nodes"]:  # actions of reached nodes finish after the dwell
+            if node["reached_at"] is not None and "RUNNING" in node["action_status"].values():
+                if now - node["reached_at"] < self.dwell_s:
+                    return  # the robot dwells
+                for action_id in node["action_status"]:
+                    node["action_status"][action_id] = "FINISHED"
+                self._set(order)
+        _, node = self._target(robot_id)
+        if node is None:
+            if all(n["reached_at"] is not None for n in order["nodes"]):
+                self._set(order, status="finished", route=[])
+                self._advance(robot)
+            return  # waiting for an update that releases more nodes
+        if (
+            pose is not None
+            and _distance(node, pose["x"], pose["y"])
+            <= min(0.25, node["nodePosition"]["allowedDeviationXY"])
+            and not order["route"]
+        ):
+            self._reach(order, node, _distance(node, pose["x"], pose["y"]))
+            return
+        if not order["route"]:
+            goal = (node["nodePosition"]["x"], node["nodePosition"]["y"])
+            try:
+                route = self.places.plan(order["mapId"], (robot["x"], robot["y"]), goal)
+            except Unprocessable as exc:
+                error = {
+                    "errorType": "noRoute",
+                    "errorLevel": "FATAL",
+                    "errorDescription": exc.message,
+                }
+                self._set(order, status="failed", errors=[error], route=[])
+                return
+            self._set(
+                order, route=[[round(float(x), 3), round(float(y), 3)] for x, y in route.waypoints]
+            )
+
+    def _set(self, record: dict[str, Any], **changes: Any) -> None:
+        record.update(changes, updated_at=time.time())
+        self._save(record)
+
+    def _save(self, record: dict[str, Any]) -> None:
+        self.store.put_vda_order(record)
+        self.version += 1
+        self._changed.notify_all()
+
+    def wait_changed(self, version: int, timeout: float) -> int:
+        """Block until :attr:`version` passes ``version`` (or ``timeout`` s); the new version."""
+        with self._lock:
+            self._changed.wait_for(lambda: self.version != version, timeout)
+            return self.version
+
+    # --- state -------------------------------------------------------------------------
+
+    def state(self, robot_id: str) -> dict[str, Any]:
+        """The robot's VDA 5050 ``state``."""
+        with self._lock:
+            robot = self._robot(robot_id, "robot_id")
+            robot["headerId"] = robot.get("headerId", 0) + 1
+            queue = self._queue(robot_id)
+            order = next((o for o in queue if o["status"] in ("active", "paused")), None)
+            nodes = order["nodes"] if order else []
+            reached = [n for n in nodes if n["reached_at"] is not None]
+            last = reached[-1] if reached else None
+            last_sequence = last["sequenceId"] if last else 0
+            running = order is not None and any(
+                "RUNNING" in n["action_status"].values() for n in nodes
+            )
+            score = robot.get("localizationScore")
+            return {
+                "headerId": robot["headerId"],
+                "timestamp": datetime.now(UTC).isoformat(timespec="milliseconds"),
+                "manufacturer": "wardslam",
+                "serialNumber": robot_id,
+                "orderId": order["orderId"] if order else "",
+                "orderUpdateId": order["orderUpdateId"] if order else 0,
+                "lastNodeId": last["nodeId"] if last else "",
+                "lastNodeSequenceId": last_sequence,
+                "nodeStates": [
+                    {
+                        "nodeId": n["nodeId"],
+                        "sequenceId": n["sequenceId"],
+                        "released": n["released"],
+                        "nodePosition": n["nodePosition"],
+                    }
+                    for n in nodes
+                    if n["reached_at"] is None
+                ],
+                "edgeStates": [
+                    {
+                        "edgeId": e["edgeId"],
+                        "sequenceId": e["sequenceId"],
+                        "released": e["released"],
+                    }
+                    for e in (order["edges"] if order else [])
+                    if e["sequenceId"] > last_sequence
+                ],
+                "driving": bool(
+                    order and order["status"] == "active" and order["route"] and not running
+                ),
+                "paused": bool(order and order["status"] == "paused"),
+                "actionStates": [
+                    {
+                        "actionId": a["actionId"],
+                        "actionType": a["actionType"],
+                        "actionStatus": n["action_status"][a["actionId"]],
+                    }
+                    for n in nodes
+                    for a in n["actions"]
+                ],
+                "errors": (order["errors"] if order else []) + robot.get("errors", []),
+                "agvPosition": {
+                    "x": robot["x"],
+                    "y": robot["y"],
+                    "theta": robot["theta"],
+                    "mapId": robot["mapId"],
+                    "positionInitialized": True,
+                    "localizationScore": 1.0 if score is None else score,
+                    "deviationRange": 0.0,
+                },
+                "queue": [o["orderId"] for o in queue if o is not order],
+                "route": [] if running else (order["route"] if order else []),
+            }
+
+    def states(self) -> list[dict[str, Any]]:
+        with self._lock:
+            return [self.state(robot_id) for robot_id in sorted(self.robots)]
+
+
+def _first_map(body: dict[str, Any]) -> str | None:
+    for node in body["nodes"]:
+        position = node.get("nodePosition")
+        if position and position.get("mapId"):
+            return position["mapId"]
+    return None
+
+
+def _distance(node: dict[str, Any], x: float, y: float) -> float:
+    position = node["nodePosition"]
+    return math.hypot(position["x"] - x, position["y"] - y)
+
+
+def _copy(order: dict[str, Any]) -> dict[str, Any]:
+    return {key: value for key, value in order.items() if key != "operator_paused"} | {
+        "nodes": [dict(n, action_status=dict(n["action_status"])) for n in order["nodes"]],
+        "edges": [dict(e) for e in order["edges"]],
+    }
