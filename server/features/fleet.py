@@ -102,8 +102,9 @@ class Fleet:
             current = self.orders.get(body["orderId"])
             if current is not None:
                 return self._update(current, body)
-            robot_id, map_id = self._assignee(body)
+            map_id = self._order_map(body)
             nodes = self._nodes(body, map_id)
+            robot_id = self._assignee(body, map_id, nodes)
             edges = self._edges(body, nodes)
             now = time.time()
             order = {
@@ -157,22 +158,28 @@ class Fleet:
         )
         return _copy(order)
 
-    def _assignee(self, body: dict[str, Any]) -> tuple[str, str]:
+    def _order_map(self, body: dict[str, Any]) -> str:
         map_id = body.get("mapId") or _first_map(body)
         if body.get("robotId"):
             robot = self._robot(body["robotId"])
             map_id = map_id or robot["mapId"]
             if map_id != robot["mapId"]:
                 raise BadInput(f"robot {robot['robotId']} is on map {robot['mapId']}", "mapId")
-            return robot["robotId"], map_id
         if map_id is None:
             raise BadInput("give mapId, a robotId, or nodePosition.mapId", "mapId")
         self.places.maps.get(map_id)
+        return map_id
+
+    def _assignee(self, body: dict[str, Any], map_id: str, nodes: list[dict[str, Any]]) -> str:
+        """The named robot, or the idle robot (else any) with the shortest route to the first
+        node."""
+        if body.get("robotId"):
+            return body["robotId"]
         candidates = [r for r in self.robots.values() if r["mapId"] == map_id]
         if not candidates:
             raise Conflict(f"no robot of the fleet is on map {map_id}", "robotId")
         idle = [r for r in candidates if self._queue(r["robotId"]) == []] or candidates
-        goal = self._first_goal(body, map_id)
+        goal = (nodes[0]["nodePosition"]["x"], nodes[0]["nodePosition"]["y"])
         best, best_length = None, math.inf
         for robot in idle:
             try:
@@ -183,13 +190,7 @@ class Fleet:
                 best, best_length = robot, length
         if best is None:
             raise Unprocessable("no robot on the map can reach the order's first node", "nodes")
-        return best["robotId"], map_id
-
-    def _first_goal(self, body: dict[str, Any], map_id: str) -> tuple[float, float]:
-        node = body["nodes"][0]
-        if node.get("place"):
-            return self.places.resolve(map_id, {"place": node["place"]}, "nodes.0")
-        return node["nodePosition"]["x"], node["nodePosition"]["y"]
+        return best["robotId"]
 
     def _nodes(self, body: dict[str, Any], map_id: str) -> list[dict[str, Any]]:
         nodes, previous, seen_unreleased = [], -1, False

@@ -39,7 +39,7 @@ ORDER_ERRORS = problems(400, 404, 409) | {
 }
 
 
-@router.post("/robots", response_model=StatePublic, responses=problems(404, 422))
+@router.post("/robots", response_model=StatePublic, responses=problems(404))
 async def register_robot(body: RobotIn, fleet: FleetDep, principal: AnyRole):
     """Add a robot to the fleet (or move it to another map), at a pose on a saved map."""
     if not principal.can_ingest(body.robotId):
