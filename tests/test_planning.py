@@ -65,7 +65,9 @@ def test_route_goes_through_the_door_with_the_robot_radius_clear():
     assert route.min_clearance_m >= 0.3
     # Where the polyline crosses the wall (x = 2.05 m) it is inside the door (y 1.5 .. 2.7 m).
     ((a, b),) = [
-        (p, q) for p, q in zip(route.waypoints[:-1], route.waypoints[1:]) if p[0] < 2.05 <= q[0]
+        (p, q)
+        for p, q in zip(route.waypoints[:-1], route.waypoints[1:], strict=True)
+        if p[0] < 2.05 <= q[0]
     ]
     crossing_y = a[1] + (b[1] - a[1]) * (2.05 - a[0]) / (b[0] - a[0])
     assert 1.5 + 0.3 <= crossing_y <= 2.7 - 0.3

@@ -91,8 +91,13 @@ def test_places_zones_and_plans_on_a_saved_map_survive_a_restart(tmp_path):
 
 def _node(node_id, sequence_id, x, y, map_id, released=True, actions=()):
     position = {"x": x, "y": y, "mapId": map_id, "allowedDeviationXY": 0.4}
-    return {"nodeId": node_id, "sequenceId": sequence_id, "released": released,
-            "nodePosition": position, "actions": [{"actionType": a} for a in actions]}  # fmt: skip
+    return {
+        "nodeId": node_id,
+        "sequenceId": sequence_id,
+        "released": released,
+        "nodePosition": position,
+        "actions": [{"actionType": a} for a in actions],
+    }
 
 
 def _wait(client, path, predicate, timeout=30.0):
@@ -110,28 +115,43 @@ def test_vda_orders_refuse_bad_input_update_their_horizon_and_report_state(tmp_p
         map_id = import_hospital(client, tmp_path)
         add_places(client, map_id)
         for robot, x in (("cart-1", 2.0), ("cart-2", 45.0)):
-            state = client.post("/api/v1/fleet/robots", json={"robotId": robot, "mapId": map_id,
-                                                              "x": x, "y": 7.5})  # fmt: skip
+            state = client.post(
+                "/api/v1/fleet/robots", json={"robotId": robot, "mapId": map_id, "x": x, "y": 7.5}
+            )
             assert state.status_code == 200 and state.json()["agvPosition"]["mapId"] == map_id
         orders = "/api/v1/fleet/orders"
         nodes = [_node("a", 0, 30.0, 7.5, map_id), _node("b", 2, 40.0, 7.5, map_id)]
         cases = [
-            ({"nodes": [{"nodeId": "p", "sequenceId": 0, "place": "moon"}], "mapId": map_id},
-             404, "nodes.0.place"),
+            (
+                {"nodes": [{"nodeId": "p", "sequenceId": 0, "place": "moon"}], "mapId": map_id},
+                404,
+                "nodes.0.place",
+            ),
             ({"nodes": [_node("a", 0, 300.0, 7.5, map_id)]}, 400, "nodes.0.nodePosition"),
             ({"nodes": nodes, "robotId": "ghost"}, 404, "robotId"),
             ({"nodes": [nodes[1], dict(nodes[0], sequenceId=1)]}, 400, "nodes.1.sequenceId"),
-            ({"nodes": [dict(nodes[0], nodePosition=dict(nodes[0]["nodePosition"],
-                                                         allowedDeviationXY=-1))]},
-             422, "nodes.0.nodePosition.allowedDeviationXY"),
-        ]  # fmt: skip
+            (
+                {
+                    "nodes": [
+                        dict(
+                            nodes[0],
+                            nodePosition=dict(nodes[0]["nodePosition"], allowedDeviationXY=-1),
+                        )
+                    ]
+                },
+                422,
+                "nodes.0.nodePosition.allowedDeviationXY",
+            ),
+        ]
         for extra, code, field in cases:
             response = client.post(orders, json={"orderId": "bad", **extra})
             assert (response.status_code, response.json()["field"]) == (code, field), response.text
 
         # Assignment: nobody named, so the idle robot nearest by route (cart-2 at x = 45).
-        horizon = [_node("a", 0, 42.0, 7.5, map_id, actions=["pick"]),
-                   _node("b", 2, 30.0, 7.5, map_id, released=False)]  # fmt: skip
+        horizon = [
+            _node("a", 0, 42.0, 7.5, map_id, actions=["pick"]),
+            _node("b", 2, 30.0, 7.5, map_id, released=False),
+        ]
         first = client.post(orders, json={"orderId": "o1", "nodes": horizon})
         assert first.status_code == 201, first.text
         assert first.json()["robotId"] == "cart-2"
@@ -139,30 +159,44 @@ def test_vda_orders_refuse_bad_input_update_their_horizon_and_report_state(tmp_p
         assert state["orderId"] == "o1" and state["driving"] is True
         assert [n["nodeId"] for n in state["nodeStates"]] == ["a", "b"]
         assert state["route"][-1] == [42.0, 7.5]
-        far = client.post("/api/v1/fleet/robots/cart-2/progress",
-                          json={"lastNodeId": "a", "lastNodeSequenceId": 0, "x": 44.0, "y": 7.5})  # fmt: skip
+        far = client.post(
+            "/api/v1/fleet/robots/cart-2/progress",
+            json={"lastNodeId": "a", "lastNodeSequenceId": 0, "x": 44.0, "y": 7.5},
+        )
         assert far.status_code == 422 and far.json()["field"] == "lastNodeId"
-        wrong = client.post("/api/v1/fleet/robots/cart-2/progress",
-                            json={"lastNodeId": "b", "lastNodeSequenceId": 2, "x": 42.0, "y": 7.5})  # fmt: skip
+        wrong = client.post(
+            "/api/v1/fleet/robots/cart-2/progress",
+            json={"lastNodeId": "b", "lastNodeSequenceId": 2, "x": 42.0, "y": 7.5},
+        )
         assert wrong.status_code == 400 and wrong.json()["field"] == "lastNodeId"
         with connect(f"{server.ws_url}/api/v1/fleet/stream") as ws:
             assert json.loads(ws.recv(timeout=10))["type"] == "fleet"
-            reached = client.post("/api/v1/fleet/robots/cart-2/progress",
-                                  json={"lastNodeId": "a", "lastNodeSequenceId": 0, "x": 42.1,
-                                        "y": 7.45})  # fmt: skip
+            reached = client.post(
+                "/api/v1/fleet/robots/cart-2/progress",
+                json={"lastNodeId": "a", "lastNodeSequenceId": 0, "x": 42.1, "y": 7.45},
+            )
             assert reached.status_code == 200, reached.text
             state = reached.json()
             assert state["lastNodeId"] == "a" and state["lastNodeSequenceId"] == 0
             assert state["actionStates"][0]["actionType"] == "pick"
             message = json.loads(ws.recv(timeout=10))
             assert message["robots"][1]["serialNumber"] == "cart-2"
-        _wait(client, "/api/v1/fleet/robots/cart-2/state",
-              lambda s: s["actionStates"][0]["actionStatus"] == "FINISHED")  # fmt: skip
+        _wait(
+            client,
+            "/api/v1/fleet/robots/cart-2/state",
+            lambda s: s["actionStates"][0]["actionStatus"] == "FINISHED",
+        )
         # b is in the horizon: the robot waits there until an update releases it.
         assert client.get("/api/v1/fleet/robots/cart-2/state").json()["route"] == []
-        update = {"orderId": "o1", "orderUpdateId": 1,
-                  "nodes": [dict(horizon[0], released=True), dict(horizon[1], released=True),
-                            _node("c", 4, 20.0, 7.5, map_id, actions=["drop"])]}  # fmt: skip
+        update = {
+            "orderId": "o1",
+            "orderUpdateId": 1,
+            "nodes": [
+                dict(horizon[0], released=True),
+                dict(horizon[1], released=True),
+                _node("c", 4, 20.0, 7.5, map_id, actions=["drop"]),
+            ],
+        }
         updated = client.post(orders, json=update)
         assert updated.status_code == 201, updated.text
         assert [n["nodeId"] for n in updated.json()["nodes"]] == ["a", "b", "c"]

@@ -107,6 +107,10 @@ class Simulator:
         the true time (the sign of ``slamcore.fusion``'s ``*_clock_offset_s``). Events still
         come in the order they were taken, so stamps of different sensors may then disagree
         with that order by up to the offsets.
+    driver : instead of the world's route, the robot obeys ``driver.command(true_pose,
+        odom_pose, v, omega, dt) -> (v, omega)`` every control step (e.g.
+        :class:`slamcore.sim.driver.EstimateDriver`, which a fleet server hands routes); the
+        stream then needs a ``duration_s``.
     """
 
     def __init__(
@@ -122,6 +126,7 @@ class Simulator:
         start_time: float = SIM_EPOCH_S,
         people: int = 0,
         clock_offsets: dict[str, float] | None = None,
+        driver=None,
     ) -> None:
         if not odom_rate_hz > 0.0:
             raise ValueError(f"odom_rate_hz must be positive, got {odom_rate_hz}")
@@ -146,6 +151,7 @@ class Simulator:
             if not math.isfinite(offset):
                 raise ValueError(f"clock_offsets[{sensor!r}] must be finite, got {offset}")
             self.clock_offsets[sensor] = float(offset)
+        self.driver = driver
         self.people = place_people(world, people, self.seed)
         self._radii = np.array([p.radius for p in self.people], dtype=np.float64)
 
@@ -167,8 +173,8 @@ class Simulator:
         """
         if duration_s is not None and not duration_s >= 0.0:
             raise ValueError(f"duration_s must be >= 0, got {duration_s}")
-        if duration_s is None and self.repeat:
-            raise ValueError("repeat=True needs a duration_s")
+        if duration_s is None and (self.repeat or self.driver is not None):
+            raise ValueError("repeat=True or a driver needs a duration_s")
         run = _Run(self)
         self.slip_events = run.wheels.slip_events
         dt = 1.0 / CONTROL_RATE_HZ
@@ -259,9 +265,12 @@ class _Run:
 
     def control(self, step_start: float, dt: float) -> None:
         """Choose the velocities of the step that starts now."""
-        if self.follower.finished and self.sim.repeat:
-            self.follower = RouteFollower(self.sim.world.route, self.sim.limits)
-        v, omega = self.follower.command(self.pose, self.v, self.omega, dt)
+        if self.sim.driver is not None:
+            v, omega = self.sim.driver.command(self.pose, self.wheels.pose, self.v, self.omega, dt)
+        else:
+            if self.follower.finished and self.sim.repeat:
+                self.follower = RouteFollower(self.sim.world.route, self.sim.limits)
+            v, omega = self.follower.command(self.pose, self.v, self.omega, dt)
         self.accel = (v - self.v) / dt
         self.v, self.omega = v, omega
         if self.sim.lidar.sweep_motion:
