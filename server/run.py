@@ -9,6 +9,7 @@ import time
 import uvicorn
 
 from server.app import create_app
+from server.features.delivery_demo import DeliveryDemo
 from server.features.demo import DemoRobot
 from server.settings import Settings
 from slamcore.datasets import datasets_dir
@@ -24,7 +25,8 @@ def _url(settings: Settings, port: int) -> str:
 
 
 def serve_forever(settings: Settings, demo: bool = False, log_level: str = "info") -> None:
-    """Run until interrupted. With ``demo`` a simulated robot streams through the public API."""
+    """Run until interrupted. With ``demo`` a simulated robot maps through the public API and a
+    simulated courier delivers random orders on the ward's saved map."""
     logging.basicConfig(
         level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
@@ -51,6 +53,9 @@ def serve_forever(settings: Settings, demo: bool = False, log_level: str = "info
             robot = DemoRobot(f"http://127.0.0.1:{port}", token=token)
             app.state.demo = robot
             robot.start()
+            deliveries = DeliveryDemo(f"http://127.0.0.1:{port}", token=token)
+            app.state.delivery_demo = deliveries
+            deliveries.start()
 
     if not settings.auth_required:
         print(
@@ -77,6 +82,7 @@ def serve_forever(settings: Settings, demo: bool = False, log_level: str = "info
     server = uvicorn.Server(config)
     server_box["server"] = server
     server.run()
-    demo_robot = getattr(app.state, "demo", None)
-    if demo_robot is not None:
-        demo_robot.stop()
+    for name in ("demo", "delivery_demo"):
+        demo_robot = getattr(app.state, name, None)
+        if demo_robot is not None:
+            demo_robot.stop()

@@ -3,6 +3,7 @@
 import { api, getToken, setToken, setUnauthorizedHandler } from "./api.js";
 import { LivePanel } from "./live.js";
 import { MapsPanel } from "./maps.js";
+import { OrdersPanel } from "./orders.js";
 import { ReplayPanel } from "./replay.js";
 import { $, formatNumber, toast } from "./ui.js";
 
@@ -18,6 +19,8 @@ class Dashboard {
     this.live = new LivePanel(this);
     this.replay = new ReplayPanel(this);
     this.maps = new MapsPanel(this);
+    this.orders = new OrdersPanel(this);
+    this.live.view.extraLayers.push(this.orders.liveLayer());
     this.installTabs();
     this.installAuth();
   }
@@ -51,6 +54,7 @@ class Dashboard {
     setInterval(() => this.refreshHealth(), HEALTH_POLL_MS);
     this.replay.start();
     this.maps.refresh();
+    this.orders.start();
   }
 
   // ---- auth ----
@@ -97,6 +101,7 @@ class Dashboard {
       section.classList.toggle("hidden", section.id !== `view-${name}`);
     }
     if (name === "maps") this.maps.refresh();
+    if (name === "orders") this.orders.refreshMaps();
     if (name === "viewer3d") this.showViewer3d();
     this.writeHash();
   }

@@ -31,6 +31,7 @@ export class MapView {
     this.autoFit = true; // keep the growing map fitted until the user pans or zooms
     this.pose = null;
     this.scene = null;
+    this.extraLayers = []; // (view, context) => void, drawn over the overlay (e.g. orders.js)
     this.trailTail = []; // poses since the last scene message: [x, y, degraded]
     this.degradedSpans = []; // [x, y, degraded] history from pose messages
     this.baseDirty = true;
@@ -337,6 +338,7 @@ export class MapView {
     if (this.layers.scan && scene?.scan) {
       drawPoints(this, context, scene.scan, OVERLAY_COLORS.scan, 1.8);
     }
+    for (const draw of this.extraLayers) draw(this, context);
     if (this.pose) drawPose(this, context, this.pose);
   }
 }
