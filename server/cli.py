@@ -27,7 +27,10 @@ def register(app: typer.Typer) -> None:
             Path | None, typer.Option(help="Replayable logs [SLAM_LOGS_DIR].")
         ] = None,
         demo: Annotated[
-            bool, typer.Option("--demo", help="Also drive a simulated hospital robot and a delivery courier.")
+            bool,
+            typer.Option(
+                "--demo", help="Also drive a simulated hospital robot and a delivery courier."
+            ),
         ] = False,
         viser: Annotated[
             bool | None, typer.Option("--viser/--no-viser", help="3-D view [SLAM_VISER_ENABLED].")

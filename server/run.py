@@ -30,6 +30,7 @@ def serve_forever(settings: Settings, demo: bool = False, log_level: str = "info
     logging.basicConfig(
         level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # the demo clients poll
     if demo and settings.logs_dir is None:
         shared = datasets_dir()
         if shared is not None:

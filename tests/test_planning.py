@@ -103,3 +103,16 @@ def test_block_search_on_a_large_map_keeps_the_clearance():
     route = planner.plan((2.0, 2.0), (28.0, 2.0))
     assert route.min_clearance_m >= 0.3
     assert any(19.5 < y < 21.5 for _, y in route.waypoints)
+
+
+def test_a_passage_narrower_than_a_block_is_found_on_the_fine_grid():
+    data = np.zeros((600, 600), dtype=np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    data[:, 300:303] = 100
+    data[400:413, 300:303] = 0  # 0.65 m: one row of cells keeps 0.3 m from both jambs
+    planner = Planner(Costmap(data, 0.05, (0.0, 0.0)))
+    assert planner.block == 2
+    assert planner.costmap.passable()[406, 300:303].all()
+    assert not planner.costmap.passable()[405, 300:303].any()
+    route = planner.plan((2.0, 2.0), (28.0, 2.0))
+    assert route.min_clearance_m >= 0.3

@@ -6,7 +6,9 @@ Usage: ``NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/planning.p
 1. A synthetic 100 m x 100 m floor (2000 x 2000 cells at 5 cm): a grid of 5 m rooms whose
    0.15 m walls each have a 1.2 m door at a random place, so every route winds through doors.
    Routes go from a random free point in the western tenth to one in the eastern tenth, and
-   the time of ``Planner.plan`` (A* plus thinning) is taken per route (issue 13: p99 <= 50 ms).
+   the time of ``Planner.plan`` (A* plus thinning) is taken per route (issue 13: p99 <= 50 ms),
+   as wall time and as the thread's CPU time (which other processes on a shared box do not
+   inflate), with the load average beside it.
    Building the costmap (distance transform and inflation, once per map) is timed apart.
 2. The ``hospital`` world: random pairs of its named places (``hospital_places``); every pair
    must be planned (100 % reachable) with a clearance of at least the robot's radius.
@@ -69,15 +71,17 @@ def bench_floor(routes: int, seed: int) -> dict:
         return tuple(costmap.centre(cells[rng.integers(len(cells))])[0])
 
     planner.plan(point(west), point(east))  # compile / load the kernels
-    times, lengths, expanded = [], [], []
+    times, cpu_times, lengths, expanded = [], [], [], []
     for _ in range(routes):
         start, goal = point(west), point(east)
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.thread_time()
         route = planner.plan(start, goal)
         times.append(time.perf_counter() - started)
+        cpu_times.append(time.thread_time() - cpu_started)
         lengths.append(route.length_m)
         expanded.append(route.cells_expanded)
     ms = np.array(times) * 1e3
+    cpu_ms = np.array(cpu_times) * 1e3
     return {
         "cells": f"{costmap.height} x {costmap.width}",
         "costmap_build_s": round(build_s, 2),
@@ -85,6 +89,8 @@ def bench_floor(routes: int, seed: int) -> dict:
         "p50_ms": round(float(np.percentile(ms, 50)), 1),
         "p99_ms": round(float(np.percentile(ms, 99)), 1),
         "max_ms": round(float(ms.max()), 1),
+        "cpu_p99_ms": round(float(np.percentile(cpu_ms, 99)), 1),
+        "load_average": round(os.getloadavg()[0], 2),
         "mean_length_m": round(float(np.mean(lengths)), 1),
         "mean_cells_expanded": int(np.mean(expanded)),
     }

@@ -7,6 +7,8 @@
    path between the start and goal cells. On a large map it searches a coarser grid of at
    most ``max_search_cells`` blocks, each as costly as its worst cell (so the route keeps
    the clearance the fine map asks for); the start and goal blocks take their own cell's cost.
+   A passage narrower than a block may be closed on the coarse grid: when the coarse search
+   finds no path, the fine grid is searched before the goal is called unreachable.
 3. Line-of-sight shortening (:func:`slamcore.planning._kernels.shortcut`) thins it to
    waypoints: a straight line replaces a stretch of path where it crosses no cell costlier
    than the stretch did (plus a small slack, or than free floor), so it keeps about the
@@ -36,7 +38,8 @@ class PlannerOptions:
     shortcut_slack: int = 16  # shortcuts may cross cells this much costlier than the path did
     nominal_speed: float = 0.6  # m/s, average driving speed for the ETA
     turn_rate: float = 0.6  # rad/s, average yaw rate turning at waypoints for the ETA
-    max_search_cells: int = 250_000  # larger maps are searched on blocks of several cells
+    max_search_cells: int = 160_000  # larger maps are searched on blocks of several cells
+    heuristic_weight: float = 1.0  # > 1: weighted A*, faster, paths up to this factor costlier
 
 
 class PlanningError(ValueError):
@@ -108,18 +111,10 @@ class Planner:
         """The route from ``start`` to ``goal`` (m); :class:`PlanningError` when none exists."""
         start_cell = self.check_point("start", *start)
         goal_cell = self.check_point("goal", *goal)
-        block = self.block
-        start_block = (start_cell[0] // block, start_cell[1] // block)
-        goal_block = (goal_cell[0] // block, goal_cell[1] // block)
-        step_costs = self._step_costs
-        if block > 1:  # the start and goal blocks cost what their own cells cost
-            step_costs = step_costs.copy()
-            for cell, at in ((start_cell, start_block), (goal_cell, goal_block)):
-                step_costs[at] = self._step_cost(float(self.costmap.costs[cell]))
-        dist = np.full(step_costs.shape, np.inf)
-        parents = np.full(step_costs.shape, _kernels.NO_PARENT, dtype=np.int64)
-        expanded = _kernels.grid_search(step_costs, *start_block, *goal_block, 1.0, dist, parents)
-        if not math.isfinite(dist[goal_block]):
+        found = self._search(start_cell, goal_cell, self.block)
+        if found is None and self.block > 1:
+            found = self._search(start_cell, goal_cell, 1)
+        if found is None:
             raise PlanningError(
                 "goal",
                 goal,
@@ -127,12 +122,7 @@ class Planner:
                 f"({start[0]:.2f}, {start[1]:.2f}): no passage with "
                 f"{self.costmap.options.robot_radius:.2f} m clearance leads there",
             )
-        blocks = _kernels.trace_path(parents, *goal_block)
-        cells = np.minimum(
-            blocks * block + block // 2, [[self.costmap.height - 1, self.costmap.width - 1]]
-        )
-        # The exact start and goal cells replace their blocks' centres.
-        cells = np.concatenate(([start_cell], cells[1:-1], [goal_cell])).astype(np.int64)
+        cells, expanded = found
         o = self.options
         keep = _kernels.shortcut(
             self.costmap.costs, cells, o.free_cost, o.shortcut_slack, INSCRIBED
@@ -142,6 +132,34 @@ class Planner:
         if len(points) == 1:
             points = np.array([start, goal], dtype=np.float64)
         return self._route(points, expanded)
+
+    def _search(self, start_cell, goal_cell, block: int):
+        """Cells (k, 2) of the cheapest path on blocks of ``block`` cells (their centres,
+        with the exact start and goal cells at the ends) and the count of blocks expanded;
+        ``None`` when the goal cannot be reached."""
+        step_costs = self._step_costs if block == self.block else self._fine_step_costs()
+        start_block = (start_cell[0] // block, start_cell[1] // block)
+        goal_block = (goal_cell[0] // block, goal_cell[1] // block)
+        if block > 1:  # the start and goal blocks cost what their own cells cost
+            step_costs = step_costs.copy()
+            for cell, at in ((start_cell, start_block), (goal_cell, goal_block)):
+                step_costs[at] = self._step_cost(float(self.costmap.costs[cell]))
+        dist = np.full(step_costs.shape, np.inf)
+        parents = np.full(step_costs.shape, _kernels.NO_PARENT, dtype=np.int64)
+        expanded = _kernels.grid_search(
+            step_costs, *start_block, *goal_block, self.options.heuristic_weight, dist, parents
+        )
+        if not math.isfinite(dist[goal_block]):
+            return None
+        blocks = _kernels.trace_path(parents, *goal_block)
+        limit = [[self.costmap.height - 1, self.costmap.width - 1]]
+        cells = np.minimum(blocks * block + block // 2, limit)
+        cells = np.concatenate(([start_cell], cells[1:-1], [goal_cell])).astype(np.int64)
+        return cells, int(expanded)
+
+    def _fine_step_costs(self) -> np.ndarray:
+        costs = self.costmap.costs.astype(np.float64)
+        return np.where(costs < INSCRIBED, self._step_cost(costs), np.inf)
 
     def _route(self, points: np.ndarray, expanded: int) -> Route:
         segments = np.diff(points, axis=0)
