@@ -63,6 +63,7 @@ class Courier:
         self.limits = limits or DriveLimits()
         self.seed = seed
         self.arrivals: list[dict[str, Any]] = []
+        self.sim_elapsed_s = 0.0  # simulated time driven so far
         self.error: str | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"courier-{robot_id}", daemon=True)
@@ -128,6 +129,7 @@ class Courier:
                 continue  # the courier sends wheel odometry with each scan, no IMU
             first_time = message.timestamp if first_time is None else first_time
             elapsed = message.timestamp - first_time
+            self.sim_elapsed_s = elapsed
             if self.speed:
                 delay = wall_start + elapsed / self.speed - time.monotonic()
                 if delay > 0 and self._stop.wait(delay):
