@@ -206,6 +206,15 @@ def test_vda_orders_refuse_bad_input_update_their_horizon_and_report_state(tmp_p
         state = _wait(client, "/api/v1/fleet/robots/cart-2/state", lambda s: s["route"])
         assert state["route"][-1] == [30.0, 7.5] and state["orderUpdateId"] == 1
 
+        # Localization lost: the order pauses with an error until the score recovers.
+        position = "/api/v1/fleet/robots/cart-2/position"
+        lost = client.post(position, json={"x": 41.0, "y": 7.5, "localizationScore": 0.05})
+        assert lost.status_code == 200 and lost.json()["paused"] is True
+        assert lost.json()["errors"][0]["errorType"] == "localizationLost"
+        assert client.get(f"{orders}/o1").json()["status"] == "paused"
+        found = client.post(position, json={"x": 41.0, "y": 7.5, "localizationScore": 0.9})
+        assert found.json()["paused"] is False and found.json()["errors"] == []
+        assert found.json()["agvPosition"]["localizationScore"] == 0.9
         # A second order for cart-2 waits in its queue; pause and cancel.
         second = client.post(
             "/api/v1/fleet/deliveries",

@@ -155,6 +155,17 @@ class ProgressIn(Strict):
     theta: Finite = 0.0
 
 
+class PositionIn(Strict):
+    """A robot's own position report (VDA 5050 ``agvPosition``), in the map frame (m, rad)."""
+
+    x: Finite
+    y: Finite
+    theta: Finite = 0.0
+    localizationScore: OptionalFinite = Field(
+        None, ge=0, le=1, description="How sure the robot is of its position (0 lost, 1 sure)."
+    )
+
+
 class RobotIn(Strict):
     """Register a robot of the fleet: its map and where it stands (m, rad)."""
 

@@ -88,6 +88,17 @@ class Fleet:
             self._save(robot)
         return self.state(robot_id)
 
+    def update_position(
+        self, robot_id: str, x: float, y: float, theta: float, score: float | None
+    ) -> dict[str, Any]:
+        """A robot's own position report; its ``localizationScore`` counts when no live session
+        gives one."""
+        with self._lock:
+            robot = self._robot(robot_id, "robot_id")
+            robot.update(x=x, y=y, theta=theta, reported_score=score, updated_at=time.time())
+        self.tick()
+        return self.state(robot_id)
+
     def _robot(self, robot_id: str, field: str = "robotId") -> dict[str, Any]:
         robot = self.robots.get(robot_id)
         if robot is None:
@@ -335,7 +346,8 @@ class Fleet:
             if order["status"] not in OPEN:
                 raise Conflict(f"order {order_id} is {order['status']}", "order_id")
             order["operator_paused"] = paused
-            self._set(order, status="paused" if paused else "queued")
+            # A resumed order plans afresh from where the robot stands.
+            self._set(order, status="paused" if paused else "queued", route=[])
         self.tick()
         return self.get(order_id)
 
@@ -420,10 +432,12 @@ class Fleet:
     def _advance(self, robot: dict[str, Any]) -> None:
         robot_id = robot["robotId"]
         pose = self._session_pose(robot_id)
-        score = None
+        score = robot.get("reported_score")
         if pose is not None:
             robot.update(x=pose["x"], y=pose["y"], theta=pose.get("theta") or 0.0)
-            score = pose.get("localization_score", pose.get("localizationScore"))
+            # Sessions may carry a score (read defensively: not every engine gives one).
+            session_score = pose.get("localization_score", pose.get("localizationScore"))
+            score = session_score if isinstance(session_score, int | float) else score
         robot["localizationScore"] = score
         queue = self._queue(robot_id)
         if not queue:
@@ -449,7 +463,7 @@ class Fleet:
                     {"referenceKey": "orderId", "referenceValue": order["orderId"]}
                 ],
             }
-            self._set(order, status="paused", errors=[error])
+            self._set(order, status="paused", errors=[error], route=[])
             return
         now = time.time()
         for node in order["nodes"]:  # actions of reached nodes finish after the dwell

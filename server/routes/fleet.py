@@ -15,6 +15,7 @@ from server.api.deliveries import (
     FleetOrderPublic,
     FleetOrdersPublic,
     OrderIn,
+    PositionIn,
     ProgressIn,
     RobotIn,
     StatePublic,
@@ -77,6 +78,17 @@ async def report_progress(robot_id: str, body: ProgressIn, fleet: FleetDep, prin
         fleet.report, robot_id, body.lastNodeId, body.lastNodeSequenceId, body.x, body.y,
         body.theta,
     )  # fmt: skip
+
+
+@router.post("/robots/{robot_id}/position", response_model=StatePublic, responses=problems(404))
+async def report_position(robot_id: str, body: PositionIn, fleet: FleetDep, principal: AnyRole):
+    """A robot reports its position and localizationScore (VDA 5050 agvPosition); a score
+    below ``min_localization_score`` pauses its order with an error."""
+    if not principal.can_ingest(robot_id):
+        raise HTTPException(status.HTTP_403_FORBIDDEN, "this token may not report for this robot")
+    return await asyncio.to_thread(
+        fleet.update_position, robot_id, body.x, body.y, body.theta, body.localizationScore
+    )
 
 
 @router.post(
