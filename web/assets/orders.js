@@ -310,6 +310,13 @@ export class OrdersPanel {
 
   draw() {
     const canvas = this.canvas;
+    if (this.meta && canvas.clientWidth > 0) {
+      // The card takes the map's aspect ratio (within limits), so the map fills it.
+      const aspect = this.meta.height / this.meta.width;
+      const wanted = Math.round(Math.min(560, Math.max(220, canvas.clientWidth * aspect + 24)));
+      const card = canvas.parentElement;
+      if (Math.abs(card.clientHeight - wanted) > 2) card.style.height = `${wanted}px`;
+    }
     const { width, height } = canvas.getBoundingClientRect();
     const dpr = window.devicePixelRatio || 1;
     canvas.width = Math.max(1, Math.round(width * dpr));
