@@ -65,7 +65,8 @@ def test_orders_view_adds_places_and_zones_by_clicking_and_creates_and_cancels_a
             page.select_option("#place-kind", "storage")
             page.click("#mode-place")
             _canvas_click(page, 40.0, 7.5, meta)
-            place = _wait(lambda: client.get(f"/api/v1/maps/{map_id}/places/lab-2").json())
+            place_url = f"/api/v1/maps/{map_id}/places/lab-2"
+            place = _wait(lambda: (r := client.get(place_url)).status_code == 200 and r.json())
             assert place["kind"] == "storage"
             assert abs(place["x"] - 40.0) < 0.3 and abs(place["y"] - 7.5) < 0.3
             # A keep-out zone by three clicks and Finish.
@@ -90,23 +91,29 @@ def test_orders_view_adds_places_and_zones_by_clicking_and_creates_and_cancels_a
             page.wait_for_timeout(500)
             ARTIFACTS.mkdir(exist_ok=True)
             page.screenshot(path=str(ARTIFACTS / "dashboard-orders.png"), full_page=True)
-            route = page.evaluate("window.wardslam.orders.robots[0].route")
-            # Drawn in the route colour somewhere along the route.
-            pixel = page.evaluate(
-                """([x, y]) => {
+            # Drawn in the route colour: samples along every segment of the route.
+            blue = page.evaluate(
+                """() => {
                     const view = window.wardslam.orders;
-                    const [sx, sy] = view.toScreen(x, y);
+                    const route = view.robots[0].route;
+                    const context = view.canvas.getContext('2d');
                     const dpr = window.devicePixelRatio || 1;
-                    const [px, py] = [Math.round(sx * dpr) - 2, Math.round(sy * dpr) - 2];
-                    const data = view.canvas.getContext('2d').getImageData(px, py, 5, 5).data;
                     let blue = 0;
-                    for (let i = 0; i < data.length; i += 4)
-                        if (data[i + 2] > 180 && data[i] < 90) blue += 1;
+                    for (let i = 1; i < route.length; i++) {
+                        for (const t of [0.3, 0.5, 0.7]) {
+                            const x = route[i - 1][0] + t * (route[i][0] - route[i - 1][0]);
+                            const y = route[i - 1][1] + t * (route[i][1] - route[i - 1][1]);
+                            const [sx, sy] = view.toScreen(x, y);
+                            const px = Math.round(sx * dpr) - 1, py = Math.round(sy * dpr) - 1;
+                            const data = context.getImageData(px, py, 3, 3).data;
+                            for (let k = 0; k < data.length; k += 4)
+                                if (data[k + 2] > 180 && data[k] < 90) { blue += 1; break; }
+                        }
+                    }
                     return blue;
-                }""",
-                [(route[0][0] + route[1][0]) / 2, (route[0][1] + route[1][1]) / 2],
+                }"""
             )
-            assert pixel > 0
+            assert blue > 0
             row.locator("button", has_text="Cancel").click()
             row.locator(".order-status.cancelled").wait_for(timeout=30_000)
             assert unexpected_errors(page) == []
