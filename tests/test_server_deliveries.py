@@ -132,6 +132,16 @@ def test_vda_orders_refuse_bad_input_update_their_horizon_and_report_state(tmp_p
             ({"nodes": [nodes[1], dict(nodes[0], sequenceId=1)]}, 400, "nodes.1.sequenceId"),
             (
                 {
+                    "nodes": nodes,
+                    "edges": [
+                        {"edgeId": "e", "sequenceId": 3, "startNodeId": "a", "endNodeId": "b"}
+                    ],
+                },
+                400,
+                "edges.0.sequenceId",
+            ),
+            (
+                {
                     "nodes": [
                         dict(
                             nodes[0],

@@ -25,11 +25,10 @@ from __future__ import annotations
 import math
 import threading
 import time
-import uuid
-from datetime import UTC, datetime
 from typing import Any
 
 from server.errors import BadInput, Conflict, NotFound, Unprocessable
+from server.features import vda
 from server.features.places import PlaceBook
 from server.sessions.manager import SessionManager
 from server.storage.store import Store
@@ -114,9 +113,9 @@ class Fleet:
             if current is not None:
                 return self._update(current, body)
             map_id = self._order_map(body)
-            nodes = self._nodes(body, map_id)
+            nodes = vda.build_nodes(body, map_id, self.places)
             robot_id = self._assignee(body, map_id, nodes)
-            edges = self._edges(body, nodes)
+            edges = vda.build_edges(body, nodes)
             now = time.time()
             order = {
                 "orderId": body["orderId"],
@@ -144,13 +143,13 @@ class Fleet:
                 "orderUpdateId",
             )
         if body["orderUpdateId"] == order["orderUpdateId"]:
-            return _copy(order)  # a repeat (VDA: discard)
+            return vda.copy_order(order)  # a repeat (VDA: discard)
         if order["status"] not in OPEN:
             raise Conflict(f"order {order['orderId']} is {order['status']}", "orderId")
         if body.get("robotId") not in (None, order["robotId"]):
             raise BadInput("an update cannot move the order to another robot", "robotId")
-        nodes = self._nodes(body, order["mapId"])
-        edges = self._edges(body, nodes)
+        nodes = vda.build_nodes(body, order["mapId"], self.places)
+        edges = vda.build_edges(body, nodes)
         base = [n for n in order["nodes"] if n["released"]]
         last = base[-1]
         first = nodes[0]
@@ -167,10 +166,10 @@ class Fleet:
         self._set(
             order, orderUpdateId=body["orderUpdateId"], nodes=kept + nodes, edges=kept_edges + edges
         )
-        return _copy(order)
+        return vda.copy_order(order)
 
     def _order_map(self, body: dict[str, Any]) -> str:
-        map_id = body.get("mapId") or _first_map(body)
+        map_id = body.get("mapId") or vda.first_map(body)
         if body.get("robotId"):
             robot = self._robot(body["robotId"])
             map_id = map_id or robot["mapId"]
@@ -203,129 +202,17 @@ class Fleet:
             raise Unprocessable("no robot on the map can reach the order's first node", "nodes")
         return best["robotId"]
 
-    def _nodes(self, body: dict[str, Any], map_id: str) -> list[dict[str, Any]]:
-        nodes, previous, seen_unreleased = [], -1, False
-        for i, node in enumerate(body["nodes"]):
-            if node["sequenceId"] <= previous:
-                raise BadInput(
-                    f"nodes[{i}].sequenceId {node['sequenceId']} goes backwards (after {previous})",
-                    f"nodes.{i}.sequenceId",
-                )
-            previous = node["sequenceId"]
-            if node["released"] and seen_unreleased:
-                raise BadInput("a released node follows an unreleased one", f"nodes.{i}.released")
-            seen_unreleased |= not node["released"]
-            position = dict(node.get("nodePosition") or {})
-            if node.get("place"):
-                try:
-                    place = self.places.place(map_id, node["place"])
-                except NotFound:
-                    raise NotFound(
-                        f"map {map_id} has no place {node['place']!r}", f"nodes.{i}.place"
-                    ) from None
-                position = {
-                    "x": place["x"],
-                    "y": place["y"],
-                    "theta": place["theta"],
-                    "mapId": map_id,
-                    "allowedDeviationTheta": 3.15,
-                    "allowedDeviationXY": node.get("allowed", 0.5),
-                }
-            elif not position:
-                raise BadInput(f"nodes[{i}] needs nodePosition or place", f"nodes.{i}")
-            if position.get("mapId") != map_id:
-                raise BadInput(
-                    f"nodes[{i}] is on map {position.get('mapId')}, the order on {map_id}",
-                    f"nodes.{i}.nodePosition.mapId",
-                )
-            meta = self.places.maps.get(map_id)
-            try:
-                self.places._check_on_map(meta, position["x"], position["y"], "")
-            except BadInput as exc:
-                raise BadInput(exc.message, f"nodes.{i}.nodePosition") from None
-            actions = [
-                {
-                    "actionId": a.get("actionId") or f"{node['nodeId']}-{a['actionType']}-{k}",
-                    "actionType": a["actionType"],
-                    "blockingType": a["blockingType"],
-                    "actionParameters": a.get("actionParameters", []),
-                }
-                for k, a in enumerate(node.get("actions", []))
-            ]
-            nodes.append(
-                {
-                    "nodeId": node["nodeId"],
-                    "sequenceId": node["sequenceId"],
-                    "released": node["released"],
-                    "nodePosition": position,
-                    "actions": actions,
-                    "reached_at": None,
-                    "deviation_m": None,
-                    "action_status": {a["actionId"]: "WAITING" for a in actions},
-                }
-            )
-        return nodes
-
-    @staticmethod
-    def _edges(body: dict[str, Any], nodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        by_id = {n["nodeId"]: n for n in nodes}
-        edges, previous = [], -1
-        for i, edge in enumerate(body.get("edges", [])):
-            if edge["sequenceId"] <= previous:
-                raise BadInput(
-                    f"edges[{i}].sequenceId {edge['sequenceId']} goes backwards",
-                    f"edges.{i}.sequenceId",
-                )
-            previous = edge["sequenceId"]
-            for end in ("startNodeId", "endNodeId"):
-                if edge[end] not in by_id:
-                    raise BadInput(f"edges[{i}].{end} {edge[end]!r} is no node", f"edges.{i}.{end}")
-            edges.append(dict(edge))
-        return edges
-
-    def delivery_order(self, body: dict[str, Any]) -> dict[str, Any]:
-        """The VDA order of a delivery between two places: pick at one, drop at the other."""
-        deviation = body["allowedDeviationXY"]
-        nodes = []
-        for k, (place, action) in enumerate(((body["pickup"], "pick"), (body["dropoff"], "drop"))):
-            nodes.append(
-                {
-                    "nodeId": place,
-                    "sequenceId": 2 * k,
-                    "released": True,
-                    "place": place,
-                    "nodePosition": None,
-                    "actions": [{"actionType": action, "blockingType": "HARD"}],
-                    "allowed": deviation,
-                }
-            )
-        edge = {
-            "edgeId": f"{body['pickup']}-{body['dropoff']}",
-            "sequenceId": 1,
-            "released": True,
-            "startNodeId": body["pickup"],
-            "endNodeId": body["dropoff"],
-        }
-        return {
-            "orderId": f"delivery-{uuid.uuid4().hex[:10]}",
-            "orderUpdateId": 0,
-            "robotId": body.get("robotId"),
-            "mapId": body["mapId"],
-            "nodes": nodes,
-            "edges": [edge],
-        }
-
     def get(self, order_id: str) -> dict[str, Any]:
         with self._lock:
             order = self.orders.get(order_id)
             if order is None:
                 raise NotFound(f"no order {order_id!r}", "order_id")
-            return _copy(order)
+            return vda.copy_order(order)
 
     def list(self, robot_id: str | None = None) -> list[dict[str, Any]]:
         with self._lock:
             orders = sorted(self.orders.values(), key=lambda o: o["created_at"])
-            return [_copy(o) for o in orders if robot_id in (None, o["robotId"])]
+            return [vda.copy_order(o) for o in orders if robot_id in (None, o["robotId"])]
 
     def cancel(self, order_id: str) -> dict[str, Any]:
         with self._lock:
@@ -380,7 +267,7 @@ class Fleet:
                     f"the next node is {node['nodeId']} (sequenceId {node['sequenceId']})",
                     "lastNodeSequenceId" if node["nodeId"] == node_id else "lastNodeId",
                 )
-            deviation = _distance(node, x, y)
+            deviation = vda.node_distance(node, x, y)
             allowed = node["nodePosition"]["allowedDeviationXY"]
             if deviation > allowed:
                 raise Unprocessable(
@@ -481,11 +368,11 @@ class Fleet:
             return  # waiting for an update that releases more nodes
         if (
             pose is not None
-            and _distance(node, pose["x"], pose["y"])
+            and vda.node_distance(node, pose["x"], pose["y"])
             <= min(0.25, node["nodePosition"]["allowedDeviationXY"])
             and not order["route"]
         ):
-            self._reach(order, node, _distance(node, pose["x"], pose["y"]))
+            self._reach(order, node, vda.node_distance(node, pose["x"], pose["y"]))
             return
         if not order["route"]:
             goal = (node["nodePosition"]["x"], node["nodePosition"]["y"])
@@ -527,89 +414,8 @@ class Fleet:
             robot["headerId"] = robot.get("headerId", 0) + 1
             queue = self._queue(robot_id)
             order = next((o for o in queue if o["status"] in ("active", "paused")), None)
-            nodes = order["nodes"] if order else []
-            reached = [n for n in nodes if n["reached_at"] is not None]
-            last = reached[-1] if reached else None
-            last_sequence = last["sequenceId"] if last else 0
-            running = order is not None and any(
-                "RUNNING" in n["action_status"].values() for n in nodes
-            )
-            score = robot.get("localizationScore")
-            return {
-                "headerId": robot["headerId"],
-                "timestamp": datetime.now(UTC).isoformat(timespec="milliseconds"),
-                "manufacturer": "wardslam",
-                "serialNumber": robot_id,
-                "orderId": order["orderId"] if order else "",
-                "orderUpdateId": order["orderUpdateId"] if order else 0,
-                "lastNodeId": last["nodeId"] if last else "",
-                "lastNodeSequenceId": last_sequence,
-                "nodeStates": [
-                    {
-                        "nodeId": n["nodeId"],
-                        "sequenceId": n["sequenceId"],
-                        "released": n["released"],
-                        "nodePosition": n["nodePosition"],
-                    }
-                    for n in nodes
-                    if n["reached_at"] is None
-                ],
-                "edgeStates": [
-                    {
-                        "edgeId": e["edgeId"],
-                        "sequenceId": e["sequenceId"],
-                        "released": e["released"],
-                    }
-                    for e in (order["edges"] if order else [])
-                    if e["sequenceId"] > last_sequence
-                ],
-                "driving": bool(
-                    order and order["status"] == "active" and order["route"] and not running
-                ),
-                "paused": bool(order and order["status"] == "paused"),
-                "actionStates": [
-                    {
-                        "actionId": a["actionId"],
-                        "actionType": a["actionType"],
-                        "actionStatus": n["action_status"][a["actionId"]],
-                    }
-                    for n in nodes
-                    for a in n["actions"]
-                ],
-                "errors": (order["errors"] if order else []) + robot.get("errors", []),
-                "agvPosition": {
-                    "x": robot["x"],
-                    "y": robot["y"],
-                    "theta": robot["theta"],
-                    "mapId": robot["mapId"],
-                    "positionInitialized": True,
-                    "localizationScore": 1.0 if score is None else score,
-                    "deviationRange": 0.0,
-                },
-                "queue": [o["orderId"] for o in queue if o is not order],
-                "route": [] if running else (order["route"] if order else []),
-            }
+            return vda.state_message(robot, order, [o for o in queue if o is not order])
 
     def states(self) -> list[dict[str, Any]]:
         with self._lock:
             return [self.state(robot_id) for robot_id in sorted(self.robots)]
-
-
-def _first_map(body: dict[str, Any]) -> str | None:
-    for node in body["nodes"]:
-        position = node.get("nodePosition")
-        if position and position.get("mapId"):
-            return position["mapId"]
-    return None
-
-
-def _distance(node: dict[str, Any], x: float, y: float) -> float:
-    position = node["nodePosition"]
-    return math.hypot(position["x"] - x, position["y"] - y)
-
-
-def _copy(order: dict[str, Any]) -> dict[str, Any]:
-    return {key: value for key, value in order.items() if key != "operator_paused"} | {
-        "nodes": [dict(n, action_status=dict(n["action_status"])) for n in order["nodes"]],
-        "edges": [dict(e) for e in order["edges"]],
-    }

@@ -45,7 +45,7 @@ class PlaceBook:
     def put_place(self, map_id: str, place: dict[str, Any], create: bool) -> dict[str, Any]:
         """Add (``create``: 409 if the name is taken) or replace a place; it must be on the map."""
         meta = self.maps.get(map_id)
-        self._check_on_map(meta, place["x"], place["y"], "x")
+        self.check_on_map(meta, place["x"], place["y"], "x")
         with self._lock:
             taken = any(p["name"] == place["name"] for p in self.store.list_places(map_id))
             if create and taken:
@@ -70,7 +70,7 @@ class PlaceBook:
     def add_zone(self, map_id: str, name: str | None, polygon: list) -> dict[str, Any]:
         meta = self.maps.get(map_id)
         for x, y in polygon:
-            self._check_on_map(meta, x, y, "polygon")
+            self.check_on_map(meta, x, y, "polygon")
         zone = {"id": uuid.uuid4().hex[:12], "name": name, "polygon": [list(p) for p in polygon]}
         with self._lock:
             self.store.put_zone(map_id, zone)
@@ -103,7 +103,7 @@ class PlaceBook:
         atomic_write_bytes(self.maps.root / meta["id"] / PLACES_FILE, text)
 
     @staticmethod
-    def _check_on_map(meta: dict[str, Any], x: float, y: float, field: str) -> None:
+    def check_on_map(meta: dict[str, Any], x: float, y: float, field: str) -> None:
         ox, oy = meta["origin"][:2]
         x_max = ox + meta["width"] * meta["resolution"]
         y_max = oy + meta["height"] * meta["resolution"]

@@ -22,6 +22,7 @@ from server.api.deliveries import (
     StatesPublic,
 )
 from server.api.schemas import problems
+from server.features import vda
 from server.features.fleet import Fleet
 from server.routes.deps import AnyRole, Operator, Viewer
 
@@ -110,7 +111,7 @@ async def submit_order(body: OrderIn, fleet: FleetDep, principal: Operator):
 )
 async def create_delivery(body: DeliveryIn, fleet: FleetDep, principal: Operator):
     """A pick-and-drop order from two place names of a map (a two-node VDA order)."""
-    return await asyncio.to_thread(fleet.submit, fleet.delivery_order(body.model_dump()))
+    return await asyncio.to_thread(fleet.submit, vda.delivery_order(body.model_dump()))
 
 
 @router.get("/orders", response_model=FleetOrdersPublic)
