@@ -95,6 +95,13 @@ def build_edges(body: dict[str, Any], nodes: list[dict[str, Any]]) -> list[dict[
         for end in ("startNodeId", "endNodeId"):
             if edge[end] not in by_id:
                 raise BadInput(f"edges[{i}].{end} {edge[end]!r} is no node", f"edges.{i}.{end}")
+        start, end = by_id[edge["startNodeId"]], by_id[edge["endNodeId"]]
+        if not start["sequenceId"] < edge["sequenceId"] < end["sequenceId"]:
+            raise BadInput(
+                f"edges[{i}].sequenceId {edge['sequenceId']} is not between its nodes' "
+                f"({start['sequenceId']} and {end['sequenceId']})",
+                f"edges.{i}.sequenceId",
+            )
         edges.append(dict(edge))
     return edges
 
