@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from slamcore.planning import INSCRIBED, LETHAL, Costmap, CostmapOptions, Planner, PlanningError
-from slamcore.planning._kernels import NO_PARENT, grid_search, weighted_geodesic_distance
+from slamcore.planning._kernels import (
+    NO_PARENT,
+    grid_search,
+    line_max_cost,
+    weighted_geodesic_distance,
+)
 
 
 def _room(n: int = 80, door: bool = True) -> np.ndarray:
@@ -116,3 +121,44 @@ def test_a_passage_narrower_than_a_block_is_found_on_the_fine_grid():
     assert not planner.costmap.passable()[405, 300:303].any()
     route = planner.plan((2.0, 2.0), (28.0, 2.0))
     assert route.min_clearance_m >= 0.3
+
+
+def _dense_line_max(costs, r0, c0, r1, c1):
+    """Reference: the highest cost under 20 001 points of the line (cell centres at integers)."""
+    t = np.linspace(0.0, 1.0, 20001)
+    rows = np.floor(r0 + (r1 - r0) * t + 0.5).astype(int)
+    cols = np.floor(c0 + (c1 - c0) * t + 0.5).astype(int)
+    return int(costs[rows, cols].max())
+
+
+def test_line_max_cost_sees_every_cell_the_line_crosses():
+    rng = np.random.default_rng(11)
+    costs = rng.integers(0, 255, size=(30, 30)).astype(np.uint8)
+    for _ in range(300):
+        r0, c0, r1, c1 = (int(v) for v in rng.integers(0, 30, size=4))
+        got = line_max_cost(costs, r0, c0, r1, c1)
+        assert got >= _dense_line_max(costs, r0, c0, r1, c1), (r0, c0, r1, c1)
+    # A diagonal through corners also counts the two cells beside each corner.
+    grid = np.zeros((3, 3), dtype=np.uint8)
+    grid[0, 1] = 200
+    assert line_max_cost(grid, 0, 0, 1, 1) == 200
+    assert line_max_cost(grid, 2, 0, 2, 2) == 0
+
+
+def test_thinned_routes_never_cross_a_cell_within_the_robot_radius():
+    rng = np.random.default_rng(5)
+    data = np.zeros((120, 120), dtype=np.int8)
+    data[rng.random(data.shape) < 0.004] = 100  # scattered posts
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    costmap = Costmap(data, 0.05, (0.0, 0.0))
+    planner = Planner(costmap)
+    free = np.argwhere(costmap.passable())
+    for _ in range(20):
+        a, b = free[rng.integers(len(free), size=2)]
+        try:
+            route = planner.plan(*costmap.centre(np.array([a, b])))
+        except PlanningError:
+            continue
+        cells = [costmap.cell_of(x, y) for x, y in route.waypoints]
+        for (r0, c0), (r1, c1) in zip(cells[:-1], cells[1:], strict=True):
+            assert _dense_line_max(costmap.costs, r0, c0, r1, c1) < INSCRIBED

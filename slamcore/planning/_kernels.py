@@ -154,17 +154,41 @@ def trace_path(parents, goal_row, goal_col):
 
 @njit(cache=True, nogil=True)
 def line_max_cost(costs, r0, c0, r1, c1):
-    """Highest cost (uint8 grid) of the cells a straight line between two cell centres crosses,
-    sampled every quarter cell (both ends included)."""
-    steps = int(math.ceil(4.0 * max(abs(r1 - r0), abs(c1 - c0)))) + 1
-    highest = 0
-    for k in range(steps + 1):
-        t = k / steps
-        r = int(math.floor(r0 + (r1 - r0) * t + 0.5))
-        c = int(math.floor(c0 + (c1 - c0) * t + 0.5))
-        value = costs[r, c]
-        if value > highest:
-            highest = value
+    """Highest cost (uint8 grid) of every cell a straight line between two cell centres passes
+    through, corners included: a grid traversal (Amanatides and Woo 1987) that steps into both
+    neighbours where the line crosses a cell corner exactly."""
+    highest = costs[r0, c0]
+    dr = r1 - r0
+    dc = c1 - c0
+    step_r = 1 if dr > 0 else -1
+    step_c = 1 if dc > 0 else -1
+    n_r = abs(dr)
+    n_c = abs(dc)
+    # Parametric distance (t in [0, 1]) to the next row and column boundary, and per cell.
+    t_delta_r = 1.0 / n_r if n_r > 0 else math.inf
+    t_delta_c = 1.0 / n_c if n_c > 0 else math.inf
+    t_r = 0.5 * t_delta_r
+    t_c = 0.5 * t_delta_c
+    r = r0
+    c = c0
+    while r != r1 or c != c1:
+        if abs(t_r - t_c) < 1e-12:  # through a corner: both side cells touch the line
+            if costs[r + step_r, c] > highest:
+                highest = costs[r + step_r, c]
+            if costs[r, c + step_c] > highest:
+                highest = costs[r, c + step_c]
+            r += step_r
+            c += step_c
+            t_r += t_delta_r
+            t_c += t_delta_c
+        elif t_r < t_c:
+            r += step_r
+            t_r += t_delta_r
+        else:
+            c += step_c
+            t_c += t_delta_c
+        if costs[r, c] > highest:
+            highest = costs[r, c]
     return highest
 
 
