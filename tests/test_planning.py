@@ -45,6 +45,11 @@ def test_unknown_cells_are_obstacles_unless_allowed():
     assert Costmap(data, 0.05, (0, 0)).costs[15, 15] == LETHAL
     allowed = Costmap(data, 0.05, (0, 0), CostmapOptions(allow_unknown=True))
     assert allowed.costs[15, 15] == 255
+    # Allowed, they are driven through at the highest free cost: a route may start there.
+    route = Planner(allowed).plan((0.75, 0.75), (1.5, 2.0))
+    assert route.length_m > 1.0
+    with pytest.raises(PlanningError):
+        Planner(Costmap(data, 0.05, (0, 0))).plan((0.75, 0.75), (1.5, 2.0))
 
 
 def test_astar_finds_the_dijkstra_cost_and_a_connected_path():

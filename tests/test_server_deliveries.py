@@ -10,7 +10,7 @@ from websockets.sync.client import connect
 
 from slamcore.grid import save_ros_map
 from slamcore.sim import hospital_places, make_world
-from tests.server_fixtures import running_server
+from tests.server_fixtures import FAST_CONFIG, LASER, running_server, simulated_drive
 
 
 def import_hospital(client, tmp_path) -> str:
@@ -252,3 +252,25 @@ def test_vda_orders_refuse_bad_input_update_their_horizon_and_report_state(tmp_p
         assert saved == {"o1": "cancelled", second_id: "active"}
         state = client.get("/api/v1/fleet/robots/cart-2/state").json()
         assert state["orderId"] == second_id and state["route"]
+
+
+def test_a_route_is_planned_on_a_live_sessions_map(tmp_path):
+    with running_server(tmp_path / "data") as server, server.client() as client:
+        body = {"robot_id": "cart-5", "laser": LASER, "config": FAST_CONFIG}
+        session = client.post("/api/v1/sessions", json=body).json()["id"]
+        plan_body = {"start": {"x": -1.5, "y": -1.5}, "goal": {"x": 2.0, "y": 2.0}}
+        early = client.post(f"/api/v1/sessions/{session}/plan", json=plan_body)
+        assert early.status_code == 409 and early.json()["field"] == "session_id"
+        with connect(f"{server.ws_url}/api/v1/sessions/{session}/ingest") as ws:
+            for kind, message in simulated_drive(20):
+                ws.send(json.dumps({"type": kind, **message}))
+                if kind == "scan":
+                    ws.recv(timeout=30)
+        plan = client.post(f"/api/v1/sessions/{session}/plan", json=plan_body)
+        assert plan.status_code == 200, plan.text
+        assert plan.json()["min_clearance_m"] >= 0.3 and plan.json()["length_m"] >= 4.9
+        outside = dict(plan_body, goal={"x": 40.0, "y": 0.0})
+        off = client.post(f"/api/v1/sessions/{session}/plan", json=outside)
+        assert off.status_code == 422 and off.json()["field"] == "goal"
+        named = dict(plan_body, goal={"place": "pharmacy"})
+        assert client.post(f"/api/v1/sessions/{session}/plan", json=named).status_code == 400

@@ -65,6 +65,7 @@ DOCUMENTED_ERRORS = {
     ("post", "/api/v1/jobs/{job_id}/cancel"): {"404", "409"},
     ("post", "/api/v1/orders/{order_id}/cancel"): {"404", "409"},
     ("post", "/api/v1/maps/{map_id}/plan"): {"400", "404", "422"},
+    ("post", "/api/v1/sessions/{session_id}/plan"): {"400", "404", "409", "422"},
     ("post", "/api/v1/maps/{map_id}/places"): {"400", "404", "409", "422"},
     ("post", "/api/v1/maps/{map_id}/zones"): {"400", "404", "422"},
     ("post", "/api/v1/fleet/orders"): {"400", "404", "409", "422"},

@@ -18,9 +18,11 @@ from server.errors import BadInput, Conflict, NotFound, Unprocessable
 from server.storage.files import atomic_write_bytes
 from server.storage.maps import MapStore
 from server.storage.store import Store
-from slamcore.planning import Costmap, Planner, PlanningError, Route
+from slamcore.planning import Costmap, CostmapOptions, Planner, PlanningError, Route
 
 PLACES_FILE = "places.yaml"
+LIVE_PLANNERS = 8  # live sessions whose latest costmap is kept
+LIVE_MAP_OPTIONS = CostmapOptions(allow_unknown=True)
 
 
 class PlaceBook:
@@ -29,6 +31,7 @@ class PlaceBook:
         self.maps = maps
         self._lock = threading.RLock()
         self._planners: dict[str, Planner] = {}
+        self._live: dict[str, tuple[int, Planner]] = {}  # session id -> (map version, planner)
 
     # --- places ----------------------------------------------------------------------
 
@@ -140,6 +143,25 @@ class PlaceBook:
         if point.get("x") is None or point.get("y") is None:
             raise BadInput(f"{field} needs a place or both x and y", field)
         return float(point["x"]), float(point["y"])
+
+    def plan_live(self, session_id: str, snapshot, start, goal) -> Route:
+        """Plan on a live session's map snapshot (ROS cells); the planner of the session's
+        latest map version is kept until the map changes."""
+        with self._lock:
+            version, planner = self._live.pop(session_id, (None, None))
+            if planner is None or version != snapshot.version:
+                # A map still being built: unknown cells may be driven (nav2's allow_unknown).
+                costmap = Costmap(
+                    snapshot.cells, snapshot.resolution, snapshot.origin, LIVE_MAP_OPTIONS
+                )
+                planner = Planner(costmap)
+            self._live[session_id] = (snapshot.version, planner)  # the newest last
+            while len(self._live) > LIVE_PLANNERS:
+                self._live.pop(next(iter(self._live)))
+        try:
+            return planner.plan(start, goal)
+        except PlanningError as exc:
+            raise Unprocessable(exc.message, exc.which) from None
 
     def plan(self, map_id: str, start: tuple[float, float], goal: tuple[float, float]) -> Route:
         """Plan on the saved map; an impossible route is a 422 naming ``start`` or ``goal``."""

@@ -1,4 +1,5 @@
-"""Places and keep-out zones of saved maps, their export, and routes planned on a map."""
+"""Places and keep-out zones of saved maps, their export, and routes planned on a saved map or
+on a live session's current map."""
 
 from __future__ import annotations
 
@@ -19,10 +20,11 @@ from server.api.deliveries import (
     ZonesPublic,
 )
 from server.api.schemas import problems
+from server.errors import BadInput, Conflict
 from server.features.places import PlaceBook
-from server.routes.deps import Operator, Viewer
+from server.routes.deps import ManagerDep, Operator, Viewer, session_for_read
 
-router = APIRouter(prefix="/api/v1/maps", tags=["places"], responses=problems(401, 403))
+router = APIRouter(prefix="/api/v1", tags=["places"], responses=problems(401, 403))
 
 
 def get_places(request: Request) -> PlaceBook:
@@ -32,14 +34,14 @@ def get_places(request: Request) -> PlaceBook:
 PlacesDep = Annotated[PlaceBook, Depends(get_places)]
 
 
-@router.get("/{map_id}/places", response_model=PlacesPublic, responses=problems(404))
+@router.get("/maps/{map_id}/places", response_model=PlacesPublic, responses=problems(404))
 async def list_places(map_id: str, places: PlacesDep, principal: Viewer):
     """Places of a saved map, by name."""
     return {"places": places.places(map_id)}
 
 
 @router.post(
-    "/{map_id}/places",
+    "/maps/{map_id}/places",
     response_model=PlacePublic,
     status_code=status.HTTP_201_CREATED,
     responses=problems(400, 404, 409),
@@ -49,13 +51,15 @@ async def create_place(map_id: str, body: PlaceIn, places: PlacesDep, principal:
     return await asyncio.to_thread(places.put_place, map_id, body.model_dump(), True)
 
 
-@router.get("/{map_id}/places/{name}", response_model=PlacePublic, responses=problems(404))
+@router.get("/maps/{map_id}/places/{name}", response_model=PlacePublic, responses=problems(404))
 async def get_place(map_id: str, name: str, places: PlacesDep, principal: Viewer):
     """One place of a saved map."""
     return places.place(map_id, name)
 
 
-@router.put("/{map_id}/places/{name}", response_model=PlacePublic, responses=problems(400, 404))
+@router.put(
+    "/maps/{map_id}/places/{name}", response_model=PlacePublic, responses=problems(400, 404)
+)
 async def update_place(
     map_id: str, name: str, body: PlaceIn, places: PlacesDep, principal: Operator
 ):
@@ -65,21 +69,21 @@ async def update_place(
 
 
 @router.delete(
-    "/{map_id}/places/{name}", status_code=status.HTTP_204_NO_CONTENT, responses=problems(404)
+    "/maps/{map_id}/places/{name}", status_code=status.HTTP_204_NO_CONTENT, responses=problems(404)
 )
 async def delete_place(map_id: str, name: str, places: PlacesDep, principal: Operator):
     """Remove a place from a saved map."""
     await asyncio.to_thread(places.delete_place, map_id, name)
 
 
-@router.get("/{map_id}/zones", response_model=ZonesPublic, responses=problems(404))
+@router.get("/maps/{map_id}/zones", response_model=ZonesPublic, responses=problems(404))
 async def list_zones(map_id: str, places: PlacesDep, principal: Viewer):
     """Keep-out zones of a saved map."""
     return {"zones": places.zones(map_id)}
 
 
 @router.post(
-    "/{map_id}/zones",
+    "/maps/{map_id}/zones",
     response_model=ZonePublic,
     status_code=status.HTTP_201_CREATED,
     responses=problems(400, 404),
@@ -90,7 +94,9 @@ async def create_zone(map_id: str, body: ZoneIn, places: PlacesDep, principal: O
 
 
 @router.delete(
-    "/{map_id}/zones/{zone_id}", status_code=status.HTTP_204_NO_CONTENT, responses=problems(404)
+    "/maps/{map_id}/zones/{zone_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses=problems(404),
 )
 async def delete_zone(map_id: str, zone_id: str, places: PlacesDep, principal: Operator):
     """Remove a keep-out zone."""
@@ -98,7 +104,7 @@ async def delete_zone(map_id: str, zone_id: str, places: PlacesDep, principal: O
 
 
 @router.get(
-    "/{map_id}/places.yaml",
+    "/maps/{map_id}/places.yaml",
     response_class=FileResponse,
     responses={200: {"content": {"application/x-yaml": {}}}} | problems(404),
 )
@@ -109,7 +115,7 @@ async def get_places_yaml(map_id: str, places: PlacesDep, principal: Viewer):
 
 
 @router.post(
-    "/{map_id}/plan",
+    "/maps/{map_id}/plan",
     response_model=PlanPublic,
     responses=problems(400, 404)
     | {422: {"description": "Start or goal off the map, in an obstacle, or unreachable "
@@ -122,3 +128,35 @@ async def plan_route(map_id: str, body: PlanRequest, places: PlacesDep, principa
     route = await asyncio.to_thread(places.plan, map_id, start, goal)
     public = route.to_dict()
     return {"map_id": map_id, "start": start, "goal": goal, **public}
+
+
+@router.post(
+    "/sessions/{session_id}/plan",
+    response_model=PlanPublic,
+    responses=problems(400, 404, 409)
+    | {422: {"description": "Start or goal off the map, in an obstacle, or unreachable."}},
+)  # fmt: skip
+async def plan_route_live(
+    session_id: str, body: PlanRequest, places: PlacesDep, manager: ManagerDep, principal: Viewer
+):
+    """Plan a route on a live session's current map (poses, or places of its saved map)."""
+    session = session_for_read(manager, session_id, principal)
+    snapshot = session.map_snapshot()
+    if snapshot is None or snapshot.cells.size == 0:
+        raise Conflict("the session has no map yet: send it scans first", "session_id")
+    map_id = session.map_id
+    start = places.resolve(map_id, body.start.model_dump(), "start") if map_id else None
+    goal = places.resolve(map_id, body.goal.model_dump(), "goal") if map_id else None
+    start = start or _pose(body.start.model_dump(), "start")
+    goal = goal or _pose(body.goal.model_dump(), "goal")
+    route = await asyncio.to_thread(places.plan_live, session_id, snapshot, start, goal)
+    return {"map_id": map_id or f"session:{session_id}", "start": start, "goal": goal,
+            **route.to_dict()}  # fmt: skip
+
+
+def _pose(point: dict, field: str) -> tuple[float, float]:
+    if point.get("place") is not None:
+        raise BadInput("a mapping session has no places: give x and y", f"{field}.place")
+    if point.get("x") is None or point.get("y") is None:
+        raise BadInput(f"{field} needs both x and y", field)
+    return float(point["x"]), float(point["y"])

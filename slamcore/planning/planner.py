@@ -25,7 +25,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from slamcore.planning import _kernels
-from slamcore.planning.costmap import INSCRIBED, LETHAL, Costmap
+from slamcore.planning.costmap import (
+    INSCRIBED,
+    LETHAL,
+    MAX_NON_OBSTACLE,
+    NO_INFORMATION,
+    Costmap,
+)
 
 
 @dataclass(frozen=True)
@@ -79,10 +85,15 @@ class Planner:
         self.costmap = costmap
         self.options = options or PlannerOptions()
         o = self.options
-        height, width = costmap.costs.shape
+        #: The costs searched: as the costmap's, but with ``allow_unknown`` an unknown cell
+        #: costs the most a free cell may (NavFn does the same), so routes avoid it if they can.
+        self.costs = costmap.costs.copy()
+        if costmap.options.allow_unknown:
+            self.costs[costmap.costs == NO_INFORMATION] = MAX_NON_OBSTACLE
+        height, width = self.costs.shape
         #: Side (cells) of the search grid's blocks.
         self.block = max(1, int(math.ceil(math.sqrt(height * width / o.max_search_cells))))
-        self._block_costs = _block_max(costmap.costs, self.block)
+        self._block_costs = _block_max(self.costs, self.block)
         costs = self._block_costs.astype(np.float64)
         self._step_costs = np.where(costs < INSCRIBED, self._step_cost(costs), np.inf)
 
@@ -96,7 +107,7 @@ class Planner:
         row, col = costmap.cell_of(x, y)
         if not (math.isfinite(x) and math.isfinite(y)) or not costmap.contains(row, col):
             raise PlanningError(which, (x, y), f"{which} ({x:.2f}, {y:.2f}) is off the map")
-        if costmap.costs[row, col] >= INSCRIBED:
+        if self.costs[row, col] >= INSCRIBED:
             clearance = float(costmap.clearance[row, col])
             raise PlanningError(
                 which,
@@ -124,9 +135,7 @@ class Planner:
             )
         cells, expanded = found
         o = self.options
-        keep = _kernels.shortcut(
-            self.costmap.costs, cells, o.free_cost, o.shortcut_slack, INSCRIBED
-        )
+        keep = _kernels.shortcut(self.costs, cells, o.free_cost, o.shortcut_slack, INSCRIBED)
         points = self.costmap.centre(cells[keep])
         points[0], points[-1] = start, goal
         if len(points) == 1:
@@ -143,7 +152,7 @@ class Planner:
         if block > 1:  # the start and goal blocks cost what their own cells cost
             step_costs = step_costs.copy()
             for cell, at in ((start_cell, start_block), (goal_cell, goal_block)):
-                step_costs[at] = self._step_cost(float(self.costmap.costs[cell]))
+                step_costs[at] = self._step_cost(float(self.costs[cell]))
         dist = np.full(step_costs.shape, np.inf)
         parents = np.full(step_costs.shape, _kernels.NO_PARENT, dtype=np.int64)
         expanded = _kernels.grid_search(
@@ -158,7 +167,7 @@ class Planner:
         return cells, int(expanded)
 
     def _fine_step_costs(self) -> np.ndarray:
-        costs = self.costmap.costs.astype(np.float64)
+        costs = self.costs.astype(np.float64)
         return np.where(costs < INSCRIBED, self._step_cost(costs), np.inf)
 
     def _route(self, points: np.ndarray, expanded: int) -> Route:
