@@ -69,6 +69,13 @@ def test_orders_view_adds_places_and_zones_by_clicking_and_creates_and_cancels_a
             place = _wait(lambda: (r := client.get(place_url)).status_code == 200 and r.json())
             assert place["kind"] == "storage"
             assert abs(place["x"] - 40.0) < 0.3 and abs(place["y"] - 7.5) < 0.3
+            # Moved with its Move button and a click on its new spot.
+            page.locator("#places-list li", has_text="lab-2").locator(
+                "button", has_text="Move"
+            ).click()
+            _canvas_click(page, 44.0, 7.5, meta)
+            moved = _wait(lambda: abs(client.get(place_url).json()["x"] - 44.0) < 0.3)
+            assert moved and client.get(place_url).json()["kind"] == "storage"
             # A keep-out zone by three clicks and Finish.
             page.click("#mode-zone")
             for x, y in ((30.0, 6.5), (31.0, 6.5), (31.0, 8.5)):

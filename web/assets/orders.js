@@ -145,7 +145,7 @@ export class OrdersPanel {
     $("#zone-finish").classList.toggle("hidden", mode !== "zone");
     $("#orders-hint").textContent = {
       none: "",
-      place: "Click on the map where the place is.",
+      place: "Click on the map where the place is (a name the map has moves that place).",
       zone: "Click the corners of the keep-out zone, then Finish zone.",
     }[mode];
     this.draw();
@@ -165,9 +165,15 @@ export class OrdersPanel {
       toast("Name the place first", "Type a name in the Place name field.", "error");
       return;
     }
-    const body = { name, kind: $("#place-kind").value, x: round(x), y: round(y), theta: 0 };
+    const existing = this.places.find((p) => p.name === name);
+    const body = { name, kind: $("#place-kind").value, x: round(x), y: round(y), theta: existing?.theta ?? 0 };
     try {
-      await api(`maps/${this.mapId}/places`, { method: "POST", json: body });
+      // A name the map has already moves that place; a new name adds one.
+      if (existing) {
+        await api(`maps/${this.mapId}/places/${encodeURIComponent(name)}`, { method: "PUT", json: body });
+      } else {
+        await api(`maps/${this.mapId}/places`, { method: "POST", json: body });
+      }
       $("#place-name").value = "";
       this.setMode("none");
       await this.refreshFeatures();
@@ -261,6 +267,16 @@ export class OrdersPanel {
     const items = this.places.map((place) => {
       const item = document.createElement("li");
       item.textContent = `${place.name} · ${place.kind} (${place.x.toFixed(1)}, ${place.y.toFixed(1)})`;
+      const edit = document.createElement("button");
+      edit.className = "btn small ghost";
+      edit.textContent = "Move";
+      edit.title = `Move ${place.name}: click its new spot on the map`;
+      edit.addEventListener("click", () => {
+        $("#place-name").value = place.name;
+        $("#place-kind").value = place.kind;
+        this.setMode("place");
+      });
+      item.append(edit);
       const button = document.createElement("button");
       button.className = "btn small ghost";
       button.textContent = "×";
