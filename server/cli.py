@@ -64,8 +64,56 @@ def register(app: typer.Typer) -> None:
         serve_forever(settings, demo=demo, log_level=log_level)
 
 
+def register_courier(app: typer.Typer) -> None:
+    """Add ``courier`` to the ``slam`` app (once)."""
+    if any(command.name == "courier" for command in app.registered_commands):
+        return
+
+    @app.command("courier")
+    def courier(
+        map_id: Annotated[str, typer.Argument(help="Saved map (id) of the world's true map.")],
+        server: Annotated[str, typer.Option(help="The server's base URL.")] = (
+            "http://127.0.0.1:8000"
+        ),
+        robot_id: Annotated[str, typer.Option(help="The robot's fleet id.")] = "courier-1",
+        token: Annotated[str | None, typer.Option(help="Bearer token (operator or robot).")] = None,
+        world: Annotated[str, typer.Option(help="Simulated world (its map is map_id).")] = (
+            "hospital"
+        ),
+        speed: Annotated[
+            float, typer.Option(help="Times real time; 0 = as fast as the server answers.")
+        ] = 1.0,
+    ) -> None:
+        """Drive a simulated delivery robot that takes its orders from a server's fleet API."""
+        import time
+
+        from server.features.courier import Courier
+
+        robot = Courier(
+            server, map_id, robot_id=robot_id, token=token, world=world, speed=speed or None
+        )
+        robot.start()
+        seen = 0
+        try:
+            while robot.error is None:
+                for arrival in robot.arrivals[seen:]:
+                    typer.echo(
+                        f"{arrival['orderId']}: reached {arrival['nodeId']} "
+                        f"{arrival['true_error_m']:.3f} m from it (true pose)"
+                    )
+                seen = len(robot.arrivals)
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            robot.stop()
+        if robot.error is not None:
+            fail(f"the courier stopped: {robot.error}")
+
+
 def _register_server_commands() -> None:
     register(app)
+    register_courier(app)
 
 
 def main() -> None:
