@@ -174,6 +174,7 @@ def test_vda_orders_refuse_bad_input_update_their_horizon_and_report_state(tmp_p
             json={"lastNodeId": "a", "lastNodeSequenceId": 0, "x": 44.0, "y": 7.5},
         )
         assert far.status_code == 422 and far.json()["field"] == "lastNodeId"
+        # Node a has no theta; a heading is checked where a node gives one (below, node c).
         wrong = client.post(
             "/api/v1/fleet/robots/cart-2/progress",
             json={"lastNodeId": "b", "lastNodeSequenceId": 2, "x": 42.0, "y": 7.5},
@@ -204,7 +205,17 @@ def test_vda_orders_refuse_bad_input_update_their_horizon_and_report_state(tmp_p
             "nodes": [
                 dict(horizon[0], released=True),
                 dict(horizon[1], released=True),
-                _node("c", 4, 20.0, 7.5, map_id, actions=["drop"]),
+                dict(
+                    _node("c", 4, 20.0, 7.5, map_id, actions=["drop"]),
+                    nodePosition={
+                        "x": 20.0,
+                        "y": 7.5,
+                        "theta": 0.0,
+                        "mapId": map_id,
+                        "allowedDeviationXY": 0.4,
+                        "allowedDeviationTheta": 0.5,
+                    },
+                ),
             ],
         }
         updated = client.post(orders, json=update)
@@ -215,6 +226,12 @@ def test_vda_orders_refuse_bad_input_update_their_horizon_and_report_state(tmp_p
         assert stale.status_code == 409 and stale.json()["field"] == "orderUpdateId"
         state = _wait(client, "/api/v1/fleet/robots/cart-2/state", lambda s: s["route"])
         assert state["route"][-1] == [30.0, 7.5] and state["orderUpdateId"] == 1
+        progress = "/api/v1/fleet/robots/cart-2/progress"
+        at_b = {"lastNodeId": "b", "lastNodeSequenceId": 2, "x": 30.0, "y": 7.5}
+        assert client.post(progress, json=at_b).status_code == 200
+        at_c = {"lastNodeId": "c", "lastNodeSequenceId": 4, "x": 20.0, "y": 7.5, "theta": 2.0}
+        turned = client.post(progress, json=at_c)
+        assert turned.status_code == 422 and turned.json()["field"] == "theta", turned.text
 
         # Localization lost: the order pauses with an error until the score recovers.
         position = "/api/v1/fleet/robots/cart-2/position"

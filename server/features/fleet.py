@@ -275,6 +275,15 @@ class Fleet:
                     f"its allowedDeviationXY {allowed}",
                     "lastNodeId",
                 )
+            position = node["nodePosition"]
+            if position.get("theta") is not None:
+                turn = abs(math.remainder(theta - position["theta"], 2.0 * math.pi))
+                if turn > position["allowedDeviationTheta"]:
+                    raise Unprocessable(
+                        f"heading {theta:.2f} rad is {turn:.2f} rad from node {node_id}'s, more "
+                        f"than its allowedDeviationTheta {position['allowedDeviationTheta']}",
+                        "theta",
+                    )
             self._reach(order, node, deviation)
         self.tick()
         return self.state(robot_id)
