@@ -84,6 +84,7 @@ def test_an_order_survives_kill_9_and_resumes_from_its_last_node(tmp_path):
                 time.sleep(0.2)
             assert state["orderId"] == order_id and state["lastNodeId"] == "pharmacy"
             assert state["route"][-1] == [50.6, 7.0]  # on to the day room
+            assert state["route"][0] == [pharmacy["x"], pharmacy["y"]]  # from where it was
     finally:
         process.terminate()
         process.wait(30)

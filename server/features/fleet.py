@@ -57,13 +57,8 @@ class Fleet:
         self._lock = threading.RLock()
         self._changed = threading.Condition(self._lock)
         self.version = 0
-        self.robots: dict[str, dict[str, Any]] = {}
-        self.orders: dict[str, dict[str, Any]] = {}
-        for record in store.list_vda_orders():
-            if record.get("kind") == "robot":
-                self.robots[record["robotId"]] = record
-            else:
-                self.orders[record["orderId"]] = record
+        self.robots = {r["robotId"]: r for r in store.list_fleet_robots()}
+        self.orders = {o["orderId"]: o for o in store.list_vda_orders()}
         for order in self.orders.values():  # an order being driven resumes from its last node
             if order["status"] == "active":
                 order["route"] = []
@@ -75,8 +70,6 @@ class Fleet:
         now = time.time()
         with self._lock:
             robot = self.robots.get(robot_id) or {
-                "kind": "robot",
-                "orderId": f"robot:{robot_id}",
                 "robotId": robot_id,
                 "created_at": now,
                 "headerId": 0,
@@ -95,6 +88,7 @@ class Fleet:
         with self._lock:
             robot = self._robot(robot_id, "robot_id")
             robot.update(x=x, y=y, theta=theta, reported_score=score, updated_at=time.time())
+            self._save(robot)
         self.tick()
         return self.state(robot_id)
 
@@ -259,6 +253,7 @@ class Fleet:
                         f"reported position is {gap:.2f} m from the session's estimate", "x"
                     )
             robot.update(x=x, y=y, theta=theta, updated_at=time.time())
+            self._save(robot)  # a restart plans on from here
             order, node = self._target(robot_id)
             if node is None:
                 raise Conflict(f"robot {robot_id} has no node to reach", "lastNodeId")
@@ -404,7 +399,10 @@ class Fleet:
         self._save(record)
 
     def _save(self, record: dict[str, Any]) -> None:
-        self.store.put_vda_order(record)
+        if "orderId" in record:
+            self.store.put_vda_order(record)
+        else:
+            self.store.put_fleet_robot(record)
         self.version += 1
         self._changed.notify_all()
 

@@ -49,6 +49,10 @@ CREATE TABLE IF NOT EXISTS vda_orders (
     created_at REAL NOT NULL,
     record TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS fleet_robots (
+    robot_id TEXT PRIMARY KEY,
+    record TEXT NOT NULL
+);
 CREATE TABLE IF NOT EXISTS sessions (
     id TEXT PRIMARY KEY,
     created_at REAL NOT NULL,
@@ -210,6 +214,18 @@ class Store:
     def list_vda_orders(self) -> list[dict[str, Any]]:
         with self._lock:
             rows = self._db.execute("SELECT record FROM vda_orders ORDER BY created_at").fetchall()
+        return [json.loads(row[0]) for row in rows]
+
+    def put_fleet_robot(self, record: dict[str, Any]) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT OR REPLACE INTO fleet_robots (robot_id, record) VALUES (?, ?)",
+                (record["robotId"], json.dumps(record)),
+            )
+
+    def list_fleet_robots(self) -> list[dict[str, Any]]:
+        with self._lock:
+            rows = self._db.execute("SELECT record FROM fleet_robots ORDER BY robot_id").fetchall()
         return [json.loads(row[0]) for row in rows]
 
     # --- sessions (checkpoints) ---------------------------------------------------------
