@@ -8,8 +8,8 @@ import numpy as np
 
 from server.features.courier import Courier
 from slamcore.sim import DriveLimits, hospital_places
+from tests.delivery_fixtures import add_places, import_hospital
 from tests.server_fixtures import running_server
-from tests.test_server_deliveries import add_places, import_hospital
 
 ORDERS = 10
 #: A brisk robot keeps the simulated time, and so the test, short.

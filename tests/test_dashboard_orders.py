@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from slamcore.sim import hospital_places
+from tests.delivery_fixtures import add_places, import_hospital
 from tests.server_fixtures import running_server
 from tests.test_dashboard import ARTIFACTS, CHROMIUM, CHROMIUM_ARGS, VIEWPORT, unexpected_errors
-from tests.test_server_deliveries import add_places, import_hospital
 
 pytestmark = pytest.mark.browser
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import httpx
 
+from tests.delivery_fixtures import add_places, import_hospital
 from tests.server_fixtures import free_port
-from tests.test_server_deliveries import add_places, import_hospital
 
 ROOT = Path(__file__).resolve().parents[1]
 

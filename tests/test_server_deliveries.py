@@ -8,28 +8,9 @@ import time
 import yaml
 from websockets.sync.client import connect
 
-from slamcore.grid import save_ros_map
-from slamcore.sim import hospital_places, make_world
+from slamcore.sim import hospital_places
+from tests.delivery_fixtures import add_places, import_hospital
 from tests.server_fixtures import FAST_CONFIG, LASER, running_server, simulated_drive
-
-
-def import_hospital(client, tmp_path) -> str:
-    """Import the true hospital ward as a saved map; its id."""
-    world = make_world("hospital", seed=0)
-    save_ros_map(world.to_occupancy_grid(), tmp_path / "ward.yaml")
-    files = {
-        "yaml_file": ("ward.yaml", (tmp_path / "ward.yaml").read_bytes()),
-        "image_file": ("ward.pgm", (tmp_path / "ward.pgm").read_bytes()),
-    }
-    response = client.post("/api/v1/maps/import", data={"name": "ward"}, files=files)
-    assert response.status_code == 201, response.text
-    return response.json()["id"]
-
-
-def add_places(client, map_id: str) -> None:
-    for place in hospital_places():
-        response = client.post(f"/api/v1/maps/{map_id}/places", json=place)
-        assert response.status_code == 201, response.text
 
 
 def test_places_zones_and_plans_on_a_saved_map_survive_a_restart(tmp_path):
