@@ -37,7 +37,7 @@ def test_places_zones_and_plans_on_a_saved_map_survive_a_restart(tmp_path):
             f"{base}/plan", json={"start": {"x": 24.0, "y": 6.3}, "goal": body["goal"]}
         )
         assert wall.status_code == 422 and wall.json()["field"] == "start"
-        assert "(24.00, 6.30)" in wall.json()["detail"]
+        assert "(24.00, 6.30)" in wall.json()["detail"][0]["msg"]  # FastAPI's 422 shape
         unknown = client.post(
             f"{base}/plan", json={"start": {"place": "moon"}, "goal": body["goal"]}
         )
@@ -52,7 +52,7 @@ def test_places_zones_and_plans_on_a_saved_map_survive_a_restart(tmp_path):
         assert created.status_code == 201, created.text
         blocked = client.post(f"{base}/plan", json=body)
         assert blocked.status_code == 422 and blocked.json()["field"] == "goal"
-        assert "unreachable" in blocked.json()["detail"]
+        assert "unreachable" in blocked.json()["detail"][0]["msg"]
         exported = yaml.safe_load(client.get(f"{base}/places.yaml").text)
         assert exported["map"] == "ward.yaml"
         assert {p["name"] for p in exported["places"]} == {p["name"] for p in hospital_places()}

@@ -6,7 +6,7 @@ that a fleet system that speaks VDA 5050 reads them as they are.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, Field
 
@@ -49,10 +49,15 @@ class ZoneIn(Strict):
     polygon: list[tuple[Finite, Finite]] = Field(min_length=3, max_length=MAX_ZONE_VERTICES)
 
 
+#: A vertex ``[x, y]`` (m) as the answer gives it: a two-item array (a tuple's ``prefixItems``
+#: schema is rejected by some OpenAPI tools in response definitions).
+Vertex = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
 class ZonePublic(BaseModel):
     id: str
     name: str | None = None
-    polygon: list[tuple[float, float]]
+    polygon: list[Vertex]
 
 
 class ZonesPublic(BaseModel):
