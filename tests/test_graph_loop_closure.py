@@ -47,16 +47,8 @@ def test_loop_closer_closes_the_loop_and_pulls_poses_to_the_truth(loop_drive):
     assert before.max() > 2.0
     assert len(closer.closures) >= 2
     assert np.all(_closure_errors(closer, run.true_poses) < 0.2)
-    # Most closures in the ring corridor are along it: they fix only the cross axis and heading.
-    weak = [c for c in closer.closures if c.weak_axis is not None]
-    assert 0 < len(weak) < len(closer.closures)
-    for c in weak:
-        assert np.isclose(np.linalg.norm(c.weak_axis), 1.0)
-        cos, sin = np.cos(c.measurement[2]), np.sin(c.measurement[2])
-        along = np.array([[cos, sin], [-sin, cos]]) @ c.weak_axis  # in the node's frame
-        assert along @ c.information[:2, :2] @ along < 1e-6 * np.trace(c.information[:2, :2])
-    # right closures keep their weight (DCS may halve a few whose heading is off by 1 degree)
-    assert np.mean(correction.loop_weights > 0.5) >= 0.9
+    assert all(c.weak_axis is None for c in closer.closures)  # weak-axis closures are off
+    assert np.all(correction.loop_weights > 0.5)  # right closures keep their weight
     assert after.max() < 0.5 * before.max()
     assert after.mean() < 0.7 * before.mean()
     heading_error = np.abs(wrap_angles(closer.poses()[:, 2] - run.true_poses[:, 2]))
@@ -112,9 +104,30 @@ def test_snapshot_optimizes_in_a_thread_while_nodes_keep_coming(loop_drive):
     assert correction.loop_segments.shape == (len(snapshot.loop_edges), 2, 2)
 
 
+def test_weak_axis_closures_along_the_ring_fix_only_the_cross_axis_and_heading(loop_drive):
+    run = loop_drive
+    closer = LoopCloser(LoopClosureConfig(**FAST, weak_axis_closures=True))
+    feed(closer, run)
+    correction = closer.optimize()
+    closer.apply(correction)
+    assert np.all(_closure_errors(closer, run.true_poses) < 0.2)  # in the constrained axes
+    weak = [c for c in closer.closures if c.weak_axis is not None]
+    assert 0 < len(weak) < len(closer.closures)
+    for c in weak:
+        assert np.isclose(np.linalg.norm(c.weak_axis), 1.0)
+        cos, sin = np.cos(c.measurement[2]), np.sin(c.measurement[2])
+        along = np.array([[cos, sin], [-sin, cos]]) @ c.weak_axis  # in the node's frame
+        assert along @ c.information[:2, :2] @ along < 1e-6 * np.trace(c.information[:2, :2])
+    # right closures keep their weight (DCS may halve a few whose heading is off by 1 degree)
+    assert np.mean(correction.loop_weights > 0.5) >= 0.9
+    before = np.hypot(*(run.drifted_poses[:, :2] - run.true_poses[:, :2]).T)
+    after = np.hypot(*(closer.poses()[:, :2] - run.true_poses[:, :2]).T)
+    assert after.mean() < 0.7 * before.mean()
+
+
 def test_closures_with_weak_axes_survive_the_state_dict(loop_drive):
     run = loop_drive
-    closer = LoopCloser(LoopClosureConfig(**FAST))
+    closer = LoopCloser(LoopClosureConfig(**FAST, weak_axis_closures=True))
     feed(closer, run)
     restored = LoopCloser.from_state_dict(closer.state_dict())
     assert len(restored.closures) == len(closer.closures) > 0

@@ -85,10 +85,11 @@ class LoopClosureConfig(BaseModel):
         description="reject when the best distinct second peak scores above this fraction",
     )
     weak_axis_closures: bool = Field(
-        True,
+        False,
         description=(
             "an ambiguous match whose second peak is the scan slid along a corridor still "
-            "closes the loop across it and in heading, with no information along it"
+            "closes the loop across it and in heading, with no information along it (off: on "
+            "Intel it let wrong closures in, docs/loop_closure.md)"
         ),
     )
     weak_axis_max_turn: float = Field(
