@@ -22,7 +22,7 @@ from server.storage.files import TEMP_PREFIX, resolve_under
 
 router = APIRouter(prefix="/api/v1", tags=["jobs"], responses=problems(401, 403))
 
-LOG_SUFFIXES = (".log", ".clf", ".carmen", ".gz", ".txt")
+LOG_SUFFIXES = (".log", ".clf", ".carmen", ".gz", ".txt", ".bag", ".db3", ".mcap")
 UPLOAD_CHUNK = 1 << 20
 
 

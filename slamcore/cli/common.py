@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import wraps
-from typing import Any
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -16,6 +17,8 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+
+from slamcore.io.rosbag import BagTopics
 
 console = Console()
 err_console = Console(stderr=True)
@@ -54,3 +57,25 @@ def progress_bar(transient: bool = False) -> Progress:
         console=err_console,
         transient=transient,
     )
+
+
+# Options of the commands that read logs: where a ROS bag keeps its data (ROS defaults).
+ScanTopic = Annotated[str, typer.Option("--scan-topic", help="ROS bag: LaserScan topic")]
+OdomTopic = Annotated[str, typer.Option("--odom-topic", help="ROS bag: Odometry topic")]
+ImuTopic = Annotated[str, typer.Option("--imu-topic", help="ROS bag: Imu topic")]
+BaseFrame = Annotated[str, typer.Option("--base-frame", help="ROS bag: the robot's base frame")]
+BagOut = Annotated[
+    Path | None,
+    typer.Option(
+        "--bag-out",
+        help="also write a ROS bag: NAME.mcap (ROS 2 mcap), NAME.db3, NAME.bag (ROS 1) or a "
+        "ROS 2 bag folder",
+    ),
+]
+_DEFAULT_TOPICS = BagTopics()
+DEFAULT_SCAN, DEFAULT_ODOM, DEFAULT_IMU, DEFAULT_BASE = (
+    _DEFAULT_TOPICS.scan,
+    _DEFAULT_TOPICS.odom,
+    _DEFAULT_TOPICS.imu,
+    _DEFAULT_TOPICS.base_frame,
+)

@@ -9,7 +9,21 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from slamcore.cli.common import console, fail, friendly_errors, progress_bar
+from slamcore.cli.common import (
+    DEFAULT_BASE,
+    DEFAULT_IMU,
+    DEFAULT_ODOM,
+    DEFAULT_SCAN,
+    BagOut,
+    BaseFrame,
+    ImuTopic,
+    OdomTopic,
+    ScanTopic,
+    console,
+    fail,
+    friendly_errors,
+    progress_bar,
+)
 from slamcore.engine.build import build_engine
 from slamcore.engine.config import EngineConfig, defaults_yaml
 from slamcore.engine.replay import laser_spec_from_log, replay_log
@@ -17,6 +31,8 @@ from slamcore.eval.ate import ate
 from slamcore.eval.relations import score_relations
 from slamcore.grid import save_png, save_ros_map
 from slamcore.io import load_trajectory
+from slamcore.io.rosbag import BagReader, BagTopics, is_bag
+from slamcore.io.rosbag_writer import BagWriter
 from slamcore.io.tum import write_tum
 
 
@@ -28,7 +44,12 @@ def register(app: typer.Typer) -> None:
 
 @friendly_errors
 def replay(
-    log: Annotated[Path, typer.Argument(help="CARMEN log to replay", exists=True, dir_okay=False)],
+    log: Annotated[
+        Path,
+        typer.Argument(
+            help="CARMEN log, or ROS bag (.bag, .db3, .mcap or a ROS 2 bag folder)", exists=True
+        ),
+    ],
     particles: Annotated[int | None, typer.Option(help="number of particles")] = None,
     config_file: Annotated[
         Path | None, typer.Option("--config", help="engine configuration YAML", exists=True)
@@ -50,15 +71,25 @@ def replay(
     ] = None,
     seed: Annotated[int, typer.Option(help="random seed of the filter")] = 0,
     max_scans: Annotated[int | None, typer.Option(help="stop after this many scans")] = None,
+    scan_topic: ScanTopic = DEFAULT_SCAN,
+    odom_topic: OdomTopic = DEFAULT_ODOM,
+    imu_topic: ImuTopic = DEFAULT_IMU,
+    base_frame: BaseFrame = DEFAULT_BASE,
+    bag_out: BagOut = None,
 ) -> None:
     """Run the SLAM engine on a log (odometry fields only) and write map and trajectory."""
+    if log.is_dir() and not is_bag(log):
+        fail(f"{log}: a folder, and not a ROS 2 bag (no metadata.yaml)")
     cfg = EngineConfig.from_yaml(config_file) if config_file else EngineConfig()
     if particles is not None:
         cfg = cfg.with_overrides({"filter": {"particles": particles}})
-    engine = build_engine(cfg, laser_spec_from_log(log), seed)
-    total = _count_scans(log)
+    topics = BagTopics(scan_topic, odom_topic, imu_topic, base_frame)
+    laser = laser_spec_from_log(log, topics=topics)
+    engine = build_engine(cfg, laser, seed)
+    total = _count_scans(log, topics)
     if max_scans is not None:
         total = min(total, max_scans)
+    writer = None if bag_out is None else BagWriter(bag_out, topics)
     with progress_bar() as bar:
         task = bar.add_task("replay", total=total, rate="")
         state = {"n": 0}
@@ -68,12 +99,31 @@ def replay(
             elapsed = bar.tasks[task].elapsed or 0.0
             rate = f"{state['n'] / elapsed:6.1f} scans/s" if elapsed > 0 else ""
             bar.update(task, advance=1, rate=rate)
+            if writer is not None:
+                writer.write_pose(scan.timestamp, estimate.pose)
 
-        stats = replay_log(engine, log, on_scan=on_scan, max_scans=max_scans)
+        try:
+            stats = replay_log(
+                engine,
+                log,
+                on_scan=on_scan,
+                max_scans=max_scans,
+                topics=topics,
+                on_message=None if writer is None else _copier(writer, laser),
+            )
+            if writer is not None and stats.last_scan_time is not None:
+                grid = engine.occupancy_grid()
+                origin = (*grid.origin, grid.origin_yaw)
+                writer.write_map(stats.last_scan_time, grid.to_ros(), grid.resolution, origin)
+        finally:
+            if writer is not None:
+                writer.close()
     if stats.scans == 0:
         fail(f"{log}: no laser scans in the log")
     trajectory = engine.trajectory()
     _print_run(stats, engine)
+    if writer is not None:
+        console.print(f"bag: {bag_out} ({writer.messages_written} messages)")
     if out_map is not None:
         _write_map(engine.occupancy_grid(), out_map)
     if out_traj is not None:
@@ -100,7 +150,22 @@ def config(
     typer.echo(defaults_yaml(cfg), nl=False)
 
 
-def _count_scans(log: Path) -> int:
+def _copier(writer: BagWriter, laser):
+    """``on_message`` of a replay that copies the input into the bag, the laser mount first."""
+    state = {"mounted": False}
+
+    def copy(message) -> None:
+        if not state["mounted"] and laser is not None:
+            writer.write_laser_mount(laser.mount, message.timestamp)
+            state["mounted"] = True
+        writer.write_message(message)
+
+    return copy
+
+
+def _count_scans(log: Path, topics: BagTopics) -> int:
+    if is_bag(log):
+        return BagReader(log, topics).topics[topics.scan][1]
     prefixes = ("FLASER", "RLASER", "RAWLASER", "ROBOTLASER")
     opener = gzip.open if log.suffix == ".gz" else open
     with opener(log, "rt", encoding="utf-8", errors="replace") as handle:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from slamcore.cli.common import console, friendly_errors, progress_bar
+from slamcore.cli.common import BagOut, console, friendly_errors, progress_bar
 from slamcore.sim import (
     LIDAR_PRESETS,
     ROUTE_CLEARANCE_M,
@@ -91,6 +91,7 @@ def sim_command(
         None, "--name", help="File name stem (default: the world's name)."
     ),
     png: bool = typer.Option(True, "--png/--no-png", help="Also write a PNG of world and route."),
+    bag_out: BagOut = None,
 ) -> None:
     """Simulate a robot driving WORLD's route; write NAME.clf, NAME.tum, NAME_map.yaml/.pgm."""
     sim_world = make_world(world, seed=seed)
@@ -143,6 +144,7 @@ def sim_command(
             duration_s=duration,
             name=name,
             progress=lambda t: bar.update(task, completed=t, rate=f"{t:.0f} s simulated"),
+            bag=bag_out,
         )
         bar.update(task, completed=duration if duration is not None else None)
     if png:

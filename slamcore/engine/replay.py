@@ -1,8 +1,10 @@
-"""Replay a CARMEN log through a :class:`SlamEngine` (used by ``slam replay`` and benchmarks).
+"""Replay a log through a :class:`SlamEngine` (used by ``slam replay``, replay jobs, benchmarks).
 
-Only odometry is used as motion input: ODOM lines and the ``odom_x odom_y odom_theta`` fields of
-laser lines. The ``x y theta`` of a FLASER line (the pose the logging program believed, in the
-shared logs GMapping's corrected pose) is never read.
+A log is a CARMEN log or a ROS bag (:func:`slamcore.io.rosbag.is_bag` tells them apart by name:
+``.bag``, ``.db3``, ``.mcap`` or a ROS 2 bag folder). Only odometry is used as motion input: ODOM
+lines and the ``odom_x odom_y odom_theta`` fields of laser lines, or a bag's odometry topic. The
+``x y theta`` of a FLASER line (the pose the logging program believed, in the shared logs
+GMapping's corrected pose) is never read.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 
 from slamcore.engine.protocol import Engine, feed
 from slamcore.io.carmen import LogLimits, read_log
+from slamcore.io.rosbag import BagReader, BagTopics, is_bag
 from slamcore.types import LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
 
 __all__ = ["ReplayStats", "replay_log", "log_records", "laser_spec_from_log"]
@@ -52,9 +55,15 @@ class ReplayStats:
 
 
 def log_records(
-    path: str | Path, lenient: bool = False, limits: LogLimits = LogLimits()
+    path: str | Path,
+    lenient: bool = False,
+    limits: LogLimits = LogLimits(),
+    topics: BagTopics = BagTopics(),
 ) -> Iterator[tuple[str, object]]:
-    """``(kind, message)`` pairs of a CARMEN log in file order: odometry, imu, scan.
+    """``(kind, message)`` pairs of a log in file order: odometry, imu, scan.
+
+    A ROS bag gives its odometry, IMU and scan topics (``topics``) in receive order
+    (:class:`slamcore.io.rosbag.BagReader`); ``lenient`` and ``limits`` apply to CARMEN logs.
 
     When the laser lines carry odometry (FLASER ``odom_*``), that is the odometry used, one
     reading at each scan's timestamp, and ODOM lines are dropped: in the shared logs they are
@@ -62,6 +71,9 @@ def log_records(
     ``lenient`` skips malformed lines (counted by the reader) instead of raising; ``limits``
     bound the decompressed size and the line length (:class:`slamcore.io.carmen.LogLimits`).
     """
+    if is_bag(path):
+        yield from BagReader(path, topics)
+        return
     pending: list[tuple[str, object]] = []
     laser_odometry: bool | None = None  # unknown until the first laser line
     for rec in read_log(path, lenient=lenient, out_of_order="drop", limits=limits):
@@ -83,14 +95,20 @@ def log_records(
 
 
 def laser_spec_from_log(
-    path: str | Path, lenient: bool = False, limits: LogLimits = LogLimits()
+    path: str | Path,
+    lenient: bool = False,
+    limits: LogLimits = LogLimits(),
+    topics: BagTopics = BagTopics(),
 ) -> LaserSpec | None:
     """The laser of a log: the first scan's geometry, mounted per ``robot_frontlaser_offset``.
 
     CARMEN records the front laser's forward offset from the base (m) as the PARAM
-    ``robot_frontlaser_offset``; without it the laser sits at the base origin. None when the log
-    has no scans.
+    ``robot_frontlaser_offset``; without it the laser sits at the base origin. A ROS bag's laser
+    is mounted where tf puts the scans' frame in ``topics.base_frame``. None when the log has
+    no scans.
     """
+    if is_bag(path):
+        return BagReader(path, topics).laser_spec()
     reader = read_log(path, lenient=lenient, out_of_order="drop", limits=limits)
     for rec in reader:
         if rec.kind != "laser":
@@ -109,17 +127,25 @@ def replay_log(
     path: str | Path,
     on_scan: Callable[[LaserScan, PoseEstimate], None] | None = None,
     max_scans: int | None = None,
+    topics: BagTopics = BagTopics(),
+    on_message: Callable[[object], None] | None = None,
 ) -> ReplayStats:
-    """Feed the log at ``path`` to ``engine``; odometry that goes backwards is skipped."""
+    """Feed the log at ``path`` to ``engine``; odometry that goes backwards is skipped.
+
+    ``topics`` names a ROS bag's topics; ``on_message`` sees every message fed, before it is
+    fed (``slam replay --bag-out`` copies them into its bag).
+    """
     stats = ReplayStats()
     last_odom_time = -np.inf
     started = time.perf_counter()
-    for kind, message in log_records(path):
+    for kind, message in log_records(path, topics=topics):
         if kind == "odom":
             if message.timestamp < last_odom_time:
                 stats.skipped_odometry += 1
                 continue
             last_odom_time = message.timestamp
+        if on_message is not None:
+            on_message(message)
         cpu_started = time.process_time()
         estimate = feed(engine, message)
         if estimate is not None:  # a scan

@@ -20,9 +20,11 @@ Conventions (REP 103 and REP 105, as ``slam_toolbox`` and GMapping read a bag)
   delivery robots) is turned into the equivalent upright scan (beams reversed); a tilted one
   is an error, as it is not a 2-D scanner.
 - Odometry: ``pose.pose`` (x, y, yaw of the quaternion) and ``twist.twist`` (``linear.x``,
-  ``angular.z``) of the odometry frame. IMU: ``angular_velocity.z``, ``linear_acceleration.x/y``
-  and the orientation's yaw; a covariance whose first element is -1 means "not measured" (the
-  ``sensor_msgs/Imu`` convention) and gives None. The IMU is taken as aligned with the base.
+  ``angular.z``) of the odometry frame; a twist covariance[0] of -1 means no speeds (None), as
+  our writer marks odometry without them (CARMEN laser lines).
+- IMU: ``angular_velocity.z``, ``linear_acceleration.x/y`` and the orientation's yaw; a
+  covariance whose first element is -1 means "not measured" (the ``sensor_msgs/Imu``
+  convention) and gives None. The IMU is taken as aligned with the base.
 - ``LaserScan`` readings outside ``[range_min, range_max]`` are no return, as in ROS.
 """
 
@@ -216,13 +218,14 @@ class BagReader:
             return _scan(message, stamp, upside_down)
         if kind == "odom":
             pose, twist = message.pose.pose, message.twist.twist
+            speeds = _measured(message.twist.covariance)
             return Odometry.create(
                 stamp,
                 pose.position.x,
                 pose.position.y,
                 _yaw(pose.orientation),
-                twist.linear.x,
-                twist.angular.z,
+                twist.linear.x if speeds else None,
+                twist.angular.z if speeds else None,
             )
         return _imu(message, stamp)
 
@@ -344,14 +347,16 @@ def _scan(message, stamp: float, upside_down: bool) -> LaserScan:
     )
 
 
-def _imu(message, stamp: float) -> ImuSample:
-    def measured(covariance) -> bool:
-        return len(covariance) == 0 or covariance[0] != -1.0
+def _measured(covariance) -> bool:
+    """False when a covariance says "not measured" (first element -1, ``sensor_msgs/Imu``)."""
+    return len(covariance) == 0 or covariance[0] != -1.0
 
+
+def _imu(message, stamp: float) -> ImuSample:
     accel = message.linear_acceleration
-    has_accel = measured(message.linear_acceleration_covariance) and math.isfinite(accel.x)
+    has_accel = _measured(message.linear_acceleration_covariance) and math.isfinite(accel.x)
     q = message.orientation
-    has_yaw = measured(message.orientation_covariance) and any((q.w, q.x, q.y, q.z))
+    has_yaw = _measured(message.orientation_covariance) and any((q.w, q.x, q.y, q.z))
     return ImuSample.create(
         stamp,
         message.angular_velocity.z,

@@ -164,6 +164,17 @@ class BagWriter:
             header=self._header(timestamp, parent), child_frame_id=child, transform=transform
         )
 
+    def write_message(self, message: LaserScan | Odometry | ImuSample) -> None:
+        """Write a scan, odometry or IMU message on its topic."""
+        if isinstance(message, LaserScan):
+            self.write_scan(message)
+        elif isinstance(message, Odometry):
+            self.write_odometry(message)
+        elif isinstance(message, ImuSample):
+            self.write_imu(message)
+        else:
+            raise TypeError(f"not a sensor message: {type(message).__name__}")
+
     def write_laser_mount(self, mount: Pose2D, timestamp: float) -> None:
         """``/tf_static`` base frame -> laser frame (the laser's pose on the base)."""
         stamped = self._transform(timestamp, self.names.base_frame, self.laser_frame, mount)
@@ -193,7 +204,8 @@ class BagWriter:
         self._write(self.names.scan, LASER_SCAN, scan.timestamp, message)
 
     def write_odometry(self, odom: Odometry) -> None:
-        """A ``nav_msgs/Odometry`` of the base in the odometry frame (covariances zero)."""
+        """A ``nav_msgs/Odometry`` of the base in the odometry frame (covariances zero; an
+        odometry without speeds gets twist covariance[0] = -1, "not measured")."""
         self._last_odom = odom
         covariance = np.zeros(36, dtype=np.float64)
         pose = self._type("geometry_msgs/msg/PoseWithCovariance")(
@@ -202,12 +214,15 @@ class BagWriter:
         twist = self._type("geometry_msgs/msg/Twist")(
             linear=self._vector(odom.v or 0.0), angular=self._vector(z=odom.omega or 0.0)
         )
+        twist_covariance = covariance.copy()
+        if odom.v is None or odom.omega is None:
+            twist_covariance[0] = -1.0  # no wheel speeds: the sensor_msgs/Imu convention
         message = self._type(ODOMETRY)(
             header=self._header(odom.timestamp, self.odom_frame),
             child_frame_id=self.names.base_frame,
             pose=pose,
             twist=self._type("geometry_msgs/msg/TwistWithCovariance")(
-                twist=twist, covariance=covariance.copy()
+                twist=twist, covariance=twist_covariance
             ),
         )
         self._write(self.names.odom, ODOMETRY, odom.timestamp, message)
@@ -246,12 +261,12 @@ class BagWriter:
         timestamp: float,
         cells: np.ndarray,
         resolution: float,
-        origin: tuple[float, float],
+        origin: tuple[float, float] | tuple[float, float, float],
         topic: str = "/map",
     ) -> None:
         """A ``nav_msgs/OccupancyGrid``: ``cells`` int8 (H, W), row 0 the lowest y, -1 unknown,
         0..100 occupancy (the ROS convention); ``resolution`` m per cell; ``origin`` the
-        lower-left corner in the map frame (m)."""
+        lower-left corner in the map frame (m), with the grid's yaw (rad) as a third value."""
         cells = np.asarray(cells, dtype=np.int8)
         if cells.ndim != 2:
             raise ValueError(f"cells must be (H, W), got shape {cells.shape}")
@@ -260,7 +275,7 @@ class BagWriter:
             resolution=float(resolution),
             width=int(cells.shape[1]),
             height=int(cells.shape[0]),
-            origin=self._pose(Pose2D(float(origin[0]), float(origin[1]), 0.0)),
+            origin=self._pose(Pose2D(*(float(v) for v in origin))),
         )
         message = self._type(OCCUPANCY_GRID)(
             header=self._header(timestamp, self.map_frame),

@@ -13,6 +13,12 @@ Log conventions (also written into the log's header comments):
   (FLASER) or ``nan``/``inf`` (ROBOTLASER1).
 - The LiDAR mount is recorded as CARMEN's ``robot_frontlaser_offset``,
   ``robot_frontlaser_side_offset`` and ``robot_frontlaser_angular_offset`` parameters.
+
+With ``bag`` the same run also goes into a ROS bag (:class:`slamcore.io.rosbag_writer.BagWriter`):
+``/scan``, ``/odom``, ``/imu``, the laser mount on ``/tf_static``, the true map on ``/map``
+(stamped at the start), and the TRUE base pose on ``/ground_truth`` (``PoseStamped``, map frame)
+with the ``map`` -> ``odom`` transform it implies on ``/tf``, so that a viewer draws the scans
+where they belong.
 """
 
 from __future__ import annotations
@@ -21,11 +27,13 @@ import dataclasses
 import json
 import math
 from collections.abc import Callable
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
 
 from slamcore.io.carmen import CarmenWriter, flaser_geometry
+from slamcore.io.rosbag_writer import BagWriter
 from slamcore.io.tum import write_tum
 from slamcore.sim.mapfile import write_ros_map
 from slamcore.types import LaserScan
@@ -61,18 +69,29 @@ def _metadata(sim, name: str, paths: dict[str, Path]) -> dict:
     }
 
 
+def _open_bag(sim, path: Path) -> BagWriter:
+    """A bag for the run, holding the laser mount and the true map already."""
+    bag = BagWriter(path)
+    bag.write_laser_mount(sim.lidar.mount, sim.start_time)
+    world = sim.world
+    bag.write_map(sim.start_time, world.to_ros(), world.resolution, world.origin)
+    return bag
+
+
 def write_run(
     sim,
     out_dir: Path,
     duration_s: float | None,
     name: str,
     progress: Callable[[float], None] | None = None,
+    bag: Path | None = None,
 ) -> dict[str, Path]:
     """Simulate once and write ``name.clf``, ``name.tum``, ``name_map.yaml`` (+ ``.pgm``) and
     ``name.json`` (all settings and the slip events) into ``out_dir``.
 
     ``progress`` is called with the simulated seconds so far, about once per simulated second.
-    Returns ``{"log", "truth", "map", "map_image", "meta"}`` paths.
+    ``bag`` also writes the run as a ROS bag there (see the module notes).
+    Returns ``{"log", "truth", "map", "map_image", "meta"}`` paths (and ``"bag"``).
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {
@@ -96,7 +115,11 @@ def write_run(
         header.append(f"sensor clock offsets (stamp + offset = true time): {offsets}")
     truth: list[tuple[float, float, float, float]] = []
     next_report = 1.0
-    with CarmenWriter(paths["log"], header_comments=header) as writer:
+    if bag is not None:
+        paths["bag"] = bag
+    with ExitStack() as files:
+        writer = files.enter_context(CarmenWriter(paths["log"], header_comments=header))
+        bag_writer = None if bag is None else files.enter_context(_open_bag(sim, bag))
         mount = lidar.mount
         writer.write_param("robot_frontlaser_offset", repr(mount.x), sim.start_time)
         writer.write_param("robot_frontlaser_side_offset", repr(mount.y), sim.start_time)
@@ -114,6 +137,10 @@ def write_run(
                 sensor = sensor or _laser_sensor(scan)
                 laser_pose = event.true_pose.compose(mount)
                 writer.write_laser(scan, laser_pose, event.odom_pose, sensor=sensor)
+            if bag_writer is not None:
+                bag_writer.write_message(message)
+                if event.kind == "scan":
+                    bag_writer.write_pose(message.timestamp, event.true_pose, "/ground_truth")
             if event.kind != "imu" and (not truth or truth[-1][0] != event.true_time):
                 pose = event.true_pose
                 truth.append((event.true_time, pose.x, pose.y, pose.theta))

@@ -219,13 +219,17 @@ class Simulator:
         duration_s: float | None = None,
         name: str | None = None,
         progress=None,
+        bag: str | Path | None = None,
     ) -> dict[str, Path]:
-        """Run the stream and write a CARMEN log, TUM ground truth and the true world map.
+        """Run the stream and write a CARMEN log, TUM ground truth and the true world map, and
+        with ``bag`` a ROS bag of the same run.
 
         Returns ``{"log": .clf, "truth": .tum, "map": .yaml, "map_image": .pgm}``; see
         :func:`slamcore.sim.output.write_run`.
         """
-        return write_run(self, Path(out_dir), duration_s, name or self.world.name, progress)
+        name = name or self.world.name
+        bag = None if bag is None else Path(bag)
+        return write_run(self, Path(out_dir), duration_s, name, progress, bag)
 
 
 class _Run:
