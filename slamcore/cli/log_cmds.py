@@ -8,9 +8,23 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from slamcore.cli.common import console, fail, friendly_errors, progress_bar
+from slamcore.cli.common import (
+    DEFAULT_BASE,
+    DEFAULT_IMU,
+    DEFAULT_ODOM,
+    DEFAULT_SCAN,
+    BaseFrame,
+    ImuTopic,
+    OdomTopic,
+    ScanTopic,
+    console,
+    fail,
+    friendly_errors,
+    progress_bar,
+)
 from slamcore.io.carmen import CarmenReader
 from slamcore.io.perturb import OdometryDrift, perturb_log
+from slamcore.io.rosbag import BagReader, BagTopics, is_bag
 
 
 def _join(values: set) -> str:
@@ -18,10 +32,19 @@ def _join(values: set) -> str:
 
 
 def info(
-    log: Path = typer.Argument(..., help="CARMEN log (.log, .clf, optionally .gz)."),
+    log: Path = typer.Argument(
+        ..., help="CARMEN log (.log, .clf, optionally .gz) or ROS bag (.bag, .db3, .mcap, folder)."
+    ),
     lenient: bool = typer.Option(False, help="Skip malformed lines (counted) instead of failing."),
+    scan_topic: ScanTopic = DEFAULT_SCAN,
+    odom_topic: OdomTopic = DEFAULT_ODOM,
+    imu_topic: ImuTopic = DEFAULT_IMU,
+    base_frame: BaseFrame = DEFAULT_BASE,
 ) -> None:
     """Counts per message type, duration, beams, field of view and range of each laser."""
+    if is_bag(log):
+        _bag_info(log, BagTopics(scan_topic, odom_topic, imu_topic, base_frame))
+        return
     reader = CarmenReader(log, lenient=lenient)
     lasers: dict[str, dict] = {}
     spans: dict[str, list[float]] = {}
@@ -33,6 +56,29 @@ def info(
             if record.line % 1000 == 0:
                 progress.update(task, completed=reader.bytes_read)
     _print_info(log, reader, spans, lasers)
+
+
+def _bag_info(log: Path, topics: BagTopics) -> None:
+    """A bag's topics (type, count), its tf tree and the laser that replay would use."""
+    reader = BagReader(log, topics)
+    table = Table(title=f"{log.name}")
+    for column in ("topic", "type", "messages"):
+        table.add_column(column, justify="right" if column == "messages" else "left")
+    for topic, (kind, count) in reader.topics.items():
+        table.add_row(topic, kind, str(count))
+    console.print(table)
+    frames = reader.frames()
+    tree = ", ".join(f"{parent} -> {child}" for child, parent in sorted(frames.items()))
+    console.print(f"tf: {tree or 'no tf or tf_static messages'}", highlight=False)
+    spec = reader.laser_spec()
+    mount = spec.mount
+    console.print(
+        f"laser: {spec.n_beams} beams from {math.degrees(spec.angle_min):.2f} deg, "
+        f"{math.degrees(spec.angle_increment):.4f} deg apart, range {spec.range_min:g}.."
+        f"{spec.range_max:g} m; mount in {topics.base_frame}: x {mount.x:.3f} m, "
+        f"y {mount.y:.3f} m, yaw {math.degrees(mount.theta):.2f} deg",
+        highlight=False,
+    )
 
 
 def _summarise(record, spans: dict[str, list[float]], lasers: dict[str, dict]) -> None:

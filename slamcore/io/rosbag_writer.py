@@ -12,7 +12,7 @@ topic                   type                               frame (child)
 ``/odom``               ``nav_msgs/Odometry``              ``odom`` (``base_link``)
 ``/imu``                ``sensor_msgs/Imu``                ``base_link``
 ``/pose``               ``geometry_msgs/PoseStamped``      ``map``
-``/tf``                 ``tf2_msgs/TFMessage``             ``map`` -> ``odom``
+``/tf``                 ``tf2_msgs/TFMessage``             ``map`` -> ``odom`` -> base
 ``/tf_static``          ``tf2_msgs/TFMessage``             ``base_link`` -> ``laser``
 ``/map``                ``nav_msgs/OccupancyGrid``         ``map``
 ======================  =================================  ==========================
@@ -205,7 +205,8 @@ class BagWriter:
 
     def write_odometry(self, odom: Odometry) -> None:
         """A ``nav_msgs/Odometry`` of the base in the odometry frame (covariances zero; an
-        odometry without speeds gets twist covariance[0] = -1, "not measured")."""
+        odometry without speeds gets twist covariance[0] = -1, "not measured"), and its
+        ``/tf`` odom -> base transform."""
         self._last_odom = odom
         covariance = np.zeros(36, dtype=np.float64)
         pose = self._type("geometry_msgs/msg/PoseWithCovariance")(
@@ -226,6 +227,8 @@ class BagWriter:
             ),
         )
         self._write(self.names.odom, ODOMETRY, odom.timestamp, message)
+        stamped = self._transform(odom.timestamp, self.odom_frame, self.names.base_frame, odom.pose)
+        self._write("/tf", TF_MESSAGE, odom.timestamp, self._type(TF_MESSAGE)(transforms=[stamped]))
 
     def write_imu(self, imu: ImuSample) -> None:
         """A ``sensor_msgs/Imu`` in the base frame; what it lacks gets covariance[0] = -1."""
