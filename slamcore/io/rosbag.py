@@ -270,6 +270,8 @@ class BagReader:
                 connections = [
                     c for c in reader.connections if c.topic == topic and c.msgtype == TF_MESSAGE
                 ]
+                if not connections:  # rosbags reads every topic when given none
+                    continue
                 for connection, _, raw in reader.messages(connections=connections):
                     for stamped in reader.deserialize(raw, connection.msgtype).transforms:
                         child = _frame(stamped.child_frame_id)
