@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from slamcore.io.rosbag import BagFormatError, BagReader, BagTopics, is_bag
 from slamcore.io.rosbag_writer import BagWriter
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 from slamcore.types import ImuSample, LaserScan, Odometry, Pose2D
+from tests.server_fixtures import FAST_CONFIG, running_server
 
 runner = CliRunner()
 DRIVE_S = 20.0
@@ -279,3 +281,29 @@ def test_every_bag_kind_reads_back_what_was_written(tmp_path, name):
     assert (mount.x, mount.y, mount.theta) == pytest.approx((0.1, -0.2, math.pi / 2))
     with pytest.raises(FileExistsError):
         BagWriter(path)
+
+
+def test_a_replay_job_runs_a_bag_from_the_logs_folder(drive, tmp_path):
+    _, paths = drive
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    (logs / "ward.mcap").write_bytes(paths["bag"].read_bytes())
+    with running_server(tmp_path / "data", logs_dir=logs) as server, server.client() as client:
+        listed = client.get("/api/v1/logs").json()["logs"]
+        assert [entry["name"] for entry in listed] == ["ward.mcap"]
+        body = {"log": "ward.mcap", "config": FAST_CONFIG, "max_scans": 40}
+        job = client.post("/api/v1/jobs", json=body)
+        assert job.status_code == 201, job.text
+        final = _wait_finished(client, job.json()["id"])
+    assert final["status"] == "done", final
+    assert final["scans_done"] == 40
+
+
+def _wait_finished(client, job_id: str, timeout: float = 120.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = client.get(f"/api/v1/jobs/{job_id}").json()
+        if job["status"] in ("done", "failed", "cancelled", "interrupted"):
+            return job
+        time.sleep(0.1)
+    raise AssertionError(f"job did not finish: {job}")
