@@ -1,4 +1,8 @@
-"""Log and trajectory files: CARMEN logs, TUM trajectories, and odometry perturbation."""
+"""Log and trajectory files: CARMEN logs, TUM trajectories, and odometry perturbation.
+
+ROS bags are in :mod:`slamcore.io.rosbag` and :mod:`slamcore.io.rosbag_writer` (imported on
+their own: they load ``rosbags``).
+"""
 
 from __future__ import annotations
 
