@@ -125,7 +125,7 @@ def test_replaying_a_carmen_log_and_its_bag_gives_the_same_trajectory(drive, tmp
     np.testing.assert_array_equal(_trajectory(twin), from_bag)
     # Against the original log the only inputs that differ are the LaserScan angles (float32 in
     # the message) and quaternion round-off of headings (1e-16 rad): numeric noise, which the
-    # filter's resampling turns into a few centimetres (5 cm at most on this drive).
+    # filter's resampling turns into centimetres (3.6 cm at most, 3 mm on average here).
     assert from_bag.shape == carmen[:, :4].shape
     np.testing.assert_array_equal(from_bag[:, 0], carmen[:, 0])
     gap = np.hypot(*(from_bag[:, 1:3] - carmen[:, 1:3]).T)
