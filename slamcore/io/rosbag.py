@@ -39,6 +39,9 @@ from pathlib import Path
 
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
 from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, Pose2D, SensorDataError
@@ -57,6 +60,7 @@ ODOMETRY = "nav_msgs/msg/Odometry"
 IMU = "sensor_msgs/msg/Imu"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 TF_TOPICS = ("/tf_static", "/tf")  # static first: the mount is almost always there
+_ROSBAGS_ERRORS = (AnyReaderError, Ros1ReaderError, Ros2ReaderError, SerdeError)
 _UPRIGHT_COS = math.cos(math.radians(5.0))  # a laser's z axis within 5 deg of the base's
 
 
@@ -165,6 +169,8 @@ class BagReader:
             raise BagFormatError(self.path, f"not a readable ROS bag: {exc}") from None
         try:
             yield reader
+        except _ROSBAGS_ERRORS as exc:  # a damaged chunk or message in the middle of the bag
+            raise BagFormatError(self.path, f"unreadable: {exc}") from None
         finally:
             reader.close()
 
