@@ -14,11 +14,19 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from slamcore.eval._kernels import squared_distance_transform
 
-__all__ = ["squared_distance_transform", "likelihood_field_log_weights"]
+__all__ = [
+    "beam_skip_log_weights",
+    "hit_fraction",
+    "kld_draw",
+    "kld_limit",
+    "likelihood_field_log_weights",
+    "squared_distance_transform",
+]
 
 
 @njit(cache=True, nogil=True)
@@ -57,3 +65,166 @@ def likelihood_field_log_weights(
                 d = distance[row, col]
             total += math.log(gauss_norm * math.exp(-d * d * inv_two_var) + z_rand_density)
         out[i] = total
+
+
+@njit(cache=True, nogil=True)
+def _end_point_distance(x, y, c, s, px, py, inv_res, distance, max_distance):
+    """Distance field (m) at the base-frame end point ``(px, py)`` seen from a pose at ``(x, y)``
+    with heading cosine ``c`` and sine ``s``."""
+    height, width = distance.shape
+    col = int(math.floor((x + c * px - s * py) * inv_res))
+    row = int(math.floor((y + s * px + c * py) * inv_res))
+    if 0 <= col < width and 0 <= row < height:
+        return distance[row, col]
+    return max_distance
+
+
+@njit(cache=True, nogil=True)
+def beam_skip_log_weights(
+    poses,
+    points,
+    distance,
+    resolution,
+    sigma_hit,
+    z_hit,
+    z_rand_density,
+    max_distance,
+    skip_distance,
+    skip_threshold,
+    skip_error_threshold,
+    out,
+):
+    """Likelihood-field log-likelihoods with AMCL's beam skipping; returns the beams skipped.
+
+    A beam whose end point lies within ``skip_distance`` of a wall for fewer than
+    ``skip_threshold`` of the particles is explained by something the map does not hold (a bed,
+    a person) and left out of every particle's sum. When more than ``skip_error_threshold`` of
+    the beams would be skipped, the filter, not the map, is wrong: all beams count.
+
+    Parameters are those of :func:`likelihood_field_log_weights`, plus ``skip_distance`` (m) and
+    the two fractions in [0, 1].
+
+    Notes
+    -----
+    ROS ``amcl``, ``AMCLLaser::LikelihoodFieldModelProb`` (``do_beamskip``): the same rule, with
+    log-likelihoods summed instead of AMCL's cubed beam probabilities.
+    """
+    n_poses, n_points = poses.shape[0], points.shape[0]
+    gauss_norm = z_hit / (math.sqrt(2.0 * math.pi) * sigma_hit)
+    inv_two_var = 1.0 / (2.0 * sigma_hit * sigma_hit)
+    inv_res = 1.0 / resolution
+    agree = np.zeros(n_points, dtype=np.int64)
+    for i in range(n_poses):
+        x, y, theta = poses[i, 0], poses[i, 1], poses[i, 2]
+        c, s = math.cos(theta), math.sin(theta)
+        for j in range(n_points):
+            d = _end_point_distance(
+                x, y, c, s, points[j, 0], points[j, 1], inv_res, distance, max_distance
+            )
+            if d < skip_distance:
+                agree[j] += 1
+    use = np.empty(n_points, dtype=np.bool_)
+    skipped = 0
+    for j in range(n_points):
+        use[j] = agree[j] >= skip_threshold * n_poses
+        if not use[j]:
+            skipped += 1
+    if skipped > skip_error_threshold * n_points:
+        use[:] = True
+        skipped = 0
+    for i in range(n_poses):
+        x, y, theta = poses[i, 0], poses[i, 1], poses[i, 2]
+        c, s = math.cos(theta), math.sin(theta)
+        total = 0.0
+        for j in range(n_points):
+            if use[j]:
+                d = _end_point_distance(
+                    x, y, c, s, points[j, 0], points[j, 1], inv_res, distance, max_distance
+                )
+                total += math.log(gauss_norm * math.exp(-d * d * inv_two_var) + z_rand_density)
+        out[i] = total
+    return skipped
+
+
+@njit(cache=True, nogil=True)
+def kld_limit(bins, kld_err, kld_z):
+    """Sample size that keeps the K-L divergence below ``kld_err`` over ``bins`` occupied bins.
+
+    Notes
+    -----
+    Fox, "Adapting the sample size in particle filters through KLD-sampling", IJRR 2003, eq. 9
+    (the Wilson-Hilferty approximation of the chi-square quantile).
+    """
+    if bins <= 1:
+        return 1
+    k = bins - 1.0
+    b = 2.0 / (9.0 * k)
+    x = 1.0 - b + math.sqrt(b) * kld_z
+    return int(math.ceil(k / (2.0 * kld_err) * x * x * x))
+
+
+@njit(cache=True, nogil=True)
+def kld_draw(
+    cumulative, uniforms, poses, bin_xy, bin_theta, kld_err, kld_z, min_count, max_count, parents
+):
+    """Draw parents by weight until the sample is as large as its spread needs (KLD-sampling).
+
+    Parameters
+    ----------
+    cumulative : float64 (N,), cumulative normalized weights (last = 1).
+    uniforms : float64 (>= max_count,), uniform draws in [0, 1).
+    poses : float64 (N, 3), the particles (m, rad).
+    bin_xy, bin_theta : histogram bin (m, rad).
+    kld_err, kld_z : Fox's epsilon and z_(1-delta).
+    min_count, max_count : bounds of the sample size.
+    parents : int64 (>= max_count,), filled with the drawn indices.
+
+    Returns
+    -------
+    The sample size n; ``parents[:n]`` are the drawn particles.
+
+    Notes
+    -----
+    Fox 2003, Table 1: each draw that lands in an empty bin of the (x, y, theta) histogram raises
+    the bound of eq. 9; drawing stops when the sample reaches it (and ``min_count``).
+    """
+    occupied = set()
+    occupied.add(np.int64(-1))
+    occupied.discard(np.int64(-1))
+    n_weights = cumulative.shape[0]
+    count = 0
+    bins = 0
+    while count < max_count:
+        index = np.searchsorted(cumulative, uniforms[count], side="right")
+        if index >= n_weights:
+            index = n_weights - 1
+        parents[count] = index
+        count += 1
+        bx = np.int64(math.floor(poses[index, 0] / bin_xy))
+        by = np.int64(math.floor(poses[index, 1] / bin_xy))
+        bt = np.int64(math.floor(poses[index, 2] / bin_theta))
+        key = (bx & 0x1FFFFF) | ((by & 0x1FFFFF) << 21) | ((bt & 0x1FFFFF) << 42)
+        if key not in occupied:
+            occupied.add(key)
+            bins += 1
+        if count >= min_count and count >= kld_limit(bins, kld_err, kld_z):
+            break
+    return count
+
+
+@njit(cache=True, nogil=True)
+def hit_fraction(pose, points, distance, resolution, tolerance, max_distance):
+    """Fraction in [0, 1] of end points (base frame, (M, 2)) within ``tolerance`` (m) of a wall
+    when seen from ``pose`` (3,) in the grid frame; 0 for no points."""
+    if points.shape[0] == 0:
+        return 0.0
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    inv_res = 1.0 / resolution
+    hits = 0
+    for j in range(points.shape[0]):
+        d = _end_point_distance(
+            pose[0], pose[1], c, s, points[j, 0], points[j, 1], inv_res, distance, max_distance
+        )
+        if d <= tolerance:
+            hits += 1
+    return hits / points.shape[0]

@@ -339,6 +339,120 @@ class LocalizationConfig(BaseModel):
     resample_threshold: float = Field(
         0.5, gt=0, le=1, description="resample when N_eff < threshold * N"
     )
+    resample_interval: int = Field(
+        2,
+        ge=1,
+        le=1000,
+        description="... and at the latest every this many filter updates [resample_interval]",
+    )
+    min_particles: int = Field(
+        100, ge=1, le=100_000, description="KLD-sampling: fewest particles [min_particles]"
+    )
+    max_particles: int = Field(
+        5000, ge=1, le=100_000, description="KLD-sampling: most particles [max_particles]"
+    )
+    kld_err: float = Field(
+        0.01,
+        gt=0,
+        lt=1,
+        description="KLD-sampling: largest K-L divergence of the sample from the belief [kld_err]",
+    )
+    kld_z: float = Field(
+        0.99,
+        gt=0,
+        le=10,
+        description=(
+            "KLD-sampling: the normal quantile z_(1-delta) of Fox 2003, eq. 9; AMCL's default "
+            "0.99 taken as z, as AMCL does [kld_z]"
+        ),
+    )
+    kld_bin_xy: float = Field(
+        0.5, gt=0, description="KLD-sampling: histogram bin side in x and y, m (AMCL's kd-tree)"
+    )
+    kld_bin_theta: float = Field(
+        0.1745, gt=0, description="KLD-sampling: histogram bin in heading, rad (10 degrees)"
+    )
+    recovery_alpha_slow: float = Field(
+        0.001,
+        ge=0,
+        le=1,
+        description=(
+            "augmented MCL: rate of the long-term average likelihood; 0 with "
+            "recovery_alpha_fast 0 turns recovery off [recovery_alpha_slow]"
+        ),
+    )
+    recovery_alpha_fast: float = Field(
+        0.1,
+        ge=0,
+        le=1,
+        description="augmented MCL: rate of the short-term average likelihood [recovery_alpha_fast]",
+    )
+    recovery_max_fraction: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="augmented MCL: at most this fraction of a resampled set is random poses",
+    )
+    relocalize_after: int = Field(
+        8,
+        ge=0,
+        description=(
+            "kidnap detection: restart global localization after this many filter updates in a "
+            "row with the localization score below lost_score (0 = never)"
+        ),
+    )
+    lost_score: float = Field(
+        0.3, ge=0, le=1, description="kidnap detection: a score below this counts as lost"
+    )
+    do_beamskip: bool = Field(
+        True,
+        description=(
+            "skip beams that most particles cannot explain (unmapped beds, people) [do_beamskip]"
+        ),
+    )
+    beam_skip_distance: float = Field(
+        0.5,
+        gt=0,
+        description="a beam ending this close to a wall agrees with the map, m [beam_skip_distance]",
+    )
+    beam_skip_threshold: float = Field(
+        0.3,
+        ge=0,
+        le=1,
+        description="skip a beam that agrees for fewer than this fraction of particles "
+        "[beam_skip_threshold]",
+    )
+    beam_skip_error_threshold: float = Field(
+        0.9,
+        ge=0,
+        le=1,
+        description=(
+            "when more than this fraction of beams would be skipped, use all of them (the "
+            "filter is lost, not the map) [beam_skip_error_threshold]"
+        ),
+    )
+    score_tolerance: float = Field(
+        0.15,
+        gt=0,
+        description="localization score: a beam ending this close to a wall is a hit, m",
+    )
+    score_spread_xy: float = Field(
+        0.5,
+        gt=0,
+        description=(
+            "localization score: the hit fraction is scaled by exp(-s^2 / 2 score_spread_xy^2) "
+            "of the particles' position spread s, m"
+        ),
+    )
+    initialized_spread_xy: float = Field(
+        0.3,
+        gt=0,
+        description="positionInitialized once the particles' position spread is below this, m",
+    )
+    score_alarm: float = Field(
+        0.5, ge=0, le=1, description="alarm when the localization score stays below this ..."
+    )
+    score_alarm_s: float = Field(3.0, ge=0, description="... for this long (s, scan stamps)")
     sigma_hit: float = Field(
         0.2, gt=0, description="likelihood field: sigma of the hit Gaussian, m [sigma_hit]"
     )
@@ -378,6 +492,15 @@ class LocalizationConfig(BaseModel):
     cluster_angle: float = Field(0.5, gt=0, description="... and at most this far in heading, rad")
     motion: MotionConfig = Field(default_factory=MotionConfig)
     fusion: FusionConfig = Field(default_factory=FusionConfig)
+
+    @model_validator(mode="after")
+    def _particle_bounds(self) -> LocalizationConfig:
+        if self.min_particles > self.max_particles:
+            raise ValueError(
+                f"min_particles ({self.min_particles}) is above max_particles "
+                f"({self.max_particles})"
+            )
+        return self
 
 
 class LocalizationSessionConfig(BaseModel):

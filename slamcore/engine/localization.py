@@ -4,10 +4,16 @@ Thrun, Burgard and Fox, *Probabilistic Robotics* (2005): the particle filter of 
 (Table 8.2, MCL), the odometry motion model of section 5.4 (:mod:`slamcore.engine.motion`) and
 the likelihood-field sensor model of section 6.4 (Table 6.3) over a fixed occupancy grid. As in
 ROS ``amcl``, the filter updates only after the robot moved ``update_min_d`` or turned
-``update_min_a``, and resamples (low variance, Table 4.4) when ``N_eff`` falls below half the
-particles. Without an initial pose the particles start uniform over the free cells (global
-localization). The localizer answers the same calls as :class:`slamcore.engine.SlamEngine`,
-so the server hosts it like a mapping engine whose map never changes.
+``update_min_a``, and resamples every ``resample_interval`` updates (or when ``N_eff`` falls
+below half the particles) with KLD-sampling (Fox 2003), so the set shrinks to
+``min_particles`` while tracking and grows to ``max_particles`` when the belief spreads.
+Augmented MCL (Probabilistic Robotics, Table 8.3) injects random poses in free space when the
+measurement likelihood drops, and a localization score that stays below ``lost_score``
+restarts global localization (a kidnapped robot). AMCL's beam skipping leaves out beams that
+the map cannot explain (unmapped beds, trolleys, people). Without an initial pose the particles
+start uniform over the free cells (global localization). The localizer answers the same calls
+as :class:`slamcore.engine.SlamEngine`, so the server hosts it like a mapping engine whose map
+never changes. Parts: :mod:`slamcore.engine.adaptive_mcl`.
 """
 
 from __future__ import annotations
@@ -18,11 +24,18 @@ from pathlib import Path
 import numpy as np
 
 from slamcore.engine import _localization_kernels as kernels
+from slamcore.engine.adaptive_mcl import (
+    FreeSpace,
+    KldSampler,
+    LikelihoodAverages,
+    localization_score,
+    spread_xy,
+)
 from slamcore.engine.checkpoint import save_state
 from slamcore.engine.config import LocalizationConfig, LocalizationSessionConfig
 from slamcore.engine.intake import IntakeInput, SensorIntake, subsample
 from slamcore.engine.motion import OdometryMotionModel, decompose
-from slamcore.engine.resampling import n_effective, normalize_log_weights, systematic_resample
+from slamcore.engine.resampling import n_effective, normalize_log_weights
 from slamcore.geometry import between, compose, transform_points, wrap_angles
 from slamcore.grid import OccupancyGrid
 from slamcore.types import LaserScan, Pose2D, PoseEstimate
@@ -80,6 +93,20 @@ class MonteCarloLocalizer(IntakeInput):
         self.rng = np.random.default_rng(self.seed)
         self.motion = OdometryMotionModel.from_config(self.config.motion)
         self.distance = distance_field(grid, self.config.max_distance)
+        cfg = self.config
+        self.free_space = FreeSpace(grid, _logit(FREE_THRESHOLD))
+        self.sampler = KldSampler(cfg.min_particles, cfg.max_particles, cfg.kld_err, cfg.kld_z,
+                                  cfg.kld_bin_xy, cfg.kld_bin_theta)  # fmt: skip
+        self.averages = LikelihoodAverages(
+            cfg.recovery_alpha_slow, cfg.recovery_alpha_fast, cfg.recovery_max_fraction
+        )
+        self.position_initialized = False
+        self.n_relocalizations = 0
+        self._updates_since_resample = 0
+        self._lost_updates = 0  # filter updates in a row with the score below lost_score
+        self._low_since: float | None = None  # scan stamp since which the score is low
+        self._score = 0.0
+        self._beams = np.zeros((0, 2))  # the last update's beams (base frame)
         self.step = -1  # filter updates so far; -1 = none yet
         self.n_scans = 0
         self.n_resamples = 0
@@ -100,23 +127,18 @@ class MonteCarloLocalizer(IntakeInput):
             sigmas = (cfg.initial_sigma_xy, cfg.initial_sigma_xy, cfg.initial_sigma_theta)
             covariance = np.diag(np.square(sigmas))
         covariance = np.asarray(covariance, dtype=np.float64).reshape(3, 3)
-        poses = self.rng.multivariate_normal(pose.as_array(), covariance, cfg.particles)
+        count = int(np.clip(cfg.particles, cfg.min_particles, cfg.max_particles))
+        poses = self.rng.multivariate_normal(pose.as_array(), covariance, count)
         poses[:, 2] = wrap_angles(poses[:, 2])
         self._reset(poses, pose.as_array())
+        self.position_initialized = True
 
     def start_global_localization(self) -> None:
         """Particles uniform over the free cells with uniform headings (AMCL's service)."""
-        free = np.flatnonzero(self.grid.log_odds.ravel() < _logit(FREE_THRESHOLD))
-        if free.size == 0:
-            raise ValueError("the map has no free cell to localize in")
-        count = self.config.global_particles
-        cells = self.rng.choice(free, size=count)
-        rows, cols = np.divmod(cells, self.grid.width)
-        jitter = self.rng.random((count, 2)) - 0.5
-        x, y = self.grid.cell_to_world(cols + jitter[:, 0], rows + jitter[:, 1])
-        heading = self.rng.uniform(-np.pi, np.pi, count)
-        poses = np.column_stack((x, y, heading))
-        self._reset(poses, None)
+        cfg = self.config
+        count = int(np.clip(cfg.global_particles, cfg.min_particles, cfg.max_particles))
+        self._reset(self.free_space.sample(count, self.rng), None)
+        self.position_initialized = False
 
     def _reset(self, poses: np.ndarray, pose: np.ndarray | None) -> None:
         self.poses = np.ascontiguousarray(poses, dtype=np.float64)
@@ -125,6 +147,9 @@ class MonteCarloLocalizer(IntakeInput):
         self._pose = self._pose_at_update.copy()
         self._update_odom = self._last_odom  # the pose holds now: motion counts from here
         self._force_update = True
+        self._updates_since_resample = 0
+        self._lost_updates = 0
+        self.averages.reset()
 
     # ------------------------------------------------------------------ sensor input
     def add_scan(self, scan: LaserScan) -> PoseEstimate:
@@ -150,46 +175,123 @@ class MonteCarloLocalizer(IntakeInput):
             self._pose = compose(self._pose_at_update, between(self._update_odom, odom))
         self._records.append((scan.timestamp, *(float(v) for v in self._pose)))
         self._last_scan_world = transform_points(self._pose, points)
+        if "skipped" not in diagnostics:
+            self._score_scan(scan.timestamp, points)
         return self._estimate(scan, started, updated, diagnostics)
 
     # ------------------------------------------------------------------ the filter
     def _filter_update(self, odom, points, range_max: float, diagnostics: dict) -> None:
-        """One MCL step: predict, weigh with the likelihood field, resample if N_eff is low."""
+        """One MCL step: predict, weigh, average the likelihood, resample (KLD, with random
+        poses), then relocalize globally when the score has stayed low."""
         cfg = self.config
         # predict: sample the odometry motion since the last update (PR Table 5.6)
         if not self._force_update:
             u = decompose(self._update_odom, odom)
             self.poses = np.ascontiguousarray(self.motion.sample(self.poses, u, self.rng))
-        # weigh: likelihood field of a subsample of the beams (PR Table 6.3)
+        # weigh: likelihood field of a subsample of the beams (PR Table 6.3), beam skipping
         beams = subsample(points, cfg.max_beams)
-        log_likelihood = self.log_likelihood(self.poses, beams, range_max)
+        log_likelihood, skipped = self.weigh(self.poses, beams, range_max)
+        prior = normalize_log_weights(self.log_weights)
+        used = max(beams.shape[0] - skipped, 1)
+        # augmented MCL: the per-beam (geometric mean) likelihood, averaged (PR Table 8.3)
+        random_fraction = self.averages.update(float(prior @ np.exp(log_likelihood / used)))
         self.log_weights = self.log_weights + log_likelihood / cfg.likelihood_gain
         self.log_weights -= self.log_weights.max()
         self.step += 1
-        # resample (low variance) only when the weights have degenerated
+        self._updates_since_resample += 1
+        # resample (KLD-sampling) every resample_interval updates or when N_eff is low
         n_eff = n_effective(normalize_log_weights(self.log_weights))
-        resampled = n_eff < cfg.resample_threshold * self.poses.shape[0]
+        resampled = (
+            self._updates_since_resample >= cfg.resample_interval
+            or n_eff < cfg.resample_threshold * self.poses.shape[0]
+        )
+        injected = 0
         if resampled:
-            parents = systematic_resample(normalize_log_weights(self.log_weights), self.rng)
-            self.poses = np.ascontiguousarray(self.poses[parents])
-            self.log_weights = np.zeros(self.poses.shape[0])
-            self.n_resamples += 1
-        diagnostics["resampled"] = bool(resampled)
-        diagnostics["n_effective_before_resampling"] = n_eff
+            injected = self._resample(random_fraction)
+        diagnostics.update(
+            resampled=bool(resampled),
+            n_effective_before_resampling=n_eff,
+            skipped_beams=int(skipped),
+            random_fraction=random_fraction,
+            injected=injected,
+        )
         self._update_odom = odom
         self._force_update = False
         self._pose_at_update = self._cluster_mean()
         self._pose = self._pose_at_update.copy()
+        self._beams = beams
+        self._watch_lost(beams, diagnostics)
+
+    def _resample(self, random_fraction: float) -> int:
+        """KLD-sized draw by weight, ``random_fraction`` of it replaced by free-space poses."""
+        parents = self.sampler.draw(self.poses, normalize_log_weights(self.log_weights), self.rng)
+        injected = int(self.rng.binomial(parents.size, random_fraction)) if random_fraction else 0
+        kept = self.poses[parents[: parents.size - injected]]
+        if injected:
+            kept = np.concatenate((kept, self.free_space.sample(injected, self.rng)))
+        self.poses = np.ascontiguousarray(kept)
+        self.log_weights = np.zeros(self.poses.shape[0])
+        self._updates_since_resample = 0
+        self.n_resamples += 1
+        return injected
+
+    def _watch_lost(self, beams: np.ndarray, diagnostics: dict) -> None:
+        """Kidnap detection: an initialized filter whose score stays below ``lost_score`` for
+        ``relocalize_after`` updates restarts global localization; a spreading-out filter
+        becomes initialized once its particles are tight."""
+        cfg = self.config
+        weights = normalize_log_weights(self.log_weights)
+        spread = spread_xy(self.poses, weights)
+        if not self.position_initialized:
+            self.position_initialized = spread <= cfg.initialized_spread_xy
+            return
+        score = localization_score(self._hit_fraction(self._pose, beams), spread,
+                                   cfg.score_spread_xy)  # fmt: skip
+        self._lost_updates = self._lost_updates + 1 if score < cfg.lost_score else 0
+        if cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after:
+            odom = self._update_odom
+            self.start_global_localization()
+            self._update_odom = odom
+            self.n_relocalizations += 1
+            diagnostics["relocalized"] = True
+
+    def weigh(self, poses: np.ndarray, points: np.ndarray, range_max: float):
+        """``(log p(z | x, m) (N,), beams skipped)``: the likelihood field with AMCL's beam
+        skipping when ``do_beamskip`` (and more than one particle to vote)."""
+        cfg = self.config
+        if not cfg.do_beamskip or poses.shape[0] < 2:
+            return self.log_likelihood(poses, points, range_max), 0
+        in_grid, points = self._grid_frame(poses, points)
+        out = np.empty(in_grid.shape[0])
+        skipped = kernels.beam_skip_log_weights(
+            in_grid,
+            points,
+            self.distance,
+            self.grid.resolution,
+            cfg.sigma_hit,
+            cfg.z_hit,
+            cfg.z_rand / max(range_max, 1e-6),
+            cfg.max_distance,
+            cfg.beam_skip_distance,
+            cfg.beam_skip_threshold,
+            cfg.beam_skip_error_threshold,
+            out,
+        )
+        return out, int(skipped)
+
+    def _grid_frame(self, poses: np.ndarray, points: np.ndarray):
+        origin = np.array([*self.grid.origin, self.grid.origin_yaw])
+        in_grid = np.ascontiguousarray(between(origin[None, :], poses), dtype=np.float64)
+        return in_grid, np.ascontiguousarray(points, dtype=np.float64)
 
     def log_likelihood(self, poses: np.ndarray, points: np.ndarray, range_max: float):
         """``log p(z | x, m)`` (N,) of base-frame end points (M, 2) for base poses (N, 3)."""
         cfg = self.config
-        origin = np.array([*self.grid.origin, self.grid.origin_yaw])
-        in_grid = np.ascontiguousarray(between(origin[None, :], poses), dtype=np.float64)
+        in_grid, points = self._grid_frame(poses, points)
         out = np.empty(in_grid.shape[0])
         kernels.likelihood_field_log_weights(
             in_grid,
-            np.ascontiguousarray(points, dtype=np.float64),
+            points,
             self.distance,
             self.grid.resolution,
             cfg.sigma_hit,
@@ -223,11 +325,38 @@ class MonteCarloLocalizer(IntakeInput):
         return np.array([best[0] + mean[0], best[1] + mean[1], wrap_angles(best[2] + mean[2])])
 
     # ------------------------------------------------------------------ outputs
+    def _score_scan(self, timestamp: float, points: np.ndarray) -> None:
+        """The localization score of this scan at the reported pose, and its alarm clock."""
+        cfg = self.config
+        beams = subsample(points, cfg.max_beams)
+        spread = spread_xy(self.poses, normalize_log_weights(self.log_weights))
+        self._score = localization_score(self._hit_fraction(self._pose, beams), spread,
+                                         cfg.score_spread_xy)  # fmt: skip
+        if self._score >= cfg.score_alarm:
+            self._low_since = None
+        elif self._low_since is None:
+            self._low_since = timestamp
+
+    def _hit_fraction(self, pose: np.ndarray, beams: np.ndarray) -> float:
+        """Fraction of ``beams`` (base frame) ending within ``score_tolerance`` of a wall."""
+        in_grid, beams = self._grid_frame(pose[None, :], beams)
+        return kernels.hit_fraction(in_grid[0], beams, self.distance, self.grid.resolution,
+                                    self.config.score_tolerance, self.config.max_distance)  # fmt: skip
+
     def _estimate(self, scan, started, updated: bool, diagnostics: dict) -> PoseEstimate:
         weights = normalize_log_weights(self.log_weights)
-        diagnostics["n_particles"] = int(self.poses.shape[0])
-        diagnostics["step"] = self.step
-        score = 0.0 if "skipped" in diagnostics else self._match_score()
+        skipped = "skipped" in diagnostics
+        score = 0.0 if skipped else self._score
+        low = self._low_since is not None and not skipped
+        diagnostics.update(
+            n_particles=int(self.poses.shape[0]),
+            step=self.step,
+            localization_score=score,
+            position_initialized=self.position_initialized,
+            localization_alarm=low
+            and scan.timestamp - self._low_since >= self.config.score_alarm_s,
+            relocalizations=self.n_relocalizations,
+        )
         return self.intake.estimate(
             scan,
             self._pose,
@@ -239,18 +368,6 @@ class MonteCarloLocalizer(IntakeInput):
             diagnostics,
             reference=self._pose_at_update,
         )
-
-    def _match_score(self) -> float:
-        """Mean hit likelihood in [0, 1] of the last scan's end points: 1 = all on walls."""
-        points = self._last_scan_world
-        if points.shape[0] == 0:
-            return 0.0
-        cols, rows = self.grid.world_to_cell(points[:, 0], points[:, 1])
-        height, width = self.distance.shape
-        inside = (cols >= 0) & (cols < width) & (rows >= 0) & (rows < height)
-        d = np.full(points.shape[0], self.config.max_distance)
-        d[inside] = self.distance[rows[inside], cols[inside]]
-        return float(np.mean(np.exp(-0.5 * (d / self.config.sigma_hit) ** 2)))
 
     def occupancy_grid(self) -> OccupancyGrid:
         """The fixed map."""
@@ -318,6 +435,15 @@ class MonteCarloLocalizer(IntakeInput):
             "last_scan_world": self._last_scan_world,
             "update_odom": self._update_odom,
             "last_odom": self._last_odom,
+            "recovery": {
+                "averages": self.averages.state(),
+                "position_initialized": self.position_initialized,
+                "relocalizations": self.n_relocalizations,
+                "updates_since_resample": self._updates_since_resample,
+                "lost_updates": self._lost_updates,
+                "low_since": self._low_since,
+                "score": self._score,
+            },
         }
         return state
 
@@ -334,6 +460,17 @@ class MonteCarloLocalizer(IntakeInput):
         self._update_odom = state.get("update_odom")
         self._last_odom = state.get("last_odom")
         self._force_update = bool(state["force_update"])
+        recovery = state.get("recovery")
+        if isinstance(recovery, dict):  # checkpoints before issue 14 have none
+            self.averages.load(recovery["averages"])
+            self.position_initialized = bool(recovery["position_initialized"])
+            self.n_relocalizations = int(recovery["relocalizations"])
+            self._updates_since_resample = int(recovery["updates_since_resample"])
+            self._lost_updates = int(recovery["lost_updates"])
+            self._low_since = recovery["low_since"]
+            self._score = float(recovery["score"])
+        else:
+            self.position_initialized = True
 
     def save_checkpoint(self, path: str | Path) -> None:
         """Write :meth:`state_dict` to one compressed ``.npz``
