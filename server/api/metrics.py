@@ -35,21 +35,31 @@ class _SessionCollector(Collector):
         )
         warnings = GaugeMetricFamily(
             "slam_session_warnings",
-            "Session warnings (laser_model: undeclared no-return code; memory: at its cap)",
+            "Session warnings (laser_model: undeclared no-return code; memory: at its cap; "
+            "localization: the localization score stayed low)",
             labels=["session", "topic"],
+        )
+        score = GaugeMetricFamily(
+            "slam_session_localization_score",
+            "VDA 5050 localizationScore of the latest pose (localization sessions)",
+            labels=["session"],
         )
         count = 0
         for session in self._sessions():
             count += 1
             depth.add_metric([session.id], session.queue.depth)
             lag.add_metric([session.id], session.queue.oldest_age())
-            for topic in ("laser_model", "memory"):
+            for topic in ("laser_model", "memory", "localization"):
                 warnings.add_metric([session.id, topic], int(topic in session.warnings))
+            pose = session.pose_dict()
+            if pose is not None and pose.get("localizationScore") is not None:
+                score.add_metric([session.id], pose["localizationScore"])
         live = GaugeMetricFamily("slam_sessions", "Live sessions (replay jobs included)")
         live.add_metric([], count)
         yield depth
         yield lag
         yield warnings
+        yield score
         yield live
 
 

@@ -114,6 +114,17 @@ class PosePublic(BaseModel):
     elapsed_s: float | None = None
     latency_s: float | None = Field(None, description="Receive-to-pose time of this scan (s).")
     sensor_weights: dict[str, float | None] = Field(default_factory=dict)
+    localizationScore: float | None = Field(  # noqa: N815 (VDA 5050's name)
+        None,
+        description=(
+            "VDA 5050 localizationScore in [0, 1] (localization sessions; null when mapping): "
+            "fraction of beams ending on a mapped wall times a factor of the particle spread"
+        ),
+    )
+    positionInitialized: bool | None = Field(  # noqa: N815 (VDA 5050's name)
+        None,
+        description="VDA 5050 positionInitialized: the particles agree on one pose (localization)",
+    )
 
 
 class IngestResult(BaseModel):
@@ -303,16 +314,40 @@ class JobCreate(Strict):
     relations_tolerance: Finite = Field(
         0.0, ge=0, le=10, description="Match relation ends to the nearest scan within this, s."
     )
-    config: dict[str, Any] = Field(default_factory=dict, description="EngineConfig overrides.")
+    config: dict[str, Any] = Field(
+        default_factory=dict,
+        description='EngineConfig overrides; for localization {"localization": {...}}.',
+    )
     speed: Speed = Field("max", description='"realtime", "max", or a time factor like 5.')
     seed: int = Field(0, ge=0, le=2**31 - 1)
     max_scans: int | None = Field(None, ge=1, description="Stop after this many scans.")
+    mode: Literal["mapping", "localization"] = Field(
+        "mapping",
+        description=(
+            "mapping: build a map (result: a new saved map); localization: localize on the "
+            "saved map map_id (result: the trajectory and its localization scores)"
+        ),
+    )
+    map_id: str | None = Field(None, description="The saved map a localization replay runs on.")
+    initial_pose: InitialPoseIn | None = Field(
+        None,
+        description="Localization: the base pose at the first scan (map frame); none = global.",
+    )
 
 
 class JobResult(BaseModel):
-    map_id: str | None = None
+    map_id: str | None = Field(
+        None, description="The map the job built (mapping) or localized on (localization)."
+    )
     trajectory: str | None = None
     metrics: dict[str, Any] | None = None
+    localization: dict[str, float | int | None] | None = Field(
+        None,
+        description=(
+            "Localization replays: scans, score_mean, score_min, score_p5, fraction_above_0_8, "
+            "relocalizations (localizationScore over the log)"
+        ),
+    )
 
 
 class JobPublic(BaseModel):

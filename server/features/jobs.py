@@ -110,8 +110,13 @@ class JobManager:
         max_scans: int | None = None,
         truth_options: dict[str, float] | None = None,
         upload: bool = False,
+        localization: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
-        """Queue a replay of ``log_path``; ``upload``: the file is an upload this job owns."""
+        """Queue a replay of ``log_path``; ``upload``: the file is an upload this job owns.
+
+        ``localization``: ``{"mode": "localization", "map_grid", "map_id", "initial_pose"}``
+        replays the log through a localizer on that map instead of mapping (empty: mapping).
+        """
         job_id = uuid.uuid4().hex[:12]
         record = {
             "id": job_id,
@@ -131,6 +136,8 @@ class JobManager:
             "error": None,
             "config": config,
             "upload": log_path.name if upload else None,
+            "mode": (localization or {}).get("mode", "mapping"),
+            "map_id": (localization or {}).get("map_id"),
         }
         self.store.put_job(record)
         cancel = threading.Event()
@@ -138,7 +145,8 @@ class JobManager:
             self._live[job_id] = record
             self._cancel[job_id] = cancel
         truth = (ground_truth, truth_options or {})
-        args = (record, log_path, config, speed, seed, truth, max_scans, cancel)
+        target = dict(localization or {})
+        args = (record, log_path, config, speed, seed, truth, max_scans, cancel, target)
         thread = threading.Thread(target=self._run, args=args, name=f"job-{job_id}", daemon=True)
         self._threads[job_id] = thread
         thread.start()
@@ -205,12 +213,16 @@ class JobManager:
         except (OSError, EOFError, zlib.error) as exc:  # BadGzipFile is an OSError
             raise Unprocessable(f"not a readable log: {exc}", "file") from None
 
-    def _run(self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel) -> None:
+    def _run(
+        self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel, target
+    ) -> None:
         try:
             while not self._slots.acquire(timeout=CANCEL_POLL_S):
                 _check(cancel)
             try:
-                self._replay(record, log_path, config, speed, seed, ground_truth, max_scans, cancel)
+                self._replay(
+                    record, log_path, config, speed, seed, ground_truth, max_scans, cancel, target
+                )
             finally:
                 self._slots.release()
         except JobCancelled:
@@ -228,7 +240,9 @@ class JobManager:
             with self._lock:
                 self._live.pop(record["id"], None)
 
-    def _replay(self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel):
+    def _replay(
+        self, record, log_path, config, speed, seed, ground_truth, max_scans, cancel, target
+    ):
         records = partial(engine_io.log_records, log_path, lenient=True, limits=self.limits)
         total = _count_scans(records(), max_scans, cancel)
         if total == 0:
@@ -237,7 +251,7 @@ class JobManager:
         _check(cancel)
         session = self.sessions.create(
             robot_id=f"replay-{record['id']}", config=config, seed=seed, job_id=record["id"],
-            persist=False, laser=laser,
+            persist=False, laser=laser, **target,
         )  # fmt: skip
         started = time.time()
         self._update(
@@ -247,11 +261,20 @@ class JobManager:
         factor = None if speed == "max" else (1.0 if speed == "realtime" else float(speed))
         try:
             done = self._feed(record, records(), session, factor, total, started, cancel)
-            exported = session.call(engine_io.export_grid_and_trajectory)
-            grid, trajectory = _wait_result(exported, cancel, FINAL_WAIT_S)
+            if target:
+                exported = session.call(engine_io.export_localization)
+                trajectory, scores, relocalizations = _wait_result(exported, cancel, FINAL_WAIT_S)
+            else:
+                exported = session.call(engine_io.export_grid_and_trajectory)
+                grid, trajectory = _wait_result(exported, cancel, FINAL_WAIT_S)
         finally:
             self.sessions.remove(session.id)
-        result = self._results(record, grid, trajectory, ground_truth)
+        if target:
+            result = self._localization_results(
+                record, trajectory, scores, relocalizations, ground_truth
+            )
+        else:
+            result = self._results(record, grid, trajectory, ground_truth)
         elapsed = max(time.time() - started, 1e-9)
         self._update(
             record, persist=True, status="done", progress=100.0, scans_done=done,
@@ -297,13 +320,36 @@ class JobManager:
         _wait_result(session.call(lambda engine: None), cancel, FINAL_WAIT_S)
         return session.scans_processed
 
-    def _results(self, record, grid, trajectory, ground_truth) -> dict[str, Any]:
+    def _write_trajectory(self, record, trajectory) -> None:
         folder = self.root / record["id"]
         folder.mkdir(parents=True, exist_ok=True)
         staged = folder / ".tmp-trajectory.tum"
         write_tum(staged, trajectory)
         atomic_write_bytes(folder / "trajectory.tum", staged.read_bytes())
         staged.unlink()
+
+    def _evaluate(self, trajectory, ground_truth) -> dict[str, Any] | None:
+        truth_path, truth_options = ground_truth
+        if truth_path is None:
+            return None
+        try:
+            return evaluate(trajectory, truth_path, **truth_options)
+        except Exception as exc:  # a bad ground-truth file must not lose the result
+            return {"error": f"evaluation failed: {exc}"}
+
+    def _localization_results(
+        self, record, trajectory, scores, relocalizations, ground_truth
+    ) -> dict[str, Any]:
+        self._write_trajectory(record, trajectory)
+        return {
+            "map_id": record["map_id"],
+            "trajectory": f"/api/v1/jobs/{record['id']}/trajectory",
+            "metrics": self._evaluate(trajectory, ground_truth),
+            "localization": engine_io.score_summary(scores) | {"relocalizations": relocalizations},
+        }
+
+    def _results(self, record, grid, trajectory, ground_truth) -> dict[str, Any]:
+        self._write_trajectory(record, trajectory)
         meta = self.maps.save_grid(
             f"job-{record['id']}",
             grid,
@@ -311,13 +357,7 @@ class JobManager:
             source="job",
             source_session=record["session_id"],
         )
-        metrics = None
-        truth_path, truth_options = ground_truth
-        if truth_path is not None:
-            try:
-                metrics = evaluate(trajectory, truth_path, **truth_options)
-            except Exception as exc:  # a bad ground-truth file must not lose the map
-                metrics = {"error": f"evaluation failed: {exc}"}
+        metrics = self._evaluate(trajectory, ground_truth)
         return {"map_id": meta["id"], "trajectory": f"/api/v1/jobs/{record['id']}/trajectory",
                 "metrics": metrics}  # fmt: skip
 

@@ -16,9 +16,10 @@ from pydantic import ValidationError
 from server.api.auth import OperatorBeforeBodyRoute
 from server.api.schemas import JobCreate, JobPublic, JobsPublic, problems
 from server.errors import BadInput, NotFound, ServiceError, TooLarge
-from server.routes.deps import JobsDep, Operator, SettingsDep, Viewer, config_error
+from server.routes.deps import JobsDep, MapsDep, Operator, SettingsDep, Viewer, config_error
 from server.sessions import engine_io
 from server.storage.files import TEMP_PREFIX, resolve_under
+from slamcore.types import Pose2D
 
 router = APIRouter(prefix="/api/v1", tags=["jobs"], responses=problems(401, 403))
 
@@ -26,11 +27,30 @@ LOG_SUFFIXES = (".log", ".clf", ".carmen", ".gz", ".txt")
 UPLOAD_CHUNK = 1 << 20
 
 
-def _check_config(config: dict) -> None:
+def _check_config(config: dict, mode: str = "mapping") -> None:
     try:
-        engine_io.build_config(config)
+        if mode == "localization":
+            engine_io.check_localization_config(config)
+        else:
+            engine_io.build_config(config)
     except ValidationError as exc:
         raise config_error(exc, ("body", "config")) from None
+
+
+async def _localization_target(body: JobCreate, maps) -> dict:
+    """The map grid and initial pose of a localization replay (400 / 404 naming the field)."""
+    if body.mode != "localization":
+        if body.map_id is not None or body.initial_pose is not None:
+            field = "map_id" if body.map_id is not None else "initial_pose"
+            raise BadInput(f"{field} is for mode localization only", field)
+        return {}
+    if body.map_id is None:
+        raise BadInput("mode localization needs map_id: the id of a saved map", "map_id")
+    grid = await asyncio.to_thread(maps.load_grid, body.map_id)  # 404 naming map_id
+    pose = body.initial_pose
+    initial = None if pose is None else Pose2D(pose.x, pose.y, pose.theta)
+    return {"mode": "localization", "map_grid": grid, "map_id": body.map_id,
+            "initial_pose": initial}  # fmt: skip
 
 
 def _under_logs(settings, relative: str, field: str) -> Path:
@@ -50,24 +70,33 @@ def _under_logs(settings, relative: str, field: str) -> Path:
     status_code=status.HTTP_201_CREATED,
     responses=problems(400, 404, 413),
 )
-async def create_job(body: JobCreate, jobs: JobsDep, settings: SettingsDep, principal: Operator):
-    """Replay a log from the logs folder."""
-    _check_config(body.config)
+async def create_job(
+    body: JobCreate, jobs: JobsDep, maps: MapsDep, settings: SettingsDep, principal: Operator
+):
+    """Replay a log from the logs folder (mapping, or localization on a saved map)."""
+    _check_config(body.config, body.mode)
     log_path = _under_logs(settings, body.log, "log")
     truth = _under_logs(settings, body.ground_truth, "ground_truth") if body.ground_truth else None
+    target = await _localization_target(body, maps)
     options = {"offset": body.relations_offset, "tolerance": body.relations_tolerance}
     return jobs.submit(
-        log_path, body.log, body.config, body.speed, body.seed, truth, body.max_scans, options
-    )
+        log_path, body.log, body.config, body.speed, body.seed, truth, body.max_scans, options,
+        localization=target,
+    )  # fmt: skip
 
 
 async def upload_job(
     jobs: JobsDep,
+    maps: MapsDep,
     settings: SettingsDep,
     principal: Operator,
     file: Annotated[UploadFile, File(description="A CARMEN log (plain or gzip).")],
     options: Annotated[
-        str, Form(description='JSON: {"config": {...}, "speed": "max", "max_scans": null}')
+        str,
+        Form(
+            description='JSON: {"config": {...}, "speed": "max", "max_scans": null, "mode": '
+            '"mapping" | "localization", "map_id": null, "initial_pose": null}'
+        ),
     ] = "{}",
 ):
     """Replay an uploaded log."""
@@ -80,7 +109,8 @@ async def upload_job(
         if isinstance(exc, ValidationError):
             raise config_error(exc, ("body", "options")) from None
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"options: {exc}") from None
-    _check_config(body.config)
+    _check_config(body.config, body.mode)
+    target = await _localization_target(body, maps)
     name = Path(file.filename or "log").name
     safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in name)[:64] or "log"
     path = Path(settings.data_dir) / "uploads" / f"{uuid.uuid4().hex[:12]}-{safe}"
@@ -94,7 +124,7 @@ async def upload_job(
         path.unlink(missing_ok=True)
         raise
     return jobs.submit(path, f"upload:{safe}", body.config, body.speed, body.seed, None,
-                       body.max_scans, upload=True)  # fmt: skip
+                       body.max_scans, upload=True, localization=target)  # fmt: skip
 
 
 router.add_api_route(

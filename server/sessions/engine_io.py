@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from slamcore.engine import EngineConfig
+from slamcore.engine.adaptive_mcl import score_summary
 from slamcore.engine.build import build_engine as _build_mapping_engine
 from slamcore.engine.build import build_localizer as _build_localizer
 from slamcore.engine.build import load_engine, load_localizer
@@ -35,7 +36,9 @@ __all__ = [
     "build_config",
     "build_engine",
     "build_localizer",
+    "check_localization_config",
     "export_grid_and_trajectory",
+    "export_localization",
     "export_loops",
     "export_map",
     "export_scene",
@@ -43,11 +46,13 @@ __all__ = [
     "finite_or_none",
     "laser_spec_from_log",
     "load_checkpoint",
+    "localization_state",
     "log_records",
     "map_version",
     "memory_bytes",
     "pose_to_dict",
     "save_checkpoint",
+    "score_summary",
     "set_initial_pose",
     "shed_particles",
     "start_global_localization",
@@ -133,6 +138,11 @@ def build_localizer(
     return _build_localizer(grid, config, laser=laser, seed=seed, initial_pose=initial_pose)
 
 
+def check_localization_config(overrides: dict[str, Any]) -> None:
+    """Raise pydantic ``ValidationError`` naming the bad field of localization overrides."""
+    LocalizationSessionConfig.model_validate(overrides)
+
+
 def load_checkpoint(mode: str, path: str | Path) -> Engine:
     """The engine of a ``mapping`` or ``localization`` session rebuilt from its checkpoint."""
     return load_localizer(path) if mode == "localization" else load_engine(path)
@@ -196,6 +206,26 @@ def pose_to_dict(estimate: PoseEstimate, latency_s: float | None = None) -> dict
         "degradation": _degradation(estimate.diagnostics),
         "slip": bool(_frontend(estimate.diagnostics).get("slip", False)),
         "loop_closure": _loop_closure(estimate.diagnostics),
+        **localization_state(estimate.diagnostics),
+    }
+
+
+def export_localization(engine: Engine) -> tuple[np.ndarray, np.ndarray, int]:
+    """A localizer's trajectory (n, 4) t x y theta, the localization score (n,) of each row
+    and how often it relocalized (worker thread)."""
+    if not isinstance(engine, MonteCarloLocalizer):
+        raise TypeError("not a localization engine")
+    return engine.trajectory(), engine.scores(), engine.n_relocalizations
+
+
+def localization_state(diagnostics: dict[str, Any]) -> dict[str, Any]:
+    """VDA 5050's ``localizationScore`` (0 to 1) and ``positionInitialized`` of a localizer's
+    estimate; both None for a mapping engine, which does not score itself."""
+    score = diagnostics.get("localization_score")
+    initialized = diagnostics.get("position_initialized")
+    return {
+        "localizationScore": None if score is None else finite_or_none(score),
+        "positionInitialized": None if initialized is None else bool(initialized),
     }
 
 

@@ -391,6 +391,7 @@ class Session:
         self._watch_laser(item.payload)
         self._watch_memory()
         self._watch_odometry_jump(estimate)
+        self._watch_localization(estimate)
         engine_s = time.perf_counter() - started
         now = time.monotonic()
         latency = now - item.received
@@ -437,6 +438,24 @@ class Session:
         if self._metrics is not None:
             self._metrics.odometry_jumps.inc()
         log.warning("session %s: %s", self.id, message)
+
+    def _watch_localization(self, estimate: PoseEstimate) -> None:
+        """Warn while a localizer's score has stayed below its ``score_alarm`` for
+        ``score_alarm_s``; the warning goes when the score is back."""
+        alarm = estimate.diagnostics.get("localization_alarm")
+        if alarm is None:
+            return
+        if not alarm:  # the score is back (a low stretch raises the alarm once, for good)
+            self.warnings.pop("localization", None)
+            return
+        if "localization" not in self.warnings:
+            score = float(estimate.diagnostics.get("localization_score", 0.0))
+            message = (
+                f"localization: the localization score ({score:.2f}) has stayed below the "
+                "alarm threshold (localization.score_alarm for localization.score_alarm_s)"
+            )
+            self.warnings["localization"] = message
+            log.warning("session %s: %s", self.id, message)
 
     def _watch_memory(self) -> None:
         """At the memory cap, halve the particles (down to one) and say so in the status."""

@@ -25,6 +25,7 @@ __all__ = [
     "kld_draw",
     "kld_limit",
     "likelihood_field_log_weights",
+    "short_beams",
     "squared_distance_transform",
 ]
 
@@ -228,3 +229,42 @@ def hit_fraction(pose, points, distance, resolution, tolerance, max_distance):
         if d <= tolerance:
             hits += 1
     return hits / points.shape[0]
+
+
+@njit(cache=True, nogil=True)
+def short_beams(pose, sensor, points, distance, resolution, margin, out):
+    """Mark the beams that end short of the map's wall, seen from ``pose``; returns their count.
+
+    A beam from the sensor at ``sensor`` (base frame, (2,)) to its end point (base frame,
+    ``points`` (M, 2)) is short when the map holds no wall (a cell at distance 0) along it up
+    to ``margin`` (m) beyond its end: something the map does not hold stopped it. Such beams
+    are the short readings of the beam model (Probabilistic Robotics, section 6.3.1, ``p_short``);
+    the likelihood field cannot tell them from hits, so the localizer leaves them out.
+
+    ``pose`` (3,) is in the grid frame; ``out`` (M,) bool is filled (True = short).
+    """
+    height, width = distance.shape
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    inv_res = 1.0 / resolution
+    step = 0.5 * resolution
+    ox = pose[0] + c * sensor[0] - s * sensor[1]
+    oy = pose[1] + s * sensor[0] + c * sensor[1]
+    count = 0
+    for j in range(points.shape[0]):
+        ex = pose[0] + c * points[j, 0] - s * points[j, 1]
+        ey = pose[1] + s * points[j, 0] + c * points[j, 1]
+        length = math.hypot(ex - ox, ey - oy)
+        short = True
+        if length > 0.0:
+            ux, uy = (ex - ox) / length, (ey - oy) / length
+            n_steps = int((length + margin) / step) + 1
+            for k in range(n_steps):
+                col = int(math.floor((ox + ux * k * step) * inv_res))
+                row = int(math.floor((oy + uy * k * step) * inv_res))
+                if 0 <= col < width and 0 <= row < height and distance[row, col] <= 0.0:
+                    short = False
+                    break
+        out[j] = short
+        if short:
+            count += 1
+    return count

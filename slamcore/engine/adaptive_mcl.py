@@ -20,7 +20,14 @@ import numpy as np
 from slamcore.engine import _localization_kernels as kernels
 from slamcore.grid import OccupancyGrid
 
-__all__ = ["KldSampler", "LikelihoodAverages", "FreeSpace", "localization_score", "spread_xy"]
+__all__ = [
+    "FreeSpace",
+    "KldSampler",
+    "LikelihoodAverages",
+    "localization_score",
+    "score_summary",
+    "spread_xy",
+]
 
 
 class KldSampler:
@@ -156,3 +163,18 @@ def localization_score(hit_fraction: float, spread: float, spread_scale: float) 
     """
     factor = math.exp(-0.5 * (spread / spread_scale) ** 2)
     return float(min(max(hit_fraction * factor, 0.0), 1.0))
+
+
+def score_summary(scores: np.ndarray) -> dict[str, float | int | None]:
+    """Scans, mean, min, 5th percentile and fraction above 0.8 of per-scan scores (n,)."""
+    scores = np.asarray(scores, dtype=np.float64)
+    if scores.size == 0:
+        return {"scans": 0, "score_mean": None, "score_min": None, "score_p5": None,
+                "fraction_above_0_8": None}  # fmt: skip
+    return {
+        "scans": int(scores.size),
+        "score_mean": float(scores.mean()),
+        "score_min": float(scores.min()),
+        "score_p5": float(np.percentile(scores, 5)),
+        "fraction_above_0_8": float(np.mean(scores > 0.8)),
+    }

@@ -385,7 +385,7 @@ class LocalizationConfig(BaseModel):
         0.1,
         ge=0,
         le=1,
-        description="augmented MCL: rate of the short-term average likelihood [recovery_alpha_fast]",
+        description="augmented MCL: rate of the short-term average [recovery_alpha_fast]",
     )
     recovery_max_fraction: float = Field(
         0.5,
@@ -404,6 +404,14 @@ class LocalizationConfig(BaseModel):
     lost_score: float = Field(
         0.3, ge=0, le=1, description="kidnap detection: a score below this counts as lost"
     )
+    short_reading_margin: float = Field(
+        0.3,
+        ge=0,
+        description=(
+            "leave out beams that end short of the map's wall by more than this, seen from the "
+            "predicted pose (unmapped objects: the beam model's short readings), m; 0 = off"
+        ),
+    )
     do_beamskip: bool = Field(
         True,
         description=(
@@ -413,7 +421,7 @@ class LocalizationConfig(BaseModel):
     beam_skip_distance: float = Field(
         0.5,
         gt=0,
-        description="a beam ending this close to a wall agrees with the map, m [beam_skip_distance]",
+        description="a beam ending this near a wall agrees with the map, m [beam_skip_distance]",
     )
     beam_skip_threshold: float = Field(
         0.3,

@@ -113,6 +113,7 @@ class MonteCarloLocalizer(IntakeInput):
         self._update_odom: np.ndarray | None = None  # odometry pose at the last update
         self._last_odom: np.ndarray | None = None  # odometry pose at the newest scan
         self._records: list[tuple[float, float, float, float]] = []
+        self._scores: list[float] = []  # localization score of each trajectory row
         self._last_scan_world = np.zeros((0, 2))
         if initial_pose is None:
             self.start_global_localization()
@@ -177,6 +178,7 @@ class MonteCarloLocalizer(IntakeInput):
         self._last_scan_world = transform_points(self._pose, points)
         if "skipped" not in diagnostics:
             self._score_scan(scan.timestamp, points)
+        self._scores.append(0.0 if "skipped" in diagnostics else self._score)
         return self._estimate(scan, started, updated, diagnostics)
 
     # ------------------------------------------------------------------ the filter
@@ -188,8 +190,13 @@ class MonteCarloLocalizer(IntakeInput):
         if not self._force_update:
             u = decompose(self._update_odom, odom)
             self.poses = np.ascontiguousarray(self.motion.sample(self.poses, u, self.rng))
-        # weigh: likelihood field of a subsample of the beams (PR Table 6.3), beam skipping
+        # weigh: likelihood field of a subsample of the beams (PR Table 6.3) less the short
+        # readings at the predicted pose, with beam skipping
         beams = subsample(points, cfg.max_beams)
+        n_short = 0
+        if cfg.short_reading_margin > 0 and self.position_initialized:
+            predicted = compose(self._pose_at_update, between(self._update_odom, odom))
+            beams, n_short = self._drop_short(predicted, beams)
         log_likelihood, skipped = self.weigh(self.poses, beams, range_max)
         prior = normalize_log_weights(self.log_weights)
         used = max(beams.shape[0] - skipped, 1)
@@ -212,6 +219,7 @@ class MonteCarloLocalizer(IntakeInput):
             resampled=bool(resampled),
             n_effective_before_resampling=n_eff,
             skipped_beams=int(skipped),
+            short_beams=int(n_short),
             random_fraction=random_fraction,
             injected=injected,
         )
@@ -254,6 +262,21 @@ class MonteCarloLocalizer(IntakeInput):
             self._update_odom = odom
             self.n_relocalizations += 1
             diagnostics["relocalized"] = True
+
+    def _drop_short(self, pose: np.ndarray, beams: np.ndarray) -> tuple[np.ndarray, int]:
+        """``beams`` less those ending short of the map's wall seen from ``pose``, and their
+        count; all of them when more than ``beam_skip_error_threshold`` look short."""
+        cfg = self.config
+        mount = self.laser.mount if self.laser is not None else None
+        sensor = np.array([0.0, 0.0] if mount is None else [mount.x, mount.y])
+        in_grid, beams = self._grid_frame(pose[None, :], beams)
+        short = np.empty(beams.shape[0], dtype=np.bool_)
+        resolution, margin = self.grid.resolution, cfg.short_reading_margin
+        count = kernels.short_beams(in_grid[0], sensor, beams, self.distance, resolution, margin,
+                                    short)  # fmt: skip
+        if count > cfg.beam_skip_error_threshold * beams.shape[0]:
+            return beams, 0
+        return np.ascontiguousarray(beams[~short]), int(count)
 
     def weigh(self, poses: np.ndarray, points: np.ndarray, range_max: float):
         """``(log p(z | x, m) (N,), beams skipped)``: the likelihood field with AMCL's beam
@@ -340,8 +363,9 @@ class MonteCarloLocalizer(IntakeInput):
     def _hit_fraction(self, pose: np.ndarray, beams: np.ndarray) -> float:
         """Fraction of ``beams`` (base frame) ending within ``score_tolerance`` of a wall."""
         in_grid, beams = self._grid_frame(pose[None, :], beams)
+        cfg = self.config
         return kernels.hit_fraction(in_grid[0], beams, self.distance, self.grid.resolution,
-                                    self.config.score_tolerance, self.config.max_distance)  # fmt: skip
+                                    cfg.score_tolerance, cfg.max_distance)  # fmt: skip
 
     def _estimate(self, scan, started, updated: bool, diagnostics: dict) -> PoseEstimate:
         weights = normalize_log_weights(self.log_weights)
@@ -389,6 +413,10 @@ class MonteCarloLocalizer(IntakeInput):
     def trajectory(self) -> np.ndarray:
         """``(n, 4)`` t, x, y, theta of every scan that had odometry (map frame)."""
         return np.asarray(self._records, dtype=np.float64).reshape(-1, 4)
+
+    def scores(self) -> np.ndarray:
+        """``(n,)`` localization score in [0, 1] of each :meth:`trajectory` row."""
+        return np.asarray(self._scores, dtype=np.float64)
 
     def particles(self) -> tuple[np.ndarray, np.ndarray]:
         """Particle poses (N, 3), moved by the odometry since the last update, and weights (N,)."""
@@ -444,6 +472,7 @@ class MonteCarloLocalizer(IntakeInput):
                 "low_since": self._low_since,
                 "score": self._score,
             },
+            "scores": self.scores(),
         }
         return state
 
@@ -469,8 +498,10 @@ class MonteCarloLocalizer(IntakeInput):
             self._lost_updates = int(recovery["lost_updates"])
             self._low_since = recovery["low_since"]
             self._score = float(recovery["score"])
+            self._scores = np.asarray(state["scores"]).tolist()
         else:
             self.position_initialized = True
+            self._scores = [0.0] * len(self._records)
 
     def save_checkpoint(self, path: str | Path) -> None:
         """Write :meth:`state_dict` to one compressed ``.npz``

@@ -13,6 +13,7 @@ Time starts at ``SIM_EPOCH_S`` (1e9 s). No-return LiDAR beams are ``inf`` (nothi
 or ``NaN`` (dropout). See :mod:`slamcore.sim.simulator` and :mod:`slamcore.sim.sensors`.
 """
 
+from slamcore.sim.clutter import add_clutter
 from slamcore.sim.mapfile import world_from_ros_map
 from slamcore.sim.robot import DriveLimits
 from slamcore.sim.sensors import (
@@ -27,6 +28,7 @@ from slamcore.sim.world import ROUTE_CLEARANCE_M, World
 from slamcore.sim.worlds import DEFAULT_RESOLUTION_M, WORLD_NAMES, make_world
 
 __all__ = [
+    "add_clutter",
     "DEFAULT_RESOLUTION_M",
     "DriveLimits",
     "ImuNoise",
