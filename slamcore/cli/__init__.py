@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import typer
 
-from slamcore.cli import engine_cmds, eval_cmds, log_cmds, map_cmds, sim_cmds
+from slamcore.cli import engine_cmds, eval_cmds, localize_cmds, log_cmds, map_cmds, sim_cmds
 
 app = typer.Typer(
     name="slam",
@@ -17,5 +17,5 @@ app = typer.Typer(
     add_completion=False,
 )
 
-for _module in (log_cmds, map_cmds, sim_cmds, eval_cmds, engine_cmds):
+for _module in (log_cmds, map_cmds, sim_cmds, eval_cmds, engine_cmds, localize_cmds):
     _module.register(app)
