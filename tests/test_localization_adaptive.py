@@ -269,4 +269,3 @@ def _drive(localizer, sim_or_events, max_scans: int) -> np.ndarray:
         if len(rows) >= max_scans:
             break
     return np.array(rows)
-
