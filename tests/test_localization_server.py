@@ -33,7 +33,8 @@ def office_run(tmp_path_factory):
 def test_slam_localize_writes_the_trajectory_and_the_scores(office_run, tmp_path):
     out = tmp_path / "run"
     args = ["localize", str(office_run["log"]), "--map", str(office_run["map"]),
-            "--initial-pose", START, "--gt", str(office_run["truth"]), "--out", str(out)]  # fmt: skip
+            "--initial-pose", START, "--gt", str(office_run["truth"]),
+            "--out", str(out)]  # fmt: skip
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     trajectory = np.loadtxt(tmp_path / "run.tum")
