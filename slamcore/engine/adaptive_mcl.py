@@ -84,11 +84,16 @@ class LikelihoodAverages:
     alpha_slow, alpha_fast : rates of the two exponential averages, ``0 <= alpha_slow <<
         alpha_fast`` [recovery_alpha_slow, recovery_alpha_fast]; both 0 turn recovery off.
     max_fraction : cap of the random fraction.
+    max_ratio : inject only while ``w_fast / w_slow`` is below this (1 = always, as in the
+        book); a ward full of unmapped beds lowers the likelihood gradually and a little, a
+        kidnapping at once and a lot.
     """
 
-    def __init__(self, alpha_slow: float, alpha_fast: float, max_fraction: float) -> None:
+    def __init__(
+        self, alpha_slow: float, alpha_fast: float, max_fraction: float, max_ratio: float = 1.0
+    ) -> None:
         self.alpha_slow, self.alpha_fast = float(alpha_slow), float(alpha_fast)
-        self.max_fraction = float(max_fraction)
+        self.max_fraction, self.max_ratio = float(max_fraction), float(max_ratio)
         self.w_slow = 0.0
         self.w_fast = 0.0
 
@@ -118,7 +123,10 @@ class LikelihoodAverages:
             self.w_fast += self.alpha_fast * (w_avg - self.w_fast)
         if self.w_slow <= 0.0:
             return 0.0
-        return float(min(max(0.0, 1.0 - self.w_fast / self.w_slow), self.max_fraction))
+        ratio = self.w_fast / self.w_slow
+        if ratio >= self.max_ratio:
+            return 0.0
+        return float(min(max(0.0, 1.0 - ratio), self.max_fraction))
 
     def state(self) -> list[float]:
         return [self.w_slow, self.w_fast]

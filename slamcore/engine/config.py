@@ -393,6 +393,16 @@ class LocalizationConfig(BaseModel):
         le=1,
         description="augmented MCL: at most this fraction of a resampled set is random poses",
     )
+    recovery_max_ratio: float = Field(
+        0.5,
+        gt=0,
+        le=1,
+        description=(
+            "augmented MCL: inject only while the short-term average is below this fraction of "
+            "the long-term one (1 = always, as in Probabilistic Robotics; clutter lowers the "
+            "agreement a little, a kidnapping a lot)"
+        ),
+    )
     relocalize_after: int = Field(
         8,
         ge=0,

@@ -98,7 +98,10 @@ class MonteCarloLocalizer(IntakeInput):
         self.sampler = KldSampler(cfg.min_particles, cfg.max_particles, cfg.kld_err, cfg.kld_z,
                                   cfg.kld_bin_xy, cfg.kld_bin_theta)  # fmt: skip
         self.averages = LikelihoodAverages(
-            cfg.recovery_alpha_slow, cfg.recovery_alpha_fast, cfg.recovery_max_fraction
+            cfg.recovery_alpha_slow,
+            cfg.recovery_alpha_fast,
+            cfg.recovery_max_fraction,
+            cfg.recovery_max_ratio,
         )
         self.position_initialized = False
         self.n_relocalizations = 0
@@ -151,6 +154,7 @@ class MonteCarloLocalizer(IntakeInput):
         self._updates_since_resample = 0
         self._lost_updates = 0
         self.averages.reset()
+        self._spread = spread_xy(self.poses, normalize_log_weights(self.log_weights))
 
     # ------------------------------------------------------------------ sensor input
     def add_scan(self, scan: LaserScan) -> PoseEstimate:
@@ -193,19 +197,22 @@ class MonteCarloLocalizer(IntakeInput):
         # weigh: likelihood field of a subsample of the beams (PR Table 6.3) less the short
         # readings at the predicted pose, with beam skipping
         beams = subsample(points, cfg.max_beams)
+        predicted = compose(self._pose_at_update, between(self._update_odom, odom))
+        agreement = self._hit_fraction(predicted, beams)  # all beams: what rejection hides
         n_short = 0
         if cfg.short_reading_margin > 0 and self.position_initialized:
-            predicted = compose(self._pose_at_update, between(self._update_odom, odom))
             beams, n_short = self._drop_short(predicted, beams)
         log_likelihood, skipped = self.weigh(self.poses, beams, range_max)
-        prior = normalize_log_weights(self.log_weights)
-        used = max(beams.shape[0] - skipped, 1)
-        # augmented MCL: the per-beam (geometric mean) likelihood, averaged (PR Table 8.3)
-        random_fraction = self.averages.update(float(prior @ np.exp(log_likelihood / used)))
+        # augmented MCL (PR Table 8.3) on the fraction of all beams that hit a wall at the
+        # predicted pose: the likelihood of the kept beams stays high after a kidnapping,
+        # because the rejection leaves out exactly the beams that disagree
+        random_fraction = self.averages.update(agreement)
         self.log_weights = self.log_weights + log_likelihood / cfg.likelihood_gain
         self.log_weights -= self.log_weights.max()
         self.step += 1
         self._updates_since_resample += 1
+        # the belief's spread, before resampling adds random poses that carry no weight yet
+        self._spread = spread_xy(self.poses, normalize_log_weights(self.log_weights))
         # resample (KLD-sampling) every resample_interval updates or when N_eff is low
         n_eff = n_effective(normalize_log_weights(self.log_weights))
         resampled = (
@@ -248,8 +255,7 @@ class MonteCarloLocalizer(IntakeInput):
         ``relocalize_after`` updates restarts global localization; a spreading-out filter
         becomes initialized once its particles are tight."""
         cfg = self.config
-        weights = normalize_log_weights(self.log_weights)
-        spread = spread_xy(self.poses, weights)
+        spread = self._spread
         if not self.position_initialized:
             self.position_initialized = spread <= cfg.initialized_spread_xy
             return
@@ -352,8 +358,7 @@ class MonteCarloLocalizer(IntakeInput):
         """The localization score of this scan at the reported pose, and its alarm clock."""
         cfg = self.config
         beams = subsample(points, cfg.max_beams)
-        spread = spread_xy(self.poses, normalize_log_weights(self.log_weights))
-        self._score = localization_score(self._hit_fraction(self._pose, beams), spread,
+        self._score = localization_score(self._hit_fraction(self._pose, beams), self._spread,
                                          cfg.score_spread_xy)  # fmt: skip
         if self._score >= cfg.score_alarm:
             self._low_since = None
@@ -471,6 +476,7 @@ class MonteCarloLocalizer(IntakeInput):
                 "lost_updates": self._lost_updates,
                 "low_since": self._low_since,
                 "score": self._score,
+                "spread": self._spread,
             },
             "scores": self.scores(),
         }
@@ -498,6 +504,7 @@ class MonteCarloLocalizer(IntakeInput):
             self._lost_updates = int(recovery["lost_updates"])
             self._low_since = recovery["low_since"]
             self._score = float(recovery["score"])
+            self._spread = float(recovery["spread"])
             self._scores = np.asarray(state["scores"]).tolist()
         else:
             self.position_initialized = True
