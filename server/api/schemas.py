@@ -243,7 +243,9 @@ class SessionPublic(BaseModel):
         description=(
             "Problems that are not fatal, by topic: `laser_model` when the scans show a "
             "no-return code below the declared range_max (those readings are mapped as walls); "
-            "`memory` when the engine reached the session memory cap and shed particles."
+            "`memory` when the engine reached the session memory cap and shed particles; "
+            "`localization` while a localization session's localizationScore has stayed below "
+            "`localization.score_alarm` for `localization.score_alarm_s`."
         ),
     )
 
