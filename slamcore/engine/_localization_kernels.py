@@ -25,6 +25,7 @@ __all__ = [
     "kld_draw",
     "kld_limit",
     "likelihood_field_log_weights",
+    "refine_pose",
     "short_beams",
     "squared_distance_transform",
 ]
@@ -268,3 +269,88 @@ def short_beams(pose, sensor, points, distance, resolution, margin, out):
         if short:
             count += 1
     return count
+
+
+@njit(cache=True, nogil=True)
+def _bilinear_distance(distance, gx, gy, max_distance):
+    """Distance (m) and its gradient at grid-frame cell coordinates ``(gx, gy)`` (cells, the
+    centre of cell (row, col) at ``(col, row)``), bilinear between the four nearest centres."""
+    height, width = distance.shape
+    c0, r0 = int(math.floor(gx)), int(math.floor(gy))
+    if c0 < 0 or r0 < 0 or c0 + 1 >= width or r0 + 1 >= height:
+        return max_distance, 0.0, 0.0
+    fx, fy = gx - c0, gy - r0
+    d00, d01 = distance[r0, c0], distance[r0, c0 + 1]
+    d10, d11 = distance[r0 + 1, c0], distance[r0 + 1, c0 + 1]
+    value = (d00 * (1 - fx) + d01 * fx) * (1 - fy) + (d10 * (1 - fx) + d11 * fx) * fy
+    dgx = (d01 - d00) * (1 - fy) + (d11 - d10) * fy
+    dgy = (d10 - d00) * (1 - fx) + (d11 - d01) * fx
+    return value, dgx, dgy
+
+
+@njit(cache=True, nogil=True)
+def refine_pose(pose, points, distance, resolution, max_distance, truncation, iterations, out):
+    """Gauss-Newton fit of base-frame end points (M, 2) to the distance field from ``pose`` (3,).
+
+    Minimizes ``sum d(T(pose) p_j)^2`` over the end points within ``truncation`` (m) of a wall,
+    with the distance bilinear between cell centres. ``out`` (3,) gets the fitted pose (grid
+    frame); returns the number of end points used in the last iteration (0: ``out = pose``).
+
+    Notes
+    -----
+    The distance-field scan matcher of Kohlbrecher et al. 2011 (Hector SLAM, eqs. 9-13), on the
+    localizer's exact distance transform instead of a bilinear occupancy map.
+    """
+    out[0], out[1], out[2] = pose[0], pose[1], pose[2]
+    inv_res = 1.0 / resolution
+    used = 0
+    for _ in range(iterations):
+        c, s = math.cos(out[2]), math.sin(out[2])
+        h = np.zeros((3, 3))
+        g = np.zeros(3)
+        used = 0
+        for j in range(points.shape[0]):
+            px, py = points[j, 0], points[j, 1]
+            qx = out[0] + c * px - s * py
+            qy = out[1] + s * px + c * py
+            d, ddx, ddy = _bilinear_distance(distance, qx * inv_res - 0.5, qy * inv_res - 0.5,
+                                             max_distance)  # fmt: skip
+            if d > truncation:
+                continue
+            ddx *= inv_res
+            ddy *= inv_res
+            jac = (ddx, ddy, ddx * (-s * px - c * py) + ddy * (c * px - s * py))
+            for a in range(3):
+                g[a] += jac[a] * d
+                for b in range(3):
+                    h[a, b] += jac[a] * jac[b]
+            used += 1
+        if used < 3:
+            out[0], out[1], out[2] = pose[0], pose[1], pose[2]
+            return 0
+        for a in range(3):
+            h[a, a] += 1e-6 + 1e-3 * h[a, a]  # Levenberg damping
+        step = _solve3(h, g)
+        out[0] -= step[0]
+        out[1] -= step[1]
+        out[2] -= step[2]
+    return used
+
+
+@njit(cache=True, nogil=True)
+def _solve3(a, b):
+    """``a^-1 b`` for a symmetric positive definite (3, 3) ``a`` (Cramer's rule)."""
+    det = (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
+           - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+           + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))  # fmt: skip
+    x = np.zeros(3)
+    if abs(det) < 1e-300:
+        return x
+    for k in range(3):
+        m = a.copy()
+        for r in range(3):
+            m[r, k] = b[r]
+        x[k] = (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+                - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+                + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0])) / det  # fmt: skip
+    return x

@@ -422,6 +422,24 @@ class LocalizationConfig(BaseModel):
             "predicted pose (unmapped objects: the beam model's short readings), m; 0 = off"
         ),
     )
+    refine_iterations: int = Field(
+        5,
+        ge=0,
+        le=50,
+        description=(
+            "Gauss-Newton steps that fit the scan to the map's distance field from the "
+            "particles' pose (the reported pose only; 0 = off)"
+        ),
+    )
+    refine_beams: int = Field(
+        180, ge=1, le=4096, description="usable beams of that fit, evenly subsampled"
+    )
+    refine_truncation: float = Field(
+        0.1, gt=0, description="the fit uses end points this close to a wall, m"
+    )
+    refine_max_shift: float = Field(
+        0.3, gt=0, description="a fit that moves the pose farther than this is refused, m"
+    )
     do_beamskip: bool = Field(
         True,
         description=(

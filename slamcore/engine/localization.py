@@ -232,7 +232,7 @@ class MonteCarloLocalizer(IntakeInput):
         )
         self._update_odom = odom
         self._force_update = False
-        self._pose_at_update = self._cluster_mean()
+        self._pose_at_update = self._refine(self._cluster_mean(), points, diagnostics)
         self._pose = self._pose_at_update.copy()
         self._beams = beams
         self._watch_lost(beams, diagnostics)
@@ -268,6 +268,28 @@ class MonteCarloLocalizer(IntakeInput):
             self._update_odom = odom
             self.n_relocalizations += 1
             diagnostics["relocalized"] = True
+
+    def _refine(self, pose: np.ndarray, points: np.ndarray, diagnostics: dict) -> np.ndarray:
+        """``pose`` fitted to the map by Gauss-Newton on the distance field (an initialized
+        filter only); the fit is refused when it moves the pose more than
+        ``refine_max_shift`` or uses fewer than ``min_valid_beams`` end points."""
+        cfg = self.config
+        if cfg.refine_iterations == 0 or not self.position_initialized:
+            return pose
+        beams = subsample(points, cfg.refine_beams)
+        if cfg.short_reading_margin > 0:
+            beams, _ = self._drop_short(pose, beams)
+        in_grid, beams = self._grid_frame(pose[None, :], beams)
+        fitted = np.empty(3)
+        used = kernels.refine_pose(in_grid[0], beams, self.distance, self.grid.resolution,
+                                   cfg.max_distance, cfg.refine_truncation,
+                                   cfg.refine_iterations, fitted)  # fmt: skip
+        origin = np.array([*self.grid.origin, self.grid.origin_yaw])
+        refined = compose(origin, fitted)
+        shift = np.hypot(*(refined[:2] - pose[:2]))
+        accepted = used >= cfg.min_valid_beams and shift <= cfg.refine_max_shift
+        diagnostics["refined"] = bool(accepted)
+        return refined if accepted else pose
 
     def _drop_short(self, pose: np.ndarray, beams: np.ndarray) -> tuple[np.ndarray, int]:
         """``beams`` less those ending short of the map's wall seen from ``pose``, and their
