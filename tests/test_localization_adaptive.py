@@ -14,6 +14,7 @@ from slamcore.engine._localization_kernels import (
     kld_draw,
     kld_limit,
     likelihood_field_log_weights,
+    refine_pose,
     short_beams,
 )
 from slamcore.engine.adaptive_mcl import KldSampler, LikelihoodAverages, localization_score
@@ -179,6 +180,31 @@ def test_hit_fraction_and_short_beams_in_a_room():
     short = np.empty(4, dtype=np.bool_)
     assert short_beams(pose, np.zeros(2), points, distance, 0.1, 0.3, short) == 2
     assert short.tolist() == [False, False, True, True]
+
+
+def test_refine_pose_fits_a_room_scan_back_onto_the_walls():
+    grid = _room(resolution=0.05)
+    distance = distance_field(grid, 2.0)
+    # end points on the four walls (the room's inner faces at 0.05 and 8.05 m), seen from the
+    # true pose (4.0, 3.0, 0.1) in the grid frame
+    angles = np.linspace(-np.pi, np.pi, 180, endpoint=False)
+    true = np.array([4.0, 3.0, 0.1])
+    directions = np.column_stack((np.cos(angles + true[2]), np.sin(angles + true[2])))
+    with np.errstate(divide="ignore"):
+        tx = np.where(directions[:, 0] > 0, (8.05 - true[0]) / directions[:, 0],
+                      (0.05 - true[0]) / directions[:, 0])  # fmt: skip
+        ty = np.where(directions[:, 1] > 0, (8.05 - true[1]) / directions[:, 1],
+                      (0.05 - true[1]) / directions[:, 1])  # fmt: skip
+    ranges = np.minimum(np.abs(tx), np.abs(ty))
+    points = np.column_stack((ranges * np.cos(angles), ranges * np.sin(angles)))
+    fitted = np.empty(3)
+    start = true + np.array([0.04, -0.03, 0.02])
+    used = refine_pose(start, points, distance, 0.05, 2.0, 0.1, 10, fitted)
+    assert used > 150
+    np.testing.assert_allclose(fitted, true, atol=0.01)
+    # no end point near a wall: the pose is kept
+    assert refine_pose(start, points * 0.5, distance, 0.05, 2.0, 0.1, 10, fitted) == 0
+    np.testing.assert_array_equal(fitted, start)
 
 
 def _reference_beam_skip(poses, points, distance, resolution, sigma, z_hit, z_rand, far,

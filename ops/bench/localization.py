@@ -18,7 +18,8 @@ true map (``World.to_occupancy_grid()``). Cases:
 - ``global``: ``--starts`` random starts on the route of each of ``gen:office``,
   ``gen:hospital_wing`` and ``gen:ring`` (world seeds ``--world-seeds``; 0-19 were for tuning),
   no initial pose; success = every scan from 5 to 6 m of travel within 0.2 m and 5 degrees;
-- ``kidnap``: ``--kidnaps`` trials on the hospital route: track from the true start, and after
+- ``kidnap``: ``--kidnaps`` trials on the routes of ``--kidnap-worlds`` (default the hospital;
+  ``gen:KIND:SEED`` works): track from the true start, and after
   ``KIDNAP_AFTER_M`` the particle cloud is moved as a whole to a random free pose at least
   10 m away (the same as carrying the robot away unannounced); success = every scan from 5 to
   6 m of travel after it within 0.2 m and 5 degrees; also the time (scan stamps) until the
@@ -219,9 +220,9 @@ def global_starts(kind: str, world_seed: int, starts: int, seed: int) -> dict:
     }
 
 
-def kidnaps(trials: int, seed: int) -> dict:
-    """Kidnapping trials on the hospital route (see the module docstring)."""
-    base = make_world("hospital", seed=0)
+def kidnaps(trials: int, seed: int, world_name: str = "hospital") -> dict:
+    """Kidnapping trials on a world's route (see the module docstring)."""
+    base = make_world(world_name, seed=0)
     grid = base.to_occupancy_grid()
     rng = np.random.default_rng([seed, 0x1D])
     successes, score_delays = 0, []
@@ -245,6 +246,7 @@ def kidnaps(trials: int, seed: int) -> dict:
         score_delays.append(state["delay"])
     delays = np.array(score_delays)
     return {
+        "world": world_name,
         "trials": trials,
         "success": successes / trials,
         "score_below_0.5_within_1s": float(np.mean(delays <= 1.0)),
@@ -285,6 +287,7 @@ def main() -> None:
     parser.add_argument("--starts", type=int, default=20)
     parser.add_argument("--kidnaps", type=int, default=30)
     parser.add_argument("--world-seeds", type=int, nargs="+", default=[20])
+    parser.add_argument("--kidnap-worlds", nargs="+", default=["hospital"])
     args = parser.parse_args()  # fmt: skip
     tracked = [
         tracking(case, args.seed, args.max_scans, args.clutter)
@@ -312,12 +315,14 @@ def main() -> None:
                 print(f"| {r['world']} | {r['starts']} | {r['success']:.2f} "
                       f"| {r['converged_median_m']:.1f} |", flush=True)  # fmt: skip
     if "kidnap" in args.cases:
-        r = kidnaps(args.kidnaps, args.seed)
-        print("\n| trials | recovered (0.2 m, 5 deg at 5-6 m after) | score < 0.5 within 1 s "
-              "| median time to score < 0.5 s |")  # fmt: skip
-        print("| --- | --- | --- | --- |")
-        print(f"| {r['trials']} | {r['success']:.2f} | {r['score_below_0.5_within_1s']:.2f} "
-              f"| {r['score_delay_median_s']:.2f} |")  # fmt: skip
+        print("\n| world | trials | recovered (0.2 m, 5 deg at 5-6 m after) "
+              "| score < 0.5 within 1 s | median time to score < 0.5 s |")  # fmt: skip
+        print("| --- | --- | --- | --- | --- |")
+        for world_name in args.kidnap_worlds:
+            r = kidnaps(args.kidnaps, args.seed, world_name)
+            print(f"| {r['world']} | {r['trials']} | {r['success']:.2f} "
+                  f"| {r['score_below_0.5_within_1s']:.2f} "
+                  f"| {r['score_delay_median_s']:.2f} |", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
