@@ -169,3 +169,64 @@ def test_the_score_streams_with_the_pose_and_is_a_metric_and_an_alarm(office_run
         mapping = client.post("/api/v1/sessions", json={"robot_id": "map-1"}).json()
         assert mapping["pose"] is None  # a mapping session has no score (and no series)
         assert f'slam_session_localization_score{{session="{mapping["id"]}"}}' not in metrics
+
+
+def test_one_call_finishes_mapping_saves_the_map_and_localizes_on_it_from_the_pose(tmp_path):
+    world = make_world("office", seed=0)
+    sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=6)
+    with running_server(tmp_path / "data") as server, server.client() as client:
+        body = {"robot_id": "ward-1", "laser": sim.laser_spec.to_dict(),
+                "config": {"filter": {"particles": 10}}}  # fmt: skip
+        session_id = client.post("/api/v1/sessions", json=body).json()["id"]
+        base = f"/api/v1/sessions/{session_id}"
+        early = client.post(f"{base}/localize", json={"map_name": "too-early"})
+        assert early.status_code == 409 and early.json()["field"] == "pose"
+        odometry, errors, switched, before, scores = [], [], None, None, []
+        for event in sim.stream():
+            if event.kind == "odom":
+                o = event.message
+                odometry.append({"timestamp": o.timestamp, "x": o.x, "y": o.y, "theta": o.theta})
+                continue
+            if event.kind != "scan":
+                continue
+            assert client.post(f"{base}/odometry", json=odometry).status_code == 200
+            odometry = []
+            scan = {"timestamp": event.message.timestamp,
+                    "ranges": _json_ranges(event.message.ranges)}  # fmt: skip
+            response = client.post(f"{base}/scans?wait=true", json=scan)
+            assert response.status_code == 200, response.text
+            pose = response.json()["poses"][0]
+            truth = event.true_pose
+            if switched is None and len(errors) == 150:
+                before = pose
+                bad = client.post(f"{base}/localize", json={"map_name": "ward",
+                                  "config": {"localization": {"kld_z": -1}}})  # fmt: skip
+                assert bad.status_code == 422 and "kld_z" in bad.text
+                response = client.post(f"{base}/localize", json={"map_name": "ward"})
+                assert response.status_code == 200, response.text
+                switched = response.json()
+            errors.append(math.hypot(pose["x"] - truth.x, pose["y"] - truth.y))
+            scores.append(pose["localizationScore"])
+            if len(errors) >= 250:
+                break
+        assert switched["id"] == session_id and switched["mode"] == "localization"
+        saved = client.get(f"/api/v1/maps/{switched['map_id']}").json()
+        assert saved["name"] == "ward"
+        first = client.get(base).json()
+        assert first["mode"] == "localization" and first["pose"]["positionInitialized"] is True
+        # the localizer starts where mapping left off and keeps tracking on the saved map
+        mapping_error = np.array(errors[100:150])
+        localization_error = np.array(errors[151:])
+        assert abs(np.mean(localization_error[:10]) - mapping_error[-1]) < 0.15, before
+        assert localization_error.max() < mapping_error.max() + 0.15
+        assert all(score is None for score in scores[:151])  # mapping does not score itself
+        # measured: mean 0.90 over the first 20 scans, 0.78 over all 99; the robot drives on into
+        # rooms that mapping had not seen yet, where fewer beams hit the saved map's walls
+        assert np.mean(scores[151:171]) > 0.7, scores[151:171]
+        again = client.post(f"{base}/localize", json={"map_name": "ward-2"})
+        assert again.status_code == 409 and again.json()["field"] == "mode"
+        other = client.post("/api/v1/sessions", json={"robot_id": "ward-2"}).json()
+        taken = client.post(f"/api/v1/sessions/{other['id']}/localize", json={"map_name": "ward"})
+        assert taken.status_code == 409  # no pose yet, or the name: both refused before any change
+        missing = client.post("/api/v1/sessions/nope/localize", json={"map_name": "x"})
+        assert missing.status_code == 404

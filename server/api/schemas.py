@@ -147,6 +147,22 @@ class InitialPoseIn(Strict):
     theta: Finite = 0.0
 
 
+class LocalizationHandover(Strict):
+    """Finish mapping: save the map under ``map_name``, go on localizing on it from the pose."""
+
+    map_name: Name = Field(description="Name of the saved map (ROS YAML + PGM).")
+    config: dict[str, Any] = Field(
+        default_factory=dict, description='Localization overrides: {"localization": {...}}.'
+    )
+    sigma_xy: float = Field(
+        0.1, gt=0, le=10, allow_inf_nan=False, description="Spread of the particles about the "
+        "mapping pose, m.",
+    )  # fmt: skip
+    sigma_theta: float = Field(
+        0.05, gt=0, le=3.2, allow_inf_nan=False, description="... and in heading, rad."
+    )
+
+
 class InitialPoseSet(InitialPoseIn):
     """A new pose estimate for a running localization session (RViz's "2D Pose Estimate")."""
 

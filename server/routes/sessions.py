@@ -14,6 +14,7 @@ from server.api.schemas import (
     ImuBody,
     IngestResult,
     InitialPoseSet,
+    LocalizationHandover,
     OdometryBody,
     PosePublic,
     ScanBody,
@@ -122,6 +123,52 @@ async def start_global_localization(session_id: str, manager: ManagerDep, princi
     _require_localization(session)
     await _call_engine(session, engine_io.start_global_localization)
     return session.public()
+
+
+@router.post(
+    "/sessions/{session_id}/localize",
+    response_model=SessionPublic,
+    responses=problems(400, 404, 409, 503),
+)
+async def localize_on_saved_map(
+    session_id: str,
+    body: LocalizationHandover,
+    manager: ManagerDep,
+    maps: MapsDep,
+    principal: Operator,
+):
+    """Finish a mapping session: save its map, then localize on it from the current pose.
+
+    The session keeps its id and robot: the robot goes on sending odometry and scans to the
+    same URLs (messages sent while it switches get 404). 409 naming ``mode`` unless the session
+    maps, naming ``name`` when the map name is taken; 409 naming ``pose`` before its first pose.
+    """
+    session = manager.get(session_id)
+    if session.mode != "mapping":
+        raise Conflict(f"session {session.id} is in {session.mode} mode, not mapping", "mode")
+    if session.estimate is None:
+        raise Conflict("the session has no pose yet: send scans first", "pose")
+    try:
+        engine_io.check_localization_config(body.config)
+    except ValidationError as exc:
+        raise config_error(exc, ("body", "config")) from None
+    meta = await save_session_map(session, maps, body.map_name)
+    try:
+        laser = await asyncio.wrap_future(session.call(lambda engine: engine.laser))
+    except QueueClosed:
+        raise Conflict("session is stopping") from None
+    pose = session.estimate.pose  # the newest estimate, after every queued scan
+    grid = await asyncio.to_thread(maps.load_grid, meta["id"])
+    robot_id, seed, owner = session.robot_id, session.seed, session.owner
+    await asyncio.to_thread(manager.remove, session_id, True)
+    create = partial(manager.create, robot_id, "localization", body.config, laser, seed,
+                     session_id=session_id, map_grid=grid, map_id=meta["id"],
+                     initial_pose=pose, owner=owner)  # fmt: skip
+    localizing = await asyncio.to_thread(create)
+    reset = partial(engine_io.set_initial_pose, pose=pose, sigma_xy=body.sigma_xy,
+                    sigma_theta=body.sigma_theta)  # fmt: skip
+    await _call_engine(localizing, reset)
+    return localizing.public()
 
 
 def _require_localization(session: Session) -> None:
