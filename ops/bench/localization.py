@@ -136,7 +136,10 @@ def _summary(rows: np.ndarray, times: np.ndarray, update_times: np.ndarray) -> d
     else:
         converged_m = math.inf
     scored = rows[rows[:, 0] >= converged_m + SETTLE_M]
+    after_start = rows[rows[:, 0] >= SETTLE_M]
     out = {
+        "rmse_all_m": float(np.sqrt(np.mean(after_start[:, 1] ** 2))),
+        "max_all_m": float(after_start[:, 1].max()),
         "scans": int(rows.shape[0]),
         "driven_m": float(rows[-1, 0]),
         "converged_after_m": converged_m,
@@ -282,6 +285,13 @@ def main() -> None:
         choices=["tracking", "tracking_no_slip", "clutter", "global", "kidnap"],
     )
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--tracking-seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="simulator seeds of the tracking cases (default: --seed)",
+    )
     parser.add_argument("--max-scans", type=int, default=None)
     parser.add_argument("--clutter", type=int, default=120)
     parser.add_argument("--starts", type=int, default=20)
@@ -290,18 +300,21 @@ def main() -> None:
     parser.add_argument("--kidnap-worlds", nargs="+", default=["hospital"])
     args = parser.parse_args()  # fmt: skip
     tracked = [
-        tracking(case, args.seed, args.max_scans, args.clutter)
+        tracking(case, seed, args.max_scans, args.clutter)
         for case in args.cases
         if case in ("tracking", "tracking_no_slip", "clutter")
+        for seed in (args.tracking_seeds or [args.seed])
     ]
     if tracked:
-        print("| case | seed | scans | driven m | beams unexplained | RMSE m | max m | heading "
-              "RMSE deg | score > 0.8 | score p5 | particles mean / max | scan p50 / p99 ms "
+        print("| case | seed | scans | driven m | beams unexplained | RMSE / max m from 2 m "
+              "| converged after m | RMSE / max m after | heading RMSE deg | score > 0.8 "
+              "| score p5 | particles mean / max | scan p50 / p99 ms "
               "| update p99 ms |")  # fmt: skip
-        print("| --- " * 13 + "|")
+        print("| --- " * 14 + "|")
         for r in tracked:
             print(f"| {r['case']} | {r['seed']} | {r['scans']} | {r['driven_m']:.0f} "
-                  f"| {r['unexplained']:.2f} | {r['rmse_m']:.3f} | {r['max_m']:.3f} "
+                  f"| {r['unexplained']:.2f} | {r['rmse_all_m']:.3f} / {r['max_all_m']:.3f} "
+                  f"| {r['converged_after_m']:.1f} | {r['rmse_m']:.3f} / {r['max_m']:.3f} "
                   f"| {r['heading_rmse_deg']:.2f} | {r['score_above_0.8']:.2f} "
                   f"| {r['score_p5']:.2f} | {r['particles_mean']:.0f} / {r['particles_max']} "
                   f"| {r['scan_p50_ms']:.2f} / {r['scan_p99_ms']:.2f} "
