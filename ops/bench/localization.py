@@ -91,14 +91,16 @@ def tracking(case: str, seed: int, max_scans: int | None, clutter: int) -> dict:
     localizer = build_localizer(grid, config, sim.laser_spec, seed, initial_pose=initial)
     distance = distance_field(grid, 2.0) if case == "clutter" else None
     rows, times, update_times, scores, counts, unexplained = [], [], [], [], [], []
+    cpu_times = []
     driven, previous = 0.0, None
     for event in sim.stream():
-        tick = time.perf_counter()
+        tick, cpu_tick = time.perf_counter(), time.thread_time()
         estimate = feed(localizer, event.message)
         elapsed = time.perf_counter() - tick
         if event.kind != "scan":
             continue
         times.append(elapsed)
+        cpu_times.append(time.thread_time() - cpu_tick)
         if estimate.updated:
             update_times.append(elapsed)
         truth = event.true_pose
@@ -119,6 +121,7 @@ def tracking(case: str, seed: int, max_scans: int | None, clutter: int) -> dict:
         "case": case,
         "seed": seed,
         "score_above_0.8": float(np.mean(scores > 0.8)),
+        "cpu_p99_ms": float(np.percentile(cpu_times, 99) * 1e3),
         "score_p5": float(np.percentile(scores, 5)),
         "particles_mean": float(counts.mean()),
         "particles_max": int(counts.max()),
@@ -309,8 +312,8 @@ def main() -> None:
         print("| case | seed | scans | driven m | beams unexplained | RMSE / max m from 2 m "
               "| converged after m | RMSE / max m after | heading RMSE deg | score > 0.8 "
               "| score p5 | particles mean / max | scan p50 / p99 ms "
-              "| update p99 ms |")  # fmt: skip
-        print("| --- " * 14 + "|")
+              "| update p99 ms | scan CPU p99 ms |")  # fmt: skip
+        print("| --- " * 15 + "|")
         for r in tracked:
             print(f"| {r['case']} | {r['seed']} | {r['scans']} | {r['driven_m']:.0f} "
                   f"| {r['unexplained']:.2f} | {r['rmse_all_m']:.3f} / {r['max_all_m']:.3f} "
@@ -318,7 +321,7 @@ def main() -> None:
                   f"| {r['heading_rmse_deg']:.2f} | {r['score_above_0.8']:.2f} "
                   f"| {r['score_p5']:.2f} | {r['particles_mean']:.0f} / {r['particles_max']} "
                   f"| {r['scan_p50_ms']:.2f} / {r['scan_p99_ms']:.2f} "
-                  f"| {r['update_p99_ms']:.2f} |", flush=True)  # fmt: skip
+                  f"| {r['update_p99_ms']:.2f} | {r['cpu_p99_ms']:.2f} |", flush=True)  # fmt: skip
     if "global" in args.cases:
         print("\n| world | starts | success (0.2 m, 5 deg at 5-6 m) | converged after (median) m |")
         print("| --- | --- | --- | --- |")
