@@ -272,9 +272,13 @@ def short_beams(pose, sensor, points, distance, resolution, margin, out):
 
 
 @njit(cache=True, nogil=True)
-def _bilinear_distance(distance, gx, gy, max_distance):
+def _bilinear_distance(distance, gx, gy, max_distance, inside):
     """Distance (m) and its gradient at grid-frame cell coordinates ``(gx, gy)`` (cells, the
-    centre of cell (row, col) at ``(col, row)``), bilinear between the four nearest centres."""
+    centre of cell (row, col) at ``(col, row)``), bilinear between the four nearest centres.
+
+    Wall cells (distance 0) count as ``inside`` (m, negative: half a cell behind the face), so
+    that the interpolated distance is 0 on the wall's face, where beams end, and not half a cell
+    behind it."""
     height, width = distance.shape
     c0, r0 = int(math.floor(gx)), int(math.floor(gy))
     if c0 < 0 or r0 < 0 or c0 + 1 >= width or r0 + 1 >= height:
@@ -282,6 +286,10 @@ def _bilinear_distance(distance, gx, gy, max_distance):
     fx, fy = gx - c0, gy - r0
     d00, d01 = distance[r0, c0], distance[r0, c0 + 1]
     d10, d11 = distance[r0 + 1, c0], distance[r0 + 1, c0 + 1]
+    d00 = d00 if d00 > 0.0 else inside
+    d01 = d01 if d01 > 0.0 else inside
+    d10 = d10 if d10 > 0.0 else inside
+    d11 = d11 if d11 > 0.0 else inside
     value = (d00 * (1 - fx) + d01 * fx) * (1 - fy) + (d10 * (1 - fx) + d11 * fx) * fy
     dgx = (d01 - d00) * (1 - fy) + (d11 - d10) * fy
     dgy = (d10 - d00) * (1 - fx) + (d11 - d01) * fx
@@ -293,7 +301,7 @@ def refine_pose(pose, points, distance, resolution, max_distance, truncation, it
     """Gauss-Newton fit of base-frame end points (M, 2) to the distance field from ``pose`` (3,).
 
     Minimizes ``sum d(T(pose) p_j)^2`` over the end points within ``truncation`` (m) of a wall,
-    with the distance bilinear between cell centres. ``out`` (3,) gets the fitted pose (grid
+    with the distance bilinear between cell centres (negative inside walls). ``out`` (3,) gets the fitted pose (grid
     frame); returns the number of end points used in the last iteration (0: ``out = pose``).
 
     Notes
@@ -314,7 +322,7 @@ def refine_pose(pose, points, distance, resolution, max_distance, truncation, it
             qx = out[0] + c * px - s * py
             qy = out[1] + s * px + c * py
             d, ddx, ddy = _bilinear_distance(distance, qx * inv_res - 0.5, qy * inv_res - 0.5,
-                                             max_distance)  # fmt: skip
+                                             max_distance, -0.5 * resolution)  # fmt: skip
             if d > truncation:
                 continue
             ddx *= inv_res
