@@ -301,8 +301,9 @@ def refine_pose(pose, points, distance, resolution, max_distance, truncation, it
     """Gauss-Newton fit of base-frame end points (M, 2) to the distance field from ``pose`` (3,).
 
     Minimizes ``sum d(T(pose) p_j)^2`` over the end points within ``truncation`` (m) of a wall,
-    with the distance bilinear between cell centres (negative inside walls). ``out`` (3,) gets the fitted pose (grid
-    frame); returns the number of end points used in the last iteration (0: ``out = pose``).
+    with the distance bilinear between cell centres (negative inside walls). ``out`` (3,) gets
+    the fitted pose (grid frame); returns the number of end points used in the last iteration
+    (0: ``out = pose``).
 
     Notes
     -----
