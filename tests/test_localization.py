@@ -156,7 +156,9 @@ def test_filter_updates_only_after_the_robot_moved_update_min_d():
         updates.append(localizer.add_scan(_room_scan(float(i), x, 0.5, 0.0)).updated)
     assert updates == [True, False, False, False, True] + [False] * 3 + [True] + [False] * 3
     estimate = localizer.add_scan(_room_scan(12.0, x, 0.5, 0.0))
-    assert abs(estimate.x - x) < 0.05 and abs(estimate.y - 0.5) < 0.05
+    # within 0.08 m: the distance fit puts walls at the wall cells' centres (maps built from
+    # scans), half a 0.1 m cell behind this drawn room's faces
+    assert abs(estimate.x - x) < 0.08 and abs(estimate.y - 0.5) < 0.05
 
 
 def test_zero_motion_keeps_the_pose_and_does_not_update():
@@ -224,7 +226,7 @@ def test_checkpoint_round_trip_keeps_the_filter(tmp_path):
     np.testing.assert_array_equal(loaded.grid.log_odds, localizer.grid.log_odds)
     loaded.add_odometry(Odometry.create(6.0, 0.6, 0.0, 0.0))
     estimate = loaded.add_scan(_room_scan(6.0, -0.4, 0.5, 0.0))
-    assert abs(estimate.x + 0.4) < 0.05 and abs(estimate.y - 0.5) < 0.05
+    assert abs(estimate.x + 0.4) < 0.08 and abs(estimate.y - 0.5) < 0.05  # 0.08: see above
 
 
 def test_the_map_is_fixed_and_reported_once():

@@ -271,6 +271,15 @@ def short_beams(pose, sensor, points, distance, resolution, margin, out):
     return count
 
 
+WALL_DEPTH = 0.0
+"""The distance fit counts wall cells as this many cells inside the wall (m: -WALL_DEPTH *
+resolution). 0 puts the zero of the interpolated distance at the wall cells' centres: in a map
+built from scans, beams end inside the wall cells, at their centres on average; on a drawn map
+(simulated worlds, imported plans) they end on the faces, half a cell nearer. Measured: 0.5 (the
+faces) gave hospital tracking 0.014 m but Intel 0.071 m, 0.25 Intel 0.063 m, 0 hospital
+0.018 m and Intel 0.053 m; maps in service are built from scans."""
+
+
 @njit(cache=True, nogil=True)
 def _bilinear_distance(distance, gx, gy, max_distance, inside):
     """Distance (m) and its gradient at grid-frame cell coordinates ``(gx, gy)`` (cells, the
@@ -323,7 +332,7 @@ def refine_pose(pose, points, distance, resolution, max_distance, truncation, it
             qx = out[0] + c * px - s * py
             qy = out[1] + s * px + c * py
             d, ddx, ddy = _bilinear_distance(distance, qx * inv_res - 0.5, qy * inv_res - 0.5,
-                                             max_distance, -0.5 * resolution)  # fmt: skip
+                                             max_distance, -WALL_DEPTH * resolution)  # fmt: skip
             if d > truncation:
                 continue
             ddx *= inv_res
