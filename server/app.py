@@ -4,25 +4,30 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import re
 import threading
 from contextlib import asynccontextmanager
 from importlib import resources
 from pathlib import Path
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api.auth import TokenAuth
 from server.api.limits import BodyLimitMiddleware
 from server.api.metrics import Metrics
 from server.errors import ServiceError
+from server.features.fleet import Fleet
 from server.features.jobs import JobManager
 from server.features.orders import TRACK_PERIOD_S, OrderBook
+from server.features.places import PlaceBook
 from server.features.retention import Retention
 from server.features.viewer3d import Viewer3D
-from server.routes import jobs, live, maps, ops, orders, sessions
+from server.routes import fleet, jobs, live, maps, ops, orders, places, sessions
 from server.sessions.ingest_queue import QueueClosed
 from server.sessions.manager import SessionManager
 from server.sessions.warmup import warm_up
@@ -93,7 +98,12 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         app.state.store, app.state.metrics, app.state.manager = store, metrics, manager
         app.state.maps, app.state.jobs = map_store, job_manager
         app.state.orders = OrderBook(store, manager)
-        tracker = asyncio.create_task(_track_orders(app.state.orders))
+        app.state.places = PlaceBook(store, map_store)
+        app.state.fleet = Fleet(
+            store, app.state.places, manager, settings.order_dwell_s,
+            settings.min_localization_score,
+        )  # fmt: skip
+        tracker = asyncio.create_task(_track_orders(app.state.orders, app.state.fleet))
         housekeeping = [asyncio.create_task(_every(SWEEP_PERIOD_S, job_manager.sweep, "job sweep"))]
         if settings.session_idle_timeout_s > 0:
             period = min(settings.session_idle_timeout_s / 4, IDLE_CHECK_MAX_PERIOD_S)
@@ -147,17 +157,42 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         upload_limit=settings.upload_limit_bytes,
     )
     _add_error_handlers(app)
-    for module in (sessions, live, maps, jobs, orders, ops):
+    for module in (sessions, live, maps, places, jobs, orders, fleet, ops):
         app.include_router(module.router)
     _add_dashboard(app)
+    _declare_bearer(app)
     return app
 
 
-async def _track_orders(book: OrderBook) -> None:
+def _declare_bearer(app: FastAPI) -> None:
+    """Declare the bearer token in the OpenAPI document, on every route that answers 401.
+
+    The routes read the token themselves (``server.api.auth``: header or ``?token=``), so
+    FastAPI does not know about it; declaring it lets clients and API testers send it.
+    """
+    build = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = build()
+            schema.setdefault("components", {})["securitySchemes"] = {
+                "bearer": {"type": "http", "scheme": "bearer"}
+            }
+            for operations in schema["paths"].values():
+                for operation in operations.values():
+                    if "401" in operation.get("responses", {}):
+                        operation["security"] = [{"bearer": []}]
+        return app.openapi_schema
+
+    app.openapi = openapi
+
+
+async def _track_orders(book: OrderBook, fleet: Fleet) -> None:
     while True:
         await asyncio.sleep(TRACK_PERIOD_S)
         try:
             book.track()
+            await asyncio.to_thread(fleet.tick)
         except Exception as exc:  # tracking must outlive any bad record
             log.warning("order tracking failed: %r", exc)
 
@@ -175,7 +210,23 @@ async def _every(period_s: float, work, what: str) -> None:
 def _add_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(ServiceError)
     async def service_error(request: Request, exc: ServiceError):
+        if exc.status_code == 422:  # every 422 has one shape, the schema's HTTPValidationError
+            loc = ["body", *(exc.field.split(".") if exc.field else [])]
+            detail = [{"loc": loc, "msg": exc.message, "type": "value_error"}]
+            return JSONResponse({"detail": detail, "field": exc.field}, 422)
         return JSONResponse({"detail": exc.message, "field": exc.field}, exc.status_code)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException):
+        if exc.status_code == 400 and exc.detail == BODY_PARSE_ERROR:
+            # A body that is not UTF-8 fails before FastAPI's JSON parse: the same 422.
+            detail = [{"loc": ["body"], "msg": "JSON decode error", "type": "json_invalid"}]
+            return JSONResponse({"detail": detail, "field": None}, 422)
+        allowed = _allowed_methods(request) if exc.status_code == 405 else []
+        if allowed:
+            headers = dict(exc.headers or {}) | {"Allow": ", ".join(allowed)}
+            exc = StarletteHTTPException(405, exc.detail, headers)
+        return await http_exception_handler(request, exc)
 
     @app.exception_handler(SensorDataError)
     async def sensor_error(request: Request, exc: SensorDataError):
@@ -194,6 +245,35 @@ def _add_error_handlers(app: FastAPI) -> None:
         first = errors[0]["loc"] if errors else []
         field = ".".join(str(part) for part in first[1:]) or None
         return JSONResponse({"detail": errors, "field": field}, 422)
+
+
+BODY_PARSE_ERROR = "There was an error parsing the body"
+"""FastAPI's 400 detail for a JSON body it could not decode (e.g. not UTF-8)."""
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """The methods of the path's most specific OpenAPI path (Starlette names one route's).
+
+    Most specific: the fewest parameters, then the most literal characters, so that
+    ``/jobs/upload`` is not taken for ``/jobs/{job_id}``, nor ``/maps/1.pgm`` for ``/maps/{id}``.
+    """
+    paths = getattr(request.app.state, "path_methods", None)
+    if paths is None:
+        paths = []
+        for template, operations in request.app.openapi()["paths"].items():
+            pattern = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
+            methods = {method.upper() for method in operations}
+            if "GET" in methods:
+                methods.add("HEAD")
+            literal = re.sub(r"\{[^/]+?\}", "", template)
+            specificity = (template.count("{"), -len(literal))
+            paths.append((specificity, re.compile(f"^{pattern}$"), methods))
+        request.app.state.path_methods = sorted(paths, key=lambda entry: entry[0])
+    path = request.url.path
+    matching = [(rank, methods) for rank, pattern, methods in paths if pattern.match(path)]
+    if not matching:  # a route outside the OpenAPI document (the dashboard page)
+        return []
+    return sorted({m for rank, methods in matching if rank == matching[0][0] for m in methods})
 
 
 def _add_dashboard(app: FastAPI) -> None:

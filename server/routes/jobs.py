@@ -9,13 +9,13 @@ import uuid
 from pathlib import Path
 from typing import Annotated, BinaryIO
 
-from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
+from fastapi import APIRouter, File, Form, UploadFile, status
 from fastapi.responses import FileResponse
 from pydantic import ValidationError
 
 from server.api.auth import OperatorBeforeBodyRoute
 from server.api.schemas import JobCreate, JobPublic, JobsPublic, problems
-from server.errors import BadInput, NotFound, ServiceError, TooLarge
+from server.errors import BadInput, NotFound, ServiceError, TooLarge, Unprocessable
 from server.routes.deps import JobsDep, MapsDep, Operator, SettingsDep, Viewer, config_error
 from server.sessions import engine_io
 from server.storage.files import TEMP_PREFIX, resolve_under
@@ -23,7 +23,7 @@ from slamcore.types import Pose2D
 
 router = APIRouter(prefix="/api/v1", tags=["jobs"], responses=problems(401, 403))
 
-LOG_SUFFIXES = (".log", ".clf", ".carmen", ".gz", ".txt")
+LOG_SUFFIXES = (".log", ".clf", ".carmen", ".gz", ".txt", ".bag", ".db3", ".mcap")
 UPLOAD_CHUNK = 1 << 20
 
 
@@ -108,7 +108,7 @@ async def upload_job(
     except ValueError as exc:
         if isinstance(exc, ValidationError):
             raise config_error(exc, ("body", "options")) from None
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"options: {exc}") from None
+        raise Unprocessable(f"options: {exc}", "options") from None
     _check_config(body.config, body.mode)
     target = await _localization_target(body, maps)
     name = Path(file.filename or "log").name

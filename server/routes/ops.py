@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response, status
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, PlainTextResponse
 from prometheus_client import CONTENT_TYPE_LATEST
 
-from server.api.schemas import ConfigPublic, LogsPublic, problems
+from server.api.schemas import ConfigPublic, LogsPublic, json_problems, problems
 from server.routes.deps import SettingsDep, Viewer
 from server.routes.jobs import LOG_SUFFIXES
 from server.storage.files import is_inside
@@ -30,9 +30,14 @@ async def readyz(request: Request):
     return JSONResponse(body, status_code=status.HTTP_200_OK if ready else 503)
 
 
-@router.get("/metrics")
-async def metrics(request: Request):
-    """Prometheus text format."""
+@router.get(
+    "/metrics",
+    response_class=PlainTextResponse,
+    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}}
+    | json_problems(401, 403),
+)
+async def metrics(request: Request, principal: Viewer):
+    """Prometheus text format (a viewer or operator token when tokens are set)."""
     return Response(request.app.state.metrics.render(), media_type=CONTENT_TYPE_LATEST)
 
 

@@ -14,6 +14,7 @@ from server.errors import BadInput, Conflict, NotFound, TooMany, Unavailable
 from server.sessions import engine_io
 from server.sessions.engine_io import Engine
 from server.sessions.publisher import Rates
+from server.sessions.rate_limit import RateLimits
 from server.sessions.session import Session
 from server.settings import Settings
 from server.storage.files import atomic_directory
@@ -76,6 +77,15 @@ class SessionManager:
             checkpoint_interval_s=s.checkpoint_interval_s,
         )
 
+    def _rate_limits(self) -> RateLimits:
+        s = self.settings
+        return RateLimits(
+            scan_hz=s.max_scan_rate_hz,
+            odometry_hz=s.max_odometry_rate_hz,
+            imu_hz=s.max_imu_rate_hz,
+            burst_s=s.rate_burst_s,
+        )
+
     def create(
         self,
         robot_id: str,
@@ -134,11 +144,12 @@ class SessionManager:
             owner=owner,
             memory_cap_mb=self.settings.session_memory_mb if mode == "mapping" else None,
             max_time_jump_s=self.settings.max_time_jump_s if job_id is None else None,
+            rate_limits=self._rate_limits() if job_id is None else None,
         )
         session.map_id = map_id
         with self._lock:
             if session.id in self._sessions:
-                raise BadInput(f"session {session.id} is already live", "session_id")
+                raise Conflict(f"session {session.id} is already live", "session_id")
             self._admit(robot_id, mode, exclusive, owner)  # again: the engine took a while
             self._sessions[session.id] = session
         if persist:
@@ -267,7 +278,7 @@ class SessionManager:
             raise NotFound(f"no stored session {session_id!r}", "session_id")
         with self._lock:
             if session_id in self._sessions:
-                raise BadInput(f"session {session_id} is already live", "session_id")
+                raise Conflict(f"session {session_id} is already live", "session_id")
         path = self._find_checkpoint(session_id)
         if path is None:
             raise NotFound(f"session {session_id} has no checkpoint yet", "session_id")

@@ -164,6 +164,23 @@ class MatcherConfig(_Section):
     max_score_points: int = Field(
         90, ge=0, description="end points used for score and likelihood (0 = all) [lskip]"
     )
+    sampling: Literal["even", "normal_space"] = Field(
+        "even",
+        description=(
+            "how those end points are picked: even (over the scan) or normal_space (as many per "
+            "surface-normal direction: keeps a corridor's few end-wall and recess points)"
+        ),
+    )
+    degenerate_ratio: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description=(
+            "Gauss-Newton takes no step along a translation direction the scan does not "
+            "constrain (Hessian eigenvalue ratio at most this; a corridor's axis keeps the "
+            "odometry; Zhang, Kaess and Singh 2016); 0 = off"
+        ),
+    )
     likelihood_model: Literal["surface", "field"] = Field(
         "surface", description="scan likelihood: surface (occupancy surface) or field (distance)"
     )

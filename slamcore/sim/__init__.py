@@ -14,6 +14,7 @@ or ``NaN`` (dropout). See :mod:`slamcore.sim.simulator` and :mod:`slamcore.sim.s
 """
 
 from slamcore.sim.clutter import add_clutter
+from slamcore.sim.hospital import hospital_places
 from slamcore.sim.mapfile import world_from_ros_map
 from slamcore.sim.robot import DriveLimits
 from slamcore.sim.sensors import (
@@ -42,6 +43,7 @@ __all__ = [
     "SlipEvent",
     "WORLD_NAMES",
     "World",
+    "hospital_places",
     "make_world",
     "world_from_ros_map",
 ]
