@@ -114,6 +114,17 @@ class PosePublic(BaseModel):
     elapsed_s: float | None = None
     latency_s: float | None = Field(None, description="Receive-to-pose time of this scan (s).")
     sensor_weights: dict[str, float | None] = Field(default_factory=dict)
+    localizationScore: float | None = Field(  # noqa: N815 (VDA 5050's name)
+        None,
+        description=(
+            "VDA 5050 localizationScore in [0, 1] (localization sessions; null when mapping): "
+            "fraction of beams ending on a mapped wall times a factor of the particle spread"
+        ),
+    )
+    positionInitialized: bool | None = Field(  # noqa: N815 (VDA 5050's name)
+        None,
+        description="VDA 5050 positionInitialized: the particles agree on one pose (localization)",
+    )
 
 
 class IngestResult(BaseModel):
@@ -137,6 +148,22 @@ class InitialPoseIn(Strict):
     x: Finite
     y: Finite
     theta: Finite = 0.0
+
+
+class LocalizationHandover(Strict):
+    """Finish mapping: save the map under ``map_name``, go on localizing on it from the pose."""
+
+    map_name: Name = Field(description="Name of the saved map (ROS YAML + PGM).")
+    config: dict[str, Any] = Field(
+        default_factory=dict, description='Localization overrides: {"localization": {...}}.'
+    )
+    sigma_xy: float = Field(
+        0.1, gt=0, le=10, allow_inf_nan=False, description="Spread of the particles about the "
+        "mapping pose, m.",
+    )  # fmt: skip
+    sigma_theta: float = Field(
+        0.05, gt=0, le=3.2, allow_inf_nan=False, description="... and in heading, rad."
+    )
 
 
 class InitialPoseSet(InitialPoseIn):
@@ -238,7 +265,9 @@ class SessionPublic(BaseModel):
         description=(
             "Problems that are not fatal, by topic: `laser_model` when the scans show a "
             "no-return code below the declared range_max (those readings are mapped as walls); "
-            "`memory` when the engine reached the session memory cap and shed particles."
+            "`memory` when the engine reached the session memory cap and shed particles; "
+            "`localization` while a localization session's localizationScore has stayed below "
+            "`localization.score_alarm` for `localization.score_alarm_s`."
         ),
     )
 
@@ -309,16 +338,40 @@ class JobCreate(Strict):
     relations_tolerance: Finite = Field(
         0.0, ge=0, le=10, description="Match relation ends to the nearest scan within this, s."
     )
-    config: dict[str, Any] = Field(default_factory=dict, description="EngineConfig overrides.")
+    config: dict[str, Any] = Field(
+        default_factory=dict,
+        description='EngineConfig overrides; for localization {"localization": {...}}.',
+    )
     speed: Speed = Field("max", description='"realtime", "max", or a time factor like 5.')
     seed: int = Field(0, ge=0, le=2**31 - 1)
     max_scans: int | None = Field(None, ge=1, description="Stop after this many scans.")
+    mode: Literal["mapping", "localization"] = Field(
+        "mapping",
+        description=(
+            "mapping: build a map (result: a new saved map); localization: localize on the "
+            "saved map map_id (result: the trajectory and its localization scores)"
+        ),
+    )
+    map_id: str | None = Field(None, description="The saved map a localization replay runs on.")
+    initial_pose: InitialPoseIn | None = Field(
+        None,
+        description="Localization: the base pose at the first scan (map frame); none = global.",
+    )
 
 
 class JobResult(BaseModel):
-    map_id: str | None = None
+    map_id: str | None = Field(
+        None, description="The map the job built (mapping) or localized on (localization)."
+    )
     trajectory: str | None = None
     metrics: dict[str, Any] | None = None
+    localization: dict[str, float | int | None] | None = Field(
+        None,
+        description=(
+            "Localization replays: scans, score_mean, score_min, score_p5, fraction_above_0_8, "
+            "relocalizations (localizationScore over the log)"
+        ),
+    )
 
 
 class JobPublic(BaseModel):
