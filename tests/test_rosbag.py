@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 
@@ -297,6 +298,21 @@ def test_a_replay_job_runs_a_bag_from_the_logs_folder(drive, tmp_path):
         final = _wait_finished(client, job.json()["id"])
     assert final["status"] == "done", final
     assert final["scans_done"] == 40
+
+
+def test_an_uploaded_bag_is_replayed_and_a_bag_without_scans_is_refused(drive, tmp_path):
+    _, paths = drive
+    options = json.dumps({"config": FAST_CONFIG, "max_scans": 30, "speed": "max"})
+    with running_server(tmp_path / "data") as server, server.client() as client:
+        files = {"file": ("ward.mcap", paths["bag"].read_bytes(), "application/octet-stream")}
+        job = client.post("/api/v1/jobs/upload", files=files, data={"options": options})
+        assert job.status_code == 201, job.text
+        final = _wait_finished(client, job.json()["id"])
+        assert final["status"] == "done" and final["scans_done"] == 30, final
+        junk = {"file": ("empty.mcap", b"not a bag at all", "application/octet-stream")}
+        refused = client.post("/api/v1/jobs/upload", files=junk, data={"options": options})
+        assert refused.status_code == 422, refused.text
+        assert refused.json()["field"] == "file" and "ROS bag" in refused.text
 
 
 def _wait_finished(client, job_id: str, timeout: float = 120.0) -> dict:

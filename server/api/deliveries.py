@@ -80,9 +80,9 @@ class PlanRequest(Strict):
 
 class PlanPublic(BaseModel):
     map_id: str
-    start: tuple[float, float]
-    goal: tuple[float, float]
-    waypoints: list[tuple[float, float]] = Field(description="Route from start to goal (m).")
+    start: Vertex
+    goal: Vertex
+    waypoints: list[Vertex] = Field(description="Route from start to goal (m).")
     length_m: float
     eta_s: float = Field(description="Driving time at the planner's nominal speed (s).")
     min_clearance_m: float = Field(description="Least distance from the route to an obstacle.")
@@ -191,7 +191,7 @@ class FleetOrderPublic(BaseModel):
     updated_at: float
     nodes: list[dict]
     edges: list[dict]
-    route: list[tuple[float, float]] = Field(default_factory=list)
+    route: list[Vertex] = Field(default_factory=list)
     errors: list[dict] = Field(default_factory=list)
 
 
@@ -218,7 +218,7 @@ class StatePublic(BaseModel):
     errors: list[dict]
     agvPosition: dict
     queue: list[str] = Field(description="Orders waiting for this robot, in order.")
-    route: list[tuple[float, float]] = Field(default_factory=list)
+    route: list[Vertex] = Field(default_factory=list)
 
 
 class StatesPublic(BaseModel):

@@ -28,6 +28,7 @@ from server.storage.maps import MapStore, write_tum
 from server.storage.store import Store
 from slamcore.eval import ate, score_relations
 from slamcore.io.carmen_format import CarmenFormatError, LogLimits, LogTooLarge, log_lines
+from slamcore.io.rosbag import BagFormatError, is_bag
 from slamcore.io.tum import read_tum
 
 log = logging.getLogger("slam.server")
@@ -201,8 +202,15 @@ class JobManager:
     def check_log(self, path: Path) -> None:
         """Read a log's lines within the limits: :class:`TooLarge` or :class:`Unprocessable`.
 
-        Blocking (reads the whole file): call it from a worker thread.
+        Blocking (reads the whole file): call it from a worker thread. A ROS bag is opened
+        instead and must hold the laser topic (the error lists what it holds).
         """
+        if is_bag(path):
+            try:
+                engine_io.laser_spec_from_log(path)
+            except (BagFormatError, OSError) as exc:
+                raise Unprocessable(f"not a usable ROS bag: {exc}", "file") from None
+            return
         try:
             for _ in log_lines(path, self.limits):
                 pass
