@@ -72,6 +72,11 @@ def test_robot_ingests_only_into_its_own_session(server, session_a):
     with server.client("robot-b-token") as robot_b:
         response = robot_b.post(f"/api/v1/sessions/{session_a}/scans", json=_scan(2))
         assert response.status_code == 403
+        # A session that does not exist answers the same: a robot token cannot probe ids.
+        missing = robot_b.post("/api/v1/sessions/no-such-session/scans", json=_scan(2))
+        assert (missing.status_code, missing.json()) == (403, response.json())
+        missing = robot_b.get("/api/v1/sessions/no-such-session/pose")
+        assert missing.status_code == 403
         assert robot_b.get("/api/v1/sessions").json() == {"sessions": []}
         own = robot_b.post("/api/v1/sessions", json={"robot_id": "robot-b", "config": FAST_CONFIG})
         assert own.status_code == 201

@@ -8,6 +8,7 @@ from fastapi import Depends, HTTPException, Request, status
 from pydantic import ValidationError
 
 from server.api.auth import Principal, principal_for_request, require_operator, require_viewer
+from server.errors import NotFound
 from server.features.jobs import JobManager
 from server.sessions.manager import SessionManager
 from server.sessions.session import Session
@@ -41,19 +42,35 @@ Operator = Annotated[Principal, Depends(require_operator)]
 
 
 def session_for_read(manager: SessionManager, session_id: str, principal: Principal) -> Session:
-    session = manager.get(session_id)
+    session = _session_or_forbidden(manager, session_id, principal, "read")
     if not principal.can_read_robot(session.robot_id):
         raise HTTPException(status.HTTP_403_FORBIDDEN, "this token may not read this session")
     return session
 
 
 def session_for_ingest(manager: SessionManager, session_id: str, principal: Principal) -> Session:
-    session = manager.get(session_id)
+    session = _session_or_forbidden(manager, session_id, principal, "send data to")
     if not principal.can_ingest(session.robot_id):
         raise HTTPException(
             status.HTTP_403_FORBIDDEN, "this token may not send data to this session"
         )
     return session
+
+
+def _session_or_forbidden(
+    manager: SessionManager, session_id: str, principal: Principal, verb: str
+) -> Session:
+    """The session; a token that may not read every session (a robot's) gets the same 403 for
+    a session that does not exist as for one that is not its own, so it cannot probe ids (the
+    ingest WebSocket answers both with 1008 the same way)."""
+    try:
+        return manager.get(session_id)
+    except NotFound:
+        if principal.can_read():
+            raise
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN, f"this token may not {verb} this session"
+        ) from None
 
 
 def config_error(exc: ValidationError, prefix: tuple[str, ...]) -> HTTPException:
