@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -323,3 +325,13 @@ def _wait_finished(client, job_id: str, timeout: float = 120.0) -> dict:
             return job
         time.sleep(0.1)
     raise AssertionError(f"job did not finish: {job}")
+
+
+def test_the_server_and_the_cli_load_rosbags_only_for_a_bag():
+    # rosbags costs about 8 MB of resident memory; CARMEN replays and the server go without it
+    code = (
+        "import sys, server.app, slamcore.cli, slamcore.engine.replay, slamcore.sim; "
+        "print(any(m.startswith('rosbags') for m in sys.modules))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "False", done.stdout + done.stderr

@@ -27,8 +27,8 @@ from server.storage.files import atomic_write_bytes
 from server.storage.maps import MapStore, write_tum
 from server.storage.store import Store
 from slamcore.eval import ate, score_relations
+from slamcore.io.bags import BagFormatError, is_bag
 from slamcore.io.carmen_format import CarmenFormatError, LogLimits, LogTooLarge, log_lines
-from slamcore.io.rosbag import BagFormatError, is_bag
 from slamcore.io.tum import read_tum
 
 log = logging.getLogger("slam.server")

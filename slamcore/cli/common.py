@@ -18,7 +18,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from slamcore.io.rosbag import BagTopics
+from slamcore.io.bags import BagTopics
 
 console = Console()
 err_console = Console(stderr=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import gzip
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.table import Table
@@ -31,9 +31,11 @@ from slamcore.eval.ate import ate
 from slamcore.eval.relations import score_relations
 from slamcore.grid import save_png, save_ros_map
 from slamcore.io import load_trajectory
-from slamcore.io.rosbag import BagReader, BagTopics, is_bag
-from slamcore.io.rosbag_writer import BagWriter
+from slamcore.io.bags import BagTopics, is_bag
 from slamcore.io.tum import write_tum
+
+if TYPE_CHECKING:
+    from slamcore.io.rosbag_writer import BagWriter
 
 
 def register(app: typer.Typer) -> None:
@@ -89,7 +91,11 @@ def replay(
     total = _count_scans(log, topics)
     if max_scans is not None:
         total = min(total, max_scans)
-    writer = None if bag_out is None else BagWriter(bag_out, topics)
+    writer = None
+    if bag_out is not None:
+        from slamcore.io.rosbag_writer import BagWriter  # rosbags costs 8 MB of RSS: only for bags
+
+        writer = BagWriter(bag_out, topics)
     with progress_bar() as bar:
         task = bar.add_task("replay", total=total, rate="")
         state = {"n": 0}
@@ -165,6 +171,8 @@ def _copier(writer: BagWriter, laser):
 
 def _count_scans(log: Path, topics: BagTopics) -> int:
     if is_bag(log):
+        from slamcore.io.rosbag import BagReader  # rosbags costs 8 MB of RSS: only for bags
+
         return BagReader(log, topics).topics[topics.scan][1]
     prefixes = ("FLASER", "RLASER", "RAWLASER", "ROBOTLASER")
     opener = gzip.open if log.suffix == ".gz" else open

@@ -22,9 +22,9 @@ from slamcore.cli.common import (
     friendly_errors,
     progress_bar,
 )
+from slamcore.io.bags import BagTopics, is_bag
 from slamcore.io.carmen import CarmenReader
 from slamcore.io.perturb import OdometryDrift, perturb_log
-from slamcore.io.rosbag import BagReader, BagTopics, is_bag
 
 
 def _join(values: set) -> str:
@@ -60,6 +60,8 @@ def info(
 
 def _bag_info(log: Path, topics: BagTopics) -> None:
     """A bag's topics (type, count), its tf tree and the laser that replay would use."""
+    from slamcore.io.rosbag import BagReader  # rosbags costs 8 MB of RSS: only for bags
+
     reader = BagReader(log, topics)
     table = Table(title=f"{log.name}")
     for column in ("topic", "type", "messages"):

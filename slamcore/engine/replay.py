@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from slamcore.engine.protocol import Engine, feed
+from slamcore.io.bags import BagTopics, is_bag
 from slamcore.io.carmen import LogLimits, read_log
-from slamcore.io.rosbag import BagReader, BagTopics, is_bag
 from slamcore.types import LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
 
 __all__ = ["ReplayStats", "replay_log", "log_records", "laser_spec_from_log"]
@@ -72,6 +72,8 @@ def log_records(
     bound the decompressed size and the line length (:class:`slamcore.io.carmen.LogLimits`).
     """
     if is_bag(path):
+        from slamcore.io.rosbag import BagReader  # rosbags costs 8 MB of RSS: only for bags
+
         yield from BagReader(path, topics)
         return
     pending: list[tuple[str, object]] = []
@@ -108,6 +110,8 @@ def laser_spec_from_log(
     no scans.
     """
     if is_bag(path):
+        from slamcore.io.rosbag import BagReader  # rosbags costs 8 MB of RSS: only for bags
+
         return BagReader(path, topics).laser_spec()
     reader = read_log(path, lenient=lenient, out_of_order="drop", limits=limits)
     for rec in reader:

@@ -34,7 +34,6 @@ import math
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +43,7 @@ from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
+from slamcore.io.bags import BAG_SUFFIXES, BagFormatError, BagTopics, is_bag
 from slamcore.types import ImuSample, LaserScan, LaserSpec, Odometry, Pose2D, SensorDataError
 
 __all__ = [
@@ -54,7 +54,6 @@ __all__ = [
     "is_bag",
 ]
 
-BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
 ODOMETRY = "nav_msgs/msg/Odometry"
 IMU = "sensor_msgs/msg/Imu"
@@ -62,33 +61,6 @@ TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 TF_TOPICS = ("/tf_static", "/tf")  # static first: the mount is almost always there
 _ROSBAGS_ERRORS = (AnyReaderError, Ros1ReaderError, Ros2ReaderError, SerdeError)
 _UPRIGHT_COS = math.cos(math.radians(5.0))  # a laser's z axis within 5 deg of the base's
-
-
-@dataclass(frozen=True, slots=True)
-class BagTopics:
-    """Which topics and frame of a bag hold the robot's data (ROS defaults)."""
-
-    scan: str = "/scan"
-    odom: str = "/odom"
-    imu: str = "/imu"
-    base_frame: str = "base_link"
-
-
-class BagFormatError(ValueError):
-    """A bag that lacks what replay needs; the message says what the bag has."""
-
-    def __init__(self, path: Path, reason: str) -> None:
-        self.path = path
-        self.reason = reason
-        super().__init__(f"{path}: {reason}")
-
-
-def is_bag(path: str | Path) -> bool:
-    """Whether ``path`` names a ROS bag: a ``.bag``/``.db3``/``.mcap`` file or a bag folder."""
-    path = Path(path)
-    if path.suffix.lower() in BAG_SUFFIXES:
-        return True
-    return path.is_dir() and (path / "metadata.yaml").is_file()
 
 
 def _frame(name: str) -> str:

@@ -29,14 +29,17 @@ import math
 from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from slamcore.io.carmen import CarmenWriter, flaser_geometry
-from slamcore.io.rosbag_writer import BagWriter
 from slamcore.io.tum import write_tum
 from slamcore.sim.mapfile import write_ros_map
 from slamcore.types import LaserScan
+
+if TYPE_CHECKING:
+    from slamcore.io.rosbag_writer import BagWriter
 
 
 def _laser_sensor(scan: LaserScan) -> str:
@@ -71,6 +74,8 @@ def _metadata(sim, name: str, paths: dict[str, Path]) -> dict:
 
 def _open_bag(sim, path: Path) -> BagWriter:
     """A bag for the run, holding the laser mount and the true map already."""
+    from slamcore.io.rosbag_writer import BagWriter  # rosbags costs 8 MB of RSS: only for bags
+
     bag = BagWriter(path)
     bag.write_laser_mount(sim.lidar.mount, sim.start_time)
     world = sim.world
