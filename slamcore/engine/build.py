@@ -35,7 +35,6 @@ from slamcore.engine.tracking import PoseTracker
 from slamcore.engine.truncated_resampling import TruncatedResampler
 from slamcore.engine.variants import build_hooks
 from slamcore.fusion import FusionConfig, make_frontend
-from slamcore.graph import LoopCloser
 from slamcore.grid import OccupancyGrid
 from slamcore.types import LaserSpec, Pose2D
 
@@ -228,8 +227,8 @@ def make_loop_closing(config: EngineConfig) -> LoopClosing | None:
     section = config.loop_closure
     if not section.enabled:
         return None
-    return LoopClosing(
-        LoopCloser(section),
+    return LoopClosing.create(
+        section,
         background=section.background,
         min_correction=section.min_correction,
         min_correction_angle=section.min_correction_angle,

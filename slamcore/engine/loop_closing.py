@@ -25,13 +25,18 @@ from __future__ import annotations
 
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+import slamcore.graph as graph  # its solver and matcher (scipy) load on first use
 from slamcore.engine.tilemap import TiledMapSet
 from slamcore.geometry import compose, wrap_angles
-from slamcore.graph import Correction, LoopCloser, optimize_snapshot
+from slamcore.graph.config import LoopClosureConfig
 from slamcore.state import prefixed, section
+
+if TYPE_CHECKING:
+    from slamcore.graph import Correction, LoopCloser
 
 __all__ = ["LoopClosing", "ScanInsert"]
 
@@ -79,6 +84,17 @@ class LoopClosing:
         self._pending: Future | None = None
         self._executor: ThreadPoolExecutor | None = None
 
+    @classmethod
+    def create(
+        cls,
+        config: LoopClosureConfig,
+        background: bool = False,
+        min_correction: float = 0.02,
+        min_correction_angle: float = 0.005,
+    ) -> LoopClosing:
+        """A loop closer with ``config``, wrapped for the engine."""
+        return cls(graph.LoopCloser(config), background, min_correction, min_correction_angle)
+
     # ------------------------------------------------------------------ the engine's calls
     def add_node(
         self, timestamp: float, pose: np.ndarray, points: np.ndarray, insert: ScanInsert, mount
@@ -103,10 +119,10 @@ class LoopClosing:
             return None
         snapshot = self.closer.snapshot()
         if not self.background:
-            return self._counted(optimize_snapshot(snapshot))
+            return self._counted(graph.optimize_snapshot(snapshot))
         if self._executor is None:
             self._executor = ThreadPoolExecutor(1, thread_name_prefix="pose-graph")
-        self._pending = self._executor.submit(optimize_snapshot, snapshot)
+        self._pending = self._executor.submit(graph.optimize_snapshot, snapshot)
         return None
 
     def significant(self, correction: Correction) -> bool:
@@ -176,7 +192,7 @@ class LoopClosing:
         return state
 
     def load_state_dict(self, state: dict[str, object]) -> None:
-        self.closer = LoopCloser.from_state_dict(section(state, "closer"), self.closer.config)
+        self.closer = graph.LoopCloser.from_state_dict(section(state, "closer"), self.closer.config)
         self.corrections = int(state["corrections"])
         self.optimizations = int(state["optimizations"])
         flat = np.asarray(state["ranges"], dtype=np.float32)

@@ -12,14 +12,46 @@
 See ``docs/loop_closure.md`` for the design and the engine integration.
 """
 
+from importlib import import_module
+from typing import TYPE_CHECKING
+
 from slamcore.graph.config import LoopClosureConfig
-from slamcore.graph.correction import Correction, GraphSnapshot, optimize_snapshot
-from slamcore.graph.correlative import CorrelativeMatcher, MatchResult
-from slamcore.graph.loop_closure import LoopCloser
-from slamcore.graph.pose_graph import OptimizationResult, PoseGraph
-from slamcore.graph.search import ClosureSearch, SearchReport
-from slamcore.graph.submap import Submap, SubmapBuilder
-from slamcore.graph.verification import Closure
+
+if TYPE_CHECKING:
+    from slamcore.graph.correction import Correction, GraphSnapshot, optimize_snapshot
+    from slamcore.graph.correlative import CorrelativeMatcher, MatchResult
+    from slamcore.graph.loop_closure import LoopCloser
+    from slamcore.graph.pose_graph import OptimizationResult, PoseGraph
+    from slamcore.graph.search import ClosureSearch, SearchReport
+    from slamcore.graph.submap import Submap, SubmapBuilder
+    from slamcore.graph.verification import Closure
+
+#: Where each public name lives. They are imported on first use (PEP 562): the solver and the
+#: matcher load scipy (about 25 MB of resident memory), which an engine whose loop closure is
+#: off, and the config that only names this package's settings, never need.
+_LAZY = {
+    "Correction": "correction",
+    "GraphSnapshot": "correction",
+    "optimize_snapshot": "correction",
+    "CorrelativeMatcher": "correlative",
+    "MatchResult": "correlative",
+    "LoopCloser": "loop_closure",
+    "OptimizationResult": "pose_graph",
+    "PoseGraph": "pose_graph",
+    "ClosureSearch": "search",
+    "SearchReport": "search",
+    "Submap": "submap",
+    "SubmapBuilder": "submap",
+    "Closure": "verification",
+}
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'slamcore.graph' has no attribute {name!r}")
+    return getattr(import_module(f"slamcore.graph.{module}"), name)
+
 
 __all__ = [
     "Closure",

@@ -10,14 +10,41 @@
 The package works on plain arrays (ROS occupancy values), so it sits beside ``slamcore.grid``.
 """
 
-from slamcore.planning.costmap import (
-    INSCRIBED,
-    LETHAL,
-    NO_INFORMATION,
-    Costmap,
-    CostmapOptions,
-)
-from slamcore.planning.planner import Planner, PlannerOptions, PlanningError, Route
+from importlib import import_module
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from slamcore.planning.costmap import (
+        INSCRIBED,
+        LETHAL,
+        NO_INFORMATION,
+        Costmap,
+        CostmapOptions,
+    )
+    from slamcore.planning.planner import Planner, PlannerOptions, PlanningError, Route
+
+#: Where each public name lives; imported on first use (PEP 562), because the costmap loads
+#: scipy.ndimage (about 25 MB of resident memory with what it pulls in) and the simulator's
+#: route kernel, which imports this package's kernels, must not pay for it.
+_LAZY = {
+    "INSCRIBED": "costmap",
+    "LETHAL": "costmap",
+    "NO_INFORMATION": "costmap",
+    "Costmap": "costmap",
+    "CostmapOptions": "costmap",
+    "Planner": "planner",
+    "PlannerOptions": "planner",
+    "PlanningError": "planner",
+    "Route": "planner",
+}
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'slamcore.planning' has no attribute {name!r}")
+    return getattr(import_module(f"slamcore.planning.{module}"), name)
+
 
 __all__ = [
     "INSCRIBED",
