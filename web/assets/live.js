@@ -1,6 +1,7 @@
 // Live map panel: one session's stream drawn on the map view, its pose read-out and live plots.
 
 import { api } from "./api.js";
+import { LocalizationTools } from "./localization.js";
 import { MapView, degradationDegree, niceScaleBar } from "./mapview.js";
 import { SERIES_COLORS, TimeSeriesPlot } from "./plots.js";
 import { SessionStream } from "./stream.js";
@@ -57,6 +58,7 @@ export class LivePanel {
         bands: (value) => (value >= 0.5 ? "rgba(217, 119, 6, 0.10)" : null),
       }),
     };
+    this.localization = new LocalizationTools(this);
     this.installControls();
     setInterval(() => this.showPoseAge(), 1000);
   }
@@ -97,6 +99,7 @@ export class LivePanel {
     this.sessionId = sessionId;
     this.view.reset();
     for (const plot of Object.values(this.plots)) plot.clear();
+    this.localization.clear();
     this.firstPoseAt = null;
     this.loopCounters = null;
     this.loopEdges = 0;
@@ -139,6 +142,7 @@ export class LivePanel {
   updateSession(session) {
     $("#map-title-name").textContent = session.robot_id;
     this.session = session;
+    this.localization.updateSession(session);
     this.showMapMeta();
   }
 
@@ -179,6 +183,7 @@ export class LivePanel {
     this.plots.score.push(t, { match_score: pose.match_score });
     $("#val-score").textContent = formatNumber(pose.match_score, 2);
     this.pushWeights(t, pose.sensor_weights || {});
+    this.localization.onPose(pose, t);
     if (pose.loop_closure) this.showLoops(null, pose.loop_closure);
     const degree = degradationDegree(pose);
     if (Number.isFinite(degree)) {

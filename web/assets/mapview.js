@@ -32,6 +32,7 @@ export class MapView {
     this.pose = null;
     this.scene = null;
     this.extraLayers = []; // (view, context) => void, drawn over the overlay (e.g. orders.js)
+    this.pointerTool = null; // {pointerDown, pointerMove, pointerUp}(x, y) in metres, instead of panning
     this.trailTail = []; // poses since the last scene message: [x, y, degraded]
     this.degradedSpans = []; // [x, y, degraded] history from pose messages
     this.baseDirty = true;
@@ -214,19 +215,37 @@ export class MapView {
   installInput() {
     let drag = null;
     const canvas = this.base;
+    const world = (event) => {
+      const rect = canvas.getBoundingClientRect();
+      return this.screenToWorld(event.clientX - rect.left, event.clientY - rect.top);
+    };
+    let tool = null; // the pointer tool that owns this press (localization.js's pose estimate)
     canvas.addEventListener("pointerdown", (event) => {
+      if (this.pointerTool) {
+        tool = this.pointerTool;
+        canvas.setPointerCapture(event.pointerId);
+        tool.pointerDown(...world(event));
+        return;
+      }
       this.autoFit = false;
       drag = { x: event.clientX, y: event.clientY, center: [...this.center] };
       canvas.setPointerCapture(event.pointerId);
       canvas.classList.add("dragging");
     });
     canvas.addEventListener("pointerup", (event) => {
+      if (tool) {
+        canvas.releasePointerCapture(event.pointerId);
+        tool.pointerUp(...world(event));
+        tool = null;
+        return;
+      }
       drag = null;
       canvas.releasePointerCapture(event.pointerId);
       canvas.classList.remove("dragging");
     });
     canvas.addEventListener("pointermove", (event) => {
       const rect = canvas.getBoundingClientRect();
+      if (tool) tool.pointerMove(...world(event));
       if (drag) {
         this.center = [
           drag.center[0] - (event.clientX - drag.x) / this.scale,
