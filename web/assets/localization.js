@@ -93,12 +93,12 @@ export class LocalizationTools {
         method: "POST",
         json: { map_name: name },
       });
-      result.textContent = `Localizing on ${name} (map ${session.map_id}).`;
       toast("Continuing in localization", `Map ${name} saved; the robot localizes on it.`, "ok");
       $("#save-map-name").value = "";
       this.live.dashboard.maps.refresh();
       await this.live.dashboard.refreshSessions();
       this.live.reconnect(); // same id, new engine: the old stream ended
+      result.textContent = `Localizing on ${name} (map ${session.map_id}).`;
     } catch (error) {
       result.textContent = error.message;
       toast("Could not continue in localization", error.message, "error");
