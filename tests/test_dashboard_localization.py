@@ -153,6 +153,10 @@ def test_drag_on_the_map_sets_the_initial_pose_like_rviz_2d_pose_estimate(setup)
     pose = robot.drive(2)
     assert math.hypot(pose["x"] - truth.x, pose["y"] - truth.y) > 3.0
     _watch(page, session_id)
+    # A few low scores in the plot, in the alarm's red band.
+    samples = "window.wardslam.live.localization.plot.samples.get('score').length"
+    _wait(lambda: robot.drive(1) and page.evaluate(samples) >= 6)
+    assert "alarm" in page.locator("#val-locscore").get_attribute("class")
     page.click("#pose-estimate")
     assert page.locator("#pose-estimate").get_attribute("aria-pressed") == "true"
 
@@ -183,7 +187,7 @@ def test_drag_on_the_map_sets_the_initial_pose_like_rviz_2d_pose_estimate(setup)
     )
     assert green > 0
     ARTIFACTS.mkdir(exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / "dashboard-localization.png"))
+    page.screenshot(path=str(ARTIFACTS / "dashboard-pose-estimate.png"))
     page.mouse.up()
     assert page.locator("#pose-estimate").get_attribute("aria-pressed") == "false"
 
@@ -195,6 +199,10 @@ def test_drag_on_the_map_sets_the_initial_pose_like_rviz_2d_pose_estimate(setup)
 
     pose = _wait(moved, timeout=30)
     assert client.get(base).json()["pose"]["positionInitialized"] is True, pose
+    # Back on the map: the score leaves the alarm's band.
+    _wait(lambda: robot.drive(1) and page.evaluate(samples) >= 14)
+    page.locator("#val-locscore:not(.alarm)").wait_for(timeout=30_000)
+    page.screenshot(path=str(ARTIFACTS / "dashboard-localization.png"))
     assert unexpected_errors(page) == []
 
 
@@ -207,6 +215,7 @@ def test_continue_in_localization_button_turns_a_mapping_session_into_localizati
     button = page.locator("#localize-button")
     button.wait_for(state="visible", timeout=30_000)
     assert page.locator("#card-locscore").is_hidden()
+    page.locator("#inspector").screenshot(path=str(ARTIFACTS / "dashboard-handover.png"))
     # A taken name: the server's 409 message shows under the button.
     page.fill("#save-map-name", "ward")
     button.click()
