@@ -133,8 +133,11 @@ def test_score_plot_shows_for_a_localization_session_and_turns_red_on_the_alarm(
     assert page.locator("#pose-estimate").is_visible()
 
     _watch(page, tight)
-    Robot(client, tight, seed=3).drive(4)
-    _wait(lambda: "localization" in client.get(f"/api/v1/sessions/{tight}").json()["warnings"])
+    tight_robot = Robot(client, tight, seed=3)
+    warnings = f"/api/v1/sessions/{tight}"
+    _wait(
+        lambda: tight_robot.drive(1) and "localization" in client.get(warnings).json()["warnings"]
+    )
     page.locator("#val-locscore.alarm").wait_for(timeout=30_000)
     assert "localization score" in page.locator("#val-locscore").get_attribute("title")
     assert unexpected_errors(page) == []
