@@ -67,6 +67,18 @@ def _start_viewer(app: FastAPI, settings: Settings, manager: SessionManager):
     return viewer
 
 
+def _start_foxglove(app: FastAPI, settings: Settings, manager: SessionManager):
+    app.state.foxglove_url = None
+    if settings.foxglove_port is None:
+        return None
+    from server.features.foxglove_view import FoxgloveView  # heavy: only when the view is on
+
+    view = FoxgloveView(manager, "127.0.0.1", settings.foxglove_port, settings.stream_max_particles)
+    view.start()
+    app.state.foxglove_url = view.url
+    return view
+
+
 def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
     """Build the app. ``on_ready(app)`` runs in a thread once the JIT warm-up finished.
 
@@ -111,6 +123,7 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
             housekeeping.append(asyncio.create_task(expiry))
         app.state.viser_url = None
         viewer = _start_viewer(app, settings, manager)
+        foxglove_view = _start_foxglove(app, settings, manager)
 
         def warm() -> None:
             try:
@@ -132,6 +145,8 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
                 task.cancel()
             job_manager.shutdown()
             manager.shutdown()
+            if foxglove_view is not None:
+                foxglove_view.stop()
             if viewer is not None:
                 try:
                     viewer.stop()

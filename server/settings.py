@@ -186,6 +186,15 @@ class Settings(BaseSettings):
     )
     viser_enabled: bool = Field(True, description="Run the viser 3-D view beside the API.")
     viser_port: int = Field(8081, ge=0, le=65535, description="Port of the viser 3-D view.")
+    foxglove_port: int | None = Field(
+        None,
+        ge=0,
+        le=65535,
+        description=(
+            "Port of the Foxglove live view on 127.0.0.1 (foxglove.websocket.v1; 0 = any free "
+            "port; None = off). Refused while tokens are set: the Foxglove server cannot check them."
+        ),
+    )
     warmup: bool = Field(True, description="Compile the numba kernels at startup (/readyz).")
 
     @field_validator("viewer_tokens", "operator_tokens", mode="before")
@@ -236,4 +245,9 @@ class Settings(BaseSettings):
             raise ValueError(
                 f"refusing to serve on {self.host} without tokens: set SLAM_OPERATOR_TOKENS "
                 "(and SLAM_VIEWER_TOKENS / SLAM_ROBOT_TOKENS), or bind 127.0.0.1"
+            )
+        if self.foxglove_port is not None and self.auth_required:
+            raise ValueError(
+                "refusing to start the Foxglove view with tokens set: its WebSocket server "
+                "(foxglove-sdk) cannot check the viewer token; unset SLAM_FOXGLOVE_PORT"
             )

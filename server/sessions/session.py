@@ -155,6 +155,7 @@ class Session:
         self._estimate: PoseEstimate | None = None
         self._estimate_latency: float | None = None
         self.pose_seq = 0
+        self.last_scan: LaserScan | None = None  # the newest processed scan (live viewers)
         self.map_version = 0
         self.publisher = Publisher(rates)
         self._last_checkpoint = time.monotonic()
@@ -430,6 +431,7 @@ class Session:
             self.map_version = map_version
             self._estimate = estimate
             self._estimate_latency = latency
+            self.last_scan = item.payload
             self.pose_seq += 1
             self._counts["scans_processed"] += 1
             self._latencies.append(latency)
