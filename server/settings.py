@@ -192,7 +192,7 @@ class Settings(BaseSettings):
         le=65535,
         description=(
             "Port of the Foxglove live view on 127.0.0.1 (foxglove.websocket.v1; 0 = any free "
-            "port; None = off). Refused while tokens are set: the Foxglove server cannot check them."
+            "port; None = off). Refused while tokens are set: that server cannot check them."
         ),
     )
     warmup: bool = Field(True, description="Compile the numba kernels at startup (/readyz).")
