@@ -237,9 +237,10 @@ class FoxgloveView:
         if estimate is not None:
             channels.pose_seq = session.pose_seq
             stamp = _stamp(estimate["timestamp"] or 0.0)
-            pose = _pose(estimate["x"], estimate["y"], estimate["theta"])
+            base = (estimate["x"], estimate["y"], estimate["theta"])
+            pose = _pose(*base)
             channels.pose.log(PoseInFrame(timestamp=stamp, frame_id=frame + "map", pose=pose))
-            channels.tf.log(self._transforms(session, frame, stamp, pose))
+            channels.tf.log(self._transforms(session, frame, stamp, base))
         if scene is not None and scene.seq != channels.scene_seq:
             channels.scene_seq = scene.seq
             poses = scene.particle_poses[: self.max_particles]
@@ -252,10 +253,12 @@ class FoxgloveView:
             )
 
     @staticmethod
-    def _transforms(session: Session, frame: str, stamp: Timestamp, pose: Pose) -> FrameTransforms:
+    def _transforms(
+        session: Session, frame: str, stamp: Timestamp, base: tuple[float, float, float]
+    ) -> FrameTransforms:
         mount = session.laser.mount if session.laser is not None else None
-        laser = _pose(mount.x, mount.y, mount.theta) if mount is not None else _pose(0, 0, 0)
-        links = [("map", "odom", _pose(0.0, 0.0, 0.0)), ("odom", "base_link", pose)]
+        laser = (mount.x, mount.y, mount.theta) if mount is not None else (0.0, 0.0, 0.0)
+        links = [("map", "odom", (0.0, 0.0, 0.0)), ("odom", "base_link", base)]
         links.append(("base_link", "laser", laser))
         return FrameTransforms(
             transforms=[
@@ -263,9 +266,9 @@ class FoxgloveView:
                     timestamp=stamp,
                     parent_frame_id=frame + parent,
                     child_frame_id=frame + child,
-                    translation=link.position,
-                    rotation=link.orientation,
+                    translation=Vector3(x=float(x), y=float(y), z=0.0),
+                    rotation=_yaw(float(theta)),
                 )
-                for parent, child, link in links
+                for parent, child, (x, y, theta) in links
             ]
         )
