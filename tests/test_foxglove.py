@@ -153,36 +153,36 @@ def test_a_foxglove_client_decodes_the_sessions_grid_and_scan(server):
                 assert json.loads(robot.recv(timeout=60))["type"] == "pose"
 
     session = server.app.state.manager.get(session_id)
-    snapshot = session.map_snapshot()
-    assert snapshot is not None
     grid = scan = None
     deadline = time.monotonic() + 30
     # Ingest has ended, so the newest grid and scan must come to equal the session's own.
     while time.monotonic() < deadline:
         received = viewer.recv(timeout=max(0.1, deadline - time.monotonic()))
-        if received is None:
-            continue
-        topic, payload = received
-        if topic.endswith("/map"):
-            grid = decode_grid(payload)
-        else:
-            scan = decode_scan(payload)
-        if (
-            grid is not None
-            and scan is not None
-            and grid.shape == snapshot.cells.shape
-            and scan[1].shape == last_ranges.shape
-            and np.allclose(scan[1], last_ranges, atol=1e-4)
-        ):
+        if received is not None:
+            topic, payload = received
+            if topic.endswith("/map"):
+                grid = decode_grid(payload)
+            else:
+                scan = decode_scan(payload)
+        if _matches(grid, scan, session.map_snapshot(), last_ranges):
             break
     viewer.socket.close()
-    assert grid is not None and scan is not None
+    snapshot = session.map_snapshot()
+    assert grid is not None and scan is not None and snapshot is not None
     assert grid.shape == (snapshot.height, snapshot.width)
     np.testing.assert_array_equal(grid, snapshot.cells)
     start_angle, ranges = scan
     assert ranges.size == N_BEAMS
     assert start_angle == pytest.approx(ANGLE_MIN)
     np.testing.assert_allclose(ranges, last_ranges, atol=1e-4)
+
+
+def _matches(grid, scan, snapshot, last_ranges) -> bool:
+    if grid is None or scan is None or snapshot is None:
+        return False
+    if grid.shape != snapshot.cells.shape or not np.array_equal(grid, snapshot.cells):
+        return False
+    return scan[1].shape == last_ranges.shape and np.allclose(scan[1], last_ranges, atol=1e-4)
 
 
 def test_the_foxglove_view_is_refused_while_tokens_are_set(tmp_path):
