@@ -165,6 +165,7 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
     app.state.ready = threading.Event()
     app.state.warmup_error = None
     app.state.viser_url = None
+    app.state.foxglove_url = None
     app.state.stream_clients = set()
     app.add_middleware(
         BodyLimitMiddleware,

@@ -36,6 +36,9 @@ def register(app: typer.Typer) -> None:
             bool | None, typer.Option("--viser/--no-viser", help="3-D view [SLAM_VISER_ENABLED].")
         ] = None,
         viser_port: Annotated[int | None, typer.Option(help="3-D view port.")] = None,
+        foxglove_port: Annotated[
+            int | None, typer.Option(help="Foxglove live view port [SLAM_FOXGLOVE_PORT].")
+        ] = None,
         log_level: Annotated[str, typer.Option(help="debug, info, warning.")] = "info",
     ) -> None:
         """Run the SLAM web service (API, live streams, dashboard, 3-D view)."""
@@ -53,6 +56,7 @@ def register(app: typer.Typer) -> None:
                 "logs_dir": logs_dir,
                 "viser_enabled": viser,
                 "viser_port": viser_port,
+                "foxglove_port": foxglove_port,
             }.items()
             if value is not None
         }

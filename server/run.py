@@ -49,6 +49,8 @@ def serve_forever(settings: Settings, demo: bool = False, log_level: str = "info
         print(f"SLAM server ready: dashboard at {_url(settings, port)}", flush=True)
         if app.state.viser_url:
             print(f"3-D view at {app.state.viser_url}", flush=True)
+        if app.state.foxglove_url:
+            print(f"Foxglove live view at {app.state.foxglove_url}", flush=True)
         if demo:
             token = next(iter(settings.operator_tokens), None)
             robot = DemoRobot(f"http://127.0.0.1:{port}", token=token)
