@@ -5,9 +5,10 @@ subprotocol ``foxglove.websocket.v1``) on 127.0.0.1 at that port. A background t
 session manager at ``UPDATE_HZ`` and logs, per session, on topics prefixed ``/<session id>``:
 
 - ``/<id>/map``: ``foxglove.Grid`` of ROS int8 cells (field ``occupancy``, -1 unknown,
-  0..100 percent; row 0 = lowest y, as ``nav_msgs/OccupancyGrid``), at most ``MAP_HZ``, only when
-  the map changed;
-- ``/<id>/scan``: ``foxglove.LaserScan`` of the newest processed scan, in frame ``<id>/laser``;
+  0..100 percent; row 0 = lowest y, as ``nav_msgs/OccupancyGrid``), only when the map changed,
+  at most ``MAP_HZ`` and at most ``MAP_BYTES_PER_S`` on average (a 400 kB map: every 8 s);
+- ``/<id>/scan``: ``foxglove.LaserScan`` of the newest processed scan, in frame ``<id>/laser``,
+  at most ``SCAN_HZ``;
 - ``/<id>/pose``: ``foxglove.PoseInFrame``, the estimate in frame ``<id>/map``;
 - ``/<id>/particles``: ``foxglove.PosesInFrame``, up to ``stream_max_particles`` particles;
 - ``/<id>/tf``: ``foxglove.FrameTransforms`` ``map -> odom -> base_link -> laser`` (frames prefixed
@@ -61,6 +62,8 @@ log = logging.getLogger(__name__)
 
 UPDATE_HZ = 10.0
 MAP_HZ = 1.0  # Grid messages per second per session at most (a map is the bulk of the bytes)
+MAP_BYTES_PER_S = 48 * 1024  # and big maps less often, so a viewer stays under ~100 KiB/s
+SCAN_HZ = 5.0  # LaserScan messages per second per session at most
 SERVER_NAME = "wardslam"
 
 
@@ -120,8 +123,9 @@ class _Channels:
     particles: Any
     tf: Any
     map_seq: int = -1
-    map_logged_at: float = 0.0
+    map_due_at: float = 0.0
     scan_id: int = 0
+    scan_due_at: float = 0.0
     pose_seq: int = -1
     scene_seq: int = -1
     counts: dict[str, int] = field(default_factory=dict)
@@ -222,17 +226,14 @@ class FoxgloveView:
         # Reading the snapshots marks the session as watched, so its worker keeps taking them.
         snapshot, scene = session.map_snapshot(), session.scene()
         now = time.monotonic()
-        if (
-            snapshot is not None
-            and snapshot.seq != channels.map_seq
-            and now - channels.map_logged_at >= 1.0 / MAP_HZ
-        ):
+        if snapshot is not None and snapshot.seq != channels.map_seq and now >= channels.map_due_at:
             channels.grid.log(grid_message(snapshot, frame + "map"))
-            channels.map_seq, channels.map_logged_at = snapshot.seq, now
+            channels.map_seq = snapshot.seq
+            channels.map_due_at = now + max(1.0 / MAP_HZ, snapshot.cells.size / MAP_BYTES_PER_S)
         scan = session.last_scan
-        if scan is not None and id(scan) != channels.scan_id:
+        if scan is not None and id(scan) != channels.scan_id and now >= channels.scan_due_at:
             channels.scan.log(scan_message(scan, frame + "laser"))
-            channels.scan_id = id(scan)
+            channels.scan_id, channels.scan_due_at = id(scan), now + 1.0 / SCAN_HZ
         estimate = session.pose_dict() if session.pose_seq != channels.pose_seq else None
         if estimate is not None:
             channels.pose_seq = session.pose_seq
