@@ -248,8 +248,14 @@ def test_vda_orders_refuse_bad_input_update_their_horizon_and_report_state(tmp_p
             o["orderId"]: o["status"] for o in client.get("/api/v1/fleet/orders").json()["orders"]
         }
         assert saved == {"o1": "cancelled", second_id: "active"}
-        state = client.get("/api/v1/fleet/robots/cart-2/state").json()
-        assert state["orderId"] == second_id and state["route"]
+        # The restarted fleet replans the active order's route from the robot's last pose at its
+        # next tick (routes are not kept across a restart).
+        state = _wait(
+            client,
+            "/api/v1/fleet/robots/cart-2/state",
+            lambda s: s["orderId"] == second_id and s["route"],
+        )
+        assert len(state["route"]) >= 2  # from the robot to the next node
 
 
 def test_a_route_is_planned_on_a_live_sessions_map(tmp_path):
