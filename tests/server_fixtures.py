@@ -115,3 +115,17 @@ def simulated_drive(n_scans: int, step_m: float = 0.02, odometry_per_scan: int =
         yield "odometry", {"timestamp": t, "x": x, "y": y, "theta": theta}
         ranges = room_ranges(x, y, theta, N_BEAMS)
         yield "scan", {"timestamp": t, "ranges": np.round(ranges, 4).tolist()}
+
+
+def mapping_session(client, robot_id: str, n_scans: int) -> str:
+    """A mapping session (``LASER``, ``FAST_CONFIG``) fed ``n_scans`` scans of
+    :func:`simulated_drive` over REST, so that it has a map; its id."""
+    body = {"robot_id": robot_id, "laser": LASER, "config": FAST_CONFIG}
+    session_id = client.post("/api/v1/sessions", json=body).json()["id"]
+    drive = list(simulated_drive(n_scans))
+    odometry = [body for kind, body in drive if kind == "odometry"]
+    scans = [body for kind, body in drive if kind == "scan"]
+    client.post(f"/api/v1/sessions/{session_id}/odometry", json=odometry)
+    response = client.post(f"/api/v1/sessions/{session_id}/scans?wait=true", json=scans)
+    assert response.status_code == 200 and None not in response.json()["poses"], response.text
+    return session_id

@@ -24,7 +24,7 @@ import pytest
 import yaml
 
 from server.storage.files import TEMP_PREFIX
-from tests.server_fixtures import FAST_CONFIG, LASER, free_port, simulated_drive
+from tests.server_fixtures import FAST_CONFIG, free_port, mapping_session
 
 ROOT = Path(__file__).resolve().parents[1]
 START_TIMEOUT_S = 240.0
@@ -70,18 +70,6 @@ def _write_log(path: Path, n_scans: int) -> None:
     path.write_text("".join(lines))
 
 
-def _start_mapping_session(client: httpx.Client) -> str:
-    body = {"robot_id": "crash-robot", "laser": LASER, "config": FAST_CONFIG}
-    session_id = client.post("/api/v1/sessions", json=body).json()["id"]
-    drive = list(simulated_drive(20))
-    odometry = [body for kind, body in drive if kind == "odometry"]
-    scans = [body for kind, body in drive if kind == "scan"]
-    client.post(f"/api/v1/sessions/{session_id}/odometry", json=odometry)
-    response = client.post(f"/api/v1/sessions/{session_id}/scans?wait=true", json=scans)
-    assert response.status_code == 200 and None not in response.json()["poses"], response.text
-    return session_id
-
-
 def _save_until_killed(url: str, session_id: str, worker: int, acked: list, refused: list, stop):
     """Save maps one after another; record each acknowledged (201) save, and any refusal."""
     with httpx.Client(base_url=url, timeout=30) as client:
@@ -119,7 +107,7 @@ def test_kill_9_during_map_saves_and_a_replay_loses_nothing_acknowledged(tmp_pat
                                                 "config": FAST_CONFIG})  # fmt: skip
         assert job.status_code == 201, job.text
         job_id = job.json()["id"]
-        session_id = _start_mapping_session(client)
+        session_id = mapping_session(client, "crash-robot", 20)
         stop = threading.Event()
         savers = [
             threading.Thread(
@@ -159,6 +147,6 @@ def test_kill_9_during_map_saves_and_a_replay_loses_nothing_acknowledged(tmp_pat
         job = client.get(f"/api/v1/jobs/{job_id}").json()
         assert job["status"] == "interrupted" and job["finished_at"] is not None, job
         # The restarted server works: a new save under a fresh name is acknowledged.
-        session_id = _start_mapping_session(client)
+        session_id = mapping_session(client, "crash-robot", 20)
         saved = client.post("/api/v1/maps", json={"session_id": session_id, "name": "after"})
         assert saved.status_code == 201, saved.text

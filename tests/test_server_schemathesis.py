@@ -26,7 +26,10 @@ import sys
 
 import pytest
 
-from tests.server_fixtures import FAST_CONFIG, LASER, running_server, simulated_drive
+from tests.server_fixtures import (
+    mapping_session,
+    running_server,
+)
 
 MAX_EXAMPLES = 25
 SEED = 20261218
@@ -43,18 +46,6 @@ def server(tmp_path_factory):
     data = tmp_path_factory.mktemp("schemathesis")
     with running_server(data, token=OPERATOR, max_sessions=8, **TOKENS) as running:
         yield running
-
-
-def _session_with_map(client, robot_id: str) -> str:
-    body = {"robot_id": robot_id, "laser": LASER, "config": FAST_CONFIG}
-    session_id = client.post("/api/v1/sessions", json=body).json()["id"]
-    drive = list(simulated_drive(5))
-    odometry = [body for kind, body in drive if kind == "odometry"]
-    scans = [body for kind, body in drive if kind == "scan"]
-    client.post(f"/api/v1/sessions/{session_id}/odometry", json=odometry)
-    response = client.post(f"/api/v1/sessions/{session_id}/scans?wait=true", json=scans)
-    assert response.status_code == 200 and None not in response.json()["poses"], response.text
-    return session_id
 
 
 def _config(session_id: str, doomed_session: str, map_id: str, doomed_map: str) -> str:
@@ -94,8 +85,8 @@ checks.negative_data_rejection.enabled = false
 
 def test_schemathesis_finds_nothing_with_all_checks(server, tmp_path):
     with server.client() as client:
-        session_id = _session_with_map(client, "st-robot")
-        doomed_session = _session_with_map(client, "st-doomed")
+        session_id = mapping_session(client, "st-robot", 5)
+        doomed_session = mapping_session(client, "st-doomed", 5)
         maps = [
             client.post("/api/v1/maps", json={"session_id": session_id, "name": name}).json()["id"]
             for name in ("st-map", "st-doomed-map")
