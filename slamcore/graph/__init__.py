@@ -12,9 +12,9 @@
 See ``docs/loop_closure.md`` for the design and the engine integration.
 """
 
-from importlib import import_module
 from typing import TYPE_CHECKING
 
+from slamcore._lazy import lazy_attributes
 from slamcore.graph.config import LoopClosureConfig
 
 if TYPE_CHECKING:
@@ -46,12 +46,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'slamcore.graph' has no attribute {name!r}")
-    return getattr(import_module(f"slamcore.graph.{module}"), name)
-
+__getattr__ = lazy_attributes(__name__, _LAZY)
 
 __all__ = [
     "Closure",

@@ -10,8 +10,9 @@
 The package works on plain arrays (ROS occupancy values), so it sits beside ``slamcore.grid``.
 """
 
-from importlib import import_module
 from typing import TYPE_CHECKING
+
+from slamcore._lazy import lazy_attributes
 
 if TYPE_CHECKING:
     from slamcore.planning.costmap import (
@@ -39,12 +40,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'slamcore.planning' has no attribute {name!r}")
-    return getattr(import_module(f"slamcore.planning.{module}"), name)
-
+__getattr__ = lazy_attributes(__name__, _LAZY)
 
 __all__ = [
     "INSCRIBED",
