@@ -86,6 +86,9 @@ def run_one(name: str, seed: int, particles: int, overrides: dict, maps: Path | 
         "scans": stats.scans,
         "wall_s": round(wall, 2),
         "update_p99_ms": round(stats.percentile_ms("update", 99), 1),
+        "updates": stats.updates,
+        "update_total_s": round(sum(stats.update_times), 2),
+        "tracking_total_s": round(sum(stats.tracking_times), 2),
         "map_mib": round(engine.maps.memory_bytes() / 2**20, 1),
     }
     closing = engine.loop_closing
