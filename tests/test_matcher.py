@@ -349,6 +349,25 @@ def _corridor_map():
     return maps, end_points(cast(np.zeros(3), angles, walls, 8.0), angles)
 
 
+@pytest.mark.parametrize("along", [0.0, 2.0, 3.0])
+def test_degenerate_ratio_keeps_the_coarse_levels_from_sliding_along_a_corridor(along):
+    """The coarse levels pull a scan back to where the mapped walls are densest (here 0.2 to
+    0.8 m); with ``degenerate_ratio`` they take no step along the corridor's axis, and the
+    scan still fixes the offset across it and the heading."""
+    maps, _ = _corridor_map()
+    walls = np.array([(-30.0, -1.013, 30.0, -1.013), (-30.0, 1.012, 30.0, 1.012)])
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 180)
+    truth = np.array([along, 0.0, 0.0])
+    points = end_points(cast(truth, angles, walls, 8.0), angles)
+    start = truth + np.array([0.0, 0.05, 0.01])
+    slid = ScanMatcher().match(maps, 0, start, points).pose
+    held = ScanMatcher(degenerate_ratio=0.3).match(maps, 0, start, points).pose
+    assert abs(held[0] - start[0]) < 0.05
+    assert abs(slid[0] - start[0]) > 0.15
+    for pose in (slid, held):
+        assert abs(pose[1] - truth[1]) < 0.01 and abs(pose[2] - truth[2]) < math.radians(0.2)
+
+
 @pytest.mark.parametrize("gate", [0.5, 1.0], ids=["weak_axis", "isotropic"])
 def test_motion_prior_holds_the_corridor_axis_at_the_guess_and_lets_the_scan_fix_the_rest(gate):
     maps, points = _corridor_map()

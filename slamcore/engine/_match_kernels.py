@@ -432,7 +432,7 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
     sharp wall's ``(block res)^-2`` on every level. ``axis_sigma`` > 0 adds a second prior along
     the scan's weak axis only (see :func:`_refine_level`). ``remap_ratio`` > 0: where the
     finest level's Hessian at the start has ``lambda_min / lambda_max`` of its translation
-    block at most that, no level steps along its weak axis (the start is kept there).
+    block at most that, no coarse level steps along its weak axis (the finest level may).
     """
     pose = pose0.copy()
     work = np.empty((5, 3))
@@ -448,11 +448,16 @@ def gauss_newton_match(pool, pyramid, table, base_x, base_y, tile_shift, resolut
         evaluations += 1
         if _weak_axis(out_hessian, 2.0 * remap_ratio, remap_axis) < 1.0:
             remap_axis[:] = 0.0
+    # Only the coarse levels are held on the weak axis: they see a corridor's dotted far walls
+    # as solid and pull the scan along it, while the finest level only settles within a cell.
+    no_remap = np.zeros(2)
     for index in range(levels.shape[0]):
+        coarse = index < levels.shape[0] - 1
         cost, used = _refine_level(pool, pyramid, table, base_x, base_y, tile_shift, resolution,
                                    levels[index], pose, pose0, points, max_iterations,
                                    prior_sigma_xy, prior_sigma_theta, axis_sigma, axis_gate,
-                                   remap_axis, out_hessian, work)  # fmt: skip
+                                   remap_axis if coarse else no_remap, out_hessian,
+                                   work)  # fmt: skip
         evaluations += used
     finest = levels[-1]
     if levels.shape[0] > 1:

@@ -176,9 +176,9 @@ class MatcherConfig(_Section):
         ge=0,
         lt=1,
         description=(
-            "Gauss-Newton takes no step along a translation direction the scan does not "
-            "constrain (Hessian eigenvalue ratio at most this; a corridor's axis keeps the "
-            "odometry; Zhang, Kaess and Singh 2016); 0 = off"
+            "the coarse Gauss-Newton levels take no step along a translation direction the "
+            "scan does not constrain (finest-level Hessian eigenvalue ratio at most this; a "
+            "corridor's axis keeps the odometry; Zhang, Kaess and Singh 2016); 0 = off"
         ),
     )
     likelihood_model: Literal["surface", "field"] = Field(

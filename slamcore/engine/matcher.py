@@ -110,9 +110,10 @@ class ScanMatcher:
     max_score_points : end points used for the score and the log-likelihood (0 = all).
     sampling : how those are picked: ``even`` (evenly over the scan) or ``normal_space`` (the
         same number per surface-normal direction, Rusinkiewicz and Levoy 2001).
-    degenerate_ratio : > 0: Gauss-Newton takes no step along the translation direction that
-        the scan does not constrain (its Hessian's eigenvalue ratio at most this: a corridor's
-        axis), so the match keeps the start (odometry) there (Zhang et al. 2016).
+    degenerate_ratio : > 0: the coarse Gauss-Newton levels take no step along the translation
+        direction that the scan does not constrain (the finest level's Hessian eigenvalue ratio
+        at the start at most this: a corridor's axis), so the match keeps the start (odometry)
+        there up to the finest level's settling within a cell (Zhang et al. 2016).
     likelihood_model : ``"surface"`` (default; d = (1 - M) x block size on the occupancy
         surface of ``likelihood_level``: smooth, sub-cell) or ``"field"`` (d = distance to the
         nearest occupied cell centre within ``kernel_size``, GMapping's; snaps to cell
