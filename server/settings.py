@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import socket
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -60,6 +61,30 @@ class Settings(BaseSettings):
     port: int = Field(8000, ge=0, le=65535, description="HTTP port (0 = any free port).")
     data_dir: Path = Field(
         Path("data"), description="Maps, jobs, checkpoints and the SQLite index."
+    )
+    database_url: str | None = Field(
+        None,
+        description=(
+            "Index database shared by several API servers: postgresql://user:pass@host:5432/db "
+            "(psycopg 3; migrated to the newest schema at startup). None = the embedded SQLite "
+            "file <data_dir>/index.sqlite. Servers that share one must share data_dir too."
+        ),
+    )
+    server_id: str | None = Field(
+        None,
+        description=(
+            "This server's name in the shared index's robot ownership table (default: "
+            "hostname:port). Keep it stable across restarts to take back its robots at once."
+        ),
+    )
+    ownership_lease_s: float = Field(
+        30.0,
+        ge=1,
+        le=3600,
+        description=(
+            "Seconds a server's claim on a robot lasts without renewal (renewed every third of "
+            "it); a dead server's robots are free again after this."
+        ),
     )
     logs_dir: Path | None = Field(
         None, description="Folder of replayable logs (default: <data_dir>/logs)."
@@ -197,6 +222,14 @@ class Settings(BaseSettings):
     )
     warmup: bool = Field(True, description="Compile the numba kernels at startup (/readyz).")
 
+    @field_validator("database_url")
+    @classmethod
+    def _check_database_url(cls, url: str | None) -> str | None:
+        if url is not None and not url.startswith(("postgresql://", "postgresql+psycopg://",
+                                                   "sqlite://")):  # fmt: skip
+            raise ValueError("database_url must start with postgresql:// (or sqlite://)")
+        return url
+
     @field_validator("viewer_tokens", "operator_tokens", mode="before")
     @classmethod
     def _parse_list(cls, value: Any) -> Any:
@@ -230,6 +263,10 @@ class Settings(BaseSettings):
     @property
     def resolved_logs_dir(self) -> Path:
         return (self.logs_dir or self.data_dir / "logs").resolve()
+
+    @property
+    def resolved_server_id(self) -> str:
+        return self.server_id or f"{socket.gethostname()}:{self.port}"
 
     def is_loopback(self) -> bool:
         if self.host in ("localhost", "localhost.localdomain"):

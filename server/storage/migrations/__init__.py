@@ -1,0 +1,1 @@
+"""Alembic migrations of the index (``upgrade head`` runs at startup on Postgres)."""
