@@ -33,6 +33,7 @@ from server.sessions.manager import SessionManager
 from server.sessions.warmup import warm_up
 from server.settings import Settings
 from server.storage.maps import MapStore
+from server.storage.ownership import Ownership
 from server.storage.store import Store
 from slamcore.io.carmen_format import LogLimits
 from slamcore.types import SensorDataError
@@ -79,6 +80,17 @@ def _start_foxglove(app: FastAPI, settings: Settings, manager: SessionManager):
     return view
 
 
+def _ownership(store: Store, settings: Settings) -> Ownership:
+    """This server's robot claims; at startup none are live, so its old claims go.
+
+    On the embedded SQLite index this server is the only one, so every old claim goes (a
+    restart under another port must not wait out its own leases).
+    """
+    ownership = Ownership(store, settings.resolved_server_id, settings.ownership_lease_s)
+    ownership.release_all(everyone=not store.shared)
+    return ownership
+
+
 def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
     """Build the app. ``on_ready(app)`` runs in a thread once the JIT warm-up finished.
 
@@ -92,9 +104,10 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
     async def lifespan(app: FastAPI):
         data = Path(settings.data_dir)
         data.mkdir(parents=True, exist_ok=True)
-        store = Store(data / "index.sqlite")
+        store = Store(settings.database_url or data / "index.sqlite")
+        ownership = _ownership(store, settings)
         metrics = Metrics()
-        manager = SessionManager(settings, store, metrics)
+        manager = SessionManager(settings, store, metrics, ownership)
         metrics.watch_sessions(manager.list_sessions)
         map_store = MapStore(data / "maps", store, settings.max_import_cells)
         map_store.reconcile()
@@ -103,6 +116,7 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
             LogLimits(settings.log_limit_bytes, settings.log_line_limit_bytes),
             uploads=data / "uploads",
             retention=Retention(settings.job_retention_days, settings.job_retention_count),
+            server_id=ownership.server_id,
         )  # fmt: skip
         job_manager.metrics = metrics
         job_manager.reconcile()
@@ -116,7 +130,12 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
             settings.min_localization_score,
         )  # fmt: skip
         tracker = asyncio.create_task(_track_orders(app.state.orders, app.state.fleet))
-        housekeeping = [asyncio.create_task(_every(SWEEP_PERIOD_S, job_manager.sweep, "job sweep"))]
+        housekeeping = [
+            asyncio.create_task(_every(SWEEP_PERIOD_S, job_manager.sweep, "job sweep")),
+            asyncio.create_task(
+                _every(ownership.lease_s / 3, manager.renew_claims, "robot lease renewal")
+            ),
+        ]
         if settings.session_idle_timeout_s > 0:
             period = min(settings.session_idle_timeout_s / 4, IDLE_CHECK_MAX_PERIOD_S)
             expiry = _every(period, manager.expire_idle, "idle session expiry")

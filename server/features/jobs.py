@@ -72,8 +72,11 @@ class JobManager:
         limits: LogLimits = LogLimits(),
         uploads: Path | None = None,
         retention: Retention = Retention(),
+        server_id: str | None = None,
     ) -> None:
         self.store = store
+        self.server_id = server_id
+        """The server running these jobs: on a shared index, it reconciles only its own."""
         self.uploads = uploads
         """Folder of uploaded logs; each belongs to the job that names it in ``upload``."""
         self.retention = retention
@@ -92,8 +95,14 @@ class JobManager:
         self.metrics = None
 
     def reconcile(self) -> None:
-        """After a restart, jobs that were queued or running cannot continue: mark them."""
+        """After a restart, jobs that were queued or running cannot continue: mark them.
+
+        On a shared index (Postgres), only this server's: another's may still be running.
+        """
         for record in self.store.list_jobs():
+            theirs = record.get("server_id") not in (None, self.server_id)
+            if self.store.shared and theirs:
+                continue
             if record["status"] not in FINISHED:
                 record["status"] = "interrupted"
                 record["error"] = "the server stopped while the job was running"
@@ -139,6 +148,7 @@ class JobManager:
             "upload": log_path.name if upload else None,
             "mode": (localization or {}).get("mode", "mapping"),
             "map_id": (localization or {}).get("map_id"),
+            "server_id": self.server_id,
         }
         self.store.put_job(record)
         cancel = threading.Event()

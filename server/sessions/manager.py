@@ -18,6 +18,7 @@ from server.sessions.rate_limit import RateLimits
 from server.sessions.session import Session
 from server.settings import Settings
 from server.storage.files import atomic_directory
+from server.storage.ownership import Ownership
 from server.storage.store import Store
 from slamcore.grid import OccupancyGrid
 from slamcore.types import LaserSpec, Pose2D
@@ -42,12 +43,23 @@ class SessionManager:
       marks the session as watched, so the worker keeps publishing snapshots.
 
     Engine work happens only in each session's own worker thread.
+
+    ``ownership``: this server's claims on robots in a shared index. A live (non-replay)
+    session claims its robot on create and releases it when the robot's last session closes,
+    so that two servers never host one robot (None = no claims).
     """
 
-    def __init__(self, settings: Settings, store: Store, metrics: Any = None) -> None:
+    def __init__(
+        self,
+        settings: Settings,
+        store: Store,
+        metrics: Any = None,
+        ownership: Ownership | None = None,
+    ) -> None:
         self.settings = settings
         self.store = store
         self.metrics = metrics
+        self.ownership = ownership
         self._sessions: dict[str, Session] = {}
         self._lock = threading.Lock()
         self.checkpoint_root = Path(settings.data_dir) / "checkpoints"
@@ -151,6 +163,8 @@ class SessionManager:
             if session.id in self._sessions:
                 raise Conflict(f"session {session.id} is already live", "session_id")
             self._admit(robot_id, mode, exclusive, owner)  # again: the engine took a while
+            if self.ownership is not None and job_id is None:
+                self.ownership.claim(robot_id)  # Conflict (409) when another server hosts it
             self._sessions[session.id] = session
         if persist:
             self.store.put_session(self._record(session))
@@ -212,6 +226,7 @@ class SessionManager:
         session.stop()
         with self._lock:
             self._sessions.pop(session_id, None)
+            self._release_if_last(session)
         if forget:
             self.store.delete_session(session_id)
             shutil.rmtree(self.checkpoint_root / session_id, ignore_errors=True)
@@ -227,6 +242,32 @@ class SessionManager:
             session.stop()
         with self._lock:
             self._sessions.clear()
+            if self.ownership is not None:
+                try:
+                    self.ownership.heartbeat([])  # no robots left: drop every claim
+                except Exception as exc:  # the leases run out by themselves
+                    log.warning("releasing this server's robots failed: %r", exc)
+
+    # --- robot ownership (the caller holds ``self._lock``, so claims and renewals take turns) --
+
+    def _live_robot_ids(self) -> set[str]:
+        return {s.robot_id for s in self._sessions.values() if s.job_id is None}
+
+    def _release_if_last(self, session: Session) -> None:
+        if self.ownership is None or session.job_id is not None:
+            return
+        if session.robot_id not in self._live_robot_ids():
+            try:
+                self.ownership.release(session.robot_id)
+            except Exception as exc:  # the next renewal drops it, or its lease runs out
+                log.warning("release of robot %s failed: %r", session.robot_id, exc)
+
+    def renew_claims(self) -> None:
+        """Renew this server's leases on its live robots (blocking: from a worker thread)."""
+        if self.ownership is None:
+            return
+        with self._lock:
+            self.ownership.heartbeat(self._live_robot_ids())
 
     # --- checkpoints --------------------------------------------------------------------
 

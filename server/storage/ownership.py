@@ -84,10 +84,14 @@ class Ownership:
             row = db.execute(self._holder_of(robot_id)).first()
         return row.server_id if row is not None and row.lease_until >= time.time() else None
 
-    def release_all(self) -> None:
-        """Drop every claim of this server (at startup: leftovers of its previous run)."""
+    def release_all(self, everyone: bool = False) -> None:
+        """Drop every claim of this server (at startup: leftovers of its previous run), or with
+        ``everyone`` every server's (an index only this server uses)."""
+        statement = sa.delete(owners)
+        if not everyone:
+            statement = statement.where(owners.c.server_id == self.server_id)
         with self.store.transaction() as db:
-            db.execute(sa.delete(owners).where(owners.c.server_id == self.server_id))
+            db.execute(statement)
 
     @staticmethod
     def _holder_of(robot_id: str) -> sa.Select:
