@@ -222,6 +222,11 @@ class Settings(BaseSettings):
     )
     warmup: bool = Field(True, description="Compile the numba kernels at startup (/readyz).")
 
+    @field_validator("database_url", mode="before")
+    @classmethod
+    def _blank_is_none(cls, url: Any) -> Any:
+        return None if isinstance(url, str) and not url.strip() else url  # compose's ${X:-}
+
     @field_validator("database_url")
     @classmethod
     def _check_database_url(cls, url: str | None) -> str | None:
