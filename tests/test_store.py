@@ -9,13 +9,14 @@ import time
 
 import pytest
 import sqlalchemy as sa
+from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from pydantic import ValidationError
 
 from server.errors import Conflict
 from server.settings import Settings
-from server.storage.database import open_engine, sqlite_url, upgrade
+from server.storage.database import alembic_config, open_engine, sqlite_url, upgrade
 from server.storage.ownership import Ownership
 from server.storage.schema import metadata
 from server.storage.store import Store
@@ -195,6 +196,9 @@ def test_the_migrations_build_exactly_the_schema_and_undo_it(backend, request, t
         upgrade(engine)  # at head already: nothing to do
         with engine.connect() as connection:
             assert MigrationContext.configure(connection).get_current_revision() == "0001"
+        with engine.begin() as connection:
+            command.downgrade(alembic_config(connection), "base")
+        assert set(sa.inspect(engine).get_table_names()) == {"alembic_version"}
     finally:
         engine.dispose()
 
