@@ -1,1 +1,2 @@
-"""What the server keeps on disk: the SQLite index, crash-safe files, saved maps."""
+"""What the server keeps: the index (SQLite or Postgres), robot ownership, crash-safe files,
+saved maps."""
