@@ -125,7 +125,7 @@ class SessionManager:
 
         Raises pydantic ``ValidationError`` for bad config overrides, :class:`BadInput` for a
         mode the engine cannot run, :class:`Conflict` naming ``robot_id`` when the robot already
-        maps, :class:`TooMany` past the token's quota, :class:`Unavailable` when the session
+        maps or another server hosts it, :class:`TooMany` past the token's quota, :class:`Unavailable` when the session
         limit is reached.
         """
         config = dict(config or {})
