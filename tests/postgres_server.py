@@ -98,6 +98,7 @@ class PostgresCluster:
             cwd=self.folder,
             user=None if user is None else user.pw_uid,
             group=None if user is None else user.pw_gid,
+            extra_groups=None if user is None else [],  # not root's groups
             env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "LC_ALL": "C.UTF-8"},
             capture_output=True,
             text=True,

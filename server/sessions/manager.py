@@ -125,8 +125,8 @@ class SessionManager:
 
         Raises pydantic ``ValidationError`` for bad config overrides, :class:`BadInput` for a
         mode the engine cannot run, :class:`Conflict` naming ``robot_id`` when the robot already
-        maps or another server hosts it, :class:`TooMany` past the token's quota, :class:`Unavailable` when the session
-        limit is reached.
+        maps or another server hosts it, :class:`TooMany` past the token's quota,
+        :class:`Unavailable` when the session limit is reached.
         """
         config = dict(config or {})
         if mode not in ("mapping", "localization"):
