@@ -3,6 +3,9 @@ the map index, and refuse to host one robot twice."""
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+
 from tests.server_fixtures import FAST_CONFIG, LASER, mapping_session, running_server
 
 
@@ -40,3 +43,38 @@ def test_two_servers_on_one_postgres_share_maps_and_never_host_one_robot_twice(p
         moved = b.post("/api/v1/sessions", json=body)
         assert moved.status_code == 201, moved.text
         assert a.post("/api/v1/sessions", json=body).status_code == 409
+
+
+def _write_log(path: Path, n_scans: int) -> None:
+    """A FLASER log of ``n_scans`` 181-beam scans at 10 Hz."""
+    ranges = " ".join(["2.50"] * 181)
+    lines = [
+        f"FLASER 181 {ranges} 0 0 0 0 0 0 {100 + 0.1 * i:.3f} host {100 + 0.1 * i:.3f}\n"
+        for i in range(n_scans)
+    ]
+    path.write_text("".join(lines))
+
+
+def test_a_server_starting_on_a_shared_index_leaves_another_servers_running_job_alone(
+    postgres, tmp_path
+):
+    url = postgres.new_database()
+    data = tmp_path / "data"
+    (data / "logs").mkdir(parents=True)
+    _write_log(data / "logs" / "long.log", 600)  # a minute at real time: still running
+    with (
+        running_server(data, database_url=url, server_id="api-a") as server_a,
+        server_a.client() as a,
+    ):
+        job = a.post("/api/v1/jobs", json={"log": "long.log", "speed": "realtime",
+                                           "config": FAST_CONFIG})  # fmt: skip
+        assert job.status_code == 201, job.text
+        job_id = job.json()["id"]
+        deadline = time.monotonic() + 60
+        while a.get(f"/api/v1/jobs/{job_id}").json()["status"] != "running":
+            assert time.monotonic() < deadline, "the job did not start"
+            time.sleep(0.1)
+        with running_server(data, database_url=url, server_id="api-b") as server_b:
+            with server_b.client() as b:
+                assert b.get(f"/api/v1/jobs/{job_id}").json()["status"] == "running"
+        assert a.post(f"/api/v1/jobs/{job_id}/cancel").status_code == 200
