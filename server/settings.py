@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import os
 import socket
 from pathlib import Path
 from typing import Annotated, Any
@@ -73,8 +74,9 @@ class Settings(BaseSettings):
     server_id: str | None = Field(
         None,
         description=(
-            "This server's name in the shared index's robot ownership table (default: "
-            "hostname:port). Keep it stable across restarts to take back its robots at once."
+            "This server's name in the shared index's robot ownership table, unique among the "
+            "servers (default: hostname:port). Keep it stable across restarts to take back its "
+            "robots at once."
         ),
     )
     ownership_lease_s: float = Field(
@@ -271,7 +273,10 @@ class Settings(BaseSettings):
 
     @property
     def resolved_server_id(self) -> str:
-        return self.server_id or f"{socket.gethostname()}:{self.port}"
+        """``server_id``, else ``hostname:port`` (``hostname:pid-N`` for port 0: any free one)."""
+        if self.server_id:
+            return self.server_id
+        return f"{socket.gethostname()}:{self.port or f'pid-{os.getpid()}'}"
 
     def is_loopback(self) -> bool:
         if self.host in ("localhost", "localhost.localdomain"):

@@ -239,3 +239,9 @@ def test_a_database_url_other_than_postgres_or_sqlite_is_refused_naming_the_fiel
         Settings(database_url="mysql://robot@db/slam")
     assert refused.value.errors()[0]["loc"] == ("database_url",)
     assert Settings(database_url="postgresql://u@h/db").database_url == "postgresql://u@h/db"
+
+
+def test_a_server_is_named_by_its_setting_else_by_host_and_port():
+    assert Settings(server_id="api-a", port=8000).resolved_server_id == "api-a"
+    assert Settings(port=8000).resolved_server_id.endswith(":8000")
+    assert Settings(port=0).resolved_server_id != Settings(port=8000).resolved_server_id
