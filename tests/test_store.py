@@ -138,7 +138,7 @@ def test_a_robot_held_by_one_server_is_refused_to_another_until_released(store):
 
 def test_a_lease_not_renewed_runs_out_and_frees_the_robot(store):
     dead = Ownership(store, "dead-server", lease_s=0.2)
-    alive = Ownership(store, "alive-server", lease_s=0.2)
+    alive = Ownership(store, "alive-server")  # 30 s: its claims cannot lapse in the test
     dead.claim("robot-1")
     alive.claim("robot-2")
     time.sleep(0.3)  # waits out the lease; nothing is timed
