@@ -120,7 +120,7 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         )  # fmt: skip
         job_manager.metrics = metrics
         job_manager.reconcile()
-        job_manager.sweep(startup=True)
+        job_manager.sweep(startup=not store.shared)  # shared: others may be uploading
         app.state.store, app.state.metrics, app.state.manager = store, metrics, manager
         app.state.maps, app.state.jobs = map_store, job_manager
         app.state.orders = OrderBook(store, manager)

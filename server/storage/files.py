@@ -9,6 +9,7 @@ import contextlib
 import os
 import re
 import shutil
+import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -67,13 +68,20 @@ def atomic_directory(final: Path) -> Iterator[Path]:
             shutil.rmtree(temp, ignore_errors=True)
 
 
-def remove_temporaries(root: Path) -> int:
-    """Delete leftovers of interrupted atomic writes under ``root``; return how many."""
+def remove_temporaries(root: Path, older_than_s: float = 0.0) -> int:
+    """Delete leftovers of interrupted atomic writes under ``root``; return how many.
+
+    ``older_than_s``: only those last modified that long ago (s); younger ones may be writes in
+    flight by another server sharing the folder.
+    """
     root = Path(root)
     if not root.exists():
         return 0
     count = 0
+    now = time.time()
     for item in list(root.rglob(f"{TEMP_PREFIX}*")):
+        if older_than_s > 0 and _age_s(item, now) < older_than_s:
+            continue
         if item.is_dir():
             shutil.rmtree(item, ignore_errors=True)
         else:
@@ -81,6 +89,14 @@ def remove_temporaries(root: Path) -> int:
                 item.unlink()
         count += 1
     return count
+
+
+def _age_s(path: Path, now: float) -> float:
+    """Seconds since ``path`` was last modified (infinite when it is gone)."""
+    try:
+        return now - path.stat().st_mtime
+    except FileNotFoundError:
+        return float("inf")
 
 
 def resolve_under(root: Path, relative: str) -> Path:

@@ -37,6 +37,9 @@ MEDIA_TYPES = {"yaml": "application/x-yaml", "pgm": "image/x-portable-graymap", 
 DEFAULT_MAX_IMPORT_CELLS = 25_000_000
 IMPORT_RESOLUTION_M = (0.001, 10.0)  # m per cell an imported map may have
 IMPORT_ORIGIN_LIMIT_M = 100_000.0  # |origin x|, |origin y| of an imported map, m
+SHARED_ORPHAN_AGE_S = 60.0
+"""Seconds after which an unindexed map folder is no save in flight (a save renames its folder
+into place and inserts its row within well under a second)."""
 
 
 class MapStore:
@@ -51,19 +54,33 @@ class MapStore:
         self._saving_lock = threading.RLock()
 
     def reconcile(self) -> None:
-        """Drop half-written folders, index complete folders, forget rows without files."""
-        removed = remove_temporaries(self.root)
+        """Drop half-written folders, index complete folders, forget rows without files.
+
+        On a shared index (Postgres) other servers are saving meanwhile: a folder is indexed
+        only once it is older than any save in flight (``SHARED_ORPHAN_AGE_S``), and a row
+        without files is kept and reported, not forgotten (a server whose data folder is not
+        the shared one must not empty the others' index).
+        """
+        in_flight_s = SHARED_ORPHAN_AGE_S if self.store.shared else 0.0
+        removed = remove_temporaries(self.root, older_than_s=in_flight_s)
         if removed:
             log.info("removed %d unfinished map writes", removed)
         for folder in self.root.iterdir():
             meta_path = folder / "meta.json"
             if folder.is_dir() and meta_path.exists() and self.store.get_map(folder.name) is None:
+                if in_flight_s and time.time() - folder.stat().st_mtime < in_flight_s:
+                    continue  # maybe another server's save, between its rename and its insert
                 meta = json.loads(meta_path.read_text())
                 if not self.store.insert_map(meta["id"], meta["name"], meta):
                     name = meta["name"]
                     log.warning("map %s not indexed: its name %r is taken", folder.name, name)
-        for meta in self.store.list_maps():
-            if not (self.root / meta["id"] / "meta.json").exists():
+        missing = [
+            m for m in self.store.list_maps() if not (self.root / m["id"] / "meta.json").exists()
+        ]
+        for meta in missing:
+            if self.store.shared:
+                log.warning("map %s is in the shared index but not in %s", meta["id"], self.root)
+            else:
                 self.store.delete_map(meta["id"])
 
     def check_available(self, name: str) -> None:
