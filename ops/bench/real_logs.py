@@ -16,8 +16,10 @@ What each log is scored against (the inputs use only the odometry fields):
   GMapping's answer, not ground truth.
 
 Each run is its own process, so that its peak RSS (``ru_maxrss``, numba runtime included,
-read when the replay ends, before scoring and drawing) is its own. The map of each run is
-written as ``NAME_sS.png`` with the trajectory drawn on it.
+read when the replay ends, before scoring and drawing) is its own. The child runs as ``slam
+replay`` does: glibc's malloc thresholds pinned (:func:`slamcore._memory.pin_malloc_thresholds`)
+and LLVM's code pages released once the kernels are loaded (``--keep-code`` keeps them). The
+map of each run is written as ``NAME_sS.png`` with the trajectory drawn on it.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from slamcore._memory import pin_malloc_thresholds, process_memory
 from slamcore.datasets import datasets_dir
 from slamcore.engine.build import build_engine
 from slamcore.engine.config import EngineConfig
@@ -61,7 +64,9 @@ RELATIONS = {
 }
 
 
-def run_one(name: str, seed: int, particles: int, overrides: dict, maps: Path | None) -> dict:
+def run_one(
+    name: str, seed: int, particles: int, overrides: dict, maps: Path | None, keep_code: bool
+) -> dict:
     """Replay one log in this process and score it."""
     root = datasets_dir()
     source, drift = LOGS[name]
@@ -75,9 +80,10 @@ def run_one(name: str, seed: int, particles: int, overrides: dict, maps: Path | 
         )
         engine = build_engine(config, laser_spec_from_log(log), seed)
         started = time.perf_counter()
-        stats = replay_log(engine, log)
+        stats = replay_log(engine, log, release_code=not keep_code)
         wall = time.perf_counter() - started
         peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before scoring
+        end_memory = process_memory()
     trajectory = engine.trajectory()
     result = {
         "log": name,
@@ -113,6 +119,8 @@ def run_one(name: str, seed: int, particles: int, overrides: dict, maps: Path | 
         save_png(engine.occupancy_grid(), picture, crop=True, trajectory=trajectory[:, 1:3])
         result["map_png"] = str(picture)
     result["peak_rss_mib"] = round(peak_rss, 1)
+    result["end_anon_mib"] = round(end_memory.get("anon", float("nan")), 1)
+    result["end_file_mib"] = round(end_memory.get("file", float("nan")), 1)
     return result
 
 
@@ -124,15 +132,20 @@ def main() -> None:
     parser.add_argument("--config", default="{}", help="JSON overrides of EngineConfig")
     parser.add_argument("--maps", type=Path, default=None, help="folder for the map PNGs")
     parser.add_argument("--json", type=Path, default=None, help="write all results here")
+    parser.add_argument(
+        "--keep-code", action="store_true", help="keep LLVM's code pages resident (no release)"
+    )
     parser.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if datasets_dir() is None:
         raise SystemExit("datasets not found (set SLAM_DATASETS)")
     overrides = json.loads(args.config)
     if args.single:  # the child: one log, one seed, one JSON line
-        print(
-            json.dumps(run_one(args.logs[0], args.seeds[0], args.particles, overrides, args.maps))
+        pin_malloc_thresholds()
+        result = run_one(
+            args.logs[0], args.seeds[0], args.particles, overrides, args.maps, args.keep_code
         )
+        print(json.dumps(result))
         return
     results = []
     print("| log | seed | metric | error [m] | max [m] | wall [s] | update p99 [ms] | "
@@ -142,6 +155,7 @@ def main() -> None:
         for seed in args.seeds:
             command = [sys.executable, __file__, "--single", "--logs", name, "--seeds", str(seed)]
             command += ["--particles", str(args.particles), "--config", args.config]
+            command += ["--keep-code"] if args.keep_code else []
             if args.maps is not None:
                 command += ["--maps", str(args.maps)]
             done = subprocess.run(command, capture_output=True, text=True, check=False)

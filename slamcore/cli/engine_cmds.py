@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from rich.table import Table
 
+from slamcore._memory import pin_malloc_thresholds, process_memory
 from slamcore.cli.common import (
     DEFAULT_BASE,
     DEFAULT_IMU,
@@ -80,6 +81,7 @@ def replay(
     bag_out: BagOut = None,
 ) -> None:
     """Run the SLAM engine on a log (odometry fields only) and write map and trajectory."""
+    pin_malloc_thresholds()  # freed tile tables go back to the kernel (slamcore._memory)
     if log.is_dir() and not is_bag(log):
         fail(f"{log}: a folder, and not a ROS 2 bag (no metadata.yaml)")
     cfg = EngineConfig.from_yaml(config_file) if config_file else EngineConfig()
@@ -203,6 +205,9 @@ def _print_run(stats, engine) -> None:
          f"{memory['shared_bytes'] / 2**20:.1f} / "
          f"{memory['exclusive_bytes_per_particle'] / 2**20:.2f} MiB"),
     ]  # fmt: skip
+    process = process_memory()
+    if process:
+        rows.append(("process RSS peak / now", f"{process['peak']:.0f} / {process['rss']:.0f} MiB"))
     if engine.loop_closing is not None:
         loops = engine.loop_closing.diagnostics()
         rows.append(

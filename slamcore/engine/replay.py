@@ -16,12 +16,18 @@ from pathlib import Path
 
 import numpy as np
 
+from slamcore._memory import release_code_pages
 from slamcore.engine.protocol import Engine, feed
 from slamcore.io.bags import BagTopics, is_bag
 from slamcore.io.carmen import LogLimits, read_log
 from slamcore.types import LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
 
 __all__ = ["ReplayStats", "replay_log", "log_records", "laser_spec_from_log"]
+
+# Scans after which a replay hands LLVM's code pages back (slamcore._memory): numba loads the
+# kernels a log needs within its first few hundred scans; later loads are rare.
+_RELEASE_AT = (1, 10, 100, 300, 1000)
+_RELEASE_EVERY = 1000
 
 
 @dataclass
@@ -133,11 +139,14 @@ def replay_log(
     max_scans: int | None = None,
     topics: BagTopics = BagTopics(),
     on_message: Callable[[object], None] | None = None,
+    release_code: bool = True,
 ) -> ReplayStats:
     """Feed the log at ``path`` to ``engine``; odometry that goes backwards is skipped.
 
     ``topics`` names a ROS bag's topics; ``on_message`` sees every message fed, before it is
-    fed (``slam replay --bag-out`` copies them into its bag).
+    fed (``slam replay --bag-out`` copies them into its bag). ``release_code`` drops LLVM's
+    resident code pages after scans 1, 10, 100, 300 and every 1000th, once numba has loaded the
+    kernels (:func:`slamcore._memory.release_code_pages`; about 50 MiB of peak RSS).
     """
     stats = ReplayStats()
     last_odom_time = -np.inf
@@ -165,6 +174,8 @@ def replay_log(
             else:
                 stats.tracking_times.append(estimate.elapsed_s)
                 stats.tracking_cpu_times.append(cpu)
+            if release_code and (stats.scans in _RELEASE_AT or stats.scans % _RELEASE_EVERY == 0):
+                release_code_pages()
             if on_scan is not None:
                 on_scan(message, estimate)
             if max_scans is not None and stats.scans >= max_scans:

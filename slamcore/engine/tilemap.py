@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from slamcore._memory import gather_rows
 from slamcore.engine import _map_kernels as kernels
 from slamcore.grid.occupancy import L_FREE, L_MAX, L_MIN, L_OCC, OccupancyGrid
 
@@ -279,8 +280,8 @@ class TiledMapSet:
             raise ValueError("parent index out of range")
         self.version += 1
         old_n = self.n_particles
-        self._tables = np.ascontiguousarray(self._tables[parents])
-        self._stamps = np.ascontiguousarray(self._stamps[parents])
+        self._tables = gather_rows(self._tables, parents)  # in place: no second table set
+        self._stamps = gather_rows(self._stamps, parents)
         keeps_own_map = parents == np.arange(parents.size)
         if parents.size > old_n:
             keeps_own_map[old_n:] = False
