@@ -85,6 +85,23 @@ def _largest_mappings(count: int = 12) -> list[tuple[float, str]]:
     return sorted(rows, reverse=True)[:count]
 
 
+def _runtime_stages() -> None:
+    """What starting numba's runtime costs, step by step (``--runtime``), then exit."""
+    from numba.core.registry import cpu_target
+    from numba.core.runtime import rtsys
+
+    context = cpu_target.target_context
+    _row("numba target context")
+    rtsys.initialize(context)
+    _row("numba NRT initialized", "LLVM compiles the NRT module")
+    context.refresh()
+    _row("numba registries loaded", f"{len(sys.modules)} modules; done before any cache load")
+    from slamcore._memory import release_code_pages
+
+    released = release_code_pages()
+    _row("LLVM code pages released", f"{released:.1f} MiB")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--log", default="freiburg-campus")
@@ -97,6 +114,7 @@ def main() -> None:
     parser.add_argument(
         "--glibc-default", action="store_true", help="leave glibc's malloc thresholds adaptive"
     )
+    parser.add_argument("--runtime", action="store_true", help="numba's start-up stages only")
     parser.add_argument(
         "--keep-code", action="store_true", help="keep LLVM's code pages resident (no release)"
     )
@@ -114,6 +132,9 @@ def main() -> None:
     import numba  # noqa: F401
 
     _row("numba imported")
+    if args.runtime:
+        _runtime_stages()
+        return
     import tempfile
     from pathlib import Path
 

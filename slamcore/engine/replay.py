@@ -24,10 +24,11 @@ from slamcore.types import LaserScan, LaserSpec, Odometry, Pose2D, PoseEstimate
 
 __all__ = ["ReplayStats", "replay_log", "log_records", "laser_spec_from_log"]
 
-# Scans after which a replay hands LLVM's code pages back (slamcore._memory): numba loads the
-# kernels a log needs within its first few hundred scans; later loads are rare.
-_RELEASE_AT = (1, 10, 100, 300, 1000)
-_RELEASE_EVERY = 1000
+# Scans after which a replay hands LLVM's code pages back (slamcore._memory): numba loads most
+# kernels a log needs at its first scans; a later call into LLVM faults some pages back in.
+# One release costs about a millisecond (it reads /proc/self/maps).
+_RELEASE_AT = (1, 10)
+_RELEASE_EVERY = 100
 
 
 @dataclass
@@ -145,8 +146,8 @@ def replay_log(
 
     ``topics`` names a ROS bag's topics; ``on_message`` sees every message fed, before it is
     fed (``slam replay --bag-out`` copies them into its bag). ``release_code`` drops LLVM's
-    resident code pages after scans 1, 10, 100, 300 and every 1000th, once numba has loaded the
-    kernels (:func:`slamcore._memory.release_code_pages`; about 50 MiB of peak RSS).
+    resident code pages after scans 1, 10 and every 100th, once numba has loaded the kernels
+    (:func:`slamcore._memory.release_code_pages`; about 50 MiB of peak RSS).
     """
     stats = ReplayStats()
     last_odom_time = -np.inf
