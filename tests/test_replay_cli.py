@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import yaml
 from typer.testing import CliRunner
@@ -52,6 +54,8 @@ def test_replay_writes_map_and_trajectory_and_scores_relations(datasets, tmp_pat
     rows = np.loadtxt(tmp_path / "intel.tum")
     assert rows.shape == (120, 8)
     assert "relations" in result.output and "scans per second" in result.output
+    if sys.platform.startswith("linux"):  # the process's own memory, read from /proc
+        assert "process RSS peak / now" in result.output
 
 
 def test_replay_of_a_missing_file_fails_cleanly(tmp_path):
