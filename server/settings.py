@@ -125,6 +125,15 @@ class Settings(BaseSettings):
             "None = no bound. Replay jobs are not bound (logs have gaps)."
         ),
     )
+    defer_filter_updates: bool = Field(
+        True,
+        description=(
+            "Live mapping sessions answer a scan that triggers a filter update with its tracked "
+            "pose at once, then run the update before the session's next message (the reply "
+            "has updated false and filter_update_pending true). False = the reply waits for "
+            "the update and carries its pose. Replay jobs never defer."
+        ),
+    )
     max_sessions_per_token: int | None = Field(
         4,
         ge=1,

@@ -110,6 +110,14 @@ class PosePublic(BaseModel):
     covariance: list[float | None]
     n_effective: float | None = None
     updated: bool = False
+    filter_update_pending: bool = Field(
+        False,
+        description=(
+            "The scan triggered a filter update that runs after this reply (setting "
+            "defer_filter_updates): the pose is the tracked one, the update's comes with the "
+            "session's next poses"
+        ),
+    )
     match_score: float | None = None
     elapsed_s: float | None = None
     latency_s: float | None = Field(None, description="Receive-to-pose time of this scan (s).")

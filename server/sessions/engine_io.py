@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ from slamcore.engine.localization import MonteCarloLocalizer
 from slamcore.engine.protocol import Engine, SensorMessage, feed
 from slamcore.engine.replay import laser_spec_from_log, log_records
 from slamcore.grid import OccupancyGrid
-from slamcore.types import LaserSpec, Pose2D, PoseEstimate
+from slamcore.types import LaserScan, LaserSpec, Pose2D, PoseEstimate
 
 __all__ = [
     "Engine",
@@ -43,6 +44,7 @@ __all__ = [
     "export_map",
     "export_scene",
     "feed",
+    "feed_deferred",
     "finite_or_none",
     "laser_spec_from_log",
     "load_checkpoint",
@@ -179,6 +181,22 @@ def start_global_localization(engine: MonteCarloLocalizer) -> None:
 # --- conversions for the wire (no engine involved) ------------------------------------------
 
 
+def feed_deferred(
+    engine: Engine, scan: LaserScan
+) -> tuple[PoseEstimate, Callable[[], PoseEstimate] | None]:
+    """A scan's estimate now and its filter update for later (worker thread).
+
+    Engines with ``add_scan_deferred`` (:class:`slamcore.engine.slam.SlamEngine`) answer a
+    scan that triggers a filter update with the tracked pose and return the update as a
+    callable, which must run before the engine gets anything else; other engines (the
+    localizer) process the scan at once and return None for it.
+    """
+    deferred = getattr(engine, "add_scan_deferred", None)
+    if deferred is None:
+        return engine.add_scan(scan), None
+    return deferred(scan)
+
+
 def finite_or_none(value: Any) -> float | None:
     """JSON cannot carry NaN or inf: map them to null."""
     try:
@@ -199,6 +217,7 @@ def pose_to_dict(estimate: PoseEstimate, latency_s: float | None = None) -> dict
         "covariance": [finite_or_none(v) for v in covariance[:9]],
         "n_effective": finite_or_none(estimate.n_effective),
         "updated": bool(estimate.updated),
+        "filter_update_pending": estimate.diagnostics.get("filter_update") == "pending",
         "match_score": finite_or_none(estimate.match_score),
         "elapsed_s": finite_or_none(estimate.elapsed_s),
         "latency_s": finite_or_none(latency_s) if latency_s is not None else None,

@@ -145,6 +145,7 @@ class SessionManager:
             memory_cap_mb=self.settings.session_memory_mb if mode == "mapping" else None,
             max_time_jump_s=self.settings.max_time_jump_s if job_id is None else None,
             rate_limits=self._rate_limits() if job_id is None else None,
+            defer_updates=self.settings.defer_filter_updates and job_id is None,
         )
         session.map_id = map_id
         with self._lock:

@@ -109,6 +109,7 @@ class Session:
         max_time_jump_s: float | None = None,
         owner: str | None = None,
         rate_limits: RateLimits | None = None,
+        defer_updates: bool = False,
     ) -> None:
         self.id = session_id
         self.robot_id = robot_id
@@ -143,6 +144,9 @@ class Session:
         self._jump_candidate: tuple[float, float] | None = None
         """(stamp, wall time) of the first of the far-ahead stamps refused since the newest."""
         self._lock = threading.Lock()
+        self.defer_updates = defer_updates
+        """Answer a scan that triggers a filter update with its tracked pose, then update."""
+        self._pending_update: Callable[[], PoseEstimate] | None = None
         self._buckets = buckets_for(rate_limits)
         """Token bucket per rate-limited sensor kind (none for replay jobs)."""
         self._counts = dict.fromkeys(
@@ -395,11 +399,41 @@ class Session:
                     log.warning("session %s: %s raised %r", self.id, item.kind, exc)
                 if item.future is not None and not item.future.done():
                     item.future.set_exception(exc)
+                self._finish_update()  # the engine must not take anything before it
                 continue
             if item.future is not None and not item.future.done():
-                item.future.set_result(result)
+                item.future.set_result(result)  # the reply goes out before a pending update
             if item.kind == SCAN:
+                self._finish_update()
                 self._after_message()
+
+    def _finish_update(self) -> None:
+        """Run the filter update the last scan left pending, before the next message.
+
+        The scan was answered with its tracked pose; the next scans queue meanwhile and are
+        processed after the update, in order. The session's estimate becomes the update's.
+        """
+        finish, self._pending_update = self._pending_update, None
+        if finish is None:
+            return
+        started = time.perf_counter()
+        try:
+            estimate = finish()
+            self._watch_memory()
+        except Exception as exc:  # as in _run: a failing update must not kill the session
+            with self._lock:
+                self._counts["engine_errors"] += 1
+                self.last_error = f"filter update: {exc}"
+            if self._metrics is not None:
+                self._metrics.engine_errors.inc()
+            log.warning("session %s: the filter update raised %r", self.id, exc)
+            return
+        map_version = engine_io.map_version(self.engine)
+        with self._lock:
+            self.map_version = map_version
+            self._estimate = estimate
+        if self._metrics is not None:
+            self._metrics.engine_time.observe(time.perf_counter() - started)
 
     def _after_message(self) -> None:
         """Publish snapshots and checkpoint when due; a failure here must not stop the worker."""
@@ -416,7 +450,10 @@ class Session:
         if item.kind == CALL:
             return item.payload(self.engine)
         started = time.perf_counter()
-        estimate = engine_io.feed(self.engine, item.payload)
+        if self.defer_updates and item.kind == SCAN:
+            estimate, self._pending_update = engine_io.feed_deferred(self.engine, item.payload)
+        else:
+            estimate = engine_io.feed(self.engine, item.payload)
         if estimate is None:
             return None  # odometry and IMU produce no pose
         self._watch_laser(item.payload)

@@ -10,6 +10,7 @@ is tracked against the best particle's map (:mod:`slamcore.engine.tracking`).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -133,6 +134,24 @@ class SlamEngine(IntakeInput):
     # ------------------------------------------------------------------ sensor input
     def add_scan(self, scan: LaserScan) -> PoseEstimate:
         """Process one scan; every scan gets a pose estimate (see :class:`PoseEstimate`)."""
+        return self._add_scan(scan, defer=False)[0]
+
+    def add_scan_deferred(
+        self, scan: LaserScan
+    ) -> tuple[PoseEstimate, Callable[[], PoseEstimate] | None]:
+        """Process one scan, but leave its filter update, if it triggers one, for later.
+
+        Returns ``(estimate, finish)``. Without a filter update ``finish`` is None and this is
+        :meth:`add_scan`. With one, ``estimate`` is the tracked pose (best particle's pose plus
+        odometry, matched against its map, as between updates; ``updated`` False,
+        ``diagnostics["filter_update"] = "pending"``) and ``finish()`` runs the update and
+        returns the estimate :meth:`add_scan` would have returned. Call ``finish`` before
+        giving the engine anything else: the engine then is exactly where :meth:`add_scan`
+        would have left it (the tracked pose is not kept in the trajectory).
+        """
+        return self._add_scan(scan, defer=True)
+
+    def _add_scan(self, scan: LaserScan, defer: bool):
         started = time.perf_counter()
         taken = self.intake.take_scan(scan)
         self.n_scans += 1
@@ -140,20 +159,38 @@ class SlamEngine(IntakeInput):
         diagnostics: dict[str, object] = {"usable_beams": taken.n_usable}
         if taken.odom_pose is None:
             diagnostics["skipped"] = "no_odometry"
-            return self._estimate(scan, started, False, 0.0, diagnostics)
+            return self._estimate(scan, started, False, 0.0, diagnostics), None
         odom = self._corrected_odometry(taken.odom_pose, diagnostics)
         if taken.n_usable < self.min_valid_beams:
             diagnostics["skipped"] = "too_few_valid_beams"
         if self.step < 0:
             if "skipped" in diagnostics:
-                return self._estimate(scan, started, False, 0.0, diagnostics)
-            return self._initialize(scan, odom, points, started, diagnostics)
+                return self._estimate(scan, started, False, 0.0, diagnostics), None
+            return self._initialize(scan, odom, points, started, diagnostics), None
         u = decompose(self._update_odom, odom)
         if "skipped" not in diagnostics and self._update_due(scan.timestamp):
+            if defer:
+                return self._track_then_update(scan, odom, u, points, diagnostics, started)
             score = self._filter_update(scan, odom, u, points, diagnostics)
-            return self._estimate(scan, started, True, score, diagnostics)
+            return self._estimate(scan, started, True, score, diagnostics), None
         score = self._track(scan.timestamp, u, points, diagnostics)
-        return self._estimate(scan, started, False, score, diagnostics)
+        return self._estimate(scan, started, False, score, diagnostics), None
+
+    def _track_then_update(self, scan, odom, u, points, diagnostics, started):
+        """The tracked estimate now, and the filter update as a callable (add_scan_deferred)."""
+        tracked = dict(diagnostics, filter_update="pending")
+        score = self._track(scan.timestamp, u, points, tracked)
+        estimate = self._estimate(scan, started, False, score, tracked)
+
+        def finish() -> PoseEstimate:
+            # The update records this scan's pose itself: forget the tracked one.
+            for records in (self._records_t, self._records_step, self._records_offset):
+                records.pop()
+            update_started = time.perf_counter()
+            update_score = self._filter_update(scan, odom, u, points, diagnostics)
+            return self._estimate(scan, update_started, True, update_score, diagnostics)
+
+        return estimate, finish
 
     # ------------------------------------------------------------------ the filter
     def _initialize(self, scan, odom, points, started, diagnostics) -> PoseEstimate:
