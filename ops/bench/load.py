@@ -8,7 +8,11 @@ serve``), whose CPU and peak RSS are read from /proc.
 
     NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/load.py --robots 1 2 4 8
 
-Prints one JSON line per N, and the largest N with zero dropped scans and p99 < 100 ms.
+Prints one JSON line per N, and the largest N with zero dropped scans and odometry and
+p99 < 100 ms. ``robots_per_core`` = N / server CPU (cores). The server answers a scan that
+triggers a filter update with its tracked pose and runs the update afterwards (setting
+``defer_filter_updates``; ``updates_answered_before_running`` counts them); ``--no-defer``
+turns that off, so that those replies wait for the update.
 ``--profile DIR`` also samples the server with py-spy during each N (dev dependency): once for
 the thread holding the GIL (``-g``) and once for every thread that is not idle, writes the raw
 stacks to DIR, and adds to the JSON line the share of the wall time the GIL was held, by whom
@@ -136,9 +140,11 @@ async def robot(url: str, session_id: str, messages, latencies: list, start: flo
                 reply = json.loads(text)
                 sent = pending.pop(reply.get("id"), None)
                 if sent is not None and reply["type"] == "pose":
+                    deferred = float(bool(reply.get("filter_update_pending")))
                     latencies.append(
-                        (time.perf_counter() - sent, reply["latency_s"], reply["elapsed_s"])
-                    )
+                        (time.perf_counter() - sent, reply["latency_s"], reply["elapsed_s"],
+                         deferred)
+                    )  # fmt: skip
 
         reader = asyncio.create_task(read())
         t0 = messages[0][0]
@@ -191,7 +197,7 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         for s in sessions:
             await client.delete(f"/api/v1/sessions/{s}")
     rows = [row for robot_rows in latencies for row in robot_rows]
-    table = np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+    table = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
     every, in_server, engine = table[:, 0], table[:, 1], table[:, 2]
     scans_sent = sum(1 for m in messages if m[2]) * n_robots
 
@@ -204,6 +210,9 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         "scans_sent": scans_sent,
         "poses_received": int(every.size),
         "dropped": int(sum(s["scans_dropped"] for s in stats)),
+        "odometry_dropped": int(sum(s["odometry_rate_limited"] for s in stats)),
+        "scans_rate_limited": int(sum(s["scans_rate_limited"] for s in stats)),
+        "updates_answered_before_running": int(table[:, 3].sum()),
         "p50_ms": ms(every, 50),
         "p99_ms": ms(every, 99),
         "max_ms": round(1000 * float(every.max()), 1) if every.size else None,
@@ -245,7 +254,14 @@ def main() -> None:
     parser.add_argument("--imu", action="store_true", help="also send the 100 Hz IMU")
     parser.add_argument("--queue-size", type=int, default=32)
     parser.add_argument("--profile", type=Path, help="sample the server with py-spy into DIR")
+    parser.add_argument(
+        "--no-defer",
+        action="store_true",
+        help="the server's replies wait for filter updates (setting defer_filter_updates off)",
+    )
     args = parser.parse_args()
+    if args.no_defer:
+        os.environ["SLAM_DEFER_FILTER_UPDATES"] = "false"  # start_server passes os.environ on
     messages, laser = simulate(args.duration, args.scan_hz, args.odom_hz, args.imu)
     best = 0
     with tempfile.TemporaryDirectory() as data_dir:
@@ -266,9 +282,9 @@ def main() -> None:
                 for kind, path, profiler in profilers:
                     profiler.wait(60)
                     result |= summarize_profile(kind, path, args.duration)
-                result["server_cpu_percent"] = round(
-                    100 * (proc_cpu_seconds(process.pid) - cpu0) / wall, 1
-                )
+                cores = (proc_cpu_seconds(process.pid) - cpu0) / wall
+                result["server_cpu_percent"] = round(100 * cores, 1)
+                result["robots_per_core"] = round(n_robots / cores, 1) if cores > 0 else None
                 # Server threads that were runnable but had no CPU, on average over the run.
                 waited = proc_schedstat(process.pid)[1] - sched0[1]
                 result["server_threads_waiting_for_cpu"] = round(waited / wall, 2)
@@ -278,7 +294,8 @@ def main() -> None:
                 result["loadavg_1m"] = round(os.getloadavg()[0], 2)
                 result["server_rss_mib"] = round(proc_rss_mib(process.pid), 1)
                 result["particles"] = args.particles
-                ok = result["dropped"] == 0 and (result["p99_ms"] or 1e9) < 1000 * P99_LIMIT_S
+                ok = result["dropped"] == result["odometry_dropped"] == 0
+                ok = ok and (result["p99_ms"] or 1e9) < 1000 * P99_LIMIT_S
                 ok = ok and result["poses_received"] == result["scans_sent"]
                 result["sustained"] = ok
                 print(json.dumps(result), flush=True)
