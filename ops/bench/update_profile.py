@@ -103,10 +103,13 @@ def profile(world: str, lidar: str, particles: int, duration: float, seed: int) 
     copies = []
     original_insert = maps.insert_scans
 
+    visits = []
+
     def counted_insert(*args, **kwargs):
         live_before = maps.n_live_tiles
         result = original_insert(*args, **kwargs)
         copies.append(maps.n_live_tiles - live_before)  # slots taken: copies + new tiles
+        visits.append(cell_visits(maps, *args[:6]))
         return result
 
     maps.insert_scans = counted_insert
@@ -124,7 +127,26 @@ def profile(world: str, lidar: str, particles: int, duration: float, seed: int) 
         elif estimate is not None and seen > 1:
             timers.tracking.append(elapsed)
         timers.current = defaultdict(float)
-    return {"updates": timers.updates[1:], "tracking": timers.tracking, "copies": copies[1:]}
+    return {
+        "updates": timers.updates[1:],
+        "tracking": timers.tracking,
+        "copies": copies[1:],
+        "visits": np.array(visits[1:], dtype=np.float64).reshape(-1, 2),
+    }
+
+
+def cell_visits(maps, poses, ranges, angles, range_min, range_max, max_clear) -> tuple[int, int]:
+    """Bresenham steps of one insertion over all particles (one per cell a line visits), and
+    those on lines of at most 2 m (40 cells at 5 cm)."""
+    selected = np.arange(maps.n_particles, dtype=np.int64)
+    start, end, kind = kernels.beam_end_cells(
+        np.ascontiguousarray(poses, dtype=np.float64), np.asarray(ranges, dtype=np.float32),
+        np.asarray(angles, dtype=np.float64), float(range_min), float(range_max),
+        float(max_clear), 0.0, maps.resolution, selected,
+    )  # fmt: skip
+    steps = np.abs(end - start[:, None, :]).max(axis=2)[:, kind != kernels.BEAM_SKIP]
+    near = round(2.0 / maps.resolution)
+    return int(steps.sum()), int(steps[steps <= near].sum())
 
 
 def table(result: dict, cow_per_tile: float) -> str:
@@ -159,8 +181,15 @@ def table(result: dict, cow_per_tile: float) -> str:
             f"{np.percentile(values, 95):.2f} | {values.mean() / total.mean():.0%} |"
         )
     tracking = np.array(result["tracking"]) * 1e3
+    visits = result["visits"][: len(updates)]
+    per_visit = insertion.sum() * 1e6 / visits[:, 0].sum()
     lines.append(
-        f"\n{len(updates)} updates; tiles copied or created per update: mean {copies.mean():.0f} "
+        f"\nray insertion: {visits[:, 0].mean():.0f} cell visits per update (all particles), "
+        f"{visits[:, 1].sum() / visits[:, 0].sum():.0%} of them on lines of at most 2 m; "
+        f"{per_visit:.1f} ns per visit"
+    )
+    lines.append(
+        f"{len(updates)} updates; tiles copied or created per update: mean {copies.mean():.0f} "
         f"(one copy {cow_per_tile * 1e6:.2f} us); tracking scans: {tracking.size}, "
         f"mean {tracking.mean():.2f} ms, p95 {np.percentile(tracking, 95):.2f} ms"
     )
