@@ -28,6 +28,7 @@ __all__ = [
     "refine_pose",
     "short_beams",
     "squared_distance_transform",
+    "through_wall_beams",
 ]
 
 
@@ -268,6 +269,41 @@ def short_beams(pose, sensor, points, distance, resolution, margin, out):
         out[j] = short
         if short:
             count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def through_wall_beams(pose, sensor, points, distance, resolution, margin):
+    """Count the beams that pass through a wall of the map, seen from ``pose``.
+
+    A beam from the sensor at ``sensor`` (base frame, (2,)) to its end point (``points``
+    (M, 2), base frame) passes through a wall when its ray meets a wall cell (distance 0) more
+    than ``margin`` (m) before its end. An object the map does not hold can only shorten a beam,
+    so at the right pose such beams are rare (a door the map has shut); at a wrong pose in a
+    look-alike place many are: the kidnap signal that clutter does not give.
+
+    ``pose`` (3,) is in the grid frame.
+    """
+    height, width = distance.shape
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    inv_res = 1.0 / resolution
+    step = 0.5 * resolution
+    ox = pose[0] + c * sensor[0] - s * sensor[1]
+    oy = pose[1] + s * sensor[0] + c * sensor[1]
+    count = 0
+    for j in range(points.shape[0]):
+        ex = pose[0] + c * points[j, 0] - s * points[j, 1]
+        ey = pose[1] + s * points[j, 0] + c * points[j, 1]
+        length = math.hypot(ex - ox, ey - oy)
+        if length <= margin:
+            continue
+        ux, uy = (ex - ox) / length, (ey - oy) / length
+        for k in range(int((length - margin) / step)):
+            col = int(math.floor((ox + ux * k * step) * inv_res))
+            row = int(math.floor((oy + uy * k * step) * inv_res))
+            if 0 <= col < width and 0 <= row < height and distance[row, col] <= 0.0:
+                count += 1
+                break
     return count
 
 

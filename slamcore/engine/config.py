@@ -347,6 +347,15 @@ class LocalizationConfig(BaseModel):
         le=100_000,
         description="particles for global localization (no initial pose), spread over free cells",
     )
+    global_candidates: int = Field(
+        300_000,
+        ge=0,
+        le=1_000_000,
+        description=(
+            "global localization draws this many uniform poses, weighs them all by the first "
+            "scan and resamples to at most max_particles (0 = global_particles only)"
+        ),
+    )
     update_min_d: float = Field(
         0.2, ge=0, description="filter update after this much translation, m [update_min_d]"
     )

@@ -141,6 +141,9 @@ class MonteCarloLocalizer(IntakeInput):
         """Particles uniform over the free cells with uniform headings (AMCL's service)."""
         cfg = self.config
         count = int(np.clip(cfg.global_particles, cfg.min_particles, cfg.max_particles))
+        # more candidates than the filter keeps: the first scan's weights pick the few near the
+        # truth, which 5,000 uniform poses over 1,000 m^2 and 360 degrees rarely hold
+        count = max(count, cfg.global_candidates)
         self._reset(self.free_space.sample(count, self.rng), None)
         self.position_initialized = False
 
@@ -199,10 +202,12 @@ class MonteCarloLocalizer(IntakeInput):
         beams = subsample(points, cfg.max_beams)
         predicted = compose(self._pose_at_update, between(self._update_odom, odom))
         agreement = self._hit_fraction(predicted, beams)  # all beams: what rejection hides
+        through = self._through_wall_fraction(predicted, beams)
         n_short = 0
         if cfg.short_reading_margin > 0 and self.position_initialized:
             beams, n_short = self._drop_short(predicted, beams)
         log_likelihood, skipped = self.weigh(self.poses, beams, range_max)
+        beam_likelihood = float(np.mean(np.exp(log_likelihood / max(beams.shape[0], 1))))
         # augmented MCL (PR Table 8.3) on the fraction of all beams that hit a wall at the
         # predicted pose: the likelihood of the kept beams stays high after a kidnapping,
         # because the rejection leaves out exactly the beams that disagree
@@ -215,8 +220,11 @@ class MonteCarloLocalizer(IntakeInput):
         self._spread = spread_xy(self.poses, normalize_log_weights(self.log_weights))
         # resample (KLD-sampling) every resample_interval updates or when N_eff is low
         n_eff = n_effective(normalize_log_weights(self.log_weights))
+        # while the belief is still spread (global localization), resample only when N_eff
+        # says so: every resampling step loses the minority hypotheses' particles
         resampled = (
-            self._updates_since_resample >= cfg.resample_interval
+            self.poses.shape[0] > cfg.max_particles
+            or (self.position_initialized and self._updates_since_resample >= cfg.resample_interval)
             or n_eff < cfg.resample_threshold * self.poses.shape[0]
         )
         injected = 0
@@ -228,6 +236,9 @@ class MonteCarloLocalizer(IntakeInput):
             skipped_beams=int(skipped),
             short_beams=int(n_short),
             random_fraction=random_fraction,
+            agreement=agreement,
+            through_wall=through,
+            beam_likelihood=beam_likelihood,
             injected=injected,
         )
         self._update_odom = odom
@@ -310,7 +321,10 @@ class MonteCarloLocalizer(IntakeInput):
         """``(log p(z | x, m) (N,), beams skipped)``: the likelihood field with AMCL's beam
         skipping when ``do_beamskip`` (and more than one particle to vote)."""
         cfg = self.config
-        if not cfg.do_beamskip or poses.shape[0] < 2:
+        # beam skipping drops the beams only a minority of particles explain: right for
+        # clutter while tracking, but while the belief is still multimodal it silences the
+        # evidence of every hypothesis but the largest one
+        if not cfg.do_beamskip or poses.shape[0] < 2 or not self.position_initialized:
             return self.log_likelihood(poses, points, range_max), 0
         in_grid, points = self._grid_frame(poses, points)
         out = np.empty(in_grid.shape[0])
@@ -386,6 +400,19 @@ class MonteCarloLocalizer(IntakeInput):
             self._low_since = None
         elif self._low_since is None:
             self._low_since = timestamp
+
+    def _through_wall_fraction(self, pose: np.ndarray, beams: np.ndarray) -> float:
+        """Fraction of ``beams`` (base frame) whose ray crosses a mapped wall more than
+        ``short_reading_margin`` before its end, seen from ``pose`` (map frame)."""
+        if beams.shape[0] == 0:
+            return 0.0
+        mount = self.laser.mount if self.laser is not None else None
+        sensor = np.array([0.0, 0.0] if mount is None else [mount.x, mount.y])
+        in_grid, beams = self._grid_frame(pose[None, :], beams)
+        count = kernels.through_wall_beams(in_grid[0], sensor, beams, self.distance,
+                                           self.grid.resolution,
+                                           max(self.config.short_reading_margin, 0.1))  # fmt: skip
+        return count / beams.shape[0]
 
     def _hit_fraction(self, pose: np.ndarray, beams: np.ndarray) -> float:
         """Fraction of ``beams`` (base frame) ending within ``score_tolerance`` of a wall."""
