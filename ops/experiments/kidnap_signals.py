@@ -14,7 +14,7 @@ Three runs of the localizer's diagnostics at every filter update:
 
 For each signal (``agreement``: fraction of the beams ending within 0.15 m of a wall at the
 predicted pose; ``through_wall``: fraction whose ray crosses a mapped wall more than the
-short-reading margin before its end; ``beam_likelihood``: the particles' mean per-beam
+short-reading margin before its end, at the updated pose (initialized filter only); ``beam_likelihood``: the particles' mean per-beam
 geometric-mean likelihood of the kept beams) it prints the 1st, 5th, 50th, 95th and 99th
 percentiles per run.
 """
@@ -117,7 +117,8 @@ def main() -> None:
     print("| --- " * 8 + "|")
     for name, rows in runs.items():
         for signal in SIGNALS:
-            values = np.array([r[signal] for r in rows], dtype=np.float64)
+            values = np.array([r.get(signal, np.nan) for r in rows], dtype=np.float64)
+            values = values[np.isfinite(values)]
             p = np.percentile(values, [1, 5, 50, 95, 99])
             print(f"| {name} | {values.size} | {signal} | "
                   + " | ".join(f"{v:.3f}" for v in p) + " |", flush=True)  # fmt: skip

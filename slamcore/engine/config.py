@@ -430,11 +430,22 @@ class LocalizationConfig(BaseModel):
         ),
     )
     relocalize_after: int = Field(
-        8,
+        4,
         ge=0,
         description=(
             "kidnap detection: restart global localization after this many filter updates in a "
-            "row with the localization score below lost_score (0 = never)"
+            "row with the localization score below lost_score or the beams through walls above "
+            "lost_through_wall (0 = never)"
+        ),
+    )
+    lost_through_wall: float = Field(
+        0.25,
+        ge=0,
+        le=1,
+        description=(
+            "kidnap detection: an update whose predicted pose has more than this fraction of "
+            "the beams crossing a mapped wall (unmapped objects only shorten beams) counts as "
+            "lost, whatever its score"
         ),
     )
     lost_score: float = Field(

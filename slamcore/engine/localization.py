@@ -109,6 +109,7 @@ class MonteCarloLocalizer(IntakeInput):
         self._lost_updates = 0  # filter updates in a row with the score below lost_score
         self._low_since: float | None = None  # scan stamp since which the score is low
         self._score = 0.0
+        self._through = 0.0  # the last update's fraction of beams through a mapped wall
         self._beams = np.zeros((0, 2))  # the last update's beams (base frame)
         self.step = -1  # filter updates so far; -1 = none yet
         self.n_scans = 0
@@ -184,7 +185,7 @@ class MonteCarloLocalizer(IntakeInput):
         self._records.append((scan.timestamp, *(float(v) for v in self._pose)))
         self._last_scan_world = transform_points(self._pose, points)
         if "skipped" not in diagnostics:
-            self._score_scan(scan.timestamp, points)
+            self._score_scan(scan.timestamp, points, updated)
         self._scores.append(0.0 if "skipped" in diagnostics else self._score)
         return self._estimate(scan, started, updated, diagnostics)
 
@@ -202,7 +203,6 @@ class MonteCarloLocalizer(IntakeInput):
         beams = subsample(points, cfg.max_beams)
         predicted = compose(self._pose_at_update, between(self._update_odom, odom))
         agreement = self._hit_fraction(predicted, beams)  # all beams: what rejection hides
-        through = self._through_wall_fraction(predicted, beams)
         n_short = 0
         if cfg.short_reading_margin > 0 and self.position_initialized:
             beams, n_short = self._drop_short(predicted, beams)
@@ -237,7 +237,6 @@ class MonteCarloLocalizer(IntakeInput):
             short_beams=int(n_short),
             random_fraction=random_fraction,
             agreement=agreement,
-            through_wall=through,
             beam_likelihood=beam_likelihood,
             injected=injected,
         )
@@ -246,6 +245,8 @@ class MonteCarloLocalizer(IntakeInput):
         self._pose_at_update = self._refine(self._cluster_mean(), points, diagnostics)
         self._pose = self._pose_at_update.copy()
         self._beams = beams
+        self._through = self._through_wall_fraction(self._pose, beams)
+        diagnostics["through_wall"] = self._through
         self._watch_lost(beams, diagnostics)
 
     def _resample(self, random_fraction: float) -> int:
@@ -262,17 +263,21 @@ class MonteCarloLocalizer(IntakeInput):
         return injected
 
     def _watch_lost(self, beams: np.ndarray, diagnostics: dict) -> None:
-        """Kidnap detection: an initialized filter whose score stays below ``lost_score`` for
-        ``relocalize_after`` updates restarts global localization; a spreading-out filter
-        becomes initialized once its particles are tight."""
+        """Kidnap detection: an initialized filter whose score stays below ``lost_score``, or
+        whose reported pose has more than ``lost_through_wall`` of the beams crossing a mapped
+        wall, for ``relocalize_after`` updates restarts global localization; a spreading-out
+        filter becomes initialized once its particles are tight."""
         cfg = self.config
         spread = self._spread
         if not self.position_initialized:
             self.position_initialized = spread <= cfg.initialized_spread_xy
             return
-        score = localization_score(self._hit_fraction(self._pose, beams), spread,
-                                   cfg.score_spread_xy)  # fmt: skip
-        self._lost_updates = self._lost_updates + 1 if score < cfg.lost_score else 0
+        match = self._hit_fraction(self._pose, beams) * (1.0 - self._through)
+        score = localization_score(match, spread, cfg.score_spread_xy)
+        # unmapped objects only shorten beams; a look-alike place that keeps most beams on
+        # walls still puts many of them through the map's walls
+        lost = score < cfg.lost_score or self._through > cfg.lost_through_wall
+        self._lost_updates = self._lost_updates + 1 if lost else 0
         if cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after:
             odom = self._update_odom
             self.start_global_localization()
@@ -390,12 +395,17 @@ class MonteCarloLocalizer(IntakeInput):
         return np.array([best[0] + mean[0], best[1] + mean[1], wrap_angles(best[2] + mean[2])])
 
     # ------------------------------------------------------------------ outputs
-    def _score_scan(self, timestamp: float, points: np.ndarray) -> None:
-        """The localization score of this scan at the reported pose, and its alarm clock."""
+    def _score_scan(self, timestamp: float, points: np.ndarray, updated: bool) -> None:
+        """The localization score of this scan at the reported pose, and its alarm clock.
+
+        The match is the fraction of beams ending near a wall, less the share that crossed a
+        mapped wall on the way (a wrong pose in a look-alike place ends many beams on some
+        wall behind another); a filter update has just measured that share at this pose."""
         cfg = self.config
         beams = subsample(points, cfg.max_beams)
-        self._score = localization_score(self._hit_fraction(self._pose, beams), self._spread,
-                                         cfg.score_spread_xy)  # fmt: skip
+        through = self._through if updated else self._through_wall_fraction(self._pose, beams)
+        match = self._hit_fraction(self._pose, beams) * (1.0 - through)
+        self._score = localization_score(match, self._spread, cfg.score_spread_xy)
         if self._score >= cfg.score_alarm:
             self._low_since = None
         elif self._low_since is None:
@@ -526,6 +536,7 @@ class MonteCarloLocalizer(IntakeInput):
                 "low_since": self._low_since,
                 "score": self._score,
                 "spread": self._spread,
+                "through_wall": self._through,
             },
             "scores": self.scores(),
         }
@@ -554,6 +565,7 @@ class MonteCarloLocalizer(IntakeInput):
             self._low_since = recovery["low_since"]
             self._score = float(recovery["score"])
             self._spread = float(recovery["spread"])
+            self._through = float(recovery.get("through_wall", 0.0))
             self._scores = np.asarray(state["scores"]).tolist()
         else:
             self.position_initialized = True
