@@ -312,8 +312,8 @@ def main() -> None:
         print("| case | seed | scans | driven m | beams unexplained | RMSE / max m from 2 m "
               "| converged after m | RMSE / max m after | heading RMSE deg | score > 0.8 "
               "| score p5 | particles mean / max | scan p50 / p99 ms "
-              "| update p99 ms | scan CPU p99 ms |")  # fmt: skip
-        print("| --- " * 15 + "|")
+              "| update p99 ms | scan CPU p99 ms | relocalizations |")  # fmt: skip
+        print("| --- " * 16 + "|")
         for r in tracked:
             print(f"| {r['case']} | {r['seed']} | {r['scans']} | {r['driven_m']:.0f} "
                   f"| {r['unexplained']:.2f} | {r['rmse_all_m']:.3f} / {r['max_all_m']:.3f} "
@@ -321,7 +321,8 @@ def main() -> None:
                   f"| {r['heading_rmse_deg']:.2f} | {r['score_above_0.8']:.2f} "
                   f"| {r['score_p5']:.2f} | {r['particles_mean']:.0f} / {r['particles_max']} "
                   f"| {r['scan_p50_ms']:.2f} / {r['scan_p99_ms']:.2f} "
-                  f"| {r['update_p99_ms']:.2f} | {r['cpu_p99_ms']:.2f} |", flush=True)  # fmt: skip
+                  f"| {r['update_p99_ms']:.2f} | {r['cpu_p99_ms']:.2f} "
+                  f"| {r['relocalizations']} |", flush=True)  # fmt: skip
     if "global" in args.cases:
         print("\n| world | starts | success (0.2 m, 5 deg at 5-6 m) | converged after (median) m |")
         print("| --- | --- | --- | --- |")

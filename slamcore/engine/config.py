@@ -430,12 +430,29 @@ class LocalizationConfig(BaseModel):
         ),
     )
     relocalize_after: int = Field(
-        4,
+        8,
         ge=0,
         description=(
             "kidnap detection: restart global localization after this many filter updates in a "
-            "row with the localization score below lost_score or the beams through walls above "
-            "lost_through_wall (0 = never)"
+            "row with the localization score below lost_score (0 = never)"
+        ),
+    )
+    relocalize_through_wall_after: int = Field(
+        4,
+        ge=0,
+        description=(
+            "kidnap detection: ... or after this many in a row with more than lost_through_wall "
+            "of the beams through mapped walls (0 = never)"
+        ),
+    )
+    relocalize_keep: float = Field(
+        1.0,
+        ge=0,
+        le=1,
+        description=(
+            "kidnap detection: this fraction of the particles (drawn by weight) joins the "
+            "global candidates when the filter relocalizes, so that a filter only a little off "
+            "can find its own cloud again"
         ),
     )
     lost_through_wall: float = Field(
@@ -444,8 +461,8 @@ class LocalizationConfig(BaseModel):
         le=1,
         description=(
             "kidnap detection: an update whose predicted pose has more than this fraction of "
-            "the beams crossing a mapped wall (unmapped objects only shorten beams) counts as "
-            "lost, whatever its score"
+            "the beams crossing a mapped wall counts towards relocalize_through_wall_after "
+            "(unmapped objects only shorten beams)"
         ),
     )
     lost_score: float = Field(

@@ -107,6 +107,7 @@ class MonteCarloLocalizer(IntakeInput):
         self.n_relocalizations = 0
         self._updates_since_resample = 0
         self._lost_updates = 0  # filter updates in a row with the score below lost_score
+        self._through_updates = 0  # ... with the beams through walls above lost_through_wall
         self._low_since: float | None = None  # scan stamp since which the score is low
         self._score = 0.0
         self._through = 0.0  # the last update's fraction of beams through a mapped wall
@@ -156,7 +157,7 @@ class MonteCarloLocalizer(IntakeInput):
         self._update_odom = self._last_odom  # the pose holds now: motion counts from here
         self._force_update = True
         self._updates_since_resample = 0
-        self._lost_updates = 0
+        self._lost_updates = self._through_updates = 0
         self.averages.reset()
         self._spread = spread_xy(self.poses, normalize_log_weights(self.log_weights))
 
@@ -263,10 +264,11 @@ class MonteCarloLocalizer(IntakeInput):
         return injected
 
     def _watch_lost(self, beams: np.ndarray, diagnostics: dict) -> None:
-        """Kidnap detection: an initialized filter whose score stays below ``lost_score``, or
-        whose reported pose has more than ``lost_through_wall`` of the beams crossing a mapped
-        wall, for ``relocalize_after`` updates restarts global localization; a spreading-out
-        filter becomes initialized once its particles are tight."""
+        """Kidnap detection: an initialized filter whose score stays below ``lost_score`` for
+        ``relocalize_after`` updates, or whose reported pose has more than ``lost_through_wall``
+        of the beams crossing a mapped wall for ``relocalize_through_wall_after`` updates,
+        restarts global localization; a spreading-out filter becomes initialized once its
+        particles are tight."""
         cfg = self.config
         spread = self._spread
         if not self.position_initialized:
@@ -276,14 +278,34 @@ class MonteCarloLocalizer(IntakeInput):
         score = localization_score(match, spread, cfg.score_spread_xy)
         # unmapped objects only shorten beams; a look-alike place that keeps most beams on
         # walls still puts many of them through the map's walls
-        lost = score < cfg.lost_score or self._through > cfg.lost_through_wall
-        self._lost_updates = self._lost_updates + 1 if lost else 0
-        if cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after:
-            odom = self._update_odom
-            self.start_global_localization()
-            self._update_odom = odom
-            self.n_relocalizations += 1
+        self._lost_updates = self._lost_updates + 1 if score < cfg.lost_score else 0
+        # only a tight cloud: one still spread about a given initial pose is converging
+        through = self._through > cfg.lost_through_wall and spread <= cfg.initialized_spread_xy
+        self._through_updates = self._through_updates + 1 if through else 0
+        if (cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after) or (
+            cfg.relocalize_through_wall_after
+            and self._through_updates >= cfg.relocalize_through_wall_after
+        ):
+            self._relocalize()
             diagnostics["relocalized"] = True
+
+    def _relocalize(self) -> None:
+        """Restart global localization, the current belief kept in the candidates.
+
+        ``relocalize_keep`` of the particles, drawn by weight, join the uniform candidates of
+        :meth:`start_global_localization`; the next scan weighs them all alike. A filter that
+        was only a little off in a ward full of unmapped objects finds its own cloud again, a
+        kidnapped one the candidates near the truth."""
+        weights = normalize_log_weights(self.log_weights)
+        count = int(round(self.config.relocalize_keep * self.poses.shape[0]))
+        kept = self.poses[self.rng.choice(self.poses.shape[0], size=count, p=weights)]
+        odom = self._update_odom
+        self.start_global_localization()
+        if count:
+            self.poses = np.ascontiguousarray(np.concatenate((self.poses, kept)))
+            self.log_weights = np.zeros(self.poses.shape[0])
+        self._update_odom = odom
+        self.n_relocalizations += 1
 
     def _refine(self, pose: np.ndarray, points: np.ndarray, diagnostics: dict) -> np.ndarray:
         """``pose`` fitted to the map by Gauss-Newton on the distance field (an initialized
@@ -537,6 +559,7 @@ class MonteCarloLocalizer(IntakeInput):
                 "score": self._score,
                 "spread": self._spread,
                 "through_wall": self._through,
+                "through_updates": self._through_updates,
             },
             "scores": self.scores(),
         }
@@ -566,6 +589,7 @@ class MonteCarloLocalizer(IntakeInput):
             self._score = float(recovery["score"])
             self._spread = float(recovery["spread"])
             self._through = float(recovery.get("through_wall", 0.0))
+            self._through_updates = int(recovery.get("through_updates", 0))
             self._scores = np.asarray(state["scores"]).tolist()
         else:
             self.position_initialized = True
