@@ -15,8 +15,8 @@ Three runs of the localizer's diagnostics at every filter update:
 For each signal (``agreement``: fraction of the beams ending within 0.15 m of a wall at the
 predicted pose; ``through_wall``: fraction whose ray crosses a mapped wall more than the
 short-reading margin before its end, at the updated pose (initialized filter only);
-``beam_likelihood``: the particles' mean per-beam geometric-mean likelihood of the kept beams) it prints the 1st, 5th, 50th, 95th and 99th
-percentiles per run.
+``beam_likelihood``: the particles' mean per-beam geometric-mean likelihood of the kept
+beams) it prints the 1st, 5th, 50th, 95th and 99th percentiles per run.
 """
 
 from __future__ import annotations
