@@ -107,13 +107,14 @@ def test_global_localization_in_the_office_converges_within_a_few_metres():
     sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=1)
     config = LocalizationConfig(fusion={"slip": {"enabled": False}})
     localizer = build_localizer(world.to_occupancy_grid(), config, sim.laser_spec, seed=1)
-    assert localizer.particles()[0].shape == (config.global_particles, 3)
+    # the candidates the first scan weighs (test_localization_recovery.py)
+    assert localizer.particles()[0].shape == (config.global_candidates, 3)
     errors = _drive(localizer, sim, max_scans=600)
     lost = np.flatnonzero(errors[:, 1] > 0.3)
-    assert lost.size > 0  # it did not start at the answer
-    converged_after_m = errors[lost[-1] + 1, 0] if lost[-1] + 1 < len(errors) else math.inf
-    # measured: error below 0.3 m for good after 3.2 m here (0.4 to 7.7 m over simulator
-    # seeds 0-7), then RMSE 0.054 m, max 0.106 m from 5 m later to the end (24 m driven)
+    converged_after_m = 0.0 if lost.size == 0 else errors[lost[-1] + 1, 0]
+    # measured: error below 0.3 m from the first scan on here (was 3.2 m from 5,000 uniform
+    # poses, 0.4 to 7.7 m over simulator seeds 0-7); RMSE 0.019 m, max 0.043 m from 5 m on
+    # (was 0.054 / 0.106 m before the distance-field fit)
     assert converged_after_m < 10.0
     after = errors[errors[:, 0] >= converged_after_m + 5.0, 1]
     assert after.size > 200
@@ -304,8 +305,10 @@ def test_server_takes_a_new_initial_pose_like_rviz_and_refuses_it_for_mapping(tm
         files = {"yaml_file": ("office.yaml", (tmp_path / "office.yaml").read_bytes()),
                  "image_file": ("office.pgm", (tmp_path / "office.pgm").read_bytes())}  # fmt: skip
         map_id = client.post("/api/v1/maps/import", data={"name": "o"}, files=files).json()["id"]
-        # a wrong start, 3 m off with a tight spread: the filter cannot find its way back
-        config = {"localization": {"particles": 300, "initial_sigma_xy": 0.1}}
+        # a wrong start, 3 m off with a tight spread and kidnap detection off: the filter
+        # cannot find its way back (with detection on, the beams through walls relocalize it)
+        off = {"relocalize_after": 0, "relocalize_through_wall_after": 0}
+        config = {"localization": {"particles": 300, "initial_sigma_xy": 0.1} | off}
         body = {"robot_id": "loc-2", "mode": "localization", "map_id": map_id,
                 "laser": sim.laser_spec.to_dict(), "config": config,
                 "initial_pose": {"x": x + 3.0, "y": y, "theta": theta}}  # fmt: skip

@@ -450,13 +450,13 @@ class LocalizationConfig(BaseModel):
         ge=0,
         le=1,
         description=(
-            "kidnap detection: this fraction of the particles (drawn by weight) joins the "
-            "global candidates when the filter relocalizes, so that a filter only a little off "
-            "can find its own cloud again"
+            "kidnap detection: when the filter relocalizes, this times global_particles poses "
+            "drawn from its particles and spread by the initial_sigma_* join the global "
+            "candidates, so that a filter only a little off finds the truth near its own cloud"
         ),
     )
     lost_through_wall: float = Field(
-        0.25,
+        0.5,
         ge=0,
         le=1,
         description=(

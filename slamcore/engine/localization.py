@@ -209,10 +209,11 @@ class MonteCarloLocalizer(IntakeInput):
             beams, n_short = self._drop_short(predicted, beams)
         log_likelihood, skipped = self.weigh(self.poses, beams, range_max)
         beam_likelihood = float(np.mean(np.exp(log_likelihood / max(beams.shape[0], 1))))
-        # augmented MCL (PR Table 8.3) on the fraction of all beams that hit a wall at the
-        # predicted pose: the likelihood of the kept beams stays high after a kidnapping,
-        # because the rejection leaves out exactly the beams that disagree
-        random_fraction = self.averages.update(agreement)
+        # augmented MCL (PR Table 8.3) on the particles' average per-beam likelihood of the
+        # kept beams (AMCL's w_avg, the beam count taken out): the short-reading rejection
+        # keeps unmapped objects out of it; on the fraction of all beams near a wall instead,
+        # a ward full of beds injected random poses that won
+        random_fraction = self.averages.update(beam_likelihood)
         self.log_weights = self.log_weights + log_likelihood / cfg.likelihood_gain
         self.log_weights -= self.log_weights.max()
         self.step += 1
@@ -276,29 +277,40 @@ class MonteCarloLocalizer(IntakeInput):
             return
         match = self._hit_fraction(self._pose, beams) * (1.0 - self._through)
         score = localization_score(match, spread, cfg.score_spread_xy)
+        # only a tight cloud counts: one still spread about a given initial pose is converging
+        tight = spread <= cfg.initialized_spread_xy
+        self._lost_updates = self._lost_updates + 1 if score < cfg.lost_score and tight else 0
         # unmapped objects only shorten beams; a look-alike place that keeps most beams on
-        # walls still puts many of them through the map's walls
-        self._lost_updates = self._lost_updates + 1 if score < cfg.lost_score else 0
-        # only a tight cloud: one still spread about a given initial pose is converging
-        through = self._through > cfg.lost_through_wall and spread <= cfg.initialized_spread_xy
+        # walls (the score stays up) still puts many of them through the map's walls
+        through = self._through > cfg.lost_through_wall and tight
         self._through_updates = self._through_updates + 1 if through else 0
         if (cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after) or (
             cfg.relocalize_through_wall_after
             and self._through_updates >= cfg.relocalize_through_wall_after
         ):
+            diagnostics["relocalized"] = (
+                "score"
+                if cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after
+                else "through_wall"
+            )
             self._relocalize()
-            diagnostics["relocalized"] = True
 
     def _relocalize(self) -> None:
         """Restart global localization, the current belief kept in the candidates.
 
-        ``relocalize_keep`` of the particles, drawn by weight, join the uniform candidates of
+        ``relocalize_keep`` times ``global_particles`` poses drawn from the particles by weight
+        and spread by the initial pose's sigmas join the uniform candidates of
         :meth:`start_global_localization`; the next scan weighs them all alike. A filter that
-        was only a little off in a ward full of unmapped objects finds its own cloud again, a
-        kidnapped one the candidates near the truth."""
+        was only a little off in a ward full of unmapped objects finds the truth near its own
+        cloud, a kidnapped one among the candidates."""
+        cfg = self.config
         weights = normalize_log_weights(self.log_weights)
-        count = int(round(self.config.relocalize_keep * self.poses.shape[0]))
+        count = int(round(cfg.relocalize_keep * cfg.global_particles))
         kept = self.poses[self.rng.choice(self.poses.shape[0], size=count, p=weights)]
+        # spread as a new initial pose: a filter a little off needs particles near the truth
+        noise = self.rng.normal(size=(count, 3))
+        kept = kept + noise * [cfg.initial_sigma_xy, cfg.initial_sigma_xy, cfg.initial_sigma_theta]
+        kept[:, 2] = wrap_angles(kept[:, 2])
         odom = self._update_odom
         self.start_global_localization()
         if count:
