@@ -106,7 +106,8 @@ def main() -> None:
     parser.add_argument("--config", default="{}")
     args = parser.parse_args()
     # recovery off, so that the signals after a kidnapping are those of the wrong belief
-    off = {"relocalize_after": 0, "recovery_alpha_slow": 0.0, "recovery_alpha_fast": 0.0}
+    off = {"relocalize_after": 0, "relocalize_through_wall_after": 0,
+           "recovery_alpha_slow": 0.0, "recovery_alpha_fast": 0.0}  # fmt: skip
     config = LocalizationConfig(**(off | json.loads(args.config)))
     runs = {
         "tracking": tracking(args.seed, args.scans, False, config),
