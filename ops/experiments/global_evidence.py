@@ -26,6 +26,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -53,10 +54,13 @@ def run_start(base, grid, world, sim_seed: int, loc_seed: int, config) -> dict:
         original(odom, points, range_max, diagnostics)
 
     localizer._filter_update = spy
-    updates, driven, previous = [], 0.0, None
+    updates, driven, previous, first_s = [], 0.0, None, math.nan
     for event in sim.stream():
         n_before = len(kept)
+        tick = time.perf_counter()
         estimate = feed(localizer, event.message)
+        if n_before == 0 and kept:
+            first_s = time.perf_counter() - tick
         if event.kind != "scan":
             continue
         truth = event.true_pose
@@ -68,20 +72,17 @@ def run_start(base, grid, world, sim_seed: int, loc_seed: int, config) -> dict:
             updates.append((driven, truth.as_array(), estimate, points, range_max))
         if driven >= WINDOW_M[1]:
             break
-    return {"localizer": localizer, "updates": updates}
+    return {"localizer": localizer, "updates": updates, "first_s": first_s}
 
 
 def evidence(localizer, updates, end_estimate: np.ndarray) -> dict:
     """Cumulative log-likelihood of the truth less the rigidly moved look-alike trajectory."""
     cfg = localizer.config
     last_truth = updates[-1][1]
-    moved = between(last_truth, end_estimate)  # the truth's last pose -> the estimate
     diffs = []
     for driven, truth, _, points, range_max in updates:
         # the look-alike pose: the same motion from the look-alike's end, backwards
-        lookalike = (
-            compose(end_estimate, between(last_truth, truth)) if moved is not None else truth
-        )
+        lookalike = compose(end_estimate, between(last_truth, truth))
         beams = subsample(points, cfg.max_beams)
         ll = localizer.log_likelihood(np.vstack((truth, lookalike)), beams, range_max)
         diffs.append((driven, ll[0] - ll[1]))
@@ -104,8 +105,8 @@ def main() -> None:
     args = parser.parse_args()
     config = LocalizationConfig(**json.loads(args.config))
     print("| world | start | success | final error m / deg | dL 2 m | dL 5 m | dL all "
-          "| dL all / gain | updates |")  # fmt: skip
-    print("| --- " * 9 + "|")
+          "| dL all / gain | updates | first update s |")  # fmt: skip
+    print("| --- " * 10 + "|")
     for kind in args.kinds:
         base = make_world(f"gen:{kind}:{args.world_seed}", seed=0)
         grid = base.to_occupancy_grid()
@@ -123,13 +124,14 @@ def main() -> None:
             successes += ok
             if ok:
                 print(f"| {kind} | {trial} | yes | {error:.2f} / {math.degrees(herr):.1f} "
-                      f"| | | | | {len(updates)} |", flush=True)  # fmt: skip
+                      f"| | | | | {len(updates)} | {run['first_s']:.2f} |", flush=True)  # fmt: skip
                 continue
             ev = evidence(run["localizer"], updates, est)
             print(f"| {kind} | {trial} | no | {error:.2f} / {math.degrees(herr):.1f} "
                   f"| {ev[2.0]:.1f} | {ev[5.0]:.1f} | {ev[math.inf]:.1f} "
-                  f"| {ev[math.inf] / ev['gain']:.1f} | {len(updates)} |", flush=True)  # fmt: skip
-        print(f"| {kind} | all | {successes}/{args.starts} | | | | | | |", flush=True)
+                  f"| {ev[math.inf] / ev['gain']:.1f} | {len(updates)} "
+                  f"| {run['first_s']:.2f} |", flush=True)  # fmt: skip
+        print(f"| {kind} | all | {successes}/{args.starts} | | | | | | | |", flush=True)
 
 
 if __name__ == "__main__":
