@@ -8,10 +8,12 @@ ROS ``amcl``, the filter updates only after the robot moved ``update_min_d`` or 
 below half the particles) with KLD-sampling (Fox 2003), so the set shrinks to
 ``min_particles`` while tracking and grows to ``max_particles`` when the belief spreads.
 Augmented MCL (Probabilistic Robotics, Table 8.3) injects random poses in free space when the
-measurement likelihood drops, and a localization score that stays below ``lost_score``
-restarts global localization (a kidnapped robot). AMCL's beam skipping leaves out beams that
-the map cannot explain (unmapped beds, trolleys, people). Without an initial pose the particles
-start uniform over the free cells (global localization). The localizer answers the same calls
+measurement likelihood drops; a tight cloud whose beams cross mapped walls (``lost_through_wall``)
+or whose localization score stays below ``lost_score`` restarts global localization (a
+kidnapped robot). AMCL's beam skipping leaves out beams that the map cannot explain (unmapped
+beds, trolleys, people). Without an initial pose, ``global_candidates`` poses uniform over the
+free cells are weighed by the first scan and resampled to ``max_particles`` (global
+localization). The localizer answers the same calls
 as :class:`slamcore.engine.SlamEngine`, so the server hosts it like a mapping engine whose map
 never changes. Parts: :mod:`slamcore.engine.adaptive_mcl`.
 """
