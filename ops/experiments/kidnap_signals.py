@@ -16,7 +16,8 @@ For each signal (``agreement``: fraction of the beams ending within 0.15 m of a 
 predicted pose; ``through_wall``: fraction whose ray crosses a mapped wall more than the
 short-reading margin before its end, at the updated pose (initialized filter only);
 ``beam_likelihood``: the particles' mean per-beam geometric-mean likelihood of the kept
-beams; ``short_beams``: beams of the update's ``max_beams`` left out as short readings) it prints the 1st, 5th, 50th, 95th and 99th percentiles per run.
+beams; ``short_beams``: beams of the update's ``max_beams`` left out as short readings) it
+prints the 1st, 5th, 50th, 95th and 99th percentiles per run.
 """
 
 from __future__ import annotations
