@@ -347,6 +347,15 @@ class LocalizationConfig(BaseModel):
         le=100_000,
         description="particles for global localization (no initial pose), spread over free cells",
     )
+    global_candidates: int = Field(
+        300_000,
+        ge=0,
+        le=1_000_000,
+        description=(
+            "global localization draws this many uniform poses, weighs them all by the first "
+            "scan and resamples to at most max_particles (0 = global_particles only)"
+        ),
+    )
     update_min_d: float = Field(
         0.2, ge=0, description="filter update after this much translation, m [update_min_d]"
     )
@@ -426,6 +435,34 @@ class LocalizationConfig(BaseModel):
         description=(
             "kidnap detection: restart global localization after this many filter updates in a "
             "row with the localization score below lost_score (0 = never)"
+        ),
+    )
+    relocalize_through_wall_after: int = Field(
+        4,
+        ge=0,
+        description=(
+            "kidnap detection: ... or after this many in a row with more than lost_through_wall "
+            "of the beams through mapped walls (0 = never)"
+        ),
+    )
+    relocalize_keep: float = Field(
+        1.0,
+        ge=0,
+        le=1,
+        description=(
+            "kidnap detection: when the filter relocalizes, this times global_particles poses "
+            "drawn from its particles and spread by the initial_sigma_* join the global "
+            "candidates, so that a filter only a little off finds the truth near its own cloud"
+        ),
+    )
+    lost_through_wall: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description=(
+            "kidnap detection: an update whose predicted pose has more than this fraction of "
+            "the beams crossing a mapped wall counts towards relocalize_through_wall_after "
+            "(unmapped objects only shorten beams)"
         ),
     )
     lost_score: float = Field(

@@ -8,10 +8,12 @@ ROS ``amcl``, the filter updates only after the robot moved ``update_min_d`` or 
 below half the particles) with KLD-sampling (Fox 2003), so the set shrinks to
 ``min_particles`` while tracking and grows to ``max_particles`` when the belief spreads.
 Augmented MCL (Probabilistic Robotics, Table 8.3) injects random poses in free space when the
-measurement likelihood drops, and a localization score that stays below ``lost_score``
-restarts global localization (a kidnapped robot). AMCL's beam skipping leaves out beams that
-the map cannot explain (unmapped beds, trolleys, people). Without an initial pose the particles
-start uniform over the free cells (global localization). The localizer answers the same calls
+measurement likelihood drops; a tight cloud whose beams cross mapped walls (``lost_through_wall``)
+or whose localization score stays below ``lost_score`` restarts global localization (a
+kidnapped robot). AMCL's beam skipping leaves out beams that the map cannot explain (unmapped
+beds, trolleys, people). Without an initial pose, ``global_candidates`` poses uniform over the
+free cells are weighed by the first scan and resampled to ``max_particles`` (global
+localization). The localizer answers the same calls
 as :class:`slamcore.engine.SlamEngine`, so the server hosts it like a mapping engine whose map
 never changes. Parts: :mod:`slamcore.engine.adaptive_mcl`.
 """
@@ -107,8 +109,10 @@ class MonteCarloLocalizer(IntakeInput):
         self.n_relocalizations = 0
         self._updates_since_resample = 0
         self._lost_updates = 0  # filter updates in a row with the score below lost_score
+        self._through_updates = 0  # ... with the beams through walls above lost_through_wall
         self._low_since: float | None = None  # scan stamp since which the score is low
         self._score = 0.0
+        self._through = 0.0  # the last update's fraction of beams through a mapped wall
         self._beams = np.zeros((0, 2))  # the last update's beams (base frame)
         self.step = -1  # filter updates so far; -1 = none yet
         self.n_scans = 0
@@ -141,6 +145,9 @@ class MonteCarloLocalizer(IntakeInput):
         """Particles uniform over the free cells with uniform headings (AMCL's service)."""
         cfg = self.config
         count = int(np.clip(cfg.global_particles, cfg.min_particles, cfg.max_particles))
+        # more candidates than the filter keeps: the first scan's weights pick the few near the
+        # truth, which 5,000 uniform poses over 1,000 m^2 and 360 degrees rarely hold
+        count = max(count, cfg.global_candidates)
         self._reset(self.free_space.sample(count, self.rng), None)
         self.position_initialized = False
 
@@ -152,7 +159,7 @@ class MonteCarloLocalizer(IntakeInput):
         self._update_odom = self._last_odom  # the pose holds now: motion counts from here
         self._force_update = True
         self._updates_since_resample = 0
-        self._lost_updates = 0
+        self._lost_updates = self._through_updates = 0
         self.averages.reset()
         self._spread = spread_xy(self.poses, normalize_log_weights(self.log_weights))
 
@@ -181,7 +188,7 @@ class MonteCarloLocalizer(IntakeInput):
         self._records.append((scan.timestamp, *(float(v) for v in self._pose)))
         self._last_scan_world = transform_points(self._pose, points)
         if "skipped" not in diagnostics:
-            self._score_scan(scan.timestamp, points)
+            self._score_scan(scan.timestamp, points, updated)
         self._scores.append(0.0 if "skipped" in diagnostics else self._score)
         return self._estimate(scan, started, updated, diagnostics)
 
@@ -203,10 +210,12 @@ class MonteCarloLocalizer(IntakeInput):
         if cfg.short_reading_margin > 0 and self.position_initialized:
             beams, n_short = self._drop_short(predicted, beams)
         log_likelihood, skipped = self.weigh(self.poses, beams, range_max)
-        # augmented MCL (PR Table 8.3) on the fraction of all beams that hit a wall at the
-        # predicted pose: the likelihood of the kept beams stays high after a kidnapping,
-        # because the rejection leaves out exactly the beams that disagree
-        random_fraction = self.averages.update(agreement)
+        beam_likelihood = float(np.mean(np.exp(log_likelihood / max(beams.shape[0], 1))))
+        # augmented MCL (PR Table 8.3) on the particles' average per-beam likelihood of the
+        # kept beams (AMCL's w_avg, the beam count taken out): the short-reading rejection
+        # keeps unmapped objects out of it; on the fraction of all beams near a wall instead,
+        # a ward full of beds injected random poses that won
+        random_fraction = self.averages.update(beam_likelihood)
         self.log_weights = self.log_weights + log_likelihood / cfg.likelihood_gain
         self.log_weights -= self.log_weights.max()
         self.step += 1
@@ -215,8 +224,11 @@ class MonteCarloLocalizer(IntakeInput):
         self._spread = spread_xy(self.poses, normalize_log_weights(self.log_weights))
         # resample (KLD-sampling) every resample_interval updates or when N_eff is low
         n_eff = n_effective(normalize_log_weights(self.log_weights))
+        # while the belief is still spread (global localization), resample only when N_eff
+        # says so: every resampling step loses the minority hypotheses' particles
         resampled = (
-            self._updates_since_resample >= cfg.resample_interval
+            self.poses.shape[0] > cfg.max_particles
+            or (self.position_initialized and self._updates_since_resample >= cfg.resample_interval)
             or n_eff < cfg.resample_threshold * self.poses.shape[0]
         )
         injected = 0
@@ -228,6 +240,8 @@ class MonteCarloLocalizer(IntakeInput):
             skipped_beams=int(skipped),
             short_beams=int(n_short),
             random_fraction=random_fraction,
+            agreement=agreement,
+            beam_likelihood=beam_likelihood,
             injected=injected,
         )
         self._update_odom = odom
@@ -235,6 +249,8 @@ class MonteCarloLocalizer(IntakeInput):
         self._pose_at_update = self._refine(self._cluster_mean(), points, diagnostics)
         self._pose = self._pose_at_update.copy()
         self._beams = beams
+        self._through = self._through_wall_fraction(self._pose, beams)
+        diagnostics["through_wall"] = self._through
         self._watch_lost(beams, diagnostics)
 
     def _resample(self, random_fraction: float) -> int:
@@ -252,22 +268,58 @@ class MonteCarloLocalizer(IntakeInput):
 
     def _watch_lost(self, beams: np.ndarray, diagnostics: dict) -> None:
         """Kidnap detection: an initialized filter whose score stays below ``lost_score`` for
-        ``relocalize_after`` updates restarts global localization; a spreading-out filter
-        becomes initialized once its particles are tight."""
+        ``relocalize_after`` updates, or whose reported pose has more than ``lost_through_wall``
+        of the beams crossing a mapped wall for ``relocalize_through_wall_after`` updates,
+        restarts global localization; a spreading-out filter becomes initialized once its
+        particles are tight."""
         cfg = self.config
         spread = self._spread
         if not self.position_initialized:
             self.position_initialized = spread <= cfg.initialized_spread_xy
             return
-        score = localization_score(self._hit_fraction(self._pose, beams), spread,
-                                   cfg.score_spread_xy)  # fmt: skip
-        self._lost_updates = self._lost_updates + 1 if score < cfg.lost_score else 0
-        if cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after:
-            odom = self._update_odom
-            self.start_global_localization()
-            self._update_odom = odom
-            self.n_relocalizations += 1
-            diagnostics["relocalized"] = True
+        match = self._hit_fraction(self._pose, beams) * (1.0 - self._through)
+        score = localization_score(match, spread, cfg.score_spread_xy)
+        # only a tight cloud counts: one still spread about a given initial pose is converging
+        tight = spread <= cfg.initialized_spread_xy
+        self._lost_updates = self._lost_updates + 1 if score < cfg.lost_score and tight else 0
+        # unmapped objects only shorten beams; a look-alike place that keeps most beams on
+        # walls (the score stays up) still puts many of them through the map's walls
+        through = self._through > cfg.lost_through_wall and tight
+        self._through_updates = self._through_updates + 1 if through else 0
+        if (cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after) or (
+            cfg.relocalize_through_wall_after
+            and self._through_updates >= cfg.relocalize_through_wall_after
+        ):
+            diagnostics["relocalized"] = (
+                "score"
+                if cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after
+                else "through_wall"
+            )
+            self._relocalize()
+
+    def _relocalize(self) -> None:
+        """Restart global localization, the current belief kept in the candidates.
+
+        ``relocalize_keep`` times ``global_particles`` poses drawn from the particles by weight
+        and spread by the initial pose's sigmas join the uniform candidates of
+        :meth:`start_global_localization`; the next scan weighs them all alike. A filter that
+        was only a little off in a ward full of unmapped objects finds the truth near its own
+        cloud, a kidnapped one among the candidates."""
+        cfg = self.config
+        weights = normalize_log_weights(self.log_weights)
+        count = int(round(cfg.relocalize_keep * cfg.global_particles))
+        kept = self.poses[self.rng.choice(self.poses.shape[0], size=count, p=weights)]
+        # spread as a new initial pose: a filter a little off needs particles near the truth
+        noise = self.rng.normal(size=(count, 3))
+        kept = kept + noise * [cfg.initial_sigma_xy, cfg.initial_sigma_xy, cfg.initial_sigma_theta]
+        kept[:, 2] = wrap_angles(kept[:, 2])
+        odom = self._update_odom
+        self.start_global_localization()
+        if count:
+            self.poses = np.ascontiguousarray(np.concatenate((self.poses, kept)))
+            self.log_weights = np.zeros(self.poses.shape[0])
+        self._update_odom = odom
+        self.n_relocalizations += 1
 
     def _refine(self, pose: np.ndarray, points: np.ndarray, diagnostics: dict) -> np.ndarray:
         """``pose`` fitted to the map by Gauss-Newton on the distance field (an initialized
@@ -310,7 +362,10 @@ class MonteCarloLocalizer(IntakeInput):
         """``(log p(z | x, m) (N,), beams skipped)``: the likelihood field with AMCL's beam
         skipping when ``do_beamskip`` (and more than one particle to vote)."""
         cfg = self.config
-        if not cfg.do_beamskip or poses.shape[0] < 2:
+        # beam skipping drops the beams only a minority of particles explain: right for
+        # clutter while tracking, but while the belief is still multimodal it silences the
+        # evidence of every hypothesis but the largest one
+        if not cfg.do_beamskip or poses.shape[0] < 2 or not self.position_initialized:
             return self.log_likelihood(poses, points, range_max), 0
         in_grid, points = self._grid_frame(poses, points)
         out = np.empty(in_grid.shape[0])
@@ -376,16 +431,34 @@ class MonteCarloLocalizer(IntakeInput):
         return np.array([best[0] + mean[0], best[1] + mean[1], wrap_angles(best[2] + mean[2])])
 
     # ------------------------------------------------------------------ outputs
-    def _score_scan(self, timestamp: float, points: np.ndarray) -> None:
-        """The localization score of this scan at the reported pose, and its alarm clock."""
+    def _score_scan(self, timestamp: float, points: np.ndarray, updated: bool) -> None:
+        """The localization score of this scan at the reported pose, and its alarm clock.
+
+        The match is the fraction of beams ending near a wall, less the share that crossed a
+        mapped wall on the way (a wrong pose in a look-alike place ends many beams on some
+        wall behind another); a filter update has just measured that share at this pose."""
         cfg = self.config
         beams = subsample(points, cfg.max_beams)
-        self._score = localization_score(self._hit_fraction(self._pose, beams), self._spread,
-                                         cfg.score_spread_xy)  # fmt: skip
+        through = self._through if updated else self._through_wall_fraction(self._pose, beams)
+        match = self._hit_fraction(self._pose, beams) * (1.0 - through)
+        self._score = localization_score(match, self._spread, cfg.score_spread_xy)
         if self._score >= cfg.score_alarm:
             self._low_since = None
         elif self._low_since is None:
             self._low_since = timestamp
+
+    def _through_wall_fraction(self, pose: np.ndarray, beams: np.ndarray) -> float:
+        """Fraction of ``beams`` (base frame) whose ray crosses a mapped wall more than
+        ``short_reading_margin`` before its end, seen from ``pose`` (map frame)."""
+        if beams.shape[0] == 0:
+            return 0.0
+        mount = self.laser.mount if self.laser is not None else None
+        sensor = np.array([0.0, 0.0] if mount is None else [mount.x, mount.y])
+        in_grid, beams = self._grid_frame(pose[None, :], beams)
+        count = kernels.through_wall_beams(in_grid[0], sensor, beams, self.distance,
+                                           self.grid.resolution,
+                                           max(self.config.short_reading_margin, 0.1))  # fmt: skip
+        return count / beams.shape[0]
 
     def _hit_fraction(self, pose: np.ndarray, beams: np.ndarray) -> float:
         """Fraction of ``beams`` (base frame) ending within ``score_tolerance`` of a wall."""
@@ -499,6 +572,8 @@ class MonteCarloLocalizer(IntakeInput):
                 "low_since": self._low_since,
                 "score": self._score,
                 "spread": self._spread,
+                "through_wall": self._through,
+                "through_updates": self._through_updates,
             },
             "scores": self.scores(),
         }
@@ -527,6 +602,8 @@ class MonteCarloLocalizer(IntakeInput):
             self._low_since = recovery["low_since"]
             self._score = float(recovery["score"])
             self._spread = float(recovery["spread"])
+            self._through = float(recovery.get("through_wall", 0.0))
+            self._through_updates = int(recovery.get("through_updates", 0))
             self._scores = np.asarray(state["scores"]).tolist()
         else:
             self.position_initialized = True
