@@ -233,6 +233,19 @@ def hit_fraction(pose, points, distance, resolution, tolerance, max_distance):
     return hits / points.shape[0]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _wall_on_ray(distance, ox, oy, ux, uy, step, inv_res, n_steps):
+    """Whether one of the ``n_steps`` samples ``(ox, oy) + k step (ux, uy)`` (grid frame, m)
+    falls on a wall cell (distance 0) of ``distance``; samples off the grid are not walls."""
+    height, width = distance.shape
+    for k in range(n_steps):
+        col = int(math.floor((ox + ux * k * step) * inv_res))
+        row = int(math.floor((oy + uy * k * step) * inv_res))
+        if 0 <= col < width and 0 <= row < height and distance[row, col] <= 0.0:
+            return True
+    return False
+
+
 @njit(cache=True, nogil=True)
 def short_beams(pose, sensor, points, distance, resolution, margin, out):
     """Mark the beams that end short of the map's wall, seen from ``pose``; returns their count.
@@ -245,7 +258,6 @@ def short_beams(pose, sensor, points, distance, resolution, margin, out):
 
     ``pose`` (3,) is in the grid frame; ``out`` (M,) bool is filled (True = short).
     """
-    height, width = distance.shape
     c, s = math.cos(pose[2]), math.sin(pose[2])
     inv_res = 1.0 / resolution
     step = 0.5 * resolution
@@ -260,12 +272,7 @@ def short_beams(pose, sensor, points, distance, resolution, margin, out):
         if length > 0.0:
             ux, uy = (ex - ox) / length, (ey - oy) / length
             n_steps = int((length + margin) / step) + 1
-            for k in range(n_steps):
-                col = int(math.floor((ox + ux * k * step) * inv_res))
-                row = int(math.floor((oy + uy * k * step) * inv_res))
-                if 0 <= col < width and 0 <= row < height and distance[row, col] <= 0.0:
-                    short = False
-                    break
+            short = not _wall_on_ray(distance, ox, oy, ux, uy, step, inv_res, n_steps)
         out[j] = short
         if short:
             count += 1
@@ -284,7 +291,6 @@ def through_wall_beams(pose, sensor, points, distance, resolution, margin):
 
     ``pose`` (3,) is in the grid frame.
     """
-    height, width = distance.shape
     c, s = math.cos(pose[2]), math.sin(pose[2])
     inv_res = 1.0 / resolution
     step = 0.5 * resolution
@@ -298,12 +304,9 @@ def through_wall_beams(pose, sensor, points, distance, resolution, margin):
         if length <= margin:
             continue
         ux, uy = (ex - ox) / length, (ey - oy) / length
-        for k in range(int((length - margin) / step)):
-            col = int(math.floor((ox + ux * k * step) * inv_res))
-            row = int(math.floor((oy + uy * k * step) * inv_res))
-            if 0 <= col < width and 0 <= row < height and distance[row, col] <= 0.0:
-                count += 1
-                break
+        n_steps = int((length - margin) / step)
+        if _wall_on_ray(distance, ox, oy, ux, uy, step, inv_res, n_steps):
+            count += 1
     return count
 
 
