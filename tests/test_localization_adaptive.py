@@ -21,7 +21,14 @@ from slamcore.engine.adaptive_mcl import KldSampler, LikelihoodAverages, localiz
 from slamcore.engine.localization import LocalizationConfig, distance_field
 from slamcore.engine.protocol import feed
 from slamcore.grid import OccupancyGrid
-from slamcore.sim import LIDAR_PRESETS, ROUTE_CLEARANCE_M, Simulator, add_clutter, make_world
+from slamcore.sim import (
+    LIDAR_PRESETS,
+    ROUTE_CLEARANCE_M,
+    Simulator,
+    TravelMeter,
+    add_clutter,
+    make_world,
+)
 from slamcore.types import Pose2D
 
 # --- KLD-sampling ----------------------------------------------------------------------------
@@ -278,15 +285,13 @@ def _drive(localizer, sim_or_events, max_scans: int) -> np.ndarray:
     """Rows of (driven m, error m, particles, score, true x, true y, stamp, injected, short
     beams (NaN between filter updates))."""
     events = sim_or_events.stream() if isinstance(sim_or_events, Simulator) else sim_or_events
-    rows, driven, previous = [], 0.0, None
+    rows, travel = [], TravelMeter()
     for event in events:
         estimate = feed(localizer, event.message)
         if event.kind != "scan":
             continue
         truth = event.true_pose
-        if previous is not None:
-            driven += math.hypot(truth.x - previous.x, truth.y - previous.y)
-        previous = truth
+        driven = travel.add(truth)
         d = estimate.diagnostics
         rows.append((driven, math.hypot(estimate.x - truth.x, estimate.y - truth.y),
                      d["n_particles"], d["localization_score"], truth.x, truth.y,

@@ -12,7 +12,7 @@ from slamcore.engine._localization_kernels import through_wall_beams
 from slamcore.engine.localization import LocalizationConfig, distance_field
 from slamcore.engine.protocol import feed
 from slamcore.grid import OccupancyGrid
-from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+from slamcore.sim import LIDAR_PRESETS, Simulator, TravelMeter, make_world
 from slamcore.types import Pose2D
 
 NO_SLIP = {"fusion": {"slip": {"enabled": False}}}
@@ -129,15 +129,13 @@ def _scans(localizer, sim_or_events, count: int) -> list:
 def _errors_after(localizer, sim_or_events, metres: float) -> list[float]:
     """Position error (m) of every scan until the robot drove ``metres``."""
     events = sim_or_events.stream() if isinstance(sim_or_events, Simulator) else sim_or_events
-    errors, driven, previous = [], 0.0, None
+    errors, travel = [], TravelMeter()
     for event in events:
         estimate = feed(localizer, event.message)
         if event.kind != "scan":
             continue
         truth = event.true_pose
-        if previous is not None:
-            driven += math.hypot(truth.x - previous.x, truth.y - previous.y)
-        previous = truth
+        driven = travel.add(truth)
         errors.append(math.hypot(estimate.x - truth.x, estimate.y - truth.y))
         if driven >= metres:
             break

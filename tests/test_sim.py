@@ -22,6 +22,7 @@ from slamcore.sim import (
     LidarModel,
     OdometryNoise,
     Simulator,
+    TravelMeter,
     World,
     make_world,
     world_from_ros_map,
@@ -826,3 +827,11 @@ def test_noisy_readings_kernel_matches_a_numpy_reference():
     expected = np.where((uniforms < 0.03) | (reading < 0.3), np.nan, expected)
     expected[np.isinf(true)] = np.inf
     np.testing.assert_array_equal(out, expected.astype(np.float32))
+
+
+def test_travel_meter_sums_the_straight_steps_between_poses():
+    meter = TravelMeter()
+    assert meter.add(Pose2D(1.0, 1.0, 0.0)) == 0.0  # the first pose only starts the count
+    assert meter.add(Pose2D(4.0, 5.0, 1.0)) == 5.0
+    assert meter.add(Pose2D(4.0, 5.0, 2.0)) == 5.0  # turning on the spot is no travel
+    assert meter.add(Pose2D(4.0, 3.0, 2.0)) == 7.0

@@ -41,7 +41,7 @@ from slamcore.engine.build import build_localizer
 from slamcore.engine.localization import LocalizationConfig, distance_field
 from slamcore.engine.protocol import feed
 from slamcore.geometry import compose, transform_points, wrap_angles
-from slamcore.sim import LIDAR_PRESETS, Simulator, add_clutter, make_world
+from slamcore.sim import LIDAR_PRESETS, Simulator, TravelMeter, add_clutter, make_world
 from slamcore.types import Pose2D
 
 CONVERGED_M = 0.3
@@ -92,7 +92,7 @@ def tracking(case: str, seed: int, max_scans: int | None, clutter: int) -> dict:
     distance = distance_field(grid, 2.0) if case == "clutter" else None
     rows, times, update_times, scores, counts, unexplained = [], [], [], [], [], []
     cpu_times = []
-    driven, previous = 0.0, None
+    travel = TravelMeter()
     for event in sim.stream():
         tick, cpu_tick = time.perf_counter(), time.thread_time()
         estimate = feed(localizer, event.message)
@@ -104,9 +104,7 @@ def tracking(case: str, seed: int, max_scans: int | None, clutter: int) -> dict:
         if estimate.updated:
             update_times.append(elapsed)
         truth = event.true_pose
-        if previous is not None:
-            driven += math.hypot(truth.x - previous.x, truth.y - previous.y)
-        previous = truth
+        driven = travel.add(truth)
         error = math.hypot(estimate.x - truth.x, estimate.y - truth.y)
         rows.append((driven, error, _heading_error(estimate.theta, truth.theta)))
         scores.append(estimate.diagnostics["localization_score"])
@@ -186,15 +184,13 @@ def _within(rows: list, start_m: float) -> bool:
 
 
 def _drive(localizer, sim, until_m: float, on_scan=None) -> list:
-    rows, driven, previous = [], 0.0, None
+    rows, travel = [], TravelMeter()
     for event in sim.stream():
         estimate = feed(localizer, event.message)
         if event.kind != "scan":
             continue
         truth = event.true_pose
-        if previous is not None:
-            driven += math.hypot(truth.x - previous.x, truth.y - previous.y)
-        previous = truth
+        driven = travel.add(truth)
         error = math.hypot(estimate.x - truth.x, estimate.y - truth.y)
         rows.append((driven, error, _heading_error(estimate.theta, truth.theta)))
         if on_scan is not None:

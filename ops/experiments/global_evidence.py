@@ -39,7 +39,7 @@ from slamcore.engine.intake import subsample  # noqa: E402
 from slamcore.engine.localization import LocalizationConfig  # noqa: E402
 from slamcore.engine.protocol import feed  # noqa: E402
 from slamcore.geometry import between, compose  # noqa: E402
-from slamcore.sim import LIDAR_PRESETS, Simulator, make_world  # noqa: E402
+from slamcore.sim import LIDAR_PRESETS, Simulator, TravelMeter, make_world  # noqa: E402
 
 
 def run_start(base, grid, world, sim_seed: int, loc_seed: int, config) -> dict:
@@ -54,7 +54,7 @@ def run_start(base, grid, world, sim_seed: int, loc_seed: int, config) -> dict:
         original(odom, points, range_max, diagnostics)
 
     localizer._filter_update = spy
-    updates, driven, previous, first_s = [], 0.0, None, math.nan
+    updates, travel, first_s = [], TravelMeter(), math.nan
     for event in sim.stream():
         n_before = len(kept)
         tick = time.perf_counter()
@@ -64,9 +64,7 @@ def run_start(base, grid, world, sim_seed: int, loc_seed: int, config) -> dict:
         if event.kind != "scan":
             continue
         truth = event.true_pose
-        if previous is not None:
-            driven += math.hypot(truth.x - previous.x, truth.y - previous.y)
-        previous = truth
+        driven = travel.add(truth)
         if len(kept) > n_before:
             points, range_max = kept[-1]
             updates.append((driven, truth.as_array(), estimate, points, range_max))

@@ -28,7 +28,7 @@ from localization import WINDOW_M, _heading_error, _route_from  # noqa: E402
 from slamcore.engine.build import build_localizer  # noqa: E402
 from slamcore.engine.localization import LocalizationConfig  # noqa: E402
 from slamcore.engine.protocol import feed  # noqa: E402
-from slamcore.sim import LIDAR_PRESETS, Simulator, make_world  # noqa: E402
+from slamcore.sim import LIDAR_PRESETS, Simulator, TravelMeter, make_world  # noqa: E402
 
 
 def main() -> None:
@@ -50,15 +50,13 @@ def main() -> None:
     print("| travel m | error m | heading error deg | spread m | initialized | fit "
           "| particles | score |")  # fmt: skip
     print("| --- " * 8 + "|")
-    driven, previous = 0.0, None
+    travel = TravelMeter()
     for event in sim.stream():
         estimate = feed(localizer, event.message)
         if event.kind != "scan":
             continue
         truth = event.true_pose
-        if previous is not None:
-            driven += math.hypot(truth.x - previous.x, truth.y - previous.y)
-        previous = truth
+        driven = travel.add(truth)
         if estimate.updated:
             d = estimate.diagnostics
             error = math.hypot(estimate.x - truth.x, estimate.y - truth.y)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -36,23 +35,21 @@ from localization import KIDNAP_AFTER_M, _route_from, _teleport_cloud  # noqa: E
 from slamcore.engine.build import build_localizer  # noqa: E402
 from slamcore.engine.localization import LocalizationConfig  # noqa: E402
 from slamcore.engine.protocol import feed  # noqa: E402
-from slamcore.sim import LIDAR_PRESETS, Simulator, add_clutter, make_world  # noqa: E402
+from slamcore.sim import LIDAR_PRESETS, Simulator, TravelMeter, add_clutter, make_world  # noqa: E402
 from slamcore.types import Pose2D  # noqa: E402
 
 SIGNALS = ("agreement", "through_wall", "beam_likelihood", "short_beams")
 
 
 def _collect(localizer, sim, keep, until_scans=None, until_m=None, on_scan=None) -> None:
-    driven, previous, scans = 0.0, None, 0
+    travel, scans = TravelMeter(), 0
     for event in sim.stream():
         estimate = feed(localizer, event.message)
         if event.kind != "scan":
             continue
         scans += 1
         truth = event.true_pose
-        if previous is not None:
-            driven += math.hypot(truth.x - previous.x, truth.y - previous.y)
-        previous = truth
+        driven = travel.add(truth)
         if on_scan is not None:
             on_scan(driven, event)
         if estimate.updated and "agreement" in estimate.diagnostics:

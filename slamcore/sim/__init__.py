@@ -24,7 +24,7 @@ from slamcore.sim.sensors import (
     OdometryNoise,
     SlipEvent,
 )
-from slamcore.sim.simulator import SIM_EPOCH_S, SimEvent, Simulator
+from slamcore.sim.simulator import SIM_EPOCH_S, SimEvent, Simulator, TravelMeter
 from slamcore.sim.world import ROUTE_CLEARANCE_M, World
 from slamcore.sim.worlds import DEFAULT_RESOLUTION_M, WORLD_NAMES, make_world
 
@@ -40,6 +40,7 @@ __all__ = [
     "SIM_EPOCH_S",
     "SimEvent",
     "Simulator",
+    "TravelMeter",
     "SlipEvent",
     "WORLD_NAMES",
     "World",

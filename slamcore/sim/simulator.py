@@ -86,6 +86,22 @@ def _sweep_poses(history: deque, t_end: float, lidar: LidarModel) -> np.ndarray:
     )
 
 
+class TravelMeter:
+    """The distance a sequence of true poses covers: the sum of the straight steps between
+    consecutive poses (m), e.g. of the scans' ``true_pose`` ("after 5 m of travel")."""
+
+    def __init__(self) -> None:
+        self.driven = 0.0
+        self._previous: Pose2D | None = None
+
+    def add(self, pose: Pose2D) -> float:
+        """Count the step from the last pose to ``pose``; returns the distance so far (m)."""
+        if self._previous is not None:
+            self.driven += math.hypot(pose.x - self._previous.x, pose.y - self._previous.y)
+        self._previous = pose
+        return self.driven
+
+
 class Simulator:
     """Drive ``world.route`` and simulate LiDAR, wheel odometry and IMU with ground truth.
 
