@@ -130,6 +130,7 @@ class LaserModel:
             "angle_min": self.angle_min,
             "angle_increment": self.angle_increment,
             "layout_source": self.layout_source,
+            "notes": list(self.notes),
         }
 
 

@@ -88,6 +88,21 @@ def test_flaser_range_max_comes_from_param_line(tmp_path):
     assert reader.params["robot_front_laser_max"] == "30.0"
 
 
+def test_a_declared_range_max_that_the_scans_contradict_is_set_aside(tmp_path):
+    # edmonton's quirk: PARAM robot_front_laser_max 10, but real returns out to 43 m and the
+    # scanner's no-return code at 51.15 m
+    rng = np.random.default_rng(3)
+    lines = ["PARAM robot_front_laser_max 10 nohost 0\n"]
+    for t in range(60):
+        far = np.round(rng.uniform(10.5, 43.0, 60), 2).tolist()
+        lines.append(_flaser(far + [51.15] * 20 + [2.5] * 100, float(t)))
+    reader = read_log(_write(tmp_path, "".join(lines)))
+    scan = next(iter(reader)).message
+    assert scan.range_max == pytest.approx(51.15)
+    assert scan.valid_mask()[:60].all() and not scan.valid_mask()[60:80].any()
+    assert any("declares FLASER range_max 10" in note for note in reader.laser_model.notes)
+
+
 def test_flaser_range_max_argument_wins(tmp_path):
     text = "PARAM robot_front_laser_max 30.0 host 0\n" + _flaser([1.0] * 180, 1.0)
     scan = next(iter(read_log(_write(tmp_path, text), range_max=8.0))).message

@@ -198,6 +198,8 @@ def _print_laser_model(model) -> None:
         f"{math.degrees(model.angle_increment):.4f} deg apart ({model.layout_source})"
     )
     table.add_row("beam layout", layout)
+    for note in model.notes:
+        table.add_row("note", note)
     console.print(table)
 
 

@@ -29,7 +29,10 @@ Conventions chosen here
 - ``FLASER``/``RLASER`` carry no maximum range either. A reading at or above ``range_max`` means
   "no return" and is kept as it is (``LaserScan.valid_mask`` excludes it). ``range_max`` is,
   in order of precedence: the reader's ``range_max`` argument; the log's
-  ``PARAM robot_front_laser_max`` (``robot_rear_laser_max`` for RLASER); the no-return code
+  ``PARAM robot_front_laser_max`` (``robot_rear_laser_max`` for RLASER), unless the first scans
+  contradict it with readings spread beyond it (edmonton declares 10 m and has returns out to
+  43 m: such a value is a usage limit, and a note in the laser model says it was ignored); the
+  no-return code
   inferred from the first 300 scans (:mod:`slamcore.laser_model`): a spike at the top of the
   range histogram below the SICK value (acapulco, edmonton and fhw report no return as about
   51.1 m), or a whole-metre value of 10 m or more that saturates the first scans (the ACES log
@@ -55,7 +58,7 @@ import math
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import closing
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -93,6 +96,11 @@ __all__ = [
 _RANGE_PARAMS = {"robot_front_laser_max": "FLASER", "robot_rear_laser_max": "RLASER"}
 _PROBE_SCANS = 300  # scans read to infer the laser model
 _SATURATION_SCANS = 100  # of which the whole-metre rule looks at the first
+# A declared maximum range is a usage limit when more than this share of the probed readings,
+# with at least _DECLARED_MAX_DISTINCT distinct centimetre values, lie beyond it (by the margin)
+_DECLARED_MAX_BEYOND_SHARE = 0.01
+_DECLARED_MAX_DISTINCT = 50
+_DECLARED_MAX_MARGIN_M = 0.05
 _MIN_SATURATION_M = 10.0  # shorter whole-metre maxima are more likely real walls than a limit
 _MAX_STORED_WARNINGS = 1000
 
@@ -229,6 +237,7 @@ class CarmenReader:
         self._range_max_arg = range_max
         self._probed_range_max: float | None = None
         self._probed = False
+        self._contradicted: set[str] = set()  # sensors whose declared range_max is set aside
         self.laser_model: LaserModel | None = None
         """What the first scans say about the scanner (no-return code, stuck beams)."""
         self._stuck_beams = np.zeros(0, dtype=np.int64)
@@ -328,9 +337,8 @@ class CarmenReader:
         if self._range_max_arg is not None:
             value = self._range_max_arg
         else:
-            value = self._param_range_max.get(sensor) or (
-                self._probed_range_max or SICK_NO_RETURN_M
-            )
+            declared = None if sensor in self._contradicted else self._param_range_max.get(sensor)
+            value = declared or (self._probed_range_max or SICK_NO_RETURN_M)
         self.range_max[sensor] = value
         return value
 
@@ -437,14 +445,19 @@ class CarmenReader:
         return; only values from 10 m up count, so that a robot standing 3.00 m from a wall is
         safe), and a spike at the top of the range histogram
         (:func:`slamcore.laser_model.infer_laser_model`), such as 51.15 m. A code at or above
-        the SICK value is already covered by the default range_max.
+        the SICK value is already covered by the default range_max. A declared
+        ``robot_front_laser_max`` that the scans contradict is set aside
+        (:func:`_declared_max_contradicted`).
         """
         scans: list[np.ndarray] = []
+        declared: dict[str, float] = {}
         with closing(log_text_lines(self.path, self.limits)) as lines:
             for text in lines:
                 if len(scans) >= _PROBE_SCANS:
                     break
                 tokens = text.split()
+                if len(tokens) >= 3 and tokens[0] == "PARAM" and tokens[1] in _RANGE_PARAMS:
+                    declared[_RANGE_PARAMS[tokens[1]]] = _positive_or_nan(tokens[2])
                 if not tokens or tokens[0] not in OLD_STYLE_LASERS:
                     continue
                 try:
@@ -454,12 +467,55 @@ class CarmenReader:
                     continue
         if not scans:
             return
-        self.laser_model = infer_laser_model(scans)
-        self._stuck_beams = np.asarray(self.laser_model.stuck_beams, dtype=np.int64)
-        code = self.laser_model.no_return_threshold
-        if code is None or self.laser_model.no_return_value >= SICK_NO_RETURN_M:
+        model = infer_laser_model(scans)
+        self._stuck_beams = np.asarray(model.stuck_beams, dtype=np.int64)
+        code = model.no_return_threshold
+        if code is None or model.no_return_value >= SICK_NO_RETURN_M:
             code = _whole_metre_saturation(scans[:_SATURATION_SCANS])
         self._probed_range_max = code
+        notes = []
+        for sensor, metres in declared.items():
+            share = _declared_max_contradicted(scans, metres, code or SICK_NO_RETURN_M)
+            if share is not None:
+                self._contradicted.add(sensor)
+                notes.append(
+                    f"the log declares {sensor} range_max {metres:g} m, but {100 * share:.0f} % "
+                    f"of the first scans' readings lie beyond it, spread up to "
+                    f"{model.max_observed_range:.1f} m: taken as a usage limit, not as the "
+                    "no-return code, and ignored"
+                )
+        self.laser_model = replace(model, notes=model.notes + tuple(notes))
+
+
+def _positive_or_nan(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        return math.nan
+    return value if math.isfinite(value) and value > 0 else math.nan
+
+
+def _declared_max_contradicted(
+    scans: list[np.ndarray], declared: float, code: float
+) -> float | None:
+    """The share of readings between ``declared`` and the no-return ``code``, when too many.
+
+    A scanner's no-return code is one value (or a spike), so readings spread beyond a declared
+    maximum are real returns: the declaration was a usage limit (edmonton's ``PARAM
+    robot_front_laser_max 10`` over returns out to 43 m). At most
+    :data:`_DECLARED_MAX_BEYOND_SHARE` of the readings there is taken as noise.
+    """
+    if not math.isfinite(declared) or declared >= code:
+        return None
+    readings = np.concatenate(scans)
+    readings = readings[np.isfinite(readings) & (readings > 0.0)]
+    if readings.size == 0:
+        return None
+    beyond = (readings > declared + _DECLARED_MAX_MARGIN_M) & (readings < code)
+    if np.unique(np.rint(readings[beyond] / 0.01)).size < _DECLARED_MAX_DISTINCT:
+        return None  # a few distinct values: codes, not returns
+    share = float(np.count_nonzero(beyond)) / readings.size
+    return share if share > _DECLARED_MAX_BEYOND_SHARE else None
 
 
 def _whole_metre_saturation(scans: list[np.ndarray]) -> float | None:
