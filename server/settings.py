@@ -161,6 +161,15 @@ class Settings(BaseSettings):
             "the update and carries its pose. Replay jobs never defer."
         ),
     )
+    background_filter_updates: bool = Field(
+        True,
+        description=(
+            "With defer_filter_updates: a deferred update runs in a thread of its own while the "
+            "session tracks its next scans against the best map as it was before the update; "
+            "they are corrected by the update's correction when it lands. False = the update "
+            "runs before the session's next message. Not with loop closure."
+        ),
+    )
     max_sessions_per_token: int | None = Field(
         4,
         ge=1,

@@ -76,7 +76,9 @@ def _drive_over_websocket(server, n_scans: int) -> tuple[list[dict], np.ndarray]
 
 def test_a_real_server_answers_update_scans_at_once_and_ends_on_the_same_filter(tmp_path):
     n_scans = 60
-    with running_server(tmp_path / "deferred", defer_filter_updates=True) as server:
+    with running_server(
+        tmp_path / "deferred", defer_filter_updates=True, background_filter_updates=False
+    ) as server:
         deferred, deferred_trajectory = _drive_over_websocket(server, n_scans)
     with running_server(tmp_path / "direct", defer_filter_updates=False) as server:
         direct, direct_trajectory = _drive_over_websocket(server, n_scans)

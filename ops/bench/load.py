@@ -12,7 +12,11 @@ Prints one JSON line per N, and the largest N with zero dropped scans and odomet
 p99 < 100 ms. ``robots_per_core`` = N / server CPU (cores). The server answers a scan that
 triggers a filter update with its tracked pose and runs the update afterwards (setting
 ``defer_filter_updates``; ``updates_answered_before_running`` counts them); ``--no-defer``
-turns that off, so that those replies wait for the update.
+turns that off, so that those replies wait for the update. By default the update also runs
+in a thread of its own while the robot's next scans are tracked (setting
+``background_filter_updates``); ``--no-background`` runs it before the robot's next message.
+``replies_after_update`` and ``after_update_p99_ms`` split the latencies by whether the reply
+came right after an update scan (it may wait for that update) or not (``other_p99_ms``).
 ``--profile DIR`` also samples the server with py-spy during each N (dev dependency): once for
 the thread holding the GIL (``-g``) and once for every thread that is not idle, writes the raw
 stacks to DIR, and adds to the JSON line the share of the wall time the GIL was held, by whom
@@ -136,6 +140,7 @@ async def robot(url: str, session_id: str, messages, latencies: list, start: flo
     async with websockets.connect(f"{url}/api/v1/sessions/{session_id}/ingest") as socket:
 
         async def read() -> None:
+            follows = 0.0  # 1 for the reply after an update scan: it may wait for that update
             async for text in socket:
                 reply = json.loads(text)
                 sent = pending.pop(reply.get("id"), None)
@@ -143,8 +148,9 @@ async def robot(url: str, session_id: str, messages, latencies: list, start: flo
                     deferred = float(bool(reply.get("filter_update_pending")))
                     latencies.append(
                         (time.perf_counter() - sent, reply["latency_s"], reply["elapsed_s"],
-                         deferred)
+                         deferred, follows)
                     )  # fmt: skip
+                    follows = deferred
 
         reader = asyncio.create_task(read())
         t0 = messages[0][0]
@@ -197,8 +203,10 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         for s in sessions:
             await client.delete(f"/api/v1/sessions/{s}")
     rows = [row for robot_rows in latencies for row in robot_rows]
-    table = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+    table = np.asarray(rows, dtype=np.float64).reshape(-1, 5)
     every, in_server, engine = table[:, 0], table[:, 1], table[:, 2]
+    after_update = table[:, 4] > 0
+    slowest = every >= np.percentile(every, 99) if every.size else np.zeros(0, dtype=bool)
     scans_sent = sum(1 for m in messages if m[2]) * n_robots
 
     def ms(values, q):
@@ -216,6 +224,14 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         "p50_ms": ms(every, 50),
         "p99_ms": ms(every, 99),
         "max_ms": round(1000 * float(every.max()), 1) if every.size else None,
+        # Where the p99 comes from: the replies right after an update scan (they may wait for
+        # their own robot's update) against all the others (they wait only for the CPU).
+        "replies_after_update": int(after_update.sum()),
+        "after_update_p50_ms": ms(every[after_update], 50),
+        "after_update_p99_ms": ms(every[after_update], 99),
+        "other_p99_ms": ms(every[~after_update], 99),
+        "slowest_1pct": int(slowest.sum()),
+        "slowest_1pct_after_update": int(after_update[slowest].sum()),
         "in_server_p50_ms": ms(in_server, 50),
         "in_server_p99_ms": ms(in_server, 99),
         "engine_p50_ms": ms(engine, 50),
@@ -225,10 +241,15 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
     }
 
 
-def start_server(data_dir: Path, port: int, queue_size: int) -> subprocess.Popen:
+def start_server(
+    data_dir: Path, port: int, queue_size: int, switch_interval_s: float | None = None
+) -> subprocess.Popen:
     env = dict(os.environ, SLAM_QUEUE_SIZE=str(queue_size), SLAM_CHECKPOINT_INTERVAL_S="0")
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".venv" / "numba-cache"))
-    command = [sys.executable, "-c", "from server.cli import main; main()", "serve",
+    boot = "from server.cli import main; main()"
+    if switch_interval_s is not None:  # experiment: the GIL hand-over interval (default 5 ms)
+        boot = f"import sys; sys.setswitchinterval({switch_interval_s}); {boot}"
+    command = [sys.executable, "-c", boot, "serve",
                "--port", str(port), "--data-dir", str(data_dir), "--no-viser",
                "--log-level", "warning"]  # fmt: skip
     process = subprocess.Popen(command, env=env, cwd=ROOT, stdout=subprocess.DEVNULL)
@@ -259,14 +280,27 @@ def main() -> None:
         action="store_true",
         help="the server's replies wait for filter updates (setting defer_filter_updates off)",
     )
+    parser.add_argument(
+        "--no-background",
+        action="store_true",
+        help="deferred updates run before the robot's next message, not beside its next scans "
+        "(setting background_filter_updates off)",
+    )
+    parser.add_argument(
+        "--switch-interval",
+        type=float,
+        help="the server's sys.setswitchinterval, s (Python's default 0.005)",
+    )
     args = parser.parse_args()
     if args.no_defer:
         os.environ["SLAM_DEFER_FILTER_UPDATES"] = "false"  # start_server passes os.environ on
+    if args.no_background:
+        os.environ["SLAM_BACKGROUND_FILTER_UPDATES"] = "false"
     messages, laser = simulate(args.duration, args.scan_hz, args.odom_hz, args.imu)
     best = 0
     with tempfile.TemporaryDirectory() as data_dir:
         port = free_port()
-        process = start_server(Path(data_dir), port, args.queue_size)
+        process = start_server(Path(data_dir), port, args.queue_size, args.switch_interval)
         try:
             for n_robots in args.robots:
                 cpu0, wall0 = proc_cpu_seconds(process.pid), time.perf_counter()

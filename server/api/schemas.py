@@ -118,6 +118,15 @@ class PosePublic(BaseModel):
             "session's next poses"
         ),
     )
+    filter_update: Literal["pending", "running", "postponed"] | None = Field(
+        None,
+        description=(
+            "pending: as filter_update_pending; running: tracked while the last update runs "
+            "in its own thread (setting background_filter_updates), against the map before it; "
+            "postponed: an update was due but the last one still runs, so it comes with a "
+            "later scan; null: no update in flight"
+        ),
+    )
     match_score: float | None = None
     elapsed_s: float | None = None
     latency_s: float | None = Field(None, description="Receive-to-pose time of this scan (s).")

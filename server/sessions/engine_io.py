@@ -53,6 +53,7 @@ __all__ = [
     "map_version",
     "memory_bytes",
     "pose_to_dict",
+    "run_updates_in_background",
     "save_checkpoint",
     "score_summary",
     "set_initial_pose",
@@ -197,6 +198,22 @@ def feed_deferred(
     return deferred(scan)
 
 
+UPDATE_THREAD_NICE = 10
+"""A background update's CPU priority below the session's worker and the event loop: when the
+machine is busy, a robot's tracking reply preempts the updates (CFS weight 110 against 1024)."""
+
+
+def run_updates_in_background(engine: Engine, enabled: bool) -> bool:
+    """Let the engine run its deferred filter updates in a thread of its own; whether it does.
+
+    Then :func:`feed_deferred` returns no update to run: the engine tracks the next scans while
+    its update runs, so a robot's replies no longer wait for its own update (engines without
+    ``set_background_updates``, and mapping with loop closure, stay as they are).
+    """
+    switch = getattr(engine, "set_background_updates", None)
+    return bool(switch(enabled, nice=UPDATE_THREAD_NICE)) if switch is not None else False
+
+
 def finite_or_none(value: Any) -> float | None:
     """JSON cannot carry NaN or inf: map them to null."""
     try:
@@ -218,6 +235,9 @@ def pose_to_dict(estimate: PoseEstimate, latency_s: float | None = None) -> dict
         "n_effective": finite_or_none(estimate.n_effective),
         "updated": bool(estimate.updated),
         "filter_update_pending": estimate.diagnostics.get("filter_update") == "pending",
+        # pending (this scan's update runs next), running (tracked beside a background update),
+        # postponed (due, but one still runs), or None.
+        "filter_update": estimate.diagnostics.get("filter_update"),
         "match_score": finite_or_none(estimate.match_score),
         "elapsed_s": finite_or_none(estimate.elapsed_s),
         "latency_s": finite_or_none(latency_s) if latency_s is not None else None,

@@ -158,6 +158,7 @@ class SessionManager:
             max_time_jump_s=self.settings.max_time_jump_s if job_id is None else None,
             rate_limits=self._rate_limits() if job_id is None else None,
             defer_updates=self.settings.defer_filter_updates and job_id is None,
+            background_updates=self.settings.background_filter_updates,
         )
         session.map_id = map_id
         with self._lock:

@@ -110,6 +110,7 @@ class Session:
         owner: str | None = None,
         rate_limits: RateLimits | None = None,
         defer_updates: bool = False,
+        background_updates: bool = False,
     ) -> None:
         self.id = session_id
         self.robot_id = robot_id
@@ -147,6 +148,10 @@ class Session:
         self.defer_updates = defer_updates
         """Answer a scan that triggers a filter update with its tracked pose, then update."""
         self._pending_update: Callable[[], PoseEstimate] | None = None
+        self.background_updates = defer_updates and engine_io.run_updates_in_background(
+            engine, background_updates
+        )
+        """The deferred updates run in the engine's own thread, beside the next scans."""
         self._buckets = buckets_for(rate_limits)
         """Token bucket per rate-limited sensor kind (none for replay jobs)."""
         self._counts = dict.fromkeys(

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from slamcore.degradation.monitor import DegradationMonitor
+from slamcore.engine.background import UpdateInFlight, run_in_thread
 from slamcore.engine.checkpoint import save_state
 from slamcore.engine.config import EngineConfig
 from slamcore.engine.intake import IntakeInput, SensorIntake
@@ -128,6 +129,9 @@ class SlamEngine(IntakeInput):
         self._records_offset: list[tuple[float, float, float]] = []  # pose relative to it
         self._last_scan_world = np.zeros((0, 2))
         self._pose = np.zeros(3)
+        self._flight: UpdateInFlight | None = None  # a filter update running in its thread
+        self.background_updates = False
+        self._update_nice = 0  # CPU priority offset of the update thread (background.py)
         self._grid_cache: tuple[int, int, object] | None = None
         self._record_means = bool(record_means)
 
@@ -151,8 +155,29 @@ class SlamEngine(IntakeInput):
         """
         return self._add_scan(scan, defer=True)
 
+    def set_background_updates(self, enabled: bool, nice: int = 0) -> bool:
+        """Run deferred filter updates in a thread of their own (:mod:`.background`).
+
+        Then :meth:`add_scan_deferred` starts the update itself and returns no ``finish``; the
+        next scans are tracked while it runs, against the best map as it was before, and are
+        corrected by the update's own correction when it lands (at the next call that needs the
+        filter: a map, a checkpoint, :meth:`wait_for_update`). The poses differ from
+        :meth:`add_scan`'s by how much the update moved its scan; the filter and the maps do
+        not, unless an update falls due while the last one still runs: it is then postponed to
+        the first scan after that one has landed (``diagnostics["filter_update"] =
+        "postponed"``), so that a robot never waits for its filter.
+        Not with loop closure (its corrections rebuild the maps): returns whether it is on.
+        ``nice`` > 0 runs the update thread at that lower CPU priority (Linux), so that on a
+        busy machine the tracking of the next scans comes first.
+        """
+        self._land(wait=True)
+        self.background_updates = bool(enabled) and self.loop_closing is None
+        self._update_nice = max(int(nice), 0)
+        return self.background_updates
+
     def _add_scan(self, scan: LaserScan, defer: bool):
         started = time.perf_counter()
+        self._land(wait=False)
         taken = self.intake.take_scan(scan)
         self.n_scans += 1
         points = taken.points
@@ -169,6 +194,15 @@ class SlamEngine(IntakeInput):
             return self._initialize(scan, odom, points, started, diagnostics), None
         u = decompose(self._update_odom, odom)
         if "skipped" not in diagnostics and self._update_due(scan.timestamp):
+            if self._flight is not None and self.background_updates:
+                # One update at a time, and a robot never waits for one: this scan is tracked
+                # and the update comes with the first scan after the running one has landed.
+                diagnostics["filter_update"] = "postponed"
+                score = self._track(scan.timestamp, u, points, diagnostics)
+                return self._estimate(scan, started, False, score, diagnostics), None
+            self._land(wait=True)
+            if defer and self.background_updates:
+                return self._update_in_background(scan, odom, u, points, diagnostics, started)
             if defer:
                 return self._track_then_update(scan, odom, u, points, diagnostics, started)
             score = self._filter_update(scan, odom, u, points, diagnostics)
@@ -192,6 +226,57 @@ class SlamEngine(IntakeInput):
 
         return estimate, finish
 
+    def wait_for_update(self) -> None:
+        """Wait for a background update that is running, and take it in."""
+        self._land(wait=True)
+
+    def _update_in_background(self, scan, odom, u, points, diagnostics, started):
+        """Answer with the tracked pose, freeze what tracking needs, start the update's thread."""
+        tracked = dict(diagnostics, filter_update="pending")
+        score = self._track(scan.timestamp, u, points, tracked)
+        estimate = self._estimate(scan, started, False, score, tracked)
+        for records in (self._records_t, self._records_step, self._records_offset):
+            records.pop()  # landing records this scan at the update's pose
+        particles = self.particle_set
+        flight = UpdateInFlight(
+            self._pose.copy(), float(scan.timestamp), self.maps.snapshot(self._best),
+            particles.poses.copy(), particles.weights(), particles.n_effective(), self.step,
+            self.maps.version, particles.path(self._best)[1].copy(),
+        )  # fmt: skip
+        # The interval restarts now, in this thread: the scans tracked meanwhile count travel.
+        self._start_update_interval(odom, scan.timestamp)
+        flight.future = run_in_thread(
+            lambda: self._filter_step(scan, u, points, diagnostics),
+            "slam-update",
+            nice=self._update_nice,
+        )
+        self._flight = flight
+        return estimate, None
+
+    def _land(self, wait: bool) -> None:
+        """Take a finished background update in (``wait``: wait for it first).
+
+        Records its scan at the update's pose and every scan tracked meanwhile moved by the
+        same correction, then re-raises the update's exception, if it had one.
+        """
+        flight = self._flight
+        if flight is None or not (wait or flight.future.done()):
+            return
+        error = flight.future.exception()
+        self._flight = None
+        particles = self.particle_set
+        node = particles.tree.pose[particles.nodes[self._best]]
+        correction = np.zeros(3) if error else compose(node, inverse(flight.anchor))
+        for stamp, pose in [(flight.timestamp, flight.anchor), *flight.records]:
+            offset = between(node, compose(correction, pose))
+            self._records_t.append(stamp)
+            self._records_step.append(self.step)
+            self._records_offset.append((float(offset[0]), float(offset[1]), float(offset[2])))
+        self._pose = compose(correction, self._pose)
+        self._last_scan_world = transform_points(correction, self._last_scan_world)
+        if error is not None:
+            raise error
+
     # ------------------------------------------------------------------ the filter
     def _initialize(self, scan, odom, points, started, diagnostics) -> PoseEstimate:
         """First scan: every particle starts at the odometry pose with this scan as its map."""
@@ -205,7 +290,21 @@ class SlamEngine(IntakeInput):
         return self._estimate(scan, started, True, 0.0, diagnostics)
 
     def _filter_update(self, scan, odom, u: OdometryIncrement, points, diagnostics) -> float:
-        """One RBPF step: predict, match, weigh (improved proposal), resample if needed, map."""
+        """One RBPF step (:meth:`_filter_step`), then the records and loop closure."""
+        score, insert = self._filter_step(scan, u, points, diagnostics)
+        particles = self.particle_set
+        self._start_update_interval(odom, scan.timestamp)
+        self._record(scan.timestamp, particles.tree.pose[particles.nodes[self._best]], points)
+        # loop closure on the pose graph (Hess et al. 2016): node, search, optimize, correct
+        self._close_loops(scan.timestamp, points, insert, diagnostics)
+        return score
+
+    def _filter_step(self, scan, u: OdometryIncrement, points, diagnostics):
+        """Predict, match, weigh (improved proposal), resample if needed, map; ``(score, insert)``.
+
+        Touches only the particles, the maps, the random generator and the best index (what a
+        background update owns while it runs).
+        """
         particles = self.particle_set
         # predict + scan-match + weigh: the improved proposal (Grisetti 2007, section III)
         proposal = self.proposal.propose(self.maps, particles.poses, u, points, self.rng)
@@ -232,12 +331,7 @@ class SlamEngine(IntakeInput):
         insert = self._integrate(scan)
         particles.prune_tree()
         self._follow_best(parents)
-        self._start_update_interval(odom, scan.timestamp)
-        self._record(scan.timestamp, particles.tree.pose[particles.nodes[self._best]], points)
-        score = float(proposal.match_scores[parents[self._best]])
-        # loop closure on the pose graph (Hess et al. 2016): node, search, optimize, correct
-        self._close_loops(scan.timestamp, points, insert, diagnostics)
-        return score
+        return float(proposal.match_scores[parents[self._best]]), insert
 
     def _refine_after_resampling(self, poses: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Run :attr:`resample_refine` on the resampled poses (copies share their parent's map).
@@ -253,14 +347,29 @@ class SlamEngine(IntakeInput):
         return np.ascontiguousarray(moved)
 
     def _track(self, timestamp: float, u: OdometryIncrement, points, diagnostics) -> float:
-        """Between updates: best particle's pose + odometry, refined against its map."""
-        guess = compose(self.particle_set.poses[self._best], u.as_pose())
+        """Between updates: best particle's pose + odometry, refined against its map.
+
+        While a background update runs: the update scan's tracked pose + odometry, against the
+        frozen copy of the best map (:class:`UpdateInFlight`).
+        """
+        flight = self._flight
+        if flight is None:
+            maps, best, base = self.maps, self._best, self.particle_set.poses[self._best]
+        else:
+            maps, best, base = flight.maps, 0, flight.anchor
+            diagnostics.setdefault("filter_update", "running")
+        guess = compose(base, u.as_pose())
         score, pose = 0.0, guess
         if self.tracker is not None and "skipped" not in diagnostics:
-            result = self.tracker.track(self.maps, self._best, guess, points)
+            result = self.tracker.track(maps, best, guess, points)
             pose, score = result.pose, result.score
             diagnostics["tracking_matched"] = result.matched
-        self._record(timestamp, pose, points)
+        if flight is None:
+            self._record(timestamp, pose, points)
+        else:
+            flight.records.append((float(timestamp), np.asarray(pose, dtype=np.float64).copy()))
+            self._pose = np.asarray(pose, dtype=np.float64).copy()
+            self._last_scan_world = transform_points(self._pose, points)
         return score
 
     def _update_due(self, timestamp: float) -> bool:
@@ -383,17 +492,27 @@ class SlamEngine(IntakeInput):
         self._last_scan_world = transform_points(self._pose, points)
 
     def _estimate(self, scan, started, updated, score, diagnostics) -> PoseEstimate:
-        diagnostics["n_particles"] = len(self.particle_set)
-        diagnostics["step"] = self.step
+        flight = self._flight  # while an update runs, the filter as it was before it
+        if flight is None:
+            particles = self.particle_set
+            cloud, n_effective = (particles.poses, particles.weights()), particles.n_effective()
+            step = self.step
+        else:
+            cloud, n_effective, step = (
+                (flight.poses, flight.weights),
+                flight.n_effective,
+                flight.step,
+            )
+        diagnostics["n_particles"] = len(cloud[1])
+        diagnostics["step"] = step
         monitor = self.degradation_monitor
         if monitor is not None and monitor.history:
             diagnostics["degradation"] = monitor.history[-1]
-        particles = self.particle_set
         return self.intake.estimate(
             scan,
             self._pose,
-            (particles.poses, particles.weights()),
-            particles.n_effective(),
+            cloud,
+            n_effective,
             updated,
             score,
             started,
@@ -402,6 +521,7 @@ class SlamEngine(IntakeInput):
 
     def occupancy_grid(self):
         """The best particle's map as a dense :class:`slamcore.grid.OccupancyGrid`."""
+        self._land(wait=True)
         key = (self.maps.version, self._best)
         if self._grid_cache is None or self._grid_cache[:2] != key:
             self._grid_cache = (*key, self.maps.to_grid(self._best))
@@ -409,8 +529,10 @@ class SlamEngine(IntakeInput):
 
     @property
     def map_version(self) -> int:
-        """Increases whenever the best particle's map may have changed."""
-        return int(self.maps.version)
+        """Increases whenever the best particle's map may have changed (not before a
+        background update has landed)."""
+        flight = self._flight
+        return int(self.maps.version if flight is None else flight.version)
 
     @property
     def tile_size(self) -> int:
@@ -418,23 +540,39 @@ class SlamEngine(IntakeInput):
 
     def changed_tiles(self, since_version: int) -> tuple[int, list[tuple[int, int]] | None]:
         """``(version, tiles (tx, ty) of the best map changed since then, or None = all)``."""
+        self._land(wait=True)
         version = self.map_version
         if since_version < self._lineage_version:
             return version, None
         return version, self.maps.changed_tiles(self._best, since_version)
 
     def trajectory(self) -> np.ndarray:
-        """``(n, 4)`` t, x, y, theta of every scan, along the best particle's (smoothed) path."""
-        if not self._records_t or self.step < 0:
-            return np.zeros((0, 4))
-        _, path_poses = self.particle_set.path(self._best)
+        """``(n, 4)`` t, x, y, theta of every scan, along the best particle's (smoothed) path.
+
+        While a background update runs: the path as it was before, then the poses answered
+        since (does not wait for the update).
+        """
+        flight = self._flight
+        if flight is None:
+            if not self._records_t or self.step < 0:
+                return np.zeros((0, 4))
+            _, path_poses = self.particle_set.path(self._best)
+        else:
+            path_poses = flight.path_poses
         steps = np.asarray(self._records_step, dtype=np.int64)
         anchors = path_poses[np.maximum(steps, 0)]
-        poses = compose(anchors, np.asarray(self._records_offset, dtype=np.float64))
-        return np.column_stack((np.asarray(self._records_t), poses))
+        offsets = np.asarray(self._records_offset, dtype=np.float64).reshape(-1, 3)
+        rows = np.column_stack((np.asarray(self._records_t), compose(anchors, offsets)))
+        if flight is None:
+            return rows
+        since = [(flight.timestamp, *flight.anchor), *((t, *pose) for t, pose in flight.records)]
+        return np.vstack((rows, np.asarray(since, dtype=np.float64)))
 
     def memory_bytes(self) -> int:
-        """Bytes the map state holds now: live map tiles, tile tables, the pose graph."""
+        """Bytes the map state holds now: live map tiles, tile tables, the pose graph.
+
+        Does not wait for a background update: then the counts are read while it runs.
+        """
         maps = self.maps.memory_breakdown()
         live = (maps["shared_tiles"] + maps["exclusive_tiles"]) * maps["tile_bytes"]
         graph = 0 if self.loop_closing is None else self.loop_closing.memory_bytes()
@@ -446,6 +584,7 @@ class SlamEngine(IntakeInput):
         What a session does when its memory reaches its cap: fewer hypotheses, the same map.
         Returns the new particle count.
         """
+        self._land(wait=True)
         count = int(count)
         if count < 1:
             raise ValueError(f"count must be >= 1, got {count}")
@@ -468,10 +607,14 @@ class SlamEngine(IntakeInput):
         """``(anchor xy, node xy)`` (k, 2, 2) of every accepted loop closure, map frame."""
         if self.loop_closing is None:
             return np.zeros((0, 2, 2))
+        self._land(wait=True)
         return self.loop_closing.loop_segments()
 
     def particles(self) -> tuple[np.ndarray, np.ndarray]:
-        """Particle poses (N, 3) and normalized weights (N,)."""
+        """Particle poses (N, 3) and normalized weights (N,) (before a running update)."""
+        flight = self._flight
+        if flight is not None:
+            return flight.poses.copy(), flight.weights.copy()
         return self.particle_set.poses.copy(), self.particle_set.weights()
 
     def last_scan_world(self) -> np.ndarray:
@@ -488,6 +631,7 @@ class SlamEngine(IntakeInput):
         built from the same configuration, laser and seed continues bit for bit after
         :meth:`load_state_dict`.
         """
+        self._land(wait=True)
         state: dict[str, object] = {
             "config": None if self.config is None else self.config.to_dict(),
             "laser": None if self.laser is None else self.laser.to_dict(),
@@ -521,6 +665,7 @@ class SlamEngine(IntakeInput):
 
     def load_state_dict(self, state: dict[str, object]) -> None:
         """Continue from :meth:`state_dict` (of an engine with the same parts)."""
+        self._land(wait=True)
         self.rng.bit_generator.state = state["rng"]
         self.particle_set = ParticleSet.from_state_dict(section(state, "particles"))
         self.maps = TiledMapSet.from_state_dict(section(state, "maps"))

@@ -76,6 +76,8 @@ class TiledMapSet:
         blocks of up to 8 cells never straddle two tiles).
     l_occ, l_free : log-odds added to a hit cell (> 0) and to a traversed cell (< 0).
     l_min, l_max : clamping bounds of a cell's log-odds.
+    reserve_slots : pool slots to reserve up front (address space, resident once used);
+        None = enough for a few minutes of mapping (``_RESERVED_BYTES``).
     """
 
     def __init__(
@@ -87,6 +89,7 @@ class TiledMapSet:
         l_free: float = DEFAULT_L_FREE,
         l_min: float = DEFAULT_L_MIN,
         l_max: float = DEFAULT_L_MAX,
+        reserve_slots: int | None = None,
     ) -> None:
         if n_particles < 1:
             raise ValueError(f"n_particles must be >= 1, got {n_particles}")
@@ -112,12 +115,12 @@ class TiledMapSet:
         self._tile_origin = np.zeros(2, dtype=np.int64)  # world tile (otx, oty) of entry (0, 0)
         self._high_water = 0  # slots below this have been used (are resident)
         slot_bytes = 4 * (tile_size * tile_size + _pyramid_size(tile_size))
-        self._grow_pool(
-            max(
+        if reserve_slots is None:
+            reserve_slots = max(
                 _RESERVED_SLOTS + _RESERVED_SLOTS_PER_PARTICLE * n_particles,
                 _RESERVED_BYTES // slot_bytes,
             )
-        )
+        self._grow_pool(reserve_slots)
 
     def empty_like(self) -> TiledMapSet:
         """A new set of empty maps with the same particle count, resolution and log-odds."""
@@ -326,6 +329,36 @@ class TiledMapSet:
         """Int32 (nty, ntx) pool slot of each table entry of ``particle`` (-1 unknown); a copy."""
         self._check_particle(particle)
         return self._tables[particle].copy()
+
+    def snapshot(self, particle: int) -> TiledMapSet:
+        """A one-particle copy of ``particle``'s map that later writes to this set never touch.
+
+        Only that particle's tiles are copied (with their pyramids); the table keeps its
+        extent and origin, so world cells index it as they index this set. What a pose tracker
+        matches against while the filter update rewrites the maps in another thread.
+        """
+        self._check_particle(particle)
+        table = self._tables[particle]
+        used = table >= 0
+        slots = table[used]
+        out = TiledMapSet(
+            1, self.resolution, self.tile_size, self.l_occ, self.l_free, self.l_min, self.l_max,
+            reserve_slots=0,  # the copy is read only: no room to grow
+        )  # fmt: skip
+        out._pool = self._pool[slots]  # fancy indexing copies
+        out._pyramid = self._pyramid[slots]
+        remapped = np.full(table.shape, -1, dtype=np.int32)
+        remapped[used] = np.arange(slots.size, dtype=np.int32)
+        out._tables = remapped[None]
+        out._stamps = self._stamps[particle : particle + 1].copy()
+        out._rebased = self._rebased[particle : particle + 1].copy()
+        out._tile_origin = self._tile_origin.copy()
+        out._refcount = np.ones(slots.size, dtype=np.int32)
+        out._free_stack = np.zeros(slots.size, dtype=np.int32)
+        out._free_top = np.zeros(1, dtype=np.int64)
+        out._high_water = int(slots.size)
+        out.version = self.version
+        return out
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, np.ndarray]:
