@@ -48,6 +48,7 @@ from slamcore.sim import LIDAR_PRESETS, Simulator, make_world  # noqa: E402
 from tests.server_fixtures import free_port  # noqa: E402
 
 P99_LIMIT_S = 0.100
+BESIDE = {"running": 1.0, "postponed": 2.0}  # a reply's filter_update, for the table
 PROFILE_HZ = 50
 
 
@@ -146,9 +147,10 @@ async def robot(url: str, session_id: str, messages, latencies: list, start: flo
                 sent = pending.pop(reply.get("id"), None)
                 if sent is not None and reply["type"] == "pose":
                     deferred = float(bool(reply.get("filter_update_pending")))
+                    beside = BESIDE.get(reply.get("filter_update"), 0.0)
                     latencies.append(
                         (time.perf_counter() - sent, reply["latency_s"], reply["elapsed_s"],
-                         deferred, follows)
+                         deferred, follows, beside)
                     )  # fmt: skip
                     follows = deferred
 
@@ -203,7 +205,7 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         for s in sessions:
             await client.delete(f"/api/v1/sessions/{s}")
     rows = [row for robot_rows in latencies for row in robot_rows]
-    table = np.asarray(rows, dtype=np.float64).reshape(-1, 5)
+    table = np.asarray(rows, dtype=np.float64).reshape(-1, 6)
     every, in_server, engine = table[:, 0], table[:, 1], table[:, 2]
     after_update = table[:, 4] > 0
     slowest = every >= np.percentile(every, 99) if every.size else np.zeros(0, dtype=bool)
@@ -221,6 +223,10 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         "odometry_dropped": int(sum(s["odometry_rate_limited"] for s in stats)),
         "scans_rate_limited": int(sum(s["scans_rate_limited"] for s in stats)),
         "updates_answered_before_running": int(table[:, 3].sum()),
+        # Background updates: scans tracked while their robot's update ran, and scans whose
+        # update fell due while one still ran (it came later: fewer updates, not a longer wait).
+        "scans_tracked_beside_update": int((table[:, 5] == 1).sum()),
+        "scans_update_postponed": int((table[:, 5] == 2).sum()),
         "p50_ms": ms(every, 50),
         "p99_ms": ms(every, 99),
         "max_ms": round(1000 * float(every.max()), 1) if every.size else None,

@@ -282,7 +282,10 @@ class SlamEngine(IntakeInput):
         """First scan: every particle starts at the odometry pose with this scan as its map."""
         self.particle_set.poses[:] = odom
         self.particle_set.record(step=0)
-        insert = self._integrate(scan)
+        # One insertion, then every particle shares its tiles: the same maps as inserting at
+        # every (equal) pose, at 1/N of the cost (the scans of many robots starting together).
+        insert = self._integrate(scan, particles=np.zeros(1, dtype=np.int64))
+        self.maps.resample(np.zeros(len(self.particle_set), dtype=np.int64))
         self.step = 0
         self._start_update_interval(odom, scan.timestamp)
         self._record(scan.timestamp, self.particle_set.poses[self._best], points)
@@ -384,8 +387,9 @@ class SlamEngine(IntakeInput):
         self._update_time = timestamp
         self._travel[:] = 0.0
 
-    def _integrate(self, scan: LaserScan) -> ScanInsert:
-        """Insert the scan into every particle's map at its laser pose; returns what went in."""
+    def _integrate(self, scan: LaserScan, particles: np.ndarray | None = None) -> ScanInsert:
+        """Insert the scan into every particle's map (or ``particles``') at its laser pose;
+        returns what went in."""
         insert = self._scan_insert(scan)
         sensor_poses = compose(self.particle_set.poses, self.intake.mount()[None, :])
         self.maps.insert_scans(
@@ -395,6 +399,7 @@ class SlamEngine(IntakeInput):
             insert.range_min,
             insert.range_max,
             insert.max_clear_range,
+            particles=particles,
             max_free_range=insert.max_free_range,
         )
         return insert
