@@ -198,9 +198,12 @@ def feed_deferred(
     return deferred(scan)
 
 
-UPDATE_THREAD_NICE = 10
-"""A background update's CPU priority below the session's worker and the event loop: when the
-machine is busy, a robot's tracking reply preempts the updates (CFS weight 110 against 1024)."""
+UPDATE_THREAD_NICE = 0
+"""CPU priority offset of a background update against the session's worker and the event loop.
+Lowering it (10) lets tracking replies preempt updates on a busy CPU, but a lowered update
+thread that is preempted while it holds the GIL stalls every thread of the server, and its
+updates are postponed more often; the A/B runs on the loaded machine did not tell the two
+apart (docs/benchmarks.md, issue 12), so the updates run at normal priority."""
 
 
 def run_updates_in_background(engine: Engine, enabled: bool) -> bool:
