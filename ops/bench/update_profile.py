@@ -3,7 +3,8 @@
 Usage::
 
     NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/update_profile.py \
-        [--world hospital] [--lidar tim781] [--particles 30] [--duration 40] [--seed 0]
+        [--world hospital] [--lidar tim781] [--particles 30] [--duration 40] [--seed 0] \
+        [--config JSON-OVERRIDES-OF-ENGINECONFIG]
 
 Runs the simulator's robot through the engine exactly as ``engine_sim.py`` does, and times the
 parts of every filter update with ``time.perf_counter`` wrappers around the engine's own
@@ -26,6 +27,7 @@ mean, median and p95 per update (ms) and each part's share of the mean.
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from collections import defaultdict
 
@@ -87,9 +89,11 @@ def cow_seconds_per_tile(tile_size: int, repeat: int = 20000) -> float:
     return (time.perf_counter() - started) / repeat
 
 
-def profile(world: str, lidar: str, particles: int, duration: float, seed: int) -> dict:
+def profile(
+    world: str, lidar: str, particles: int, duration: float, seed: int, overrides: dict
+) -> dict:
     sim = Simulator(make_world(world, seed=0), lidar=LIDAR_PRESETS[lidar], seed=seed)
-    config = EngineConfig().with_overrides({"filter": {"particles": particles}})
+    config = EngineConfig().with_overrides({"filter": {"particles": particles}, **overrides})
     engine = build_engine(config, sim.laser_spec, seed)
     timers = Timers()
     proposal, maps = engine.proposal, engine.maps
@@ -203,9 +207,12 @@ def main() -> None:
     parser.add_argument("--particles", type=int, default=30)
     parser.add_argument("--duration", type=float, default=40.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--config", default="{}", help="JSON overrides of EngineConfig")
     args = parser.parse_args()
-    profile(args.world, args.lidar, args.particles, 3.0, args.seed)  # numba caches, imports
-    result = profile(args.world, args.lidar, args.particles, args.duration, args.seed)
+    overrides = json.loads(args.config)
+    run = (args.world, args.lidar, args.particles)
+    profile(*run, 3.0, args.seed, overrides)  # numba caches, imports
+    result = profile(*run, args.duration, args.seed, overrides)
     print(table(result, cow_seconds_per_tile(32)))
 
 
