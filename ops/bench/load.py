@@ -15,6 +15,8 @@ triggers a filter update with its tracked pose and runs the update afterwards (s
 turns that off, so that those replies wait for the update. By default the update also runs
 in a thread of its own while the robot's next scans are tracked (setting
 ``background_filter_updates``); ``--no-background`` runs it before the robot's next message.
+Every robot sends the same drive; ``--stagger S`` starts robot i ``i S / N`` s late, so that
+their filter updates (about every 0.75 s) do not all fall on the same scan.
 ``replies_after_update`` and ``after_update_p99_ms`` split the latencies by whether the reply
 came right after an update scan (it may wait for that update) or not (``other_p99_ms``).
 ``--profile DIR`` also samples the server with py-spy during each N (dev dependency): once for
@@ -184,7 +186,9 @@ async def viewer(url: str, session_id: str, counter: dict, until: float) -> None
             counter["messages"] += 1
 
 
-async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> dict:
+async def run_load(
+    url: str, n_robots: int, particles: int, messages, laser, stagger_s: float = 0.0
+) -> dict:
     async with httpx.AsyncClient(base_url=url, timeout=120) as client:
         sessions = []
         for index in range(n_robots):
@@ -197,7 +201,10 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         duration = messages[-1][0] - messages[0][0]
         start = time.perf_counter() + 0.5
         counter = {"bytes": 0, "messages": 0}
-        tasks = [robot(url.replace("http", "ws", 1), s, messages, latencies[i], start)
+        # Every robot drives the same route: without a stagger they all reach an update at the
+        # same scan, so their updates run together (the worst case for the CPU).
+        offsets = [i * stagger_s / n_robots for i in range(n_robots)]
+        tasks = [robot(url.replace("http", "ws", 1), s, messages, latencies[i], start + offsets[i])
                  for i, s in enumerate(sessions)]  # fmt: skip
         tasks.append(viewer(url.replace("http", "ws", 1), sessions[0], counter, start + duration))
         await asyncio.gather(*tasks)
@@ -287,6 +294,13 @@ def main() -> None:
         help="the server's replies wait for filter updates (setting defer_filter_updates off)",
     )
     parser.add_argument(
+        "--stagger",
+        type=float,
+        default=0.0,
+        help="robot i starts i x STAGGER / N s after robot 0 (default 0: all in step, so "
+        "that their filter updates coincide)",
+    )
+    parser.add_argument(
         "--no-background",
         action="store_true",
         help="deferred updates run before the robot's next message, not beside its next scans "
@@ -316,7 +330,14 @@ def main() -> None:
                     args.profile.mkdir(parents=True, exist_ok=True)
                     profilers = start_profilers(process.pid, args.duration, args.profile, n_robots)
                 result = asyncio.run(
-                    run_load(f"http://127.0.0.1:{port}", n_robots, args.particles, messages, laser)
+                    run_load(
+                        f"http://127.0.0.1:{port}",
+                        n_robots,
+                        args.particles,
+                        messages,
+                        laser,
+                        args.stagger,
+                    )  # fmt: skip
                 )
                 wall = time.perf_counter() - wall0
                 for kind, path, profiler in profilers:
@@ -334,6 +355,7 @@ def main() -> None:
                 result["loadavg_1m"] = round(os.getloadavg()[0], 2)
                 result["server_rss_mib"] = round(proc_rss_mib(process.pid), 1)
                 result["particles"] = args.particles
+                result["stagger_s"] = args.stagger
                 ok = result["dropped"] == result["odometry_dropped"] == 0
                 ok = ok and (result["p99_ms"] or 1e9) < 1000 * P99_LIMIT_S
                 ok = ok and result["poses_received"] == result["scans_sent"]
