@@ -220,7 +220,6 @@ def _particle_tile_bound(start, end, k, kind, tile_size, base_x, base_y):
 def insert_rays(
     pool, pyramid, refcount, free_stack, free_top, tables, stamps, version, base_x, base_y,
     tile_size, start, end, kind, particles, first, l_occ, l_free, l_min, l_max, free_cells,
-    skip,
 ):  # fmt: skip
     """Ray-cast one scan into the maps of ``particles[first:]``, copy-on-write.
 
@@ -236,10 +235,6 @@ def insert_rays(
     ``free_cells`` > 0 limits the free space a beam clears to that many cells (Euclidean) from
     the sensor: farther cells on the line are left as they are, so a long beam marks its end
     point without allocating every tile on its way. 0 clears the whole line.
-
-    ``skip`` float64 (n,) (cells): beam ``b`` clears free space only from ``skip[b]`` cells
-    from the sensor on (a Bresenham line from the cell there to the end cell); all zeros
-    clears every line from the sensor. See :func:`free_ray_skips`.
     """
     free_sq = free_cells * free_cells
     for k in range(first, particles.shape[0]):
@@ -249,36 +244,25 @@ def insert_rays(
         p = particles[k]
         x0 = start[k, 0] - base_x
         y0 = start[k, 1] - base_y
+        tx0 = x0 // tile_size
+        ty0 = y0 // tile_size
         for b in range(kind.shape[0]):
             if kind[b] == BEAM_SKIP:
                 continue
             x1 = end[k, b, 0] - base_x
             y1 = end[k, b, 1] - base_y
-            # The walk starts at the sensor, or skip[b] cells along the beam (a dense scan's
-            # neighbours already clear the cells nearer the sensor).
-            ax = x0
-            ay = y0
-            if skip[b] > 0.0:
-                length = math.sqrt(float((x1 - x0) ** 2 + (y1 - y0) ** 2))
-                if skip[b] >= length:
-                    ax = x1
-                    ay = y1
-                else:
-                    t = skip[b] / length
-                    ax = x0 + int(round((x1 - x0) * t))
-                    ay = y0 + int(round((y1 - y0) * t))
             # Bresenham over all octants, tracking the tile and the cell inside it.
-            dx = abs(x1 - ax)
-            dy = -abs(y1 - ay)
-            step_x = 1 if ax < x1 else -1
-            step_y = 1 if ay < y1 else -1
+            dx = abs(x1 - x0)
+            dy = -abs(y1 - y0)
+            step_x = 1 if x0 < x1 else -1
+            step_y = 1 if y0 < y1 else -1
             err = dx + dy
-            cx = ax
-            cy = ay
-            tx = ax // tile_size
-            ty = ay // tile_size
-            lx = ax - tx * tile_size
-            ly = ay - ty * tile_size
+            cx = x0
+            cy = y0
+            tx = tx0
+            ty = ty0
+            lx = x0 - tx * tile_size
+            ly = y0 - ty * tile_size
             # A tile is copied (or allocated) only when a cell in it really changes: cells
             # already clamped at l_min or l_max stay as they are, so well-observed regions stay
             # shared between particles.
@@ -337,42 +321,6 @@ def insert_rays(
                 stamps[p, ty, tx] = version
                 _write_cell(pool, pyramid, slot, tile_size, lx, ly, delta, l_min, l_max)
     return particles.shape[0], 0
-
-
-def free_ray_skips(
-    angles: np.ndarray, spacing: float, lengths: np.ndarray | None = None
-) -> np.ndarray:
-    """Per beam, how far from the sensor (cells) its free-space ray starts, for ``insert_rays``.
-
-    At distance r (cells) every k-th beam is ``k * inc * r`` cells from the next (``inc`` the
-    angle increment, rad). Beam ``i`` starts at ``spacing / (2 k_i inc)`` cells, ``k_i`` the
-    largest power of two dividing ``i``: at every distance the rays that run are at most
-    ``spacing`` cells apart. The first, the last and every 1024th beam run from the sensor,
-    and no beam starts beyond the length of the two beams that cover its near part
-    (``lengths`` (n,), cells). Cartographer clears each cell once per scan (Hess et al. 2016).
-    ``spacing`` <= 0, fewer than 3 beams or uneven angles: all zeros.
-    """
-    n = angles.shape[0]
-    skips = np.zeros(n, dtype=np.float64)
-    if spacing <= 0.0 or n < 3:
-        return skips
-    steps = np.diff(angles)
-    inc = float(np.median(np.abs(steps)))
-    if inc <= 0.0 or np.max(np.abs(np.abs(steps) - inc)) > 1e-3 * inc:
-        return skips
-    index = np.arange(n)
-    k = np.ones(n)
-    for power in range(1, 11):
-        k[index % (1 << power) == 0] = 1 << power
-    k[0] = k[-1] = 1 << 10
-    skips[:] = spacing / (2.0 * k * inc)
-    skips[k >= (1 << 10)] = 0.0
-    if lengths is not None:
-        step = k.astype(np.int64)
-        left = np.clip(index - step, 0, n - 1)
-        right = np.clip(index + step, 0, n - 1)
-        skips = np.minimum(skips, np.minimum(lengths[left], lengths[right]))
-    return skips
 
 
 @njit(cache=True, nogil=True)

@@ -165,9 +165,8 @@ def make_maps(config: EngineConfig) -> TiledMapSet:
     """Every particle's map (``map`` section, ``filter.particles``)."""
     m = config.map
     return TiledMapSet(
-        config.filter.particles, m.resolution, m.tile_size, m.l_occ, m.l_free, m.l_min, m.l_max,
-        free_ray_spacing=m.free_ray_spacing,
-    )  # fmt: skip
+        config.filter.particles, m.resolution, m.tile_size, m.l_occ, m.l_free, m.l_min, m.l_max
+    )
 
 
 def make_matcher(config: EngineConfig) -> ScanMatcher:

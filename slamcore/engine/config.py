@@ -262,9 +262,6 @@ class MapConfig(_Section):
     )
     l_min: float = Field(-5.0, lt=0, description="log-odds clamp, lower bound")
     l_max: float = Field(5.0, gt=0, description="log-odds clamp, upper bound")
-    free_ray_spacing: float = Field(
-        0.0, ge=0, description="cells; > 0: dense scans clear free space along fewer rays"
-    )
 
 
 class TrackingConfig(_Section):

@@ -90,7 +90,6 @@ class TiledMapSet:
         l_min: float = DEFAULT_L_MIN,
         l_max: float = DEFAULT_L_MAX,
         reserve_slots: int | None = None,
-        free_ray_spacing: float = 0.0,
     ) -> None:
         if n_particles < 1:
             raise ValueError(f"n_particles must be >= 1, got {n_particles}")
@@ -104,7 +103,6 @@ class TiledMapSet:
         self.tile_size = int(tile_size)
         self.l_occ, self.l_free = float(l_occ), float(l_free)
         self.l_min, self.l_max = float(l_min), float(l_max)
-        self.free_ray_spacing = float(free_ray_spacing)
         self.version = 0
         self._pool = np.zeros((0, tile_size, tile_size), dtype=np.float32)
         self._pyramid = np.zeros((0, _pyramid_size(tile_size)), dtype=np.float32)
@@ -258,17 +256,13 @@ class TiledMapSet:
         self._ensure_cells(cells.min(axis=0), cells.max(axis=0))
         base = self._tile_origin * self.tile_size
         free_cells = 0 if not max_free_range else max(int(max_free_range / self.resolution), 1)
-        skips = kernels.free_ray_skips(angles, self.free_ray_spacing)
-        if skips.any():  # bounded by the neighbours' lengths (the first particle's, in cells)
-            lengths = np.hypot(*(end[0] - start[0]).T.astype(np.float64))
-            skips = kernels.free_ray_skips(angles, self.free_ray_spacing, lengths)
         position = 0
         while position < selected.size:
             position, need = kernels.insert_rays(
                 self._pool, self._pyramid, self._refcount, self._free_stack, self._free_top,
                 self._tables, self._stamps, self.version, int(base[0]), int(base[1]),
                 self.tile_size, start, end, kind, selected, position,
-                self.l_occ, self.l_free, self.l_min, self.l_max, free_cells, skips,
+                self.l_occ, self.l_free, self.l_min, self.l_max, free_cells,
             )  # fmt: skip
             if position < selected.size:
                 capacity = self._pool.shape[0]
