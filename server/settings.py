@@ -170,6 +170,16 @@ class Settings(BaseSettings):
             "runs before the session's next message. Not with loop closure."
         ),
     )
+    filter_update_nice: int = Field(
+        0,
+        ge=0,
+        le=19,
+        description=(
+            "CPU priority offset (Linux nice) of background filter updates: > 0 lets the "
+            "tracking replies preempt the updates on a busy CPU, but a lowered update thread "
+            "preempted while it holds the GIL stalls the server and postpones more updates"
+        ),
+    )
     max_sessions_per_token: int | None = Field(
         4,
         ge=1,

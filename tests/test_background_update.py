@@ -4,6 +4,7 @@ the filter ends bit for bit where ``add_scan`` leaves it, and only the tracked p
 from __future__ import annotations
 
 import json
+import os
 import threading
 
 import numpy as np
@@ -205,3 +206,26 @@ def test_a_real_server_runs_updates_beside_the_next_scans(tmp_path):
     assert np.hypot(*(trajectory[:, 1:3] - direct_trajectory[:, 1:3]).T).max() < 0.25
     if first == n_scans:
         np.testing.assert_array_equal(particles, direct_particles)
+
+
+def test_the_update_thread_runs_at_the_nice_it_was_given():
+    _, engine, messages = _engines_and_messages(6.0)
+    assert engine.set_background_updates(True, nice=7)
+    seen = []
+    real = engine._filter_step
+
+    def observed(*args):  # runs in the update thread
+        seen.append((threading.current_thread().name, os.getpriority(os.PRIO_PROCESS, 0)))
+        return real(*args)
+
+    engine._filter_step = observed
+    for message in messages:
+        if not isinstance(message, LaserScan):
+            feed(engine, message)
+            continue
+        estimate, _ = engine.add_scan_deferred(message)
+        if estimate.diagnostics.get("filter_update") == "pending":
+            break
+    engine.wait_for_update()
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    assert seen == [("slam-update", min(own + 7, 19))]

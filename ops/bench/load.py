@@ -307,6 +307,11 @@ def main() -> None:
         "(setting background_filter_updates off)",
     )
     parser.add_argument(
+        "--update-nice",
+        type=int,
+        help="the server's setting filter_update_nice (background updates' CPU priority)",
+    )
+    parser.add_argument(
         "--switch-interval",
         type=float,
         help="the server's sys.setswitchinterval, s (Python's default 0.005)",
@@ -316,6 +321,8 @@ def main() -> None:
         os.environ["SLAM_DEFER_FILTER_UPDATES"] = "false"  # start_server passes os.environ on
     if args.no_background:
         os.environ["SLAM_BACKGROUND_FILTER_UPDATES"] = "false"
+    if args.update_nice is not None:
+        os.environ["SLAM_FILTER_UPDATE_NICE"] = str(args.update_nice)
     messages, laser = simulate(args.duration, args.scan_hz, args.odom_hz, args.imu)
     best = 0
     with tempfile.TemporaryDirectory() as data_dir:

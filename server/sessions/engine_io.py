@@ -198,23 +198,17 @@ def feed_deferred(
     return deferred(scan)
 
 
-UPDATE_THREAD_NICE = 0
-"""CPU priority offset of a background update against the session's worker and the event loop.
-Lowering it (10) lets tracking replies preempt updates on a busy CPU, but a lowered update
-thread that is preempted while it holds the GIL stalls every thread of the server, and its
-updates are postponed more often; the A/B runs on the loaded machine did not tell the two
-apart (docs/benchmarks.md, issue 12), so the updates run at normal priority."""
-
-
-def run_updates_in_background(engine: Engine, enabled: bool) -> bool:
+def run_updates_in_background(engine: Engine, enabled: bool, nice: int = 0) -> bool:
     """Let the engine run its deferred filter updates in a thread of its own; whether it does.
+
+    ``nice`` > 0 runs that thread at a lower CPU priority (setting ``filter_update_nice``).
 
     Then :func:`feed_deferred` returns no update to run: the engine tracks the next scans while
     its update runs, so a robot's replies no longer wait for its own update (engines without
     ``set_background_updates``, and mapping with loop closure, stay as they are).
     """
     switch = getattr(engine, "set_background_updates", None)
-    return bool(switch(enabled, nice=UPDATE_THREAD_NICE)) if switch is not None else False
+    return bool(switch(enabled, nice=nice)) if switch is not None else False
 
 
 def finite_or_none(value: Any) -> float | None:

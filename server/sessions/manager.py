@@ -159,6 +159,7 @@ class SessionManager:
             rate_limits=self._rate_limits() if job_id is None else None,
             defer_updates=self.settings.defer_filter_updates and job_id is None,
             background_updates=self.settings.background_filter_updates,
+            update_nice=self.settings.filter_update_nice,
         )
         session.map_id = map_id
         with self._lock:

@@ -111,6 +111,7 @@ class Session:
         rate_limits: RateLimits | None = None,
         defer_updates: bool = False,
         background_updates: bool = False,
+        update_nice: int = 0,
     ) -> None:
         self.id = session_id
         self.robot_id = robot_id
@@ -149,7 +150,7 @@ class Session:
         """Answer a scan that triggers a filter update with its tracked pose, then update."""
         self._pending_update: Callable[[], PoseEstimate] | None = None
         self.background_updates = defer_updates and engine_io.run_updates_in_background(
-            engine, background_updates
+            engine, background_updates, update_nice
         )
         """The deferred updates run in the engine's own thread, beside the next scans."""
         self._buckets = buckets_for(rate_limits)
