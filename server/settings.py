@@ -171,13 +171,13 @@ class Settings(BaseSettings):
         ),
     )
     filter_update_nice: int = Field(
-        0,
+        10,
         ge=0,
         le=19,
         description=(
             "CPU priority offset (Linux nice) of background filter updates: > 0 lets the "
-            "tracking replies preempt the updates on a busy CPU, but a lowered update thread "
-            "preempted while it holds the GIL stalls the server and postpones more updates"
+            "tracking replies preempt the updates on a busy CPU (0 = normal priority; a "
+            "lowered update thread preempted while it holds the GIL stalls the server)"
         ),
     )
     max_sessions_per_token: int | None = Field(
