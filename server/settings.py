@@ -156,7 +156,8 @@ class Settings(BaseSettings):
         True,
         description=(
             "Live mapping sessions answer a scan that triggers a filter update with its tracked "
-            "pose at once, then run the update before the session's next message (the reply "
+            "pose at once, then run the update before the session's next message, or beside "
+            "its next scans with background_filter_updates (the reply "
             "has updated false and filter_update_pending true). False = the reply waits for "
             "the update and carries its pose. Replay jobs never defer."
         ),
