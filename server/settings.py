@@ -156,9 +156,29 @@ class Settings(BaseSettings):
         True,
         description=(
             "Live mapping sessions answer a scan that triggers a filter update with its tracked "
-            "pose at once, then run the update before the session's next message (the reply "
+            "pose at once, then run the update before the session's next message, or beside "
+            "its next scans with background_filter_updates (the reply "
             "has updated false and filter_update_pending true). False = the reply waits for "
             "the update and carries its pose. Replay jobs never defer."
+        ),
+    )
+    background_filter_updates: bool = Field(
+        True,
+        description=(
+            "With defer_filter_updates: a deferred update runs in a thread of its own while the "
+            "session tracks its next scans against the best map as it was before the update; "
+            "they are corrected by the update's correction when it lands. False = the update "
+            "runs before the session's next message. Not with loop closure."
+        ),
+    )
+    filter_update_nice: int = Field(
+        10,
+        ge=0,
+        le=19,
+        description=(
+            "CPU priority offset (Linux nice) of background filter updates: > 0 lets the "
+            "tracking replies preempt the updates on a busy CPU (0 = normal priority; a "
+            "lowered update thread preempted while it holds the GIL stalls the server)"
         ),
     )
     max_sessions_per_token: int | None = Field(

@@ -12,7 +12,13 @@ Prints one JSON line per N, and the largest N with zero dropped scans and odomet
 p99 < 100 ms. ``robots_per_core`` = N / server CPU (cores). The server answers a scan that
 triggers a filter update with its tracked pose and runs the update afterwards (setting
 ``defer_filter_updates``; ``updates_answered_before_running`` counts them); ``--no-defer``
-turns that off, so that those replies wait for the update.
+turns that off, so that those replies wait for the update. By default the update also runs
+in a thread of its own while the robot's next scans are tracked (setting
+``background_filter_updates``); ``--no-background`` runs it before the robot's next message.
+Every robot sends the same drive; ``--stagger S`` starts robot i ``i S / N`` s late, so that
+their filter updates (about every 0.75 s) do not all fall on the same scan.
+``replies_after_update`` and ``after_update_p99_ms`` split the latencies by whether the reply
+came right after an update scan (it may wait for that update) or not (``other_p99_ms``).
 ``--profile DIR`` also samples the server with py-spy during each N (dev dependency): once for
 the thread holding the GIL (``-g``) and once for every thread that is not idle, writes the raw
 stacks to DIR, and adds to the JSON line the share of the wall time the GIL was held, by whom
@@ -44,6 +50,7 @@ from slamcore.sim import LIDAR_PRESETS, Simulator, make_world  # noqa: E402
 from tests.server_fixtures import free_port  # noqa: E402
 
 P99_LIMIT_S = 0.100
+BESIDE = {"running": 1.0, "postponed": 2.0}  # a reply's filter_update, for the table
 PROFILE_HZ = 50
 
 
@@ -136,15 +143,18 @@ async def robot(url: str, session_id: str, messages, latencies: list, start: flo
     async with websockets.connect(f"{url}/api/v1/sessions/{session_id}/ingest") as socket:
 
         async def read() -> None:
+            follows = 0.0  # 1 for the reply after an update scan: it may wait for that update
             async for text in socket:
                 reply = json.loads(text)
                 sent = pending.pop(reply.get("id"), None)
                 if sent is not None and reply["type"] == "pose":
                     deferred = float(bool(reply.get("filter_update_pending")))
+                    beside = BESIDE.get(reply.get("filter_update"), 0.0)
                     latencies.append(
                         (time.perf_counter() - sent, reply["latency_s"], reply["elapsed_s"],
-                         deferred)
+                         deferred, follows, beside)
                     )  # fmt: skip
+                    follows = deferred
 
         reader = asyncio.create_task(read())
         t0 = messages[0][0]
@@ -176,7 +186,9 @@ async def viewer(url: str, session_id: str, counter: dict, until: float) -> None
             counter["messages"] += 1
 
 
-async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> dict:
+async def run_load(
+    url: str, n_robots: int, particles: int, messages, laser, stagger_s: float = 0.0
+) -> dict:
     async with httpx.AsyncClient(base_url=url, timeout=120) as client:
         sessions = []
         for index in range(n_robots):
@@ -189,7 +201,10 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         duration = messages[-1][0] - messages[0][0]
         start = time.perf_counter() + 0.5
         counter = {"bytes": 0, "messages": 0}
-        tasks = [robot(url.replace("http", "ws", 1), s, messages, latencies[i], start)
+        # Every robot drives the same route: without a stagger they all reach an update at the
+        # same scan, so their updates run together (the worst case for the CPU).
+        offsets = [i * stagger_s / n_robots for i in range(n_robots)]
+        tasks = [robot(url.replace("http", "ws", 1), s, messages, latencies[i], start + offsets[i])
                  for i, s in enumerate(sessions)]  # fmt: skip
         tasks.append(viewer(url.replace("http", "ws", 1), sessions[0], counter, start + duration))
         await asyncio.gather(*tasks)
@@ -197,8 +212,10 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         for s in sessions:
             await client.delete(f"/api/v1/sessions/{s}")
     rows = [row for robot_rows in latencies for row in robot_rows]
-    table = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+    table = np.asarray(rows, dtype=np.float64).reshape(-1, 6)
     every, in_server, engine = table[:, 0], table[:, 1], table[:, 2]
+    after_update = table[:, 4] > 0
+    slowest = every >= np.percentile(every, 99) if every.size else np.zeros(0, dtype=bool)
     scans_sent = sum(1 for m in messages if m[2]) * n_robots
 
     def ms(values, q):
@@ -213,9 +230,21 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
         "odometry_dropped": int(sum(s["odometry_rate_limited"] for s in stats)),
         "scans_rate_limited": int(sum(s["scans_rate_limited"] for s in stats)),
         "updates_answered_before_running": int(table[:, 3].sum()),
+        # Background updates: scans tracked while their robot's update ran, and scans whose
+        # update fell due while one still ran (it came later: fewer updates, not a longer wait).
+        "scans_tracked_beside_update": int((table[:, 5] == 1).sum()),
+        "scans_update_postponed": int((table[:, 5] == 2).sum()),
         "p50_ms": ms(every, 50),
         "p99_ms": ms(every, 99),
         "max_ms": round(1000 * float(every.max()), 1) if every.size else None,
+        # Where the p99 comes from: the replies right after an update scan (they may wait for
+        # their own robot's update) against all the others (they wait only for the CPU).
+        "replies_after_update": int(after_update.sum()),
+        "after_update_p50_ms": ms(every[after_update], 50),
+        "after_update_p99_ms": ms(every[after_update], 99),
+        "other_p99_ms": ms(every[~after_update], 99),
+        "slowest_1pct": int(slowest.sum()),
+        "slowest_1pct_after_update": int(after_update[slowest].sum()),
         "in_server_p50_ms": ms(in_server, 50),
         "in_server_p99_ms": ms(in_server, 99),
         "engine_p50_ms": ms(engine, 50),
@@ -225,10 +254,15 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
     }
 
 
-def start_server(data_dir: Path, port: int, queue_size: int) -> subprocess.Popen:
+def start_server(
+    data_dir: Path, port: int, queue_size: int, switch_interval_s: float | None = None
+) -> subprocess.Popen:
     env = dict(os.environ, SLAM_QUEUE_SIZE=str(queue_size), SLAM_CHECKPOINT_INTERVAL_S="0")
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".venv" / "numba-cache"))
-    command = [sys.executable, "-c", "from server.cli import main; main()", "serve",
+    boot = "from server.cli import main; main()"
+    if switch_interval_s is not None:  # experiment: the GIL hand-over interval (default 5 ms)
+        boot = f"import sys; sys.setswitchinterval({switch_interval_s}); {boot}"
+    command = [sys.executable, "-c", boot, "serve",
                "--port", str(port), "--data-dir", str(data_dir), "--no-viser",
                "--log-level", "warning"]  # fmt: skip
     process = subprocess.Popen(command, env=env, cwd=ROOT, stdout=subprocess.DEVNULL)
@@ -259,14 +293,41 @@ def main() -> None:
         action="store_true",
         help="the server's replies wait for filter updates (setting defer_filter_updates off)",
     )
+    parser.add_argument(
+        "--stagger",
+        type=float,
+        default=0.0,
+        help="robot i starts i x STAGGER / N s after robot 0 (default 0: all in step, so "
+        "that their filter updates coincide)",
+    )
+    parser.add_argument(
+        "--no-background",
+        action="store_true",
+        help="deferred updates run before the robot's next message, not beside its next scans "
+        "(setting background_filter_updates off)",
+    )
+    parser.add_argument(
+        "--update-nice",
+        type=int,
+        help="the server's setting filter_update_nice (background updates' CPU priority)",
+    )
+    parser.add_argument(
+        "--switch-interval",
+        type=float,
+        help="the server's sys.setswitchinterval, s (Python's default 0.005)",
+    )
     args = parser.parse_args()
     if args.no_defer:
         os.environ["SLAM_DEFER_FILTER_UPDATES"] = "false"  # start_server passes os.environ on
+    if args.no_background:
+        os.environ["SLAM_BACKGROUND_FILTER_UPDATES"] = "false"
+    if args.update_nice is not None:
+        os.environ["SLAM_FILTER_UPDATE_NICE"] = str(args.update_nice)
     messages, laser = simulate(args.duration, args.scan_hz, args.odom_hz, args.imu)
     best = 0
     with tempfile.TemporaryDirectory() as data_dir:
         port = free_port()
-        process = start_server(Path(data_dir), port, args.queue_size)
+        process = start_server(Path(data_dir), port, args.queue_size, args.switch_interval)
         try:
             for n_robots in args.robots:
                 cpu0, wall0 = proc_cpu_seconds(process.pid), time.perf_counter()
@@ -276,7 +337,14 @@ def main() -> None:
                     args.profile.mkdir(parents=True, exist_ok=True)
                     profilers = start_profilers(process.pid, args.duration, args.profile, n_robots)
                 result = asyncio.run(
-                    run_load(f"http://127.0.0.1:{port}", n_robots, args.particles, messages, laser)
+                    run_load(
+                        f"http://127.0.0.1:{port}",
+                        n_robots,
+                        args.particles,
+                        messages,
+                        laser,
+                        args.stagger,
+                    )  # fmt: skip
                 )
                 wall = time.perf_counter() - wall0
                 for kind, path, profiler in profilers:
@@ -294,6 +362,7 @@ def main() -> None:
                 result["loadavg_1m"] = round(os.getloadavg()[0], 2)
                 result["server_rss_mib"] = round(proc_rss_mib(process.pid), 1)
                 result["particles"] = args.particles
+                result["stagger_s"] = args.stagger
                 ok = result["dropped"] == result["odometry_dropped"] == 0
                 ok = ok and (result["p99_ms"] or 1e9) < 1000 * P99_LIMIT_S
                 ok = ok and result["poses_received"] == result["scans_sent"]
