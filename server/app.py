@@ -28,6 +28,7 @@ from server.features.places import PlaceBook
 from server.features.retention import Retention
 from server.features.viewer3d import Viewer3D
 from server.routes import fleet, jobs, live, maps, ops, orders, places, sessions
+from server.sessions.backend import InProcessBackend, SessionBackend
 from server.sessions.ingest_queue import QueueClosed
 from server.sessions.manager import SessionManager
 from server.sessions.warmup import warm_up
@@ -49,6 +50,15 @@ SWEEP_PERIOD_S = 3600.0
 def web_root() -> Path:
     """The dashboard's folder (the ``web`` package: index.html and assets/)."""
     return Path(str(resources.files("web")))
+
+
+def _session_backend(settings: Settings) -> SessionBackend:
+    """Where live sessions' engines run: ``SLAM_BACKEND`` (ray connects to the cluster)."""
+    if settings.backend == "ray":
+        from server.sessions.ray_backend import RayBackend  # Ray is imported only when used
+
+        return RayBackend(settings)
+    return InProcessBackend()
 
 
 def _start_viewer(app: FastAPI, settings: Settings, manager: SessionManager):
@@ -107,7 +117,8 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
         store = Store(settings.database_url or data / "index.sqlite")
         ownership = _ownership(store, settings)
         metrics = Metrics()
-        manager = SessionManager(settings, store, metrics, ownership)
+        backend = _session_backend(settings)
+        manager = SessionManager(settings, store, metrics, ownership, backend)
         metrics.watch_sessions(manager.list_sessions)
         map_store = MapStore(data / "maps", store, settings.max_import_cells)
         map_store.reconcile()
@@ -164,6 +175,7 @@ def create_app(settings: Settings | None = None, on_ready=None) -> FastAPI:
                 task.cancel()
             job_manager.shutdown()
             manager.shutdown()
+            backend.close()
             if foxglove_view is not None:
                 foxglove_view.stop()
             if viewer is not None:

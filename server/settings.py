@@ -11,9 +11,9 @@ import json
 import os
 import socket
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 MIB = 1024 * 1024
@@ -232,6 +232,42 @@ class Settings(BaseSettings):
         ),
     )
     warmup: bool = Field(True, description="Compile the numba kernels at startup (/readyz).")
+    backend: Literal["inprocess", "ray"] = Field(
+        "inprocess",
+        description=(
+            "Where live sessions' engines run: inprocess (worker threads of this server) or ray "
+            "(one Ray actor per session on the cluster at ray_address). Replay jobs always run "
+            "in process."
+        ),
+    )
+    ray_address: str | None = Field(
+        None,
+        description=(
+            "Address of the Ray cluster (host:port of its head's GCS, or auto); required with "
+            "backend ray. Its nodes must share data_dir (checkpoints) with this server."
+        ),
+    )
+    ray_namespace: str = Field("slam", min_length=1, description="Ray namespace of the actors.")
+    ray_session_cpus: float = Field(
+        0.5,
+        gt=0,
+        le=64,
+        description=(
+            "CPUs (Ray's logical units) a session's actor holds on its node: a robot at 10 Hz "
+            "needs a fraction of a core, and a node must keep room for sessions resumed there."
+        ),
+    )
+    ray_call_timeout_s: float = Field(
+        60.0,
+        gt=0,
+        description=(
+            "Seconds an engine call may wait for its actor before the session takes the actor "
+            "for lost and resumes on another node (long enough for a first JIT compile)."
+        ),
+    )
+    ray_start_timeout_s: float = Field(
+        120.0, gt=0, description="Seconds a new session actor may take to start on a node."
+    )
 
     @field_validator("database_url", mode="before")
     @classmethod
@@ -271,6 +307,12 @@ class Settings(BaseSettings):
                 raise ValueError("robot tokens need a robot id")
             _check_token(token)
         return tokens
+
+    @model_validator(mode="after")
+    def _ray_needs_an_address(self) -> Settings:
+        if self.backend == "ray" and not (self.ray_address or "").strip():
+            raise ValueError("backend ray needs ray_address (SLAM_RAY_ADDRESS=host:port)")
+        return self
 
     @property
     def auth_required(self) -> bool:

@@ -121,6 +121,13 @@ class PosePublic(BaseModel):
     match_score: float | None = None
     elapsed_s: float | None = None
     latency_s: float | None = Field(None, description="Receive-to-pose time of this scan (s).")
+    resumed: bool = Field(
+        False,
+        description=(
+            "The first pose after the session's engine was lost with its node and resumed from "
+            "its last checkpoint on another (backend ray); the session's status says resumed"
+        ),
+    )
     sensor_weights: dict[str, float | None] = Field(default_factory=dict)
     localizationScore: float | None = Field(  # noqa: N815 (VDA 5050's name)
         None,

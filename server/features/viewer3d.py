@@ -299,7 +299,7 @@ class Viewer3D:
         by_id = {s.id: s for s in sessions}
         chosen = by_id.get(self._selected) if self._selected else None
         if chosen is None and sessions:
-            running = [s for s in sessions if getattr(s, "status", "") == "running"]
+            running = [s for s in sessions if getattr(s, "status", "") in ("running", "resumed")]
             chosen = (running or sessions)[-1]
         if chosen is not None:
             label = next(label for label in labels if label.split(" ", 1)[0] == chosen.id)

@@ -224,6 +224,7 @@ def pose_to_dict(estimate: PoseEstimate, latency_s: float | None = None) -> dict
         "sensor_weights": {str(k): finite_or_none(v) for k, v in estimate.sensor_weights.items()},
         "degradation": _degradation(estimate.diagnostics),
         "slip": bool(_frontend(estimate.diagnostics).get("slip", False)),
+        "resumed": bool(estimate.diagnostics.get("resumed", False)),
         "loop_closure": _loop_closure(estimate.diagnostics),
         **localization_state(estimate.diagnostics),
     }
@@ -293,6 +294,9 @@ def map_version(engine: Engine) -> int:
 
 def export_map(engine: Engine, seq: int) -> MapSnapshot:
     """Copy the engine's best map as ROS int8 cells."""
+    exporter = getattr(engine, "export_map", None)  # an engine elsewhere makes its own
+    if exporter is not None:
+        return exporter(seq)
     grid = engine.occupancy_grid()
     cells = np.ascontiguousarray(grid.to_ros(), dtype=np.int8).copy()
     cells.setflags(write=False)
@@ -309,6 +313,9 @@ def export_map(engine: Engine, seq: int) -> MapSnapshot:
 
 def export_scene(engine: Engine, seq: int, max_particles: int, max_trajectory: int) -> Scene:
     """Copy particles, trajectory and the last scan (subsampled for the wire)."""
+    exporter = getattr(engine, "export_scene", None)  # an engine elsewhere makes its own
+    if exporter is not None:
+        return exporter(seq, max_particles, max_trajectory)
     poses, weights = engine.particles()
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     weights = np.asarray(weights, dtype=np.float64).ravel()

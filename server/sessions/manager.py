@@ -12,6 +12,8 @@ from typing import Any
 
 from server.errors import BadInput, Conflict, NotFound, TooMany, Unavailable
 from server.sessions import engine_io
+from server.sessions.backend import InProcessBackend, ResumeHooks, SessionBackend
+from server.sessions.engine_actor import EngineSpec
 from server.sessions.engine_io import Engine
 from server.sessions.publisher import Rates
 from server.sessions.rate_limit import RateLimits
@@ -47,6 +49,9 @@ class SessionManager:
     ``ownership``: this server's claims on robots in a shared index. A live (non-replay)
     session claims its robot on create and releases it when the robot's last session closes,
     so that two servers never host one robot (None = no claims).
+
+    ``backend``: where live sessions' engines run (default: in this process); replay jobs'
+    engines always run in process.
     """
 
     def __init__(
@@ -55,8 +60,11 @@ class SessionManager:
         store: Store,
         metrics: Any = None,
         ownership: Ownership | None = None,
+        backend: SessionBackend | None = None,
     ) -> None:
         self.settings = settings
+        self.backend = backend or InProcessBackend()
+        self._local = InProcessBackend()
         self.store = store
         self.metrics = metrics
         self.ownership = ownership
@@ -135,13 +143,13 @@ class SessionManager:
             raise BadInput("localization needs map_id: the id of a saved map", "map_id")
         with self._lock:
             self._admit(robot_id, mode, exclusive, owner)
-        if engine is None and mode == "localization":
-            engine = engine_io.build_localizer(config, map_grid, laser, seed, initial_pose)
-        elif engine is None:
-            engine_config = engine_io.build_config(config, self.settings.default_particles)
-            engine = engine_io.build_engine(engine_config, laser, seed)
+        session_id = session_id or uuid.uuid4().hex[:12]
+        if engine is None:
+            spec = self._engine_spec(mode, config, laser, seed, map_grid, initial_pose)
+            backend = self.backend if job_id is None else self._local
+            engine = backend.build(spec, self._resume_hooks(session_id))
         session = Session(
-            session_id=session_id or uuid.uuid4().hex[:12],
+            session_id=session_id,
             robot_id=robot_id,
             mode=mode,
             engine=engine,
@@ -160,18 +168,69 @@ class SessionManager:
             defer_updates=self.settings.defer_filter_updates and job_id is None,
         )
         session.map_id = map_id
-        with self._lock:
-            if session.id in self._sessions:
-                raise Conflict(f"session {session.id} is already live", "session_id")
-            self._admit(robot_id, mode, exclusive, owner)  # again: the engine took a while
-            if self.ownership is not None and job_id is None:
-                self.ownership.claim(robot_id)  # Conflict (409) when another server hosts it
-            self._sessions[session.id] = session
+        try:
+            self._register(session, exclusive)
+        except Exception:
+            self.backend.release(engine)
+            raise
         if persist:
             self.store.put_session(self._record(session))
         session.start()
         log.info("session %s started for robot %s (%s)", session.id, robot_id, mode)
         return session
+
+    def _register(self, session: Session, exclusive: bool) -> None:
+        with self._lock:
+            if session.id in self._sessions:
+                raise Conflict(f"session {session.id} is already live", "session_id")
+            # Again: the engine took a while.
+            self._admit(session.robot_id, session.mode, exclusive, session.owner)
+            if self.ownership is not None and session.job_id is None:
+                # Conflict (409) when another server hosts the robot.
+                self.ownership.claim(session.robot_id)
+            self._sessions[session.id] = session
+
+    def _engine_spec(
+        self,
+        mode: str,
+        config: dict[str, Any],
+        laser: LaserSpec | None,
+        seed: int,
+        map_grid: OccupancyGrid | None,
+        initial_pose: Pose2D | None,
+    ) -> EngineSpec:
+        """The engine's recipe, with its config checked here (pydantic ``ValidationError``)."""
+        if mode == "localization":
+            engine_io.check_localization_config(config)
+            return EngineSpec(mode, config, laser, seed, map_grid, initial_pose)
+        engine_config = engine_io.build_config(config, self.settings.default_particles)
+        return EngineSpec(mode, engine_config, laser, seed)
+
+    def _resume_hooks(self, session_id: str) -> ResumeHooks:
+        return ResumeHooks(
+            find_checkpoint=lambda: self._find_checkpoint(session_id),
+            resumed=lambda node_id, from_checkpoint: self._resumed(
+                session_id, node_id, from_checkpoint
+            ),
+        )
+
+    def _resumed(self, session_id: str, node_id: str, from_checkpoint: bool) -> None:
+        """A session's engine was lost with its node and runs again on ``node_id``."""
+        with self._lock:
+            session = self._sessions.get(session_id)
+        if session is not None and session.status != "stopped":
+            session.status = "resumed"
+            session.last_error = (
+                "engine lost with its node: resumed "
+                + (
+                    "from the last checkpoint"
+                    if from_checkpoint
+                    else "from scratch (no checkpoint)"
+                )
+                + f" on node {node_id[:12]}"
+            )
+        log.warning("session %s resumed on node %s (checkpoint: %s)", session_id, node_id[:12],
+                    from_checkpoint)  # fmt: skip
 
     def _admit(self, robot_id: str, mode: str, exclusive: bool, owner: str | None) -> None:
         """Refuse a session over the limits (the caller holds ``self._lock``)."""
@@ -225,6 +284,7 @@ class SessionManager:
         """Stop a session and drop it from the live list; ``forget`` deletes its checkpoint."""
         session = self.get(session_id)
         session.stop()
+        self._backend_of(session).release(session.engine)
         with self._lock:
             self._sessions.pop(session_id, None)
             self._release_if_last(session)
@@ -241,6 +301,7 @@ class SessionManager:
                 except Exception as exc:
                     log.warning("final checkpoint of %s failed: %r", session.id, exc)
             session.stop()
+            self._backend_of(session).release(session.engine)
         with self._lock:
             self._sessions.clear()
             if self.ownership is not None:
@@ -248,6 +309,9 @@ class SessionManager:
                     self.ownership.heartbeat([])  # no robots left: drop every claim
                 except Exception as exc:  # the leases run out by themselves
                     log.warning("releasing this server's robots failed: %r", exc)
+
+    def _backend_of(self, session: Session) -> SessionBackend:
+        return self.backend if session.job_id is None else self._local
 
     # --- robot ownership (the caller holds ``self._lock``, so claims and renewals take turns) --
 
@@ -324,14 +388,18 @@ class SessionManager:
         path = self._find_checkpoint(session_id)
         if path is None:
             raise NotFound(f"session {session_id} has no checkpoint yet", "session_id")
-        engine = engine_io.load_checkpoint(record["mode"], path)
         laser = LaserSpec.from_dict(record["laser"]) if record.get("laser") else None
+        config = record.get("config") or {}
+        seed = int(record.get("seed", 0))
+        # Without the map: a localizer comes back from its checkpoint, which holds its map.
+        spec = self._engine_spec(record["mode"], config, laser, seed, None, None)
+        engine = self.backend.load(spec, path, self._resume_hooks(session_id))
         session = self.create(
             robot_id=record["robot_id"],
             mode=record["mode"],
-            config=record.get("config") or {},
+            config=config,
             laser=laser,
-            seed=int(record.get("seed", 0)),
+            seed=seed,
             session_id=session_id,
             engine=engine,
             map_id=record.get("map_id"),

@@ -1,0 +1,122 @@
+"""The body of a session's Ray actor: one engine in its own process, on some node of a cluster.
+
+:class:`EngineActor` is a plain class; :mod:`server.sessions.ray_backend` makes it a Ray actor
+(``ray.remote(num_cpus=...)``), so that this module needs no Ray and a test can drive it
+directly. Every method answers ``(value, map_version)``: the API server keeps the map counter
+without a round trip of its own, since it reads it after every scan.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from server.sessions import engine_io
+from server.sessions.engine_io import Engine, MapSnapshot, Scene
+from slamcore.engine import EngineConfig
+from slamcore.grid import OccupancyGrid
+from slamcore.types import LaserSpec, Pose2D, PoseEstimate
+
+CALLABLE = "callable"
+"""The answer of :meth:`EngineActor.attribute` for a method (the caller then calls it)."""
+
+Reply = tuple[Any, int]
+"""What every actor method answers: its value and the engine's map version after it."""
+
+
+@dataclass(frozen=True)
+class EngineSpec:
+    """How to build a session's engine from scratch (picklable: it travels to the actor).
+
+    ``config`` is the validated mapping config (``mapping``) or the ``{"localization": ...}``
+    overrides (``localization``, on ``map_grid``, from ``initial_pose`` in the map frame).
+    """
+
+    mode: str
+    config: EngineConfig | dict[str, Any]
+    laser: LaserSpec | None
+    seed: int
+    map_grid: OccupancyGrid | None = None
+    initial_pose: Pose2D | None = None
+
+    def build(self) -> Engine:
+        if self.mode == "localization":
+            assert isinstance(self.config, dict) and self.map_grid is not None
+            return engine_io.build_localizer(
+                self.config, self.map_grid, self.laser, self.seed, self.initial_pose
+            )
+        assert isinstance(self.config, EngineConfig)
+        return engine_io.build_engine(self.config, self.laser, self.seed)
+
+
+class EngineActor:
+    """One session's engine: built from ``spec``, or loaded from ``checkpoint`` when given.
+
+    ``checkpoint`` is a path on storage that every node shares (the server's data folder).
+    Calls run one at a time, in the order one caller sent them (a Ray actor's guarantee).
+    """
+
+    def __init__(self, spec: EngineSpec, checkpoint: str | None = None) -> None:
+        if checkpoint is not None:
+            self.engine = engine_io.load_checkpoint(spec.mode, checkpoint)
+        else:
+            self.engine = spec.build()
+        self._pending_update: Callable[[], PoseEstimate] | None = None
+
+    def _reply(self, value: Any) -> Reply:
+        return value, engine_io.map_version(self.engine)
+
+    def where(self) -> tuple[str, int]:
+        """``(node id, process id)`` of this actor: which node holds the session."""
+        import ray  # only ever called inside a Ray worker
+
+        return ray.get_runtime_context().get_node_id(), os.getpid()
+
+    def run(self, backlog: list[tuple[str, tuple]], name: str, args: tuple) -> Reply:
+        """Feed the ``backlog`` of ``(method, args)`` (odometry, IMU) in order, then call ``name``.
+
+        The API server sends odometry and IMU in the same message as the next scan: one round
+        trip per scan instead of one per message, with the order of arrival kept.
+        """
+        for method, method_args in backlog:
+            getattr(self.engine, method)(*method_args)
+        if not name:
+            return self._reply(None)
+        return self._reply(getattr(self.engine, name)(*args))
+
+    def add_scan_deferred(self, backlog: list[tuple[str, tuple]], scan) -> Reply:
+        """The backlog, then a scan whose filter update waits for :meth:`finish_update`.
+
+        Answers ``((estimate, pending), map_version)``: ``pending`` says an update waits.
+        """
+        self.run(backlog, "", ())
+        estimate, self._pending_update = engine_io.feed_deferred(self.engine, scan)
+        return self._reply((estimate, self._pending_update is not None))
+
+    def finish_update(self) -> Reply:
+        """Run the update the last scan left pending; its estimate (None when none waited)."""
+        finish, self._pending_update = self._pending_update, None
+        return self._reply(None if finish is None else finish())
+
+    def attribute(self, name: str) -> Reply:
+        """The value of a plain attribute of the engine, or :data:`CALLABLE` for a method."""
+        value = getattr(self.engine, name)
+        return self._reply(CALLABLE if callable(value) else value)
+
+    def export_map(self, seq: int) -> Reply:
+        """The map snapshot (:class:`MapSnapshot`), made here: ROS cells cross, not log-odds."""
+        snapshot: MapSnapshot = engine_io.export_map(self.engine, seq)
+        return self._reply(snapshot)
+
+    def export_scene(self, seq: int, max_particles: int, max_trajectory: int) -> Reply:
+        scene: Scene = engine_io.export_scene(self.engine, seq, max_particles, max_trajectory)
+        return self._reply(scene)
+
+    def save_checkpoint(self, path: str) -> Reply:
+        """Write the engine's checkpoint to ``path`` on the shared storage."""
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        engine_io.save_checkpoint(self.engine, path)
+        return self._reply(None)

@@ -1,0 +1,134 @@
+"""A real Ray cluster on loopback: a head and worker nodes, each ``ray start`` in its own process.
+
+    with ray_cluster(n_nodes=2, cpus_per_node=1) as cluster:
+        cluster.address          # "127.0.0.1:PORT", for SLAM_RAY_ADDRESS
+        cluster.kill_node(1)     # SIGKILL the second node's process group (its raylet and all)
+
+Every node runs in a process group of its own, so that one node can die alone; at the end every
+process of every node is killed (actor workers, which Ray starts in groups of their own, too),
+even when the block raised. The nodes import this checkout (``PYTHONPATH``) and share the
+caller's ``NUMBA_CACHE_DIR``, so an actor loads the kernels the server compiled.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import ray
+
+from tests.server_fixtures import free_port
+
+ROOT = Path(__file__).resolve().parents[1]
+RAY = str(Path(sys.executable).with_name("ray"))
+START_TIMEOUT_S = 60.0
+HEALTH_CHECK = {"RAY_health_check_period_ms": "500", "RAY_health_check_failure_threshold": "4"}
+"""The head notices a dead node in about 2 s (Ray's default is about 15 s)."""
+
+
+@dataclass
+class RayCluster:
+    address: str
+    temp_dir: Path
+    groups: list[int] = field(default_factory=list)
+    """Process group of each node (index 0 = the head)."""
+
+    def kill_node(self, index: int) -> None:
+        """Kill node ``index`` at once, as a machine that loses power: SIGKILL to its raylet and
+        every process of the node, its actor workers included (no ``ray stop``)."""
+        _kill_groups_and_children([self.groups[index]])
+
+
+def _node_env() -> dict[str, str]:
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    return dict(os.environ, PYTHONPATH=path, RAY_USAGE_STATS_ENABLED="0", **HEALTH_CHECK)
+
+
+def _start_node(arguments: list[str], env: dict[str, str]) -> int:
+    """``ray start`` in a new session (process group); its group id once the node is up."""
+    command = [RAY, "start", "--num-cpus", "1", "--node-ip-address", "127.0.0.1",
+               "--disable-usage-stats", "--dashboard-agent-listen-port", str(free_port()),
+               "--metrics-export-port", str(free_port()), *arguments]  # fmt: skip
+    process = subprocess.Popen(
+        command, env=env, cwd=ROOT, start_new_session=True,
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        _, errors = process.communicate(timeout=START_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        raise RuntimeError("ray start did not finish") from None
+    if process.returncode != 0:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+        raise RuntimeError(f"ray start failed: {errors[-2000:]}")
+    return process.pid
+
+
+def _processes() -> dict[int, tuple[int, int]]:
+    """Every process's ``pid -> (parent pid, process group)``, from /proc."""
+    table = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        with contextlib.suppress(OSError, IndexError, ValueError):
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            table[int(entry.name)] = (int(fields[1]), int(fields[2]))
+    return table
+
+
+def _kill_groups_and_children(groups: list[int]) -> None:
+    """SIGKILL the groups and every descendant of their processes (actor workers included)."""
+    table = _processes()
+    doomed = {pid for pid, (_, group) in table.items() if group in groups}
+    grew = True
+    while grew:
+        children = {pid for pid, (parent, _) in table.items() if parent in doomed} - doomed
+        doomed |= children
+        grew = bool(children)
+    for pid in doomed:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.kill(pid, signal.SIGKILL)
+
+
+@contextlib.contextmanager
+def ray_cluster(n_nodes: int = 2) -> Iterator[RayCluster]:
+    """A head plus ``n_nodes - 1`` worker nodes of 1 CPU each; the worker nodes have a custom
+    resource ``node_<i>`` so that work can be pinned to them."""
+    # Ray puts unix sockets under its temp dir: keep the path short (108-byte limit).
+    temp_dir = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))
+    env = _node_env()
+    port = free_port()
+    cluster = RayCluster(f"127.0.0.1:{port}", temp_dir)
+    try:
+        head = ["--head", "--port", str(port), "--temp-dir", str(temp_dir),
+                "--include-dashboard", "false", "--dashboard-port", str(free_port()),
+                ]  # fmt: skip
+        cluster.groups.append(_start_node(head, env))
+        for index in range(1, n_nodes):
+            worker = ["--address", cluster.address, "--resources", f'{{"node_{index}": 1}}']
+            cluster.groups.append(_start_node(worker, env))
+        yield cluster
+    finally:
+        _kill_groups_and_children(cluster.groups)
+        time.sleep(0.5)  # workers that saw their raylet go exit by themselves; then the rest
+        _kill_groups_and_children(cluster.groups)
+        shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+def wait_for_nodes(n_nodes: int) -> None:
+    """Wait until this process's Ray connection (``ray.init``) sees ``n_nodes`` live nodes."""
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while sum(node["Alive"] for node in ray.nodes()) < n_nodes:
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the Ray cluster has not got {n_nodes} live nodes")
+        time.sleep(0.1)
