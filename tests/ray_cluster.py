@@ -41,6 +41,18 @@ class RayCluster:
     temp_dir: Path
     groups: list[int] = field(default_factory=list)
     """Process group of each node (index 0 = the head)."""
+    _cpu_ticks: dict[int, int] = field(default_factory=dict)
+
+    def sample_cpu(self) -> None:
+        """Note the CPU time of every process of the cluster now (call it every fraction of a
+        second: an actor worker that ends takes its CPU time with it)."""
+        table = _processes()
+        for pid in _members(self.groups, table):
+            self._cpu_ticks[pid] = sum(int(v) for v in table[pid][11:13])
+
+    def cpu_seconds(self) -> float:
+        """CPU seconds of the cluster's processes up to the last :meth:`sample_cpu`."""
+        return sum(self._cpu_ticks.values()) / os.sysconf("SC_CLK_TCK")
 
     def kill_node(self, index: int) -> None:
         """Kill node ``index`` at once, as a machine that loses power: SIGKILL to its raylet and
@@ -74,28 +86,31 @@ def _start_node(arguments: list[str], env: dict[str, str]) -> int:
     return process.pid
 
 
-def _processes() -> dict[int, tuple[int, int]]:
-    """Every process's ``pid -> (parent pid, process group)``, from /proc."""
+def _processes() -> dict[int, list[str]]:
+    """Every process's /proc stat fields after the command name, by pid (ppid is [1], the
+    process group [2], utime..cstime [11:15] in clock ticks)."""
     table = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
         with contextlib.suppress(OSError, IndexError, ValueError):
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            table[int(entry.name)] = (int(fields[1]), int(fields[2]))
+            table[int(entry.name)] = (entry / "stat").read_text().rsplit(")", 1)[1].split()
     return table
+
+
+def _members(groups: list[int], table: dict[int, list[str]]) -> set[int]:
+    """The processes of ``groups`` and all their descendants (actor workers have own groups)."""
+    members = {pid for pid, fields in table.items() if int(fields[2]) in groups}
+    while True:
+        children = {pid for pid, fields in table.items() if int(fields[1]) in members} - members
+        if not children:
+            return members
+        members |= children
 
 
 def _kill_groups_and_children(groups: list[int]) -> None:
     """SIGKILL the groups and every descendant of their processes (actor workers included)."""
-    table = _processes()
-    doomed = {pid for pid, (_, group) in table.items() if group in groups}
-    grew = True
-    while grew:
-        children = {pid for pid, (parent, _) in table.items() if parent in doomed} - doomed
-        doomed |= children
-        grew = bool(children)
-    for pid in doomed:
+    for pid in _members(groups, _processes()):
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.kill(pid, signal.SIGKILL)
 

@@ -59,14 +59,13 @@ def test_a_killed_node_s_session_resumes_on_the_other_node_without_losing_its_ma
     ):
         wait_for_nodes(2)
         head_node = ray.get_runtime_context().get_node_id()
-        manager = server.app.state.manager
         ids = [
             client.post("/api/v1/sessions", json={
                 "robot_id": f"robot-{i}", "laser": LASER, "config": FAST_CONFIG,
             }).json()["id"]
             for i in range(2)
         ]  # fmt: skip
-        nodes = {manager.get(i).engine.node_id: i for i in ids}
+        nodes = {client.get(f"/api/v1/sessions/{i}").json()["node"]: i for i in ids}
         assert len(nodes) == 2, "the two sessions' actors should be spread over both nodes"
         doomed = next(i for node, i in nodes.items() if node != head_node)
         survivor = nodes[head_node]
@@ -97,7 +96,7 @@ def test_a_killed_node_s_session_resumes_on_the_other_node_without_losing_its_ma
         assert not any(r.get("resumed") for r in replies[survivor])
         session = client.get(f"/api/v1/sessions/{doomed}").json()
         assert session["status"] == "resumed", session
-        assert manager.get(doomed).engine.node_id == head_node
+        assert session["node"] == head_node
         assert client.get(f"/api/v1/sessions/{survivor}").json()["status"] == "running"
         assert session["map_version"] > 0
         maps = client.get("/api/v1/maps").json()["maps"]

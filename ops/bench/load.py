@@ -17,18 +17,26 @@ turns that off, so that those replies wait for the update.
 the thread holding the GIL (``-g``) and once for every thread that is not idle, writes the raw
 stacks to DIR, and adds to the JSON line the share of the wall time the GIL was held, by whom
 (event loop, session workers, other threads) and the functions that held it most.
+
+``--backend ray`` runs the sessions' engines in Ray actors (``SLAM_BACKEND=ray``) on a cluster
+of ``--ray-nodes`` nodes of 1 CPU each that it starts on loopback (``tests/ray_cluster.py``);
+each session's actor holds ``--ray-session-cpus``. The JSON line then also has the cluster's
+CPU (``cluster_cpu_percent``: raylets, GCS and the actors), and ``robots_per_core`` counts the
+server's and the cluster's CPU together.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import dataclasses
 import json
 import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -225,8 +233,11 @@ async def run_load(url: str, n_robots: int, particles: int, messages, laser) -> 
     }
 
 
-def start_server(data_dir: Path, port: int, queue_size: int) -> subprocess.Popen:
+def start_server(
+    data_dir: Path, port: int, queue_size: int, backend_env: dict[str, str] | None = None
+) -> subprocess.Popen:
     env = dict(os.environ, SLAM_QUEUE_SIZE=str(queue_size), SLAM_CHECKPOINT_INTERVAL_S="0")
+    env.update(backend_env or {})
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".venv" / "numba-cache"))
     command = [sys.executable, "-c", "from server.cli import main; main()", "serve",
                "--port", str(port), "--data-dir", str(data_dir), "--no-viser",
@@ -244,6 +255,25 @@ def start_server(data_dir: Path, port: int, queue_size: int) -> subprocess.Popen
     raise RuntimeError("server did not become ready")
 
 
+@contextlib.contextmanager
+def _sampling(cluster, period_s: float = 0.25):
+    """Sample the Ray cluster's CPU in a thread (its actor workers come and go)."""
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(period_s):
+            cluster.sample_cpu()
+
+    cluster.sample_cpu()
+    thread = threading.Thread(target=loop, name="cluster-cpu", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 2, 4, 8])
@@ -259,16 +289,31 @@ def main() -> None:
         action="store_true",
         help="the server's replies wait for filter updates (setting defer_filter_updates off)",
     )
+    parser.add_argument("--backend", choices=["inprocess", "ray"], default="inprocess")
+    parser.add_argument("--ray-nodes", type=int, default=2, help="nodes of 1 CPU (--backend ray)")
+    parser.add_argument("--ray-session-cpus", type=float, default=0.25)
     args = parser.parse_args()
+    # The server and the Ray nodes share one kernel cache.
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".venv" / "numba-cache"))
     if args.no_defer:
         os.environ["SLAM_DEFER_FILTER_UPDATES"] = "false"  # start_server passes os.environ on
     messages, laser = simulate(args.duration, args.scan_hz, args.odom_hz, args.imu)
     best = 0
-    with tempfile.TemporaryDirectory() as data_dir:
+    with tempfile.TemporaryDirectory() as data_dir, contextlib.ExitStack() as stack:
+        cluster, backend_env = None, {}
+        if args.backend == "ray":
+            from tests.ray_cluster import ray_cluster  # Ray only for this backend
+
+            cluster = stack.enter_context(ray_cluster(n_nodes=args.ray_nodes))
+            backend_env = {"SLAM_BACKEND": "ray", "SLAM_RAY_ADDRESS": cluster.address,
+                           "SLAM_RAY_SESSION_CPUS": str(args.ray_session_cpus)}  # fmt: skip
         port = free_port()
-        process = start_server(Path(data_dir), port, args.queue_size)
+        process = start_server(Path(data_dir), port, args.queue_size, backend_env)
         try:
+            if cluster is not None:
+                stack.enter_context(_sampling(cluster))
             for n_robots in args.robots:
+                cluster0 = cluster.cpu_seconds() if cluster else 0.0
                 cpu0, wall0 = proc_cpu_seconds(process.pid), time.perf_counter()
                 sched0, client0 = proc_schedstat(process.pid), time.process_time()
                 profilers = []
@@ -284,6 +329,12 @@ def main() -> None:
                     result |= summarize_profile(kind, path, args.duration)
                 cores = (proc_cpu_seconds(process.pid) - cpu0) / wall
                 result["server_cpu_percent"] = round(100 * cores, 1)
+                if cluster is not None:
+                    cluster.sample_cpu()
+                    cluster_cores = (cluster.cpu_seconds() - cluster0) / wall
+                    result["cluster_cpu_percent"] = round(100 * cluster_cores, 1)
+                    result["backend"] = f"ray ({args.ray_nodes} nodes x 1 CPU)"
+                    cores += cluster_cores
                 result["robots_per_core"] = round(n_robots / cores, 1) if cores > 0 else None
                 # Server threads that were runnable but had no CPU, on average over the run.
                 waited = proc_schedstat(process.pid)[1] - sched0[1]
@@ -304,7 +355,8 @@ def main() -> None:
         finally:
             process.terminate()
             process.wait(30)
-    print(json.dumps({"largest_sustained_robots": best, "criterion": "0 drops, p99 < 100 ms"}))
+    print(json.dumps({"largest_sustained_robots": best, "criterion": "0 drops, p99 < 100 ms",
+                      "backend": args.backend}))  # fmt: skip
 
 
 if __name__ == "__main__":

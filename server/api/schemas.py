@@ -263,7 +263,12 @@ class SessionPublic(BaseModel):
     id: str
     robot_id: str
     mode: str
-    status: str
+    status: str = Field(
+        description=(
+            "running; resumed once its engine was lost with its Ray node and runs again from "
+            "the last checkpoint on another (backend ray); stopped"
+        )
+    )
     created_at: float
     job_id: str | None = None
     laser: LaserSpecIn | None = None
@@ -284,6 +289,9 @@ class SessionPublic(BaseModel):
             "`localization` while a localization session's localizationScore has stayed below "
             "`localization.score_alarm` for `localization.score_alarm_s`."
         ),
+    )
+    node: str | None = Field(
+        None, description="The Ray node that holds the session's engine (backend ray; else null)."
     )
 
 

@@ -16,6 +16,7 @@ from typing import Any
 
 from server.sessions import engine_io
 from server.sessions.engine_io import Engine, MapSnapshot, Scene
+from server.sessions.warmup import warm_up
 from slamcore.engine import EngineConfig
 from slamcore.grid import OccupancyGrid
 from slamcore.types import LaserSpec, Pose2D, PoseEstimate
@@ -56,10 +57,14 @@ class EngineActor:
     """One session's engine: built from ``spec``, or loaded from ``checkpoint`` when given.
 
     ``checkpoint`` is a path on storage that every node shares (the server's data folder).
+    ``warm`` runs the JIT warm-up first (about a second from the numba cache).
     Calls run one at a time, in the order one caller sent them (a Ray actor's guarantee).
     """
 
-    def __init__(self, spec: EngineSpec, checkpoint: str | None = None) -> None:
+    def __init__(self, spec: EngineSpec, checkpoint: str | None = None, warm: bool = True) -> None:
+        if warm:
+            # A new worker process: load the compiled kernels now, not in the robot's first scan.
+            warm_up()
         if checkpoint is not None:
             self.engine = engine_io.load_checkpoint(spec.mode, checkpoint)
         else:

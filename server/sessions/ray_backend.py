@@ -11,6 +11,7 @@ let it resume them (``POST /sessions/{id}/resume``) after a restart.
 from __future__ import annotations
 
 import logging
+import signal
 import threading
 from collections import Counter
 from pathlib import Path
@@ -29,18 +30,31 @@ from server.settings import Settings
 log = logging.getLogger("slam.server")
 
 
+def _connect(settings: Settings) -> None:
+    """``ray.init`` as a client of the cluster, keeping the server's own SIGTERM handler.
+
+    Ray sets one that exits at once; uvicorn's lets the server shut down, which writes the
+    sessions' final checkpoints.
+    """
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGTERM) if main_thread else None
+    ray.init(
+        address=settings.ray_address,
+        namespace=settings.ray_namespace,
+        logging_level=logging.WARNING,
+        log_to_driver=False,
+    )
+    if main_thread and previous is not None:
+        signal.signal(signal.SIGTERM, previous)
+
+
 class RayBackend:
     """Engines in Ray actors on the cluster at ``settings.ray_address``."""
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
         if not ray.is_initialized():
-            ray.init(
-                address=settings.ray_address,
-                namespace=settings.ray_namespace,
-                logging_level=logging.WARNING,
-                log_to_driver=False,
-            )
+            _connect(settings)
         self._actor_class = ray.remote(EngineActor)
         self._placed: Counter[str] = Counter()
         self._lock = threading.Lock()

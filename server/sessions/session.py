@@ -635,6 +635,7 @@ class Session:
             "last_error": self.last_error,
             "checkpoint_at": self.checkpoint_at,
             "warnings": dict(self.warnings),
+            "node": getattr(self.engine, "node_id", None),  # a Ray node (backend ray)
         }
 
     def view(self) -> SessionView:
