@@ -147,3 +147,8 @@ def wait_for_nodes(n_nodes: int) -> None:
         if time.monotonic() > deadline:
             raise RuntimeError(f"the Ray cluster has not got {n_nodes} live nodes")
         time.sleep(0.1)
+
+
+def square_and_pid(job: int) -> tuple[int, int]:
+    """A task for fan-out tests: the job's square and the process that computed it."""
+    return job * job, os.getpid()

@@ -7,6 +7,7 @@ Usage::
         [--kinds hospital_wing office ring atrium] [--particles 30] [--jobs 4]
         [--config '{"filter": {"particles": 50}}'] [--people 0] [--dropout P]
         [--corridor 20 40] [--room-visits 2] [--duration 300] [--json out.json]
+        [--ray HOST:PORT]
 
 Seeds: **0-19 are for tuning, 100 and up for reports** (the default ``--first-seed 100``), so
 that a setting tuned on some worlds is judged on others. World ``i`` (0-based) is
@@ -25,13 +26,16 @@ frame is the world frame at the start) median, p90 and max; map error (distance 
 map's occupied cells to the true walls, ``slamcore.eval.map_error``) mean and p95, medians over
 runs; wall coverage (median); the share of consistent maps (map error p95 <= 0.10 m); wall time.
 A markdown table goes to stdout, every run and the summary to ``--json``.
+
+``--ray ADDRESS`` runs the drives as Ray tasks (1 CPU each) on that cluster instead of
+``--jobs`` local processes (``ops/bench/fanout.py``); the results are the same.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
+import sys
 import time
 from pathlib import Path
 
@@ -44,6 +48,10 @@ from slamcore.eval.ate import ate
 from slamcore.eval.map_error import map_error
 from slamcore.sim.generator import GENERATED_KINDS, GeneratorOptions, generate_world
 from slamcore.sim.scenario import ODOMETRY_PRESETS, Scenario
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from ops.bench.fanout import fan_out  # noqa: E402
 
 #: A map is consistent when the 95th percentile of its cells' distance to true walls is below.
 CONSISTENT_P95_M = 0.10
@@ -163,6 +171,7 @@ def main() -> None:
     parser.add_argument("--room-visits", type=int, default=2)
     parser.add_argument("--duration", type=float, default=300.0, help="most simulated s a drive")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes")
+    parser.add_argument("--ray", metavar="ADDRESS", help="run the drives as Ray tasks there")
     parser.add_argument("--json", type=Path, default=Path("worlds_bench.json"))
     args = parser.parse_args()
     shared = {
@@ -188,11 +197,7 @@ def main() -> None:
         for odometry in args.odometry
     ]
     started = time.perf_counter()
-    if args.jobs > 1:
-        with multiprocessing.Pool(args.jobs) as pool:
-            runs = list(pool.imap_unordered(run_one, jobs))
-    else:
-        runs = [run_one(job) for job in jobs]
+    runs = list(fan_out(run_one, jobs, ray_address=args.ray, processes=args.jobs))
     runs.sort(key=lambda r: (r["world_seed"], r["seed"], r["odometry"]))
     groups = {"all": summarise(runs)}
     for key in ("odometry", "kind"):
@@ -209,7 +214,8 @@ def main() -> None:
         )
     print()
     print(markdown(groups))
-    print(f"\n{len(runs)} runs in {time.perf_counter() - started:.0f} s with {args.jobs} job(s)")
+    where = f"Ray tasks on {args.ray}" if args.ray else f"{args.jobs} job(s)"
+    print(f"\n{len(runs)} runs in {time.perf_counter() - started:.0f} s with {where}")
     args.json.write_text(json.dumps({"settings": vars(args) | {"json": str(args.json)},
                                      "summary": groups, "runs": runs}, indent=1))  # fmt: skip
     print(f"wrote {args.json}")

@@ -14,6 +14,7 @@ Run (the commands of ablation v2 are in docs/benchmarks.md, issue 5), e.g.:
   NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/experiments/ablation.py \
       --worlds corridor loop --particles 30 --seeds 0 1 2 3 4 --methods baseline hessian_prior
   ... --report   # tables and plots from the results file
+  ... --ray HOST:PORT   # the runs as Ray tasks (1 CPU each) on that cluster (ops/bench/fanout.py)
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import argparse
 import hashlib
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -38,6 +40,10 @@ from slamcore.eval import ate, map_error, score_relations
 from slamcore.grid import save_png
 from slamcore.io.perturb import OdometryDrift, perturb_log
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from ops.bench.fanout import fan_out  # noqa: E402
 
 SIM_WORLDS = ("hospital", "corridor", "loop")
 REAL_LOGS = {
@@ -241,24 +247,35 @@ def _done(path: Path) -> set[tuple]:
     return keys
 
 
+def run_one(job: dict) -> dict:
+    """One run of the matrix: ``job`` has world, method, particles, seed and maps_dir."""
+    row = {key: job[key] for key in ("world", "method", "particles", "seed")}
+    row["engine"] = engine_version()
+    runner = run_log if job["world"] in REAL_LOGS else run_sim
+    maps_dir = Path(job["maps_dir"])
+    return row | runner(job["world"], job["method"], job["particles"], job["seed"], maps_dir)
+
+
 def run_matrix(args) -> None:
+    """Every run not yet in ``--results``, here in turn or as Ray tasks (``--ray``); each row
+    is appended as it finishes."""
     done = _done(args.results)
     args.results.parent.mkdir(parents=True, exist_ok=True)
     methods = list(METHODS) if args.methods == ["all"] else args.methods
-    for seed in args.seeds:
-        for particles in args.particles:
-            for world in args.worlds:
-                for method in methods:
-                    key = (world, method, particles, seed)
-                    if key in done:
-                        continue
-                    runner = run_log if world in REAL_LOGS else run_sim
-                    row = {"world": world, "method": method, "particles": particles, "seed": seed}
-                    row["engine"] = engine_version()
-                    row |= runner(world, method, particles, seed, args.results.parent / "maps")
-                    print(json.dumps(row), flush=True)
-                    with args.results.open("a") as out:
-                        out.write(json.dumps(row) + "\n")
+    maps_dir = str((args.results.parent / "maps").resolve())
+    jobs = [
+        {"world": world, "method": method, "particles": particles, "seed": seed,
+         "maps_dir": maps_dir}
+        for seed in args.seeds
+        for particles in args.particles
+        for world in args.worlds
+        for method in methods
+        if (world, method, particles, seed) not in done
+    ]  # fmt: skip
+    for row in fan_out(run_one, jobs, ray_address=args.ray):
+        print(json.dumps(row), flush=True)
+        with args.results.open("a") as out:
+            out.write(json.dumps(row) + "\n")
 
 
 def main() -> None:
@@ -270,6 +287,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="corridor, 30 particles, seed 0")
     parser.add_argument("--results", type=Path, default=Path("artifacts/ablation/results.jsonl"))
     parser.add_argument("--report", action="store_true", help="tables + plots from --results")
+    parser.add_argument("--ray", metavar="ADDRESS", help="run the matrix as Ray tasks there")
     args = parser.parse_args()
     if args.report:
         write_report(args.results)
