@@ -21,7 +21,9 @@ COPY pyproject.toml README.md ./
 COPY slamcore ./slamcore
 COPY server ./server
 COPY web ./web
-RUN pip install . \
+# EXTRAS="[ray]" adds Ray, for the Ray head, workers and an API server with SLAM_BACKEND=ray.
+ARG EXTRAS=""
+RUN pip install ".${EXTRAS}" \
     && mkdir -p /data /var/cache/numba \
     && chown -R slam:slam /data /var/cache/numba
 

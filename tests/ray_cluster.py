@@ -33,6 +33,9 @@ RAY = str(Path(sys.executable).with_name("ray"))
 START_TIMEOUT_S = 60.0
 HEALTH_CHECK = {"RAY_health_check_period_ms": "500", "RAY_health_check_failure_threshold": "4"}
 """The head notices a dead node in about 2 s (Ray's default is about 15 s)."""
+NO_AUTH = {"RAY_AUTH_MODE": "disabled"}
+"""A loopback cluster without Ray's token auth: said explicitly, since with the mode unset a
+``~/.ray/auth_token`` left by any earlier local cluster turns it on for some processes only."""
 
 
 @dataclass
@@ -62,7 +65,7 @@ class RayCluster:
 
 def _node_env() -> dict[str, str]:
     path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
-    return dict(os.environ, PYTHONPATH=path, RAY_USAGE_STATS_ENABLED="0", **HEALTH_CHECK)
+    return dict(os.environ, PYTHONPATH=path, RAY_USAGE_STATS_ENABLED="0", **HEALTH_CHECK, **NO_AUTH)
 
 
 def _start_node(arguments: list[str], env: dict[str, str]) -> int:
@@ -121,6 +124,8 @@ def ray_cluster(n_nodes: int = 2) -> Iterator[RayCluster]:
     resource ``node_<i>`` so that work can be pinned to them."""
     # Ray puts unix sockets under its temp dir: keep the path short (108-byte limit).
     temp_dir = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))
+    saved_mode = os.environ.get("RAY_AUTH_MODE")
+    os.environ.update(NO_AUTH)  # this process's drivers (ray.init) too
     env = _node_env()
     port = free_port()
     cluster = RayCluster(f"127.0.0.1:{port}", temp_dir)
@@ -138,6 +143,10 @@ def ray_cluster(n_nodes: int = 2) -> Iterator[RayCluster]:
         time.sleep(0.5)  # workers that saw their raylet go exit by themselves; then the rest
         _kill_groups_and_children(cluster.groups)
         shutil.rmtree(temp_dir, ignore_errors=True)
+        if saved_mode is None:
+            os.environ.pop("RAY_AUTH_MODE", None)
+        else:
+            os.environ["RAY_AUTH_MODE"] = saved_mode
 
 
 def wait_for_nodes(n_nodes: int) -> None:

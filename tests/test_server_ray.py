@@ -53,7 +53,11 @@ def test_a_killed_node_s_session_resumes_on_the_other_node_without_losing_its_ma
     with (
         ray_cluster(n_nodes=2) as cluster,
         running_server(
-            tmp_path, backend="ray", ray_address=cluster.address, checkpoint_interval_s=0.5
+            tmp_path,
+            backend="ray",
+            ray_address=cluster.address,
+            checkpoint_interval_s=0.5,
+            ray_session_cpus=0.25,  # the head's 1 CPU takes the resumed session and one more
         ) as server,
         server.client() as client,
     ):
@@ -103,3 +107,19 @@ def test_a_killed_node_s_session_resumes_on_the_other_node_without_losing_its_ma
         assert [m["name"] for m in maps] == ["wing-b"]
         resaved = client.post("/api/v1/maps", json={"session_id": doomed, "name": "wing-b-2"})
         assert resaved.status_code == 201, resaved.text
+
+        # A localization session on the map saved before the failure runs in an actor too.
+        pose = session["pose"]
+        start = {"x": pose["x"], "y": pose["y"], "theta": pose["theta"]}
+        body = {"robot_id": "robot-2", "mode": "localization", "map_id": saved.json()["id"],
+                "laser": LASER, "config": {"localization": {"particles": 50}},
+                "initial_pose": start}  # fmt: skip
+        created = client.post("/api/v1/sessions", json=body)
+        assert created.status_code == 201, created.text
+        assert created.json()["node"] is not None
+        scans = [b for kind, b in drive[doomed][split[doomed] :] if kind == "scan"][:3]
+        located = client.post(
+            f"/api/v1/sessions/{created.json()['id']}/scans?wait=true", json=scans
+        )
+        assert located.status_code == 200, located.text
+        assert all(p is not None and p["x"] is not None for p in located.json()["poses"])

@@ -9,7 +9,7 @@ without a round trip of its own, since it reads it after every scan.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,7 +19,7 @@ from server.sessions.engine_io import Engine, MapSnapshot, Scene
 from server.sessions.warmup import warm_up
 from slamcore.engine import EngineConfig
 from slamcore.grid import OccupancyGrid
-from slamcore.types import LaserSpec, Pose2D, PoseEstimate
+from slamcore.types import LaserSpec, Pose2D
 
 CALLABLE = "callable"
 """The answer of :meth:`EngineActor.attribute` for a method (the caller then calls it)."""
@@ -58,7 +58,10 @@ class EngineActor:
 
     ``checkpoint`` is a path on storage that every node shares (the server's data folder).
     ``warm`` runs the JIT warm-up first (about a second from the numba cache).
-    Calls run one at a time, in the order one caller sent them (a Ray actor's guarantee).
+    Calls run one at a time, in the order one caller sent them (a Ray actor's guarantee). A
+    scan's deferred filter update starts in a thread of the actor as soon as the scan's pose is
+    answered, so that it runs while the answer travels; every call waits for it to end first
+    (the engine is not thread-safe), and :meth:`finish_update` hands its estimate over.
     """
 
     def __init__(self, spec: EngineSpec, checkpoint: str | None = None, warm: bool = True) -> None:
@@ -69,10 +72,16 @@ class EngineActor:
             self.engine = engine_io.load_checkpoint(spec.mode, checkpoint)
         else:
             self.engine = spec.build()
-        self._pending_update: Callable[[], PoseEstimate] | None = None
+        self._updates = ThreadPoolExecutor(max_workers=1, thread_name_prefix="filter-update")
+        self._update: Future | None = None
 
     def _reply(self, value: Any) -> Reply:
         return value, engine_io.map_version(self.engine)
+
+    def _settle(self) -> None:
+        """Wait for a filter update still running (its result stays for finish_update)."""
+        if self._update is not None:
+            self._update.exception()
 
     def where(self) -> tuple[str, int]:
         """``(node id, process id)`` of this actor: which node holds the session."""
@@ -86,6 +95,7 @@ class EngineActor:
         The API server sends odometry and IMU in the same message as the next scan: one round
         trip per scan instead of one per message, with the order of arrival kept.
         """
+        self._settle()
         for method, method_args in backlog:
             getattr(self.engine, method)(*method_args)
         if not name:
@@ -98,30 +108,36 @@ class EngineActor:
         Answers ``((estimate, pending), map_version)``: ``pending`` says an update waits.
         """
         self.run(backlog, "", ())
-        estimate, self._pending_update = engine_io.feed_deferred(self.engine, scan)
-        return self._reply((estimate, self._pending_update is not None))
+        estimate, finish = engine_io.feed_deferred(self.engine, scan)
+        version = engine_io.map_version(self.engine)
+        self._update = None if finish is None else self._updates.submit(finish)
+        return (estimate, finish is not None), version
 
     def finish_update(self) -> Reply:
-        """Run the update the last scan left pending; its estimate (None when none waited)."""
-        finish, self._pending_update = self._pending_update, None
-        return self._reply(None if finish is None else finish())
+        """The estimate of the update the last scan started (None when none was started)."""
+        update, self._update = self._update, None
+        return self._reply(None if update is None else update.result())
 
     def attribute(self, name: str) -> Reply:
         """The value of a plain attribute of the engine, or :data:`CALLABLE` for a method."""
+        self._settle()
         value = getattr(self.engine, name)
         return self._reply(CALLABLE if callable(value) else value)
 
     def export_map(self, seq: int) -> Reply:
         """The map snapshot (:class:`MapSnapshot`), made here: ROS cells cross, not log-odds."""
+        self._settle()
         snapshot: MapSnapshot = engine_io.export_map(self.engine, seq)
         return self._reply(snapshot)
 
     def export_scene(self, seq: int, max_particles: int, max_trajectory: int) -> Reply:
+        self._settle()
         scene: Scene = engine_io.export_scene(self.engine, seq, max_particles, max_trajectory)
         return self._reply(scene)
 
     def save_checkpoint(self, path: str) -> Reply:
         """Write the engine's checkpoint to ``path`` on the shared storage."""
+        self._settle()
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         engine_io.save_checkpoint(self.engine, path)
         return self._reply(None)

@@ -86,6 +86,8 @@ class RayBackend:
 
     def _spawn(self, spec: EngineSpec, checkpoint: str | None, avoid: str | None):
         """Start an actor (from ``checkpoint`` when given), away from node ``avoid``."""
+        if not ray.is_initialized():  # shut down: Ray would start a local cluster of its own
+            raise Unavailable("the server is not connected to its Ray cluster")
         strategy: Any = "SPREAD"
         if avoid is not None:
             with self._lock:
