@@ -13,7 +13,10 @@ Per trial, one JSON line:
 - ``gap_s``: the longest time the doomed robot waited between two poses around the kill;
 - ``scans_without_pose``: its scans answered ``dropped`` or ``error`` (or not at all);
 - ``survivor_gap_s``: the same longest wait for the robot on the head node;
-- ``first_scan_after_resume_has_pose``: the reply to the first scan the resumed actor saw.
+- ``first_scan_after_resume_has_pose``: the first reply the resumed actor sent (the one with
+  ``resumed: true``, often to the scan that met the failure) is a pose with numbers;
+- ``after_resume``: the replies after it by type (``dropped``: scans the full queue shed while
+  the session caught up; ``error`` would be a scan that failed).
 
     NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/ray_failover.py --trials 3
 """
@@ -29,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import httpx
@@ -80,6 +84,10 @@ async def kill_later(cluster, at: float, box: dict) -> None:
     cluster.kill_node(1)
 
 
+def _is_pose(reply: dict) -> bool:
+    return reply["type"] == "pose" and reply.get("x") is not None
+
+
 def longest_gap(log: list, around: float | None = None) -> float:
     """Longest wait (s) between two pose replies (counting from ``around`` when given)."""
     times = sorted(received for _, received, reply in log if reply["type"] == "pose")
@@ -113,9 +121,11 @@ async def trial(url: str, cluster, messages, laser, kill_after_s: float) -> dict
         for i in ids:
             await client.delete(f"/api/v1/sessions/{i}")
     killed = box["killed"]
-    after = sorted((r for r in logs[doomed] if r[0] >= killed), key=lambda r: r[0])
-    resumed = [received for _, received, reply in logs[doomed] if reply.get("resumed")]
-    first_after_resume = next((r for r in after if r[2].get("resumed")), None)
+    by_arrival = sorted(logs[doomed], key=lambda r: r[1])
+    resumed = [received for _, received, reply in by_arrival if reply.get("resumed")]
+    after_resume = [
+        reply for _, received, reply in by_arrival if resumed and received >= resumed[0]
+    ]
     n_scans = sum(1 for m in messages if m[2])
     return {
         "recovery_s": round(min(resumed) - killed, 2) if resumed else None,
@@ -126,9 +136,8 @@ async def trial(url: str, cluster, messages, laser, kill_after_s: float) -> dict
         "survivor_gap_s": round(longest_gap(logs[survivor]), 3),
         "survivor_scans_without_pose": n_scans
         - sum(1 for _, _, reply in logs[survivor] if reply["type"] == "pose"),
-        "first_scan_after_resume_has_pose": bool(
-            first_after_resume and first_after_resume[2].get("x") is not None
-        ),
+        "first_scan_after_resume_has_pose": bool(after_resume and _is_pose(after_resume[0])),
+        "after_resume": dict(Counter(reply["type"] for reply in after_resume[1:])),
         "status_after": status["status"],
         "moved_to_head": status["node"] == head,
     }

@@ -394,16 +394,20 @@ class SessionManager:
         # Without the map: a localizer comes back from its checkpoint, which holds its map.
         spec = self._engine_spec(record["mode"], config, laser, seed, None, None)
         engine = self.backend.load(spec, path, self._resume_hooks(session_id))
-        session = self.create(
-            robot_id=record["robot_id"],
-            mode=record["mode"],
-            config=config,
-            laser=laser,
-            seed=seed,
-            session_id=session_id,
-            engine=engine,
-            map_id=record.get("map_id"),
-        )
+        try:
+            session = self.create(
+                robot_id=record["robot_id"],
+                mode=record["mode"],
+                config=config,
+                laser=laser,
+                seed=seed,
+                session_id=session_id,
+                engine=engine,
+                map_id=record.get("map_id"),
+            )
+        except Exception:
+            self.backend.release(engine)  # refused: its actor must not outlive the refusal
+            raise
         session.created_at = float(record["created_at"])
         session.checkpoint_at = record.get("checkpoint_at")
         return session

@@ -68,7 +68,7 @@ class RayBackend:
         return self._remote(spec, str(Path(checkpoint).resolve()), hooks)
 
     def release(self, engine: Engine) -> None:
-        if isinstance(engine, RemoteEngine):
+        if isinstance(engine, RemoteEngine) and not engine.released:
             engine.release()
             with self._lock:
                 self._placed[engine.node_id] -= 1

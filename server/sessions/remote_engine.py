@@ -54,7 +54,7 @@ class RemoteEngine:
         self._resumed_unreported = False
         self._last_estimate: Any = None
         self.resumes = 0
-        self._released = False
+        self.released = False
         self.actor, self.node_id = spawn(None, None)
         self.tile_size = int(self._invoke("attribute", "tile_size"))
 
@@ -68,7 +68,7 @@ class RemoteEngine:
                 value, self._map_version = ray.get(ref, timeout=self.call_timeout_s)
                 return value
             except (RayActorError, GetTimeoutError) as exc:
-                if attempt or self._released:  # a stopped session's actor is gone for good
+                if attempt or self.released:  # a stopped session's actor is gone for good
                     raise Unavailable(f"the session's engine is unavailable: {exc}") from None
                 self._resume(exc)
         raise AssertionError("unreachable")
@@ -151,7 +151,7 @@ class RemoteEngine:
 
     def release(self) -> None:
         """End the actor (the session stopped): a call still waiting fails, nothing resumes."""
-        self._released = True
+        self.released = True
         with contextlib.suppress(Exception):
             ray.kill(self.actor, no_restart=True)
 
