@@ -220,14 +220,9 @@ class SessionManager:
             session = self._sessions.get(session_id)
         if session is not None and session.status != "stopped":
             session.status = "resumed"
+            source = "the last checkpoint" if from_checkpoint else "scratch (no checkpoint yet)"
             session.last_error = (
-                "engine lost with its node: resumed "
-                + (
-                    "from the last checkpoint"
-                    if from_checkpoint
-                    else "from scratch (no checkpoint)"
-                )
-                + f" on node {node_id[:12]}"
+                f"engine lost with its node: resumed from {source} on {node_id[:12]}"
             )
         log.warning("session %s resumed on node %s (checkpoint: %s)", session_id, node_id[:12],
                     from_checkpoint)  # fmt: skip
