@@ -90,8 +90,6 @@ class RayBackend:
             raise Unavailable("the server is not connected to its Ray cluster")
         strategy: Any = "SPREAD"
         if avoid is not None:
-            with self._lock:
-                self._placed[avoid] -= 1
             target = self._least_loaded_node(avoid)
             if target is not None:
                 strategy = NodeAffinitySchedulingStrategy(target, soft=True)
@@ -108,6 +106,8 @@ class RayBackend:
             raise Unavailable(f"no Ray node could start the session's engine: {exc}") from None
         with self._lock:
             self._placed[node_id] += 1
+            if avoid is not None:  # the lost actor's place
+                self._placed[avoid] -= 1
         return actor, node_id
 
     def _least_loaded_node(self, avoid: str) -> str | None:
