@@ -130,6 +130,13 @@ class PosePublic(BaseModel):
     match_score: float | None = None
     elapsed_s: float | None = None
     latency_s: float | None = Field(None, description="Receive-to-pose time of this scan (s).")
+    resumed: bool = Field(
+        False,
+        description=(
+            "The first pose after the session's engine was lost with its node and resumed from "
+            "its last checkpoint on another (backend ray); the session's status says resumed"
+        ),
+    )
     sensor_weights: dict[str, float | None] = Field(default_factory=dict)
     localizationScore: float | None = Field(  # noqa: N815 (VDA 5050's name)
         None,
@@ -265,7 +272,12 @@ class SessionPublic(BaseModel):
     id: str
     robot_id: str
     mode: str
-    status: str
+    status: str = Field(
+        description=(
+            "running; resumed once its engine was lost with its Ray node and runs again from "
+            "the last checkpoint on another (backend ray); stopped"
+        )
+    )
     created_at: float
     job_id: str | None = None
     laser: LaserSpecIn | None = None
@@ -286,6 +298,9 @@ class SessionPublic(BaseModel):
             "`localization` while a localization session's localizationScore has stayed below "
             "`localization.score_alarm` for `localization.score_alarm_s`."
         ),
+    )
+    node: str | None = Field(
+        None, description="The Ray node that holds the session's engine (backend ray; else null)."
     )
 
 
