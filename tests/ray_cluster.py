@@ -16,17 +16,16 @@ import contextlib
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import ray
-
-from tests.server_fixtures import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 RAY = str(Path(sys.executable).with_name("ray"))
@@ -68,11 +67,30 @@ def _node_env() -> dict[str, str]:
     return dict(os.environ, PYTHONPATH=path, RAY_USAGE_STATS_ENABLED="0", **HEALTH_CHECK, **NO_AUTH)
 
 
+def _distinct_free_ports(count: int, taken: Sequence[str] = ()) -> list[int]:
+    """``count`` free loopback ports, all different and none among ``taken``'s numbers.
+
+    The sockets stay bound until all are picked: two ``free_port()`` calls in a row may return
+    the same port, and ``ray start`` refuses two components on one port.
+    """
+    busy = {int(a) for a in taken if a.isdigit()}
+    with contextlib.ExitStack() as stack:
+        ports: list[int] = []
+        while len(ports) < count:
+            sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM))
+            sock.bind(("127.0.0.1", 0))
+            port = int(sock.getsockname()[1])
+            if port not in busy:
+                ports.append(port)
+        return ports
+
+
 def _start_node(arguments: list[str], env: dict[str, str]) -> int:
     """``ray start`` in a new session (process group); its group id once the node is up."""
+    agent, metrics = _distinct_free_ports(2, taken=arguments)
     command = [RAY, "start", "--num-cpus", "1", "--node-ip-address", "127.0.0.1",
-               "--disable-usage-stats", "--dashboard-agent-listen-port", str(free_port()),
-               "--metrics-export-port", str(free_port()), *arguments]  # fmt: skip
+               "--disable-usage-stats", "--dashboard-agent-listen-port", str(agent),
+               "--metrics-export-port", str(metrics), *arguments]  # fmt: skip
     process = subprocess.Popen(
         command, env=env, cwd=ROOT, start_new_session=True,
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
@@ -127,11 +145,11 @@ def ray_cluster(n_nodes: int = 2) -> Iterator[RayCluster]:
     saved_mode = os.environ.get("RAY_AUTH_MODE")
     os.environ.update(NO_AUTH)  # this process's drivers (ray.init) too
     env = _node_env()
-    port = free_port()
+    port, dashboard = _distinct_free_ports(2)
     cluster = RayCluster(f"127.0.0.1:{port}", temp_dir)
     try:
         head = ["--head", "--port", str(port), "--temp-dir", str(temp_dir),
-                "--include-dashboard", "false", "--dashboard-port", str(free_port()),
+                "--include-dashboard", "false", "--dashboard-port", str(dashboard),
                 ]  # fmt: skip
         cluster.groups.append(_start_node(head, env))
         for index in range(1, n_nodes):
