@@ -16,6 +16,7 @@ deterministic drive through a square room (odometry + scans) without the simulat
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import socket
 import threading
@@ -27,6 +28,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import uvicorn
+from websockets.sync.client import connect
 
 from server.app import create_app
 from server.sessions.warmup import room_ranges
@@ -129,3 +131,23 @@ def mapping_session(client, robot_id: str, n_scans: int) -> str:
     response = client.post(f"/api/v1/sessions/{session_id}/scans?wait=true", json=scans)
     assert response.status_code == 200 and None not in response.json()["poses"], response.text
     return session_id
+
+
+def drive_one_robot(server, n_scans: int, step_m: float = 0.06):
+    """One robot's scan replies over a real ingest socket, in order, and its live session.
+
+    Starts a mapping session for ``r1`` (``LASER``, ``FAST_CONFIG``, seed 5) and sends
+    :func:`simulated_drive`'s messages, waiting for each scan's reply.
+    """
+    with server.client() as client:
+        body = {"robot_id": "r1", "laser": LASER, "config": FAST_CONFIG, "seed": 5}
+        response = client.post("/api/v1/sessions", json=body)
+        assert response.status_code == 201, response.text
+        session_id = response.json()["id"]
+    replies = []
+    with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
+        for index, (kind, body) in enumerate(simulated_drive(n_scans, step_m=step_m)):
+            robot.send(json.dumps({"type": kind, "id": index, **body}))
+            if kind == "scan":
+                replies.append(json.loads(robot.recv(timeout=60)))
+    return replies, server.app.state.manager.get(session_id)

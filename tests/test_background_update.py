@@ -3,12 +3,10 @@ the filter ends bit for bit where ``add_scan`` leaves it, and only the tracked p
 
 from __future__ import annotations
 
-import json
 import os
 import threading
 
 import numpy as np
-from websockets.sync.client import connect
 
 from slamcore.engine.build import build_engine
 from slamcore.engine.config import EngineConfig
@@ -16,7 +14,10 @@ from slamcore.engine.protocol import feed
 from slamcore.engine.tilemap import TiledMapSet
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 from slamcore.types import LaserScan
-from tests.server_fixtures import FAST_CONFIG, LASER, running_server, simulated_drive
+from tests.server_fixtures import (
+    drive_one_robot,
+    running_server,
+)
 
 TRACKED_WHILE_RUNNING = 2  # scans the tests track while each update is held
 
@@ -160,18 +161,7 @@ def test_readers_do_not_wait_for_a_running_update_and_a_map_does():
 
 def _drive(server, n_scans: int):
     """One robot's replies over the ingest socket, its trajectory and its particles."""
-    with server.client() as client:
-        body = {"robot_id": "r1", "laser": LASER, "config": FAST_CONFIG, "seed": 5}
-        response = client.post("/api/v1/sessions", json=body)
-        assert response.status_code == 201, response.text
-        session_id = response.json()["id"]
-    replies = []
-    with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
-        for index, (kind, body) in enumerate(simulated_drive(n_scans, step_m=0.06)):
-            robot.send(json.dumps({"type": kind, "id": index, **body}))
-            if kind == "scan":
-                replies.append(json.loads(robot.recv(timeout=60)))
-    session = server.app.state.manager.get(session_id)
+    replies, session = drive_one_robot(server, n_scans)
     settings = server.app.state.settings
     wanted = settings.defer_filter_updates and settings.background_filter_updates
     assert session.background_updates == wanted, session.background_updates

@@ -3,17 +3,14 @@ the update runs before the next message, and the filter ends exactly where it wo
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
-from websockets.sync.client import connect
 
 from slamcore.engine.build import build_engine
 from slamcore.engine.config import EngineConfig
 from slamcore.engine.protocol import feed
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 from slamcore.types import LaserScan
-from tests.server_fixtures import FAST_CONFIG, LASER, running_server, simulated_drive
+from tests.server_fixtures import drive_one_robot, running_server
 
 
 def _engine_and_messages(seconds: float):
@@ -59,18 +56,7 @@ def test_deferred_updates_leave_the_filter_exactly_where_add_scan_does():
 
 def _drive_over_websocket(server, n_scans: int) -> tuple[list[dict], np.ndarray]:
     """One robot's replies over the ingest socket, in order, and its session's trajectory."""
-    with server.client() as client:
-        body = {"robot_id": "r1", "laser": LASER, "config": FAST_CONFIG, "seed": 5}
-        response = client.post("/api/v1/sessions", json=body)
-        assert response.status_code == 201, response.text
-        session_id = response.json()["id"]
-    replies = []
-    with connect(f"{server.ws_url}/api/v1/sessions/{session_id}/ingest") as robot:
-        for index, (kind, body) in enumerate(simulated_drive(n_scans, step_m=0.06)):
-            robot.send(json.dumps({"type": kind, "id": index, **body}))
-            if kind == "scan":
-                replies.append(json.loads(robot.recv(timeout=60)))
-    session = server.app.state.manager.get(session_id)
+    replies, session = drive_one_robot(server, n_scans)
     return replies, session.call(lambda engine: engine.trajectory()).result(60)
 
 
