@@ -455,6 +455,21 @@ class LocalizationConfig(BaseModel):
             "candidates, so that a filter only a little off finds the truth near its own cloud"
         ),
     )
+    relocalize_local_first: bool = Field(
+        True,
+        description=(
+            "kidnap detection: before a global restart, weigh relocalize_keep x "
+            "global_particles poses about the cloud (initial_sigma_*); when the best of them "
+            "has fewer than relocalize_local_through_wall of the beams through mapped walls, "
+            "the filter starts again about it (a drift in clutter, not a kidnapping)"
+        ),
+    )
+    relocalize_local_through_wall: float = Field(
+        0.15,
+        ge=0,
+        le=1,
+        description="kidnap detection: the local fix's largest fraction of beams through walls",
+    )
     lost_through_wall: float = Field(
         0.5,
         ge=0,
@@ -474,6 +489,16 @@ class LocalizationConfig(BaseModel):
         description=(
             "leave out beams that end short of the map's wall by more than this, seen from the "
             "predicted pose (unmapped objects: the beam model's short readings), m; 0 = off"
+        ),
+    )
+    min_mapped_fraction: float = Field(
+        0.25,
+        ge=0,
+        le=1,
+        description=(
+            "when fewer than this fraction of an update's beams are left after the short "
+            "readings (unmapped objects hide the map), the update only predicts: the odometry "
+            "carries the belief, no weighing, resampling or distance fit"
         ),
     )
     refine_iterations: int = Field(

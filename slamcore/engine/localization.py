@@ -59,6 +59,8 @@ TILE_SIZE = 64
 FREE_THRESHOLD = 0.25
 """Cells with an occupancy probability below this are free (global sampling)."""
 OCCUPIED_THRESHOLD = 0.65
+LOCAL_FIX_RANKED = 64
+"""The local fix ranks this many of its likeliest poses again by their beams through walls."""
 """Cells above this are walls in the distance transform (map_server's occupied_thresh)."""
 
 
@@ -107,6 +109,7 @@ class MonteCarloLocalizer(IntakeInput):
         )
         self.position_initialized = False
         self.n_relocalizations = 0
+        self.n_local_fixes = 0  # drifted filters set right nearby (no global restart)
         self._updates_since_resample = 0
         self._lost_updates = 0  # filter updates in a row with the score below lost_score
         self._through_updates = 0  # ... with the beams through walls above lost_through_wall
@@ -206,16 +209,20 @@ class MonteCarloLocalizer(IntakeInput):
         beams = subsample(points, cfg.max_beams)
         predicted = compose(self._pose_at_update, between(self._update_odom, odom))
         agreement = self._hit_fraction(predicted, beams)  # all beams: what rejection hides
-        n_short = 0
-        if cfg.short_reading_margin > 0 and self.position_initialized:
-            beams, n_short = self._drop_short(predicted, beams)
-        log_likelihood, skipped = self.weigh(self.poses, beams, range_max)
+        beams, n_short, hidden = self._mapped_beams(predicted, beams)
+        if hidden:
+            # unmapped objects hide the map: the few beams left let clutter that happens to
+            # end on a wall turn the belief, so the odometry alone carries it through
+            log_likelihood, skipped = np.zeros(self.poses.shape[0]), 0
+            diagnostics["map_hidden"] = True
+        else:
+            log_likelihood, skipped = self.weigh(self.poses, beams, range_max)
         beam_likelihood = float(np.mean(np.exp(log_likelihood / max(beams.shape[0], 1))))
         # augmented MCL (PR Table 8.3) on the particles' average per-beam likelihood of the
         # kept beams (AMCL's w_avg, the beam count taken out): the short-reading rejection
         # keeps unmapped objects out of it; on the fraction of all beams near a wall instead,
         # a ward full of beds injected random poses that won
-        random_fraction = self.averages.update(beam_likelihood)
+        random_fraction = 0.0 if hidden else self.averages.update(beam_likelihood)
         self.log_weights = self.log_weights + log_likelihood / cfg.likelihood_gain
         self.log_weights -= self.log_weights.max()
         self.step += 1
@@ -226,7 +233,7 @@ class MonteCarloLocalizer(IntakeInput):
         n_eff = n_effective(normalize_log_weights(self.log_weights))
         # while the belief is still spread (global localization), resample only when N_eff
         # says so: every resampling step loses the minority hypotheses' particles
-        resampled = (
+        resampled = not hidden and (
             self.poses.shape[0] > cfg.max_particles
             or (self.position_initialized and self._updates_since_resample >= cfg.resample_interval)
             or n_eff < cfg.resample_threshold * self.poses.shape[0]
@@ -246,12 +253,14 @@ class MonteCarloLocalizer(IntakeInput):
         )
         self._update_odom = odom
         self._force_update = False
-        self._pose_at_update = self._refine(self._cluster_mean(), points, diagnostics)
+        mean = self._cluster_mean()
+        self._pose_at_update = mean if hidden else self._refine(mean, points, diagnostics)
         self._pose = self._pose_at_update.copy()
         self._beams = beams
         self._through = self._through_wall_fraction(self._pose, beams)
         diagnostics["through_wall"] = self._through
-        self._watch_lost(beams, diagnostics)
+        if not hidden:  # a few beams' fractions say nothing
+            self._watch_lost(beams, points, range_max, diagnostics)
 
     def _resample(self, random_fraction: float) -> int:
         """KLD-sized draw by weight, ``random_fraction`` of it replaced by free-space poses."""
@@ -266,11 +275,12 @@ class MonteCarloLocalizer(IntakeInput):
         self.n_resamples += 1
         return injected
 
-    def _watch_lost(self, beams: np.ndarray, diagnostics: dict) -> None:
+    def _watch_lost(self, beams: np.ndarray, points, range_max: float, diagnostics: dict) -> None:
         """Kidnap detection: an initialized filter whose score stays below ``lost_score`` for
         ``relocalize_after`` updates, or whose reported pose has more than ``lost_through_wall``
         of the beams crossing a mapped wall for ``relocalize_through_wall_after`` updates,
-        restarts global localization; a spreading-out filter becomes initialized once its
+        restarts global localization, unless a pose nearby explains the scan (the local fix,
+        tried at each such update); a spreading-out filter becomes initialized once its
         particles are tight."""
         cfg = self.config
         spread = self._spread
@@ -281,21 +291,68 @@ class MonteCarloLocalizer(IntakeInput):
         score = localization_score(match, spread, cfg.score_spread_xy)
         # only a tight cloud counts: one still spread about a given initial pose is converging
         tight = spread <= cfg.initialized_spread_xy
-        self._lost_updates = self._lost_updates + 1 if score < cfg.lost_score and tight else 0
+        lost = score < cfg.lost_score and tight
         # unmapped objects only shorten beams; a look-alike place that keeps most beams on
         # walls (the score stays up) still puts many of them through the map's walls
         through = self._through > cfg.lost_through_wall and tight
+        self._lost_updates = self._lost_updates + 1 if lost else 0
         self._through_updates = self._through_updates + 1 if through else 0
-        if (cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after) or (
-            cfg.relocalize_through_wall_after
-            and self._through_updates >= cfg.relocalize_through_wall_after
-        ):
-            diagnostics["relocalized"] = (
-                "score"
-                if cfg.relocalize_after and self._lost_updates >= cfg.relocalize_after
-                else "through_wall"
-            )
+        by_score = bool(cfg.relocalize_after) and self._lost_updates >= cfg.relocalize_after
+        by_wall = bool(cfg.relocalize_through_wall_after) and (
+            self._through_updates >= cfg.relocalize_through_wall_after
+        )
+        if not (by_score or by_wall or (through and cfg.relocalize_through_wall_after)):
+            return
+        # a filter that drifted (clutter hides the walls, the heading creeps) is fixed nearby;
+        # a global restart among unmapped objects lands on look-alikes
+        local = self._local_fix(points, range_max) if cfg.relocalize_local_first else None
+        if local is not None:
+            diagnostics["local_fix"] = True
+            self._reinitialize_near(local)
+        elif by_score or by_wall:
+            diagnostics["relocalized"] = "score" if by_score else "through_wall"
             self._relocalize()
+
+    def _local_fix(self, points: np.ndarray, range_max: float) -> np.ndarray | None:
+        """A pose near the cloud that explains the scan ``points`` (base frame), or None.
+
+        ``relocalize_keep`` x ``global_particles`` poses drawn from the particles by weight and
+        spread by the initial pose's sigmas are weighed by ``max_beams`` of all the beams (the
+        short-reading rejection at a wrong pose drops the beams that would correct it). The
+        likelihood field cannot see a beam pass through a wall, and unmapped objects give a
+        pose slid along a corridor more likelihood than the truth, so the best
+        ``LOCAL_FIX_RANKED`` are ranked again by their beams through walls; the one with the
+        fewest, fitted to the distance field, is the answer when fewer than
+        ``relocalize_local_through_wall`` of its kept beams cross a wall. A kidnapped robot's
+        scan has no such pose within a metre of the wrong belief."""
+        cfg = self.config
+        count = max(int(round(cfg.relocalize_keep * cfg.global_particles)), 1)
+        candidates = self._spread_cloud(count)
+        beams = subsample(points, cfg.max_beams)
+        log_likelihood = self.log_likelihood(candidates, beams, range_max)
+        ranked = np.argsort(-log_likelihood)[:LOCAL_FIX_RANKED]
+        through = np.array([self._kept_through_wall(candidates[i], beams) for i in ranked])
+        best = candidates[ranked[int(np.argmin(through))]]  # argmin: the likeliest of ties
+        fitted = self._refine(best, points, {})
+        for pose in (fitted, best):  # the fit can slide back along a corridor
+            if self._kept_through_wall(pose, beams) < cfg.relocalize_local_through_wall:
+                return pose
+        return None
+
+    def _kept_through_wall(self, pose: np.ndarray, beams: np.ndarray) -> float:
+        """Fraction of ``beams`` not short at ``pose`` that cross a mapped wall."""
+        kept, _ = self._drop_short(pose, beams)
+        return self._through_wall_fraction(pose, kept)
+
+    def _reinitialize_near(self, pose: np.ndarray) -> None:
+        """Particles about ``pose`` as for a new initial pose, the filter still initialized."""
+        cfg = self.config
+        sigmas = np.array([cfg.initial_sigma_xy, cfg.initial_sigma_xy, cfg.initial_sigma_theta])
+        odom = self._update_odom
+        self.set_initial_pose(Pose2D(*pose), np.diag(np.square(0.5 * sigmas)))
+        self._update_odom = odom
+        self._force_update = False
+        self.n_local_fixes += 1
 
     def _relocalize(self) -> None:
         """Restart global localization, the current belief kept in the candidates.
@@ -306,13 +363,8 @@ class MonteCarloLocalizer(IntakeInput):
         was only a little off in a ward full of unmapped objects finds the truth near its own
         cloud, a kidnapped one among the candidates."""
         cfg = self.config
-        weights = normalize_log_weights(self.log_weights)
         count = int(round(cfg.relocalize_keep * cfg.global_particles))
-        kept = self.poses[self.rng.choice(self.poses.shape[0], size=count, p=weights)]
-        # spread as a new initial pose: a filter a little off needs particles near the truth
-        noise = self.rng.normal(size=(count, 3))
-        kept = kept + noise * [cfg.initial_sigma_xy, cfg.initial_sigma_xy, cfg.initial_sigma_theta]
-        kept[:, 2] = wrap_angles(kept[:, 2])
+        kept = self._spread_cloud(count)
         odom = self._update_odom
         self.start_global_localization()
         if count:
@@ -320,6 +372,17 @@ class MonteCarloLocalizer(IntakeInput):
             self.log_weights = np.zeros(self.poses.shape[0])
         self._update_odom = odom
         self.n_relocalizations += 1
+
+    def _spread_cloud(self, count: int) -> np.ndarray:
+        """``count`` poses (count, 3) drawn from the particles by weight and spread by the
+        initial pose's sigmas: a filter a little off needs particles near the truth."""
+        cfg = self.config
+        weights = normalize_log_weights(self.log_weights)
+        kept = self.poses[self.rng.choice(self.poses.shape[0], size=count, p=weights)]
+        noise = self.rng.normal(size=(count, 3))
+        kept = kept + noise * [cfg.initial_sigma_xy, cfg.initial_sigma_xy, cfg.initial_sigma_theta]
+        kept[:, 2] = wrap_angles(kept[:, 2])
+        return kept
 
     def _refine(self, pose: np.ndarray, points: np.ndarray, diagnostics: dict) -> np.ndarray:
         """``pose`` fitted to the map by Gauss-Newton on the distance field (an initialized
@@ -343,9 +406,18 @@ class MonteCarloLocalizer(IntakeInput):
         diagnostics["refined"] = bool(accepted)
         return refined if accepted else pose
 
+    def _mapped_beams(self, pose: np.ndarray, beams: np.ndarray) -> tuple[np.ndarray, int, bool]:
+        """``(beams less the short readings at pose, their count, hidden)``: hidden when fewer
+        than ``min_mapped_fraction`` of the beams are left (an initialized filter only)."""
+        cfg = self.config
+        if cfg.short_reading_margin <= 0 or not self.position_initialized:
+            return beams, 0, False
+        kept, n_short = self._drop_short(pose, beams)
+        return kept, n_short, kept.shape[0] < cfg.min_mapped_fraction * beams.shape[0]
+
     def _drop_short(self, pose: np.ndarray, beams: np.ndarray) -> tuple[np.ndarray, int]:
         """``beams`` less those ending short of the map's wall seen from ``pose``, and their
-        count; all of them when more than ``beam_skip_error_threshold`` look short."""
+        count (the kept set may be empty)."""
         cfg = self.config
         mount = self.laser.mount if self.laser is not None else None
         sensor = np.array([0.0, 0.0] if mount is None else [mount.x, mount.y])
@@ -354,8 +426,6 @@ class MonteCarloLocalizer(IntakeInput):
         resolution, margin = self.grid.resolution, cfg.short_reading_margin
         count = kernels.short_beams(in_grid[0], sensor, beams, self.distance, resolution, margin,
                                     short)  # fmt: skip
-        if count > cfg.beam_skip_error_threshold * beams.shape[0]:
-            return beams, 0
         return np.ascontiguousarray(beams[~short]), int(count)
 
     def weigh(self, poses: np.ndarray, points: np.ndarray, range_max: float):
@@ -480,6 +550,7 @@ class MonteCarloLocalizer(IntakeInput):
             localization_alarm=low
             and scan.timestamp - self._low_since >= self.config.score_alarm_s,
             relocalizations=self.n_relocalizations,
+            local_fixes=self.n_local_fixes,
         )
         return self.intake.estimate(
             scan,
@@ -574,6 +645,7 @@ class MonteCarloLocalizer(IntakeInput):
                 "spread": self._spread,
                 "through_wall": self._through,
                 "through_updates": self._through_updates,
+                "local_fixes": self.n_local_fixes,
             },
             "scores": self.scores(),
         }
@@ -604,6 +676,7 @@ class MonteCarloLocalizer(IntakeInput):
             self._spread = float(recovery["spread"])
             self._through = float(recovery.get("through_wall", 0.0))
             self._through_updates = int(recovery.get("through_updates", 0))
+            self.n_local_fixes = int(recovery.get("local_fixes", 0))
             self._scores = np.asarray(state["scores"]).tolist()
         else:
             self.position_initialized = True
