@@ -464,6 +464,16 @@ class LocalizationConfig(BaseModel):
             "the filter starts again about it (a drift in clutter, not a kidnapping)"
         ),
     )
+    relocalize_local_gradual: float = Field(
+        0.1,
+        ge=0,
+        le=1,
+        description=(
+            "kidnap detection: a through-wall streak tries the local fix only when one of the "
+            "3 updates before it had more than this fraction of the beams through walls (a "
+            "drift creeps up, a kidnapping is sudden)"
+        ),
+    )
     relocalize_local_through_wall: float = Field(
         0.15,
         ge=0,

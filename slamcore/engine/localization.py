@@ -59,6 +59,10 @@ TILE_SIZE = 64
 FREE_THRESHOLD = 0.25
 """Cells with an occupancy probability below this are free (global sampling)."""
 OCCUPIED_THRESHOLD = 0.65
+HIDDEN_LOST_FACTOR = 2
+"""Updates in a row with the map hidden count as lost after this times relocalize_after."""
+LOCAL_FIX_HISTORY = 3
+"""A through-wall streak crept up when one of this many updates before it had some."""
 LOCAL_FIX_RANKED = 64
 """The local fix ranks this many of its likeliest poses again by their beams through walls."""
 """Cells above this are walls in the distance transform (map_server's occupied_thresh)."""
@@ -162,7 +166,9 @@ class MonteCarloLocalizer(IntakeInput):
         self._update_odom = self._last_odom  # the pose holds now: motion counts from here
         self._force_update = True
         self._updates_since_resample = 0
-        self._lost_updates = self._through_updates = 0
+        self._lost_updates = self._through_updates = self._hidden_updates = 0
+        self._recent_through: list[float] = []  # the last updates' through-wall fractions
+        self._gradual = False  # whether the through-wall streak crept up (a drift)
         self.averages.reset()
         self._spread = spread_xy(self.poses, normalize_log_weights(self.log_weights))
 
@@ -259,8 +265,7 @@ class MonteCarloLocalizer(IntakeInput):
         self._beams = beams
         self._through = self._through_wall_fraction(self._pose, beams)
         diagnostics["through_wall"] = self._through
-        if not hidden:  # a few beams' fractions say nothing
-            self._watch_lost(beams, points, range_max, diagnostics)
+        self._watch_lost(beams, points, range_max, hidden, diagnostics)
 
     def _resample(self, random_fraction: float) -> int:
         """KLD-sized draw by weight, ``random_fraction`` of it replaced by free-space poses."""
@@ -275,13 +280,14 @@ class MonteCarloLocalizer(IntakeInput):
         self.n_resamples += 1
         return injected
 
-    def _watch_lost(self, beams: np.ndarray, points, range_max: float, diagnostics: dict) -> None:
+    def _watch_lost(self, beams, points, range_max: float, hidden: bool, diagnostics) -> None:
         """Kidnap detection: an initialized filter whose score stays below ``lost_score`` for
         ``relocalize_after`` updates, or whose reported pose has more than ``lost_through_wall``
         of the beams crossing a mapped wall for ``relocalize_through_wall_after`` updates,
         restarts global localization, unless a pose nearby explains the scan (the local fix,
-        tried at each such update); a spreading-out filter becomes initialized once its
-        particles are tight."""
+        tried at each such update); updates where unmapped objects hide the map (``hidden``)
+        count only after ``HIDDEN_LOST_FACTOR`` x ``relocalize_after`` of them in a row. A
+        spreading-out filter becomes initialized once its particles are tight."""
         cfg = self.config
         spread = self._spread
         if not self.position_initialized:
@@ -291,12 +297,21 @@ class MonteCarloLocalizer(IntakeInput):
         score = localization_score(match, spread, cfg.score_spread_xy)
         # only a tight cloud counts: one still spread about a given initial pose is converging
         tight = spread <= cfg.initialized_spread_xy
-        lost = score < cfg.lost_score and tight
+        # a wrong pose can make every beam look short: a long hidden stretch counts as lost
+        self._hidden_updates = self._hidden_updates + 1 if hidden else 0
+        long_hidden = self._hidden_updates > HIDDEN_LOST_FACTOR * cfg.relocalize_after
+        lost = (long_hidden or (score < cfg.lost_score and not hidden)) and tight
         # unmapped objects only shorten beams; a look-alike place that keeps most beams on
-        # walls (the score stays up) still puts many of them through the map's walls
-        through = self._through > cfg.lost_through_wall and tight
+        # walls (the score stays up) still puts many of them through the map's walls (a few
+        # beams' fraction says nothing)
+        through = self._through > cfg.lost_through_wall and tight and not hidden
         self._lost_updates = self._lost_updates + 1 if lost else 0
+        if through and self._through_updates == 0:
+            # a kidnapping is sudden (the updates before matched); a drift in clutter creeps
+            self._gradual = max(self._recent_through, default=0.0) >= cfg.relocalize_local_gradual
         self._through_updates = self._through_updates + 1 if through else 0
+        if not hidden:
+            self._recent_through = [*self._recent_through, self._through][-LOCAL_FIX_HISTORY:]
         by_score = bool(cfg.relocalize_after) and self._lost_updates >= cfg.relocalize_after
         by_wall = bool(cfg.relocalize_through_wall_after) and (
             self._through_updates >= cfg.relocalize_through_wall_after
@@ -305,7 +320,9 @@ class MonteCarloLocalizer(IntakeInput):
             return
         # a filter that drifted (clutter hides the walls, the heading creeps) is fixed nearby;
         # a global restart among unmapped objects lands on look-alikes
-        local = self._local_fix(points, range_max) if cfg.relocalize_local_first else None
+        local = None
+        if cfg.relocalize_local_first and (by_score or self._gradual):
+            local = self._local_fix(points, range_max)
         if local is not None:
             diagnostics["local_fix"] = True
             self._reinitialize_near(local)
