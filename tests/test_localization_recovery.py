@@ -1,4 +1,5 @@
-"""Issue 14: global starts from many candidates, kidnap detection on beams through walls."""
+"""Issue 14: global starts from many candidates, kidnap detection on beams through walls, the
+local fix of a drifted filter and prediction only where unmapped objects hide the map."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from slamcore.engine import build_localizer
 from slamcore.engine._localization_kernels import through_wall_beams
 from slamcore.engine.localization import LocalizationConfig, distance_field
 from slamcore.engine.protocol import feed
+from slamcore.geometry import inverse, transform_points
 from slamcore.grid import OccupancyGrid
 from slamcore.sim import LIDAR_PRESETS, Simulator, TravelMeter, make_world
 from slamcore.types import Pose2D
@@ -109,6 +111,47 @@ def test_relocalization_keeps_the_current_cloud_among_the_candidates():
     near = np.hypot(*(poses[1000:, :2] - centre).T)
     assert np.median(near) < 1.5 * config.initial_sigma_xy + 0.2 and near.max() < 5.0
     assert np.median(np.hypot(*(poses[:1000, :2] - centre).T)) > 5.0
+
+
+def test_the_local_fix_sets_a_drifted_cloud_right_and_refuses_a_kidnapped_one():
+    world = make_world("office", seed=0)
+    sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=5)
+    start = Pose2D(*world.start_pose())
+    localizer = build_localizer(world.to_occupancy_grid(), LocalizationConfig(**NO_SLIP),
+                                sim.laser_spec, 3, initial_pose=start)  # fmt: skip
+    last = _scans(localizer, sim, 150)[-1]
+    truth = np.array([last.x, last.y, last.theta])  # tracking: within a few cm of the truth
+    points = transform_points(inverse(truth), localizer.last_scan_world())
+    tracked = localizer.poses.copy()
+    # a drift as clutter makes it: 0.36 m and 5 degrees off
+    localizer.poses = tracked + np.array([0.3, -0.2, 0.09])
+    fixed = localizer._local_fix(points, 25.0)
+    assert fixed is not None
+    assert np.hypot(*(fixed[:2] - truth[:2])) < 0.1 and abs(fixed[2] - truth[2]) < 0.035
+    # a kidnapping: the cloud 10 m or more away; nothing nearby explains the scan
+    target = next(p for p in localizer.free_space.sample(500, np.random.default_rng(0))
+                  if np.hypot(*(p[:2] - truth[:2])) >= 10.0)  # fmt: skip
+    localizer.poses = tracked + np.array([*(target[:2] - truth[:2]), 0.0])
+    assert localizer._local_fix(points, 25.0) is None
+
+
+def test_an_update_whose_beams_all_end_short_of_the_map_only_predicts():
+    laser = Simulator(make_world("office", seed=0), lidar=LIDAR_PRESETS["tim781"]).laser_spec
+    localizer = build_localizer(_room(), LocalizationConfig(**NO_SLIP), laser, 0,
+                                initial_pose=Pose2D(4.05, 4.05, 0.0))  # fmt: skip
+    angles = np.linspace(-np.pi, np.pi, 60, endpoint=False)
+    ring = np.column_stack((np.cos(angles), np.sin(angles)))
+    pose = np.array([4.05, 4.05, 0.0])
+    # the walls 4 m away all round; beds and people 1 m away hide them
+    kept, n_short, hidden = localizer._mapped_beams(pose, 1.0 * ring)
+    assert hidden and n_short == 60 and kept.shape[0] == 0
+    on_walls = ring / np.abs(ring).max(axis=1, keepdims=True) * 3.95
+    kept, n_short, hidden = localizer._mapped_beams(pose, on_walls)
+    assert not hidden and n_short == 0 and kept.shape[0] == 60
+    # a quarter of the walls seen is enough to weigh by
+    mixed = np.where(np.arange(60)[:, None] < 15, on_walls, 1.0 * ring)
+    assert not localizer._mapped_beams(pose, mixed)[2]
+    assert localizer._mapped_beams(pose, mixed[1:])[2]
 
 
 # --- helpers ---------------------------------------------------------------------------------

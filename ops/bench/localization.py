@@ -4,7 +4,8 @@ Usage::
 
     NUMBA_CACHE_DIR=.venv/numba-cache .venv/bin/python ops/bench/localization.py \
         [--cases tracking tracking_no_slip clutter global kidnap] [--seed 1] [--starts 20] \
-        [--kidnaps 30] [--world-seeds 20 21 22] [--max-scans N] [--clutter 120]
+        [--kidnaps 30] [--world-seeds 20 21 22] [--max-scans N] [--clutter 120] \
+        [--config '{"fusion": {"icp": {"source_points": 500}}}']
 
 The simulator drives a world's route (calibrated-robot odometry error, TiM781 LiDAR, 811
 beams); the localizer gets odometry, IMU and scans as a robot would send them, on the world's
@@ -32,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import time
 
@@ -77,14 +79,14 @@ def _unexplained(grid, distance, event, laser) -> float:
     return float(np.mean(d > 0.15))
 
 
-def tracking(case: str, seed: int, max_scans: int | None, clutter: int) -> dict:
+def tracking(case: str, seed: int, max_scans: int | None, clutter: int, overrides=None) -> dict:
     """One drive of the hospital route from an offset initial pose."""
     world = make_world("hospital", seed=0)
     sim_world = add_clutter(world, clutter, seed) if case == "clutter" else world
     sim = Simulator(sim_world, lidar=LIDAR_PRESETS["tim781"], seed=seed)
-    config = LocalizationConfig()
+    config = LocalizationConfig(**(overrides or {}))
     if case == "tracking_no_slip":
-        config = LocalizationConfig(fusion={"slip": {"enabled": False}})
+        config.fusion.slip.enabled = False
     x, y, theta = world.start_pose()
     initial = Pose2D(x + 0.3 * math.cos(1.0), y + 0.3 * math.sin(1.0), theta + 0.1745)
     grid = world.to_occupancy_grid()
@@ -125,6 +127,7 @@ def tracking(case: str, seed: int, max_scans: int | None, clutter: int) -> dict:
         "particles_max": int(counts.max()),
         "unexplained": float(np.mean(unexplained)) if unexplained else 0.0,
         "relocalizations": localizer.n_relocalizations,
+        "local_fixes": localizer.n_local_fixes,
     }
 
 
@@ -297,9 +300,12 @@ def main() -> None:
     parser.add_argument("--kidnaps", type=int, default=30)
     parser.add_argument("--world-seeds", type=int, nargs="+", default=[20])
     parser.add_argument("--kidnap-worlds", nargs="+", default=["hospital"])
+    parser.add_argument("--config", default="{}", help="LocalizationConfig overrides (JSON), "
+                        "tracking cases only")  # fmt: skip
     args = parser.parse_args()  # fmt: skip
+    overrides = json.loads(args.config)
     tracked = [
-        tracking(case, seed, args.max_scans, args.clutter)
+        tracking(case, seed, args.max_scans, args.clutter, overrides)
         for case in args.cases
         if case in ("tracking", "tracking_no_slip", "clutter")
         for seed in (args.tracking_seeds or [args.seed])
@@ -308,8 +314,8 @@ def main() -> None:
         print("| case | seed | scans | driven m | beams unexplained | RMSE / max m from 2 m "
               "| converged after m | RMSE / max m after | heading RMSE deg | score > 0.8 "
               "| score p5 | particles mean / max | scan p50 / p99 ms "
-              "| update p99 ms | scan CPU p99 ms | relocalizations |")  # fmt: skip
-        print("| --- " * 16 + "|")
+              "| update p99 ms | scan CPU p99 ms | relocalizations | local fixes |")  # fmt: skip
+        print("| --- " * 17 + "|")
         for r in tracked:
             print(f"| {r['case']} | {r['seed']} | {r['scans']} | {r['driven_m']:.0f} "
                   f"| {r['unexplained']:.2f} | {r['rmse_all_m']:.3f} / {r['max_all_m']:.3f} "
@@ -318,7 +324,7 @@ def main() -> None:
                   f"| {r['score_p5']:.2f} | {r['particles_mean']:.0f} / {r['particles_max']} "
                   f"| {r['scan_p50_ms']:.2f} / {r['scan_p99_ms']:.2f} "
                   f"| {r['update_p99_ms']:.2f} | {r['cpu_p99_ms']:.2f} "
-                  f"| {r['relocalizations']} |", flush=True)  # fmt: skip
+                  f"| {r['relocalizations']} | {r['local_fixes']} |", flush=True)  # fmt: skip
     if "global" in args.cases:
         print("\n| world | starts | success (0.2 m, 5 deg at 5-6 m) | converged after (median) m |")
         print("| --- | --- | --- | --- |")
