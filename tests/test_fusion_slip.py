@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from test_fusion_helpers import drive, make_laser, scan_at
 
+from slamcore.engine.config import SLIP_CHECK_POINTS, LocalizationConfig
 from slamcore.fusion import FusionConfig, make_frontend
 from slamcore.fusion.config import AdaptiveWeightsConfig, SlipConfig
 from slamcore.fusion.weights import AdaptiveWeights
@@ -17,9 +18,10 @@ from slamcore.types import ImuSample, LaserScan, Odometry
 LASER = make_laser(540)
 
 
-def _run(mode, slip_window=(5.0, 7.0), spin=1.8, correct=True, blind=None, saturate=None):
+def _run(mode, slip_window=(5.0, 7.0), spin=1.8, correct=True, blind=None, saturate=None,
+         config=None):  # fmt: skip
     """Drive along the ward at 0.5 m/s; wheels over-report by ``spin`` inside the window."""
-    config = FusionConfig(mode=mode, slip=SlipConfig(correct_with_icp=correct))
+    config = config or FusionConfig(mode=mode, slip=SlipConfig(correct_with_icp=correct))
     front = make_frontend(config, LASER)
     times, poses, v, w = drive(12.0, 100.0, lambda t: 0.5, lambda t: 0.02, start=(-4.0, -2.2, 0.0))
     rng = np.random.default_rng(0)
@@ -130,3 +132,13 @@ def test_adaptive_weight_follows_the_documented_curve_and_floor() -> None:
     disabled = AdaptiveWeights(AdaptiveWeightsConfig(enabled=False))
     disabled.observe("odometry", 0.0, 100.0)
     assert disabled.weight("odometry") == 1.0
+
+
+def test_the_localizers_cheaper_slip_check_flags_the_same_slip() -> None:
+    config = LocalizationConfig(fusion={"slip": {"correct_with_icp": False}}).fusion
+    assert config.icp.source_points == SLIP_CHECK_POINTS < FusionConfig().icp.source_points
+    _, log = _run("raw", config=config)
+    inside = [slip for t, slip, *_ in log if 5.1 < t < 7.0]
+    outside = [slip for t, slip, *_ in log if t < 4.9 or t > 7.2]
+    assert np.mean(inside) > 0.9
+    assert not any(outside)

@@ -333,6 +333,12 @@ class VariantsConfig(_Section):
         return not self.apso.enabled and not self.apso.at_resampling and self.degradation == "off"
 
 
+SLIP_CHECK_POINTS = 150
+"""ICP source points of the localizer's slip check (the mapping default: 500). The map, not the
+scan-to-scan ICP, holds the localizer's pose, and the check only flags and bridges wheel slip;
+with fewer points its ICP costs a third (docs/benchmarks.md, issue 14, per-scan time)."""
+
+
 class LocalizationConfig(BaseModel):
     """Monte Carlo localization on a fixed map; AMCL's parameter names in brackets."""
 
@@ -616,7 +622,25 @@ class LocalizationConfig(BaseModel):
     )
     cluster_angle: float = Field(0.5, gt=0, description="... and at most this far in heading, rad")
     motion: MotionConfig = Field(default_factory=MotionConfig)
-    fusion: FusionConfig = Field(default_factory=FusionConfig)
+    fusion: FusionConfig = Field(
+        default_factory=lambda: FusionConfig(icp={"source_points": SLIP_CHECK_POINTS}),
+        description=(
+            "the front-end; its ICP slip check samples SLIP_CHECK_POINTS source points here "
+            "unless fusion.icp.source_points says otherwise (the mapping default is 500)"
+        ),
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _slip_check_points(cls, data: Any) -> Any:
+        """A ``fusion`` given without ``icp.source_points`` keeps the localization's default."""
+        if isinstance(data, dict) and isinstance(data.get("fusion"), dict):
+            fusion = dict(data["fusion"])
+            icp = fusion.get("icp")
+            if icp is None or isinstance(icp, dict):
+                fusion["icp"] = {"source_points": SLIP_CHECK_POINTS} | dict(icp or {})
+                data = data | {"fusion": fusion}
+        return data
 
     @model_validator(mode="after")
     def _particle_bounds(self) -> LocalizationConfig:
