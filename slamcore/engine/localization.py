@@ -263,7 +263,10 @@ class MonteCarloLocalizer(IntakeInput):
         self._pose_at_update = mean if hidden else self._refine(mean, points, diagnostics)
         self._pose = self._pose_at_update.copy()
         self._beams = beams
-        self._through = self._through_wall_fraction(self._pose, beams)
+        # a short beam never crosses a wall, so where the map is hidden the fraction of all the
+        # beams still means something (that of the few kept ones does not)
+        seen = subsample(points, cfg.max_beams) if hidden else beams
+        self._through = self._through_wall_fraction(self._pose, seen)
         diagnostics["through_wall"] = self._through
         self._watch_lost(beams, points, range_max, hidden, diagnostics)
 
@@ -302,9 +305,8 @@ class MonteCarloLocalizer(IntakeInput):
         long_hidden = self._hidden_updates > HIDDEN_LOST_FACTOR * cfg.relocalize_after
         lost = (long_hidden or (score < cfg.lost_score and not hidden)) and tight
         # unmapped objects only shorten beams; a look-alike place that keeps most beams on
-        # walls (the score stays up) still puts many of them through the map's walls (a few
-        # beams' fraction says nothing)
-        through = self._through > cfg.lost_through_wall and tight and not hidden
+        # walls (the score stays up) still puts many of them through the map's walls
+        through = self._through > cfg.lost_through_wall and tight
         self._lost_updates = self._lost_updates + 1 if lost else 0
         if through and self._through_updates == 0:
             # a kidnapping is sudden (the updates before matched); a drift in clutter creeps
