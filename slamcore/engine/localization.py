@@ -59,13 +59,13 @@ TILE_SIZE = 64
 FREE_THRESHOLD = 0.25
 """Cells with an occupancy probability below this are free (global sampling)."""
 OCCUPIED_THRESHOLD = 0.65
+"""Cells above this are walls in the distance transform (map_server's occupied_thresh)."""
 HIDDEN_LOST_FACTOR = 2
 """Updates in a row with the map hidden count as lost after this times relocalize_after."""
 LOCAL_FIX_HISTORY = 3
 """A through-wall streak crept up when one of this many updates before it had some."""
 LOCAL_FIX_RANKED = 64
 """The local fix ranks this many of its likeliest poses again by their beams through walls."""
-"""Cells above this are walls in the distance transform (map_server's occupied_thresh)."""
 
 
 class MonteCarloLocalizer(IntakeInput):
@@ -665,6 +665,9 @@ class MonteCarloLocalizer(IntakeInput):
                 "through_wall": self._through,
                 "through_updates": self._through_updates,
                 "local_fixes": self.n_local_fixes,
+                "hidden_updates": self._hidden_updates,
+                "recent_through": list(self._recent_through),
+                "gradual": self._gradual,
             },
             "scores": self.scores(),
         }
@@ -696,6 +699,9 @@ class MonteCarloLocalizer(IntakeInput):
             self._through = float(recovery.get("through_wall", 0.0))
             self._through_updates = int(recovery.get("through_updates", 0))
             self.n_local_fixes = int(recovery.get("local_fixes", 0))
+            self._hidden_updates = int(recovery.get("hidden_updates", 0))
+            self._recent_through = [float(v) for v in recovery.get("recent_through", [])]
+            self._gradual = bool(recovery.get("gradual", False))
             self._scores = np.asarray(state["scores"]).tolist()
         else:
             self.position_initialized = True
