@@ -9,7 +9,11 @@ import math
 import numpy as np
 
 from slamcore.engine import build_localizer
-from slamcore.engine._localization_kernels import through_wall_beams
+from slamcore.engine._localization_kernels import (
+    kept_through_wall_fractions,
+    short_beams,
+    through_wall_beams,
+)
 from slamcore.engine.localization import LocalizationConfig, distance_field
 from slamcore.engine.protocol import feed
 from slamcore.geometry import inverse, transform_points
@@ -39,6 +43,24 @@ def test_through_wall_beams_counts_only_rays_that_cross_a_mapped_wall():
     behind = np.array([[-3.5, 0.0]])
     assert through_wall_beams(pose, np.zeros(2), behind, distance, 0.1, 0.3) == 0
     assert through_wall_beams(pose, np.array([-4.5, 0.0]), behind, distance, 0.1, 0.3) == 1
+
+
+def test_kept_through_wall_fractions_match_one_pose_at_a_time():
+    distance = distance_field(_room(), 2.0)
+    rng = np.random.default_rng(4)
+    poses = np.column_stack((rng.uniform(1.0, 7.0, (20, 2)), rng.uniform(-np.pi, np.pi, 20)))
+    angles = rng.uniform(-np.pi, np.pi, 40)
+    points = rng.uniform(0.3, 9.0, 40)[:, None] * np.column_stack((np.cos(angles), np.sin(angles)))
+    sensor = np.array([0.1, 0.0])
+    out = np.empty(20)
+    kept_through_wall_fractions(poses, sensor, points, distance, 0.1, 0.3, 0.3, out)
+    short = np.empty(40, dtype=np.bool_)
+    for pose, fraction in zip(poses, out, strict=True):
+        short_beams(pose, sensor, points, distance, 0.1, 0.3, short)
+        kept = np.ascontiguousarray(points[~short])
+        through = through_wall_beams(pose, sensor, kept, distance, 0.1, 0.3)
+        assert fraction == (through / kept.shape[0] if kept.shape[0] else 0.0)
+    assert out.max() > 0.0 and out.min() < out.max()  # the draw has both kinds
 
 
 def test_a_global_start_weighs_many_candidates_then_keeps_at_most_max_particles():

@@ -23,6 +23,7 @@ __all__ = [
     "beam_skip_log_weights",
     "hit_fraction",
     "kld_draw",
+    "kept_through_wall_fractions",
     "kld_limit",
     "likelihood_field_log_weights",
     "refine_pose",
@@ -308,6 +309,25 @@ def through_wall_beams(pose, sensor, points, distance, resolution, margin):
         if _wall_on_ray(distance, ox, oy, ux, uy, step, inv_res, n_steps):
             count += 1
     return count
+
+
+@njit(cache=True, nogil=True)
+def kept_through_wall_fractions(poses, sensor, points, distance, resolution, short_margin,
+                                through_margin, out):  # fmt: skip
+    """For each pose (grid frame, (N, 3)), the fraction of the beams not short there
+    (:func:`short_beams`, ``short_margin``) that pass through a wall
+    (:func:`through_wall_beams`, ``through_margin``); 0 where every beam is short.
+
+    A short beam meets no wall up to beyond its end, so it never passes through one: the count
+    through walls over all beams is the count over the kept ones. ``out`` (N,) is filled.
+    """
+    short = np.empty(points.shape[0], dtype=np.bool_)
+    for i in range(poses.shape[0]):
+        n_short = short_beams(poses[i], sensor, points, distance, resolution, short_margin, short)
+        kept = points.shape[0] - n_short
+        through = through_wall_beams(poses[i], sensor, points, distance, resolution,
+                                     through_margin)  # fmt: skip
+        out[i] = through / kept if kept > 0 else 0.0
 
 
 WALL_DEPTH = 0.0

@@ -350,18 +350,25 @@ class MonteCarloLocalizer(IntakeInput):
         beams = subsample(points, cfg.max_beams)
         log_likelihood = self.log_likelihood(candidates, beams, range_max)
         ranked = np.argsort(-log_likelihood)[:LOCAL_FIX_RANKED]
-        through = np.array([self._kept_through_wall(candidates[i], beams) for i in ranked])
+        through = self._kept_through_wall(candidates[ranked], beams)
         best = candidates[ranked[int(np.argmin(through))]]  # argmin: the likeliest of ties
         fitted = self._refine(best, points, {})
-        for pose in (fitted, best):  # the fit can slide back along a corridor
-            if self._kept_through_wall(pose, beams) < cfg.relocalize_local_through_wall:
-                return pose
-        return None
+        # the fit can slide back along a corridor
+        through = self._kept_through_wall(np.stack((fitted, best)), beams)
+        ok = np.flatnonzero(through < cfg.relocalize_local_through_wall)
+        return (fitted, best)[ok[0]] if ok.size else None
 
-    def _kept_through_wall(self, pose: np.ndarray, beams: np.ndarray) -> float:
-        """Fraction of ``beams`` not short at ``pose`` that cross a mapped wall."""
-        kept, _ = self._drop_short(pose, beams)
-        return self._through_wall_fraction(pose, kept)
+    def _kept_through_wall(self, poses: np.ndarray, beams: np.ndarray) -> np.ndarray:
+        """Fraction (N,) of ``beams`` not short at each of ``poses`` (N, 3) that cross a wall."""
+        mount = self.laser.mount if self.laser is not None else None
+        sensor = np.array([0.0, 0.0] if mount is None else [mount.x, mount.y])
+        in_grid, beams = self._grid_frame(poses, beams)
+        out = np.empty(in_grid.shape[0])
+        margin = self.config.short_reading_margin
+        kernels.kept_through_wall_fractions(in_grid, sensor, beams, self.distance,
+                                            self.grid.resolution, margin, max(margin, 0.1),
+                                            out)  # fmt: skip
+        return out
 
     def _reinitialize_near(self, pose: np.ndarray) -> None:
         """Particles about ``pose`` as for a new initial pose, the filter still initialized."""
