@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_fusion_helpers import drive, make_laser, scan_at
 
-from slamcore.engine.config import SLIP_CHECK_POINTS, LocalizationConfig
+from slamcore.engine.config import SLIP_CHECK_POINTS, SLIP_CHECK_TARGET_POINTS, LocalizationConfig
 from slamcore.fusion import FusionConfig, make_frontend
 from slamcore.fusion.config import AdaptiveWeightsConfig, SlipConfig
 from slamcore.fusion.weights import AdaptiveWeights
@@ -137,6 +137,7 @@ def test_adaptive_weight_follows_the_documented_curve_and_floor() -> None:
 def test_the_localizers_cheaper_slip_check_flags_the_same_slip() -> None:
     config = LocalizationConfig(fusion={"slip": {"correct_with_icp": False}}).fusion
     assert config.icp.source_points == SLIP_CHECK_POINTS < FusionConfig().icp.source_points
+    assert config.icp.target_points == SLIP_CHECK_TARGET_POINTS < LASER.n_beams
     _, log = _run("raw", config=config)
     inside = [slip for t, slip, *_ in log if 5.1 < t < 7.0]
     outside = [slip for t, slip, *_ in log if t < 4.9 or t > 7.2]

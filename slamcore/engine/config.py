@@ -336,7 +336,10 @@ class VariantsConfig(_Section):
 SLIP_CHECK_POINTS = 150
 """ICP source points of the localizer's slip check (the mapping default: 500). The map, not the
 scan-to-scan ICP, holds the localizer's pose, and the check only flags and bridges wheel slip;
-with fewer points its ICP costs a third (docs/benchmarks.md, issue 14, per-scan time)."""
+with fewer points it costs less (docs/benchmarks.md, issue 14, per-scan time)."""
+SLIP_CHECK_TARGET_POINTS = 400
+"""... and its target points (the scan kept for the next check; the mapping default: all)."""
+SLIP_CHECK_ICP = {"source_points": SLIP_CHECK_POINTS, "target_points": SLIP_CHECK_TARGET_POINTS}
 
 
 class LocalizationConfig(BaseModel):
@@ -623,22 +626,24 @@ class LocalizationConfig(BaseModel):
     cluster_angle: float = Field(0.5, gt=0, description="... and at most this far in heading, rad")
     motion: MotionConfig = Field(default_factory=MotionConfig)
     fusion: FusionConfig = Field(
-        default_factory=lambda: FusionConfig(icp={"source_points": SLIP_CHECK_POINTS}),
+        default_factory=lambda: FusionConfig(icp=SLIP_CHECK_ICP),
         description=(
-            "the front-end; its ICP slip check samples SLIP_CHECK_POINTS source points here "
-            "unless fusion.icp.source_points says otherwise (the mapping default is 500)"
+            "the front-end; its ICP slip check samples SLIP_CHECK_POINTS source and "
+            "SLIP_CHECK_TARGET_POINTS target points here unless fusion.icp says otherwise (the "
+            "mapping defaults: 500 and all)"
         ),
     )
 
     @model_validator(mode="before")
     @classmethod
     def _slip_check_points(cls, data: Any) -> Any:
-        """A ``fusion`` given without ``icp.source_points`` keeps the localization's default."""
+        """A ``fusion`` given without ``icp.source_points`` or ``icp.target_points`` keeps the
+        localization's defaults."""
         if isinstance(data, dict) and isinstance(data.get("fusion"), dict):
             fusion = dict(data["fusion"])
             icp = fusion.get("icp")
             if icp is None or isinstance(icp, dict):
-                fusion["icp"] = {"source_points": SLIP_CHECK_POINTS} | dict(icp or {})
+                fusion["icp"] = SLIP_CHECK_ICP | dict(icp or {})
                 data = data | {"fusion": fusion}
         return data
 

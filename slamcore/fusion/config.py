@@ -160,6 +160,14 @@ class IcpConfig(_Section):
     source_points: int = Field(
         500, ge=0, description="ICP source points: every k-th valid return, at most this many"
     )
+    target_points: int = Field(
+        0,
+        ge=0,
+        description=(
+            "ICP target (the scan kept for the next match): every k-th valid return, at most "
+            "this many; 0 keeps all"
+        ),
+    )
     grid_cell: float = Field(0.25, gt=0, description="nearest-neighbour hash cell edge, m")
     feature_initial_guess: bool = Field(
         False, description="seed ICP from matched corner features when motion prior is missing"

@@ -152,7 +152,7 @@ def prepare_points(
 def prepare_scan(scan: LaserScan, mount: Pose2D, config: IcpConfig) -> PreparedScan:
     """Valid end points of ``scan`` mapped through the laser ``mount`` into the base frame."""
     mask = scan.valid_mask()
-    local = scan.points()
+    local = stride_sample(scan.points(), config.target_points)
     base = transform_points(mount.as_array(), local) if local.shape[0] else local
     ratio = float(mask.mean()) if mask.size else 0.0
     return prepare_points(base, scan.timestamp, config, ratio)
