@@ -1,4 +1,5 @@
-"""Issue 14: global starts from many candidates, kidnap detection on beams through walls."""
+"""Issue 14: global starts from many candidates, kidnap detection on beams through walls, the
+local fix of a drifted filter and prediction only where unmapped objects hide the map."""
 
 from __future__ import annotations
 
@@ -8,9 +9,14 @@ import math
 import numpy as np
 
 from slamcore.engine import build_localizer
-from slamcore.engine._localization_kernels import through_wall_beams
+from slamcore.engine._localization_kernels import (
+    kept_through_wall_fractions,
+    short_beams,
+    through_wall_beams,
+)
 from slamcore.engine.localization import LocalizationConfig, distance_field
 from slamcore.engine.protocol import feed
+from slamcore.geometry import inverse, transform_points
 from slamcore.grid import OccupancyGrid
 from slamcore.sim import LIDAR_PRESETS, Simulator, TravelMeter, make_world
 from slamcore.types import Pose2D
@@ -37,6 +43,24 @@ def test_through_wall_beams_counts_only_rays_that_cross_a_mapped_wall():
     behind = np.array([[-3.5, 0.0]])
     assert through_wall_beams(pose, np.zeros(2), behind, distance, 0.1, 0.3) == 0
     assert through_wall_beams(pose, np.array([-4.5, 0.0]), behind, distance, 0.1, 0.3) == 1
+
+
+def test_kept_through_wall_fractions_match_one_pose_at_a_time():
+    distance = distance_field(_room(), 2.0)
+    rng = np.random.default_rng(4)
+    poses = np.column_stack((rng.uniform(1.0, 7.0, (20, 2)), rng.uniform(-np.pi, np.pi, 20)))
+    angles = rng.uniform(-np.pi, np.pi, 40)
+    points = rng.uniform(0.3, 9.0, 40)[:, None] * np.column_stack((np.cos(angles), np.sin(angles)))
+    sensor = np.array([0.1, 0.0])
+    out = np.empty(20)
+    kept_through_wall_fractions(poses, sensor, points, distance, 0.1, 0.3, 0.3, out)
+    short = np.empty(40, dtype=np.bool_)
+    for pose, fraction in zip(poses, out, strict=True):
+        short_beams(pose, sensor, points, distance, 0.1, 0.3, short)
+        kept = np.ascontiguousarray(points[~short])
+        through = through_wall_beams(pose, sensor, kept, distance, 0.1, 0.3)
+        assert fraction == (through / kept.shape[0] if kept.shape[0] else 0.0)
+    assert out.max() > 0.0 and out.min() < out.max()  # the draw has both kinds
 
 
 def test_a_global_start_weighs_many_candidates_then_keeps_at_most_max_particles():
@@ -109,6 +133,47 @@ def test_relocalization_keeps_the_current_cloud_among_the_candidates():
     near = np.hypot(*(poses[1000:, :2] - centre).T)
     assert np.median(near) < 1.5 * config.initial_sigma_xy + 0.2 and near.max() < 5.0
     assert np.median(np.hypot(*(poses[:1000, :2] - centre).T)) > 5.0
+
+
+def test_the_local_fix_sets_a_drifted_cloud_right_and_refuses_a_kidnapped_one():
+    world = make_world("office", seed=0)
+    sim = Simulator(world, lidar=LIDAR_PRESETS["tim781"], seed=5)
+    start = Pose2D(*world.start_pose())
+    localizer = build_localizer(world.to_occupancy_grid(), LocalizationConfig(**NO_SLIP),
+                                sim.laser_spec, 3, initial_pose=start)  # fmt: skip
+    last = _scans(localizer, sim, 150)[-1]
+    truth = np.array([last.x, last.y, last.theta])  # tracking: within a few cm of the truth
+    points = transform_points(inverse(truth), localizer.last_scan_world())
+    tracked = localizer.poses.copy()
+    # a drift as clutter makes it: 0.36 m and 5 degrees off
+    localizer.poses = tracked + np.array([0.3, -0.2, 0.09])
+    fixed = localizer._local_fix(points, 25.0)
+    assert fixed is not None
+    assert np.hypot(*(fixed[:2] - truth[:2])) < 0.1 and abs(fixed[2] - truth[2]) < 0.035
+    # a kidnapping: the cloud 10 m or more away; nothing nearby explains the scan
+    target = next(p for p in localizer.free_space.sample(500, np.random.default_rng(0))
+                  if np.hypot(*(p[:2] - truth[:2])) >= 10.0)  # fmt: skip
+    localizer.poses = tracked + np.array([*(target[:2] - truth[:2]), 0.0])
+    assert localizer._local_fix(points, 25.0) is None
+
+
+def test_an_update_whose_beams_all_end_short_of_the_map_only_predicts():
+    laser = Simulator(make_world("office", seed=0), lidar=LIDAR_PRESETS["tim781"]).laser_spec
+    localizer = build_localizer(_room(), LocalizationConfig(**NO_SLIP), laser, 0,
+                                initial_pose=Pose2D(4.05, 4.05, 0.0))  # fmt: skip
+    angles = np.linspace(-np.pi, np.pi, 60, endpoint=False)
+    ring = np.column_stack((np.cos(angles), np.sin(angles)))
+    pose = np.array([4.05, 4.05, 0.0])
+    # the walls 4 m away all round; beds and people 1 m away hide them
+    kept, n_short, hidden = localizer._mapped_beams(pose, 1.0 * ring)
+    assert hidden and n_short == 60 and kept.shape[0] == 0
+    on_walls = ring / np.abs(ring).max(axis=1, keepdims=True) * 3.95
+    kept, n_short, hidden = localizer._mapped_beams(pose, on_walls)
+    assert not hidden and n_short == 0 and kept.shape[0] == 60
+    # a quarter of the walls seen is enough to weigh by
+    mixed = np.where(np.arange(60)[:, None] < 15, on_walls, 1.0 * ring)
+    assert not localizer._mapped_beams(pose, mixed)[2]
+    assert localizer._mapped_beams(pose, mixed[1:])[2]
 
 
 # --- helpers ---------------------------------------------------------------------------------

@@ -333,6 +333,15 @@ class VariantsConfig(_Section):
         return not self.apso.enabled and not self.apso.at_resampling and self.degradation == "off"
 
 
+SLIP_CHECK_POINTS = 150
+"""ICP source points of the localizer's slip check (the mapping default: 500). The map, not the
+scan-to-scan ICP, holds the localizer's pose, and the check only flags and bridges wheel slip;
+with fewer points it costs less (docs/benchmarks.md, issue 14, per-scan time)."""
+SLIP_CHECK_TARGET_POINTS = 400
+"""... and its target points (the scan kept for the next check; the mapping default: all)."""
+SLIP_CHECK_ICP = {"source_points": SLIP_CHECK_POINTS, "target_points": SLIP_CHECK_TARGET_POINTS}
+
+
 class LocalizationConfig(BaseModel):
     """Monte Carlo localization on a fixed map; AMCL's parameter names in brackets."""
 
@@ -455,6 +464,31 @@ class LocalizationConfig(BaseModel):
             "candidates, so that a filter only a little off finds the truth near its own cloud"
         ),
     )
+    relocalize_local_first: bool = Field(
+        True,
+        description=(
+            "kidnap detection: before a global restart, weigh relocalize_keep x "
+            "global_particles poses about the cloud (initial_sigma_*); when the best of them "
+            "has fewer than relocalize_local_through_wall of the beams through mapped walls, "
+            "the filter starts again about it (a drift in clutter, not a kidnapping)"
+        ),
+    )
+    relocalize_local_gradual: float = Field(
+        0.1,
+        ge=0,
+        le=1,
+        description=(
+            "kidnap detection: a through-wall streak tries the local fix only when one of the "
+            "3 updates before it had more than this fraction of the beams through walls (a "
+            "drift creeps up, a kidnapping is sudden)"
+        ),
+    )
+    relocalize_local_through_wall: float = Field(
+        0.15,
+        ge=0,
+        le=1,
+        description="kidnap detection: the local fix's largest fraction of beams through walls",
+    )
     lost_through_wall: float = Field(
         0.5,
         ge=0,
@@ -474,6 +508,16 @@ class LocalizationConfig(BaseModel):
         description=(
             "leave out beams that end short of the map's wall by more than this, seen from the "
             "predicted pose (unmapped objects: the beam model's short readings), m; 0 = off"
+        ),
+    )
+    min_mapped_fraction: float = Field(
+        0.25,
+        ge=0,
+        le=1,
+        description=(
+            "when fewer than this fraction of an update's beams are left after the short "
+            "readings (unmapped objects hide the map), the update only predicts: the odometry "
+            "carries the belief, no weighing, resampling or distance fit"
         ),
     )
     refine_iterations: int = Field(
@@ -581,7 +625,27 @@ class LocalizationConfig(BaseModel):
     )
     cluster_angle: float = Field(0.5, gt=0, description="... and at most this far in heading, rad")
     motion: MotionConfig = Field(default_factory=MotionConfig)
-    fusion: FusionConfig = Field(default_factory=FusionConfig)
+    fusion: FusionConfig = Field(
+        default_factory=lambda: FusionConfig(icp=SLIP_CHECK_ICP),
+        description=(
+            "the front-end; its ICP slip check samples SLIP_CHECK_POINTS source and "
+            "SLIP_CHECK_TARGET_POINTS target points here unless fusion.icp says otherwise (the "
+            "mapping defaults: 500 and all)"
+        ),
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _slip_check_points(cls, data: Any) -> Any:
+        """A ``fusion`` given without ``icp.source_points`` or ``icp.target_points`` keeps the
+        localization's defaults."""
+        if isinstance(data, dict) and isinstance(data.get("fusion"), dict):
+            fusion = dict(data["fusion"])
+            icp = fusion.get("icp")
+            if icp is None or isinstance(icp, dict):
+                fusion["icp"] = SLIP_CHECK_ICP | dict(icp or {})
+                data = data | {"fusion": fusion}
+        return data
 
     @model_validator(mode="after")
     def _particle_bounds(self) -> LocalizationConfig:
