@@ -3,12 +3,8 @@
 import numpy as np
 import pytest
 
-from slamcore.engine.build import build_engine
-from slamcore.engine.config import EngineConfig
-from slamcore.engine.replay import laser_spec_from_log, replay_log
-from slamcore.eval.ate import ate
-from slamcore.io.carmen import log_trajectory, read_log
-from slamcore.io.perturb import OdometryDrift, perturb_log
+from slamcore.io.carmen import read_log
+from tests.real_log_replay import drifted_replay
 
 ACAPULCO = "radish-more/acapulco-corrected.log.gz"
 
@@ -23,15 +19,10 @@ def test_acapulco_reader_infers_the_51_m_code_and_the_stuck_last_beam(datasets):
 
 @pytest.mark.slow
 def test_acapulco_maps_without_phantom_walls_on_drifted_odometry(datasets, tmp_path):
-    log = tmp_path / "acapulco-drifted.log"
-    perturb_log(datasets / ACAPULCO, log, OdometryDrift(), seed=3)
-    config = EngineConfig().with_overrides({"filter": {"particles": 10}})
-    engine = build_engine(config, laser_spec_from_log(log), seed=0)
-    replay_log(engine, log)
+    engine, rmse = drifted_replay(datasets, ACAPULCO, tmp_path, drift_seed=3, particles=10)
     trajectory = engine.trajectory()
-    result = ate(trajectory, log_trajectory(datasets / ACAPULCO), align=True, max_dt=0.05)
     # 35 m when the 51 m code was mapped as walls; about 0.1 m with 30 particles
-    assert result.translation.rmse < 0.5
+    assert rmse < 0.5
     grid = engine.occupancy_grid()
     rows, cols = np.nonzero(grid.probabilities() > 0.65)
     xy = np.column_stack((cols, rows)) * grid.resolution + np.asarray(grid.origin)

@@ -3,12 +3,8 @@
 import numpy as np
 import pytest
 
-from slamcore.engine.build import build_engine
-from slamcore.engine.config import EngineConfig
-from slamcore.engine.replay import laser_spec_from_log, replay_log
-from slamcore.eval.ate import ate
-from slamcore.io.carmen import log_trajectory, read_log
-from slamcore.io.perturb import OdometryDrift, perturb_log
+from slamcore.io.carmen import read_log
+from tests.real_log_replay import drifted_replay
 
 EDMONTON = "radish-more/edmonton-corrected.log.gz"
 
@@ -23,14 +19,8 @@ def test_edmonton_reader_sets_the_declared_10_m_aside_for_the_51_m_code(datasets
 
 @pytest.mark.slow
 def test_edmonton_maps_square_on_drifted_odometry(datasets, tmp_path):
-    log = tmp_path / "edmonton-drifted.log"
-    perturb_log(datasets / EDMONTON, log, OdometryDrift(), seed=4)
-    config = EngineConfig().with_overrides({"filter": {"particles": 10}})
-    engine = build_engine(config, laser_spec_from_log(log), seed=0)
-    replay_log(engine, log)
-    trajectory = engine.trajectory()
-    result = ate(trajectory, log_trajectory(datasets / EDMONTON), align=True, max_dt=0.05)
+    engine, rmse = drifted_replay(datasets, EDMONTON, tmp_path, drift_seed=4, particles=10)
     # 0.19 m; 0.78 m here (3.3 m with 30 particles and seed 1, a wing turned by 29 degrees)
     # when the readings beyond the declared 10 m were taken for no return
-    assert result.translation.rmse < 0.5
-    assert np.isfinite(trajectory[:, 1:]).all()
+    assert rmse < 0.5
+    assert np.isfinite(engine.trajectory()[:, 1:]).all()

@@ -165,20 +165,26 @@ async def robot(url: str, session_id: str, messages, latencies: list, start: flo
                     follows = deferred
 
         reader = asyncio.create_task(read())
-        t0 = messages[0][0]
-        for index, (t, text, is_scan) in enumerate(messages):
-            delay = start + (t - t0) - time.perf_counter()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            if is_scan:
-                text = text[:-1] + f', "id": {index}}}'
-                pending[index] = time.perf_counter()
-            await socket.send(text)
+        await send_in_real_time(socket, messages, start, pending)
         for _ in range(50):  # let the last replies arrive
             if not pending:
                 break
             await asyncio.sleep(0.1)
         reader.cancel()
+
+
+async def send_in_real_time(socket, messages, start: float, sent: dict[int, float]) -> None:
+    """Send ``messages`` ``(t, json text, is_scan)`` at their own pace from ``start``
+    (``time.perf_counter()``); each scan gets its index as ``id`` and its send time in ``sent``."""
+    t0 = messages[0][0]
+    for index, (t, text, is_scan) in enumerate(messages):
+        delay = start + (t - t0) - time.perf_counter()
+        if delay > 0:
+            await asyncio.sleep(delay)
+        if is_scan:
+            text = text[:-1] + f', "id": {index}}}'
+            sent[index] = time.perf_counter()
+        await socket.send(text)
 
 
 async def viewer(url: str, session_id: str, counter: dict, until: float) -> None:

@@ -43,7 +43,7 @@ import websockets
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from ops.bench.load import simulate, start_server  # noqa: E402
+from ops.bench.load import send_in_real_time, simulate, start_server  # noqa: E402
 from tests.ray_cluster import ray_cluster, wait_for_nodes  # noqa: E402
 from tests.server_fixtures import free_port  # noqa: E402
 
@@ -62,15 +62,7 @@ async def stream(url: str, session_id: str, messages, start: float, log: list) -
                     log.append((sent[reply["id"]], time.perf_counter(), reply))
 
         reader = asyncio.create_task(read())
-        t0 = messages[0][0]
-        for index, (t, text, is_scan) in enumerate(messages):
-            delay = start + (t - t0) - time.perf_counter()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            if is_scan:
-                text = text[:-1] + f', "id": {index}}}'
-                sent[index] = time.perf_counter()
-            await socket.send(text)
+        await send_in_real_time(socket, messages, start, sent)
         for _ in range(200):  # the replies of the last scans
             if len(log) >= len(sent):
                 break
