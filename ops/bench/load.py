@@ -201,13 +201,19 @@ async def viewer(url: str, session_id: str, counter: dict, until: float) -> None
 
 
 async def run_load(
-    url: str, n_robots: int, particles: int, messages, laser, stagger_s: float = 0.0
+    url: str,
+    n_robots: int,
+    particles: int,
+    messages,
+    laser,
+    stagger_s: float = 0.0,
+    overrides: dict | None = None,
 ) -> dict:
     async with httpx.AsyncClient(base_url=url, timeout=120) as client:
         sessions = []
         for index in range(n_robots):
-            body = {"robot_id": f"bench-{index}", "laser": laser, "seed": index,
-                    "config": {"filter": {"particles": particles}}}  # fmt: skip
+            config = {**(overrides or {}), "filter": {"particles": particles}}
+            body = {"robot_id": f"bench-{index}", "laser": laser, "seed": index, "config": config}
             response = await client.post("/api/v1/sessions", json=body)
             response.raise_for_status()
             sessions.append(response.json()["id"])
@@ -321,6 +327,11 @@ def main() -> None:
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 2, 4, 8])
     parser.add_argument("--duration", type=float, default=20.0, help="seconds of driving per N")
     parser.add_argument("--particles", type=int, default=30)
+    parser.add_argument(
+        "--config",
+        default="{}",
+        help="JSON EngineConfig overrides of every session (--particles sets filter.particles)",
+    )
     parser.add_argument("--scan-hz", type=float, default=10.0)
     parser.add_argument("--odom-hz", type=float, default=50.0)
     parser.add_argument("--imu", action="store_true", help="also send the 100 Hz IMU")
@@ -399,6 +410,7 @@ def main() -> None:
                         messages,
                         laser,
                         args.stagger,
+                        json.loads(args.config),
                     )  # fmt: skip
                 )
                 wall = time.perf_counter() - wall0
