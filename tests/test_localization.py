@@ -18,6 +18,7 @@ from slamcore.engine.localization import LocalizationConfig, MonteCarloLocalizer
 from slamcore.grid import OccupancyGrid, save_ros_map
 from slamcore.sim import LIDAR_PRESETS, Simulator, make_world
 from slamcore.types import LaserScan, LaserSpec, Odometry, Pose2D, SensorDataError
+from tests.localization_fixtures import walled_room
 from tests.server_fixtures import running_server
 
 # --- kernels against slow references ------------------------------------------------------
@@ -128,11 +129,8 @@ LASER = LaserSpec(N_BEAMS, -math.pi / 2, math.pi / (N_BEAMS - 1), 0.0, 30.0)
 
 
 def _room(half_size=4.0, resolution=0.1) -> OccupancyGrid:
-    cells = int(round(2 * half_size / resolution)) + 2
-    data = np.full((cells, cells), 100, dtype=np.int8)
-    data[1:-1, 1:-1] = 0
-    origin = -half_size - resolution
-    return OccupancyGrid.from_ros(data, resolution, (origin, origin))
+    origin = -half_size - resolution  # the room's centre at the map origin
+    return walled_room(half_size, resolution, (origin, origin))
 
 
 def _room_scan(t, x, y, theta):

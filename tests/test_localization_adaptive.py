@@ -30,6 +30,7 @@ from slamcore.sim import (
     make_world,
 )
 from slamcore.types import Pose2D
+from tests.localization_fixtures import walled_room
 
 # --- KLD-sampling ----------------------------------------------------------------------------
 
@@ -171,10 +172,7 @@ def test_localization_score_is_hits_times_a_spread_factor_in_unit_range():
 
 
 def _room(half_size=4.0, resolution=0.1) -> OccupancyGrid:
-    cells = int(round(2 * half_size / resolution)) + 2
-    data = np.full((cells, cells), 100, dtype=np.int8)
-    data[1:-1, 1:-1] = 0
-    return OccupancyGrid.from_ros(data, resolution, (0.0, 0.0))
+    return walled_room(half_size, resolution)
 
 
 def test_hit_fraction_and_short_beams_in_a_room():

@@ -20,15 +20,13 @@ from slamcore.geometry import inverse, transform_points
 from slamcore.grid import OccupancyGrid
 from slamcore.sim import LIDAR_PRESETS, Simulator, TravelMeter, make_world
 from slamcore.types import Pose2D
+from tests.localization_fixtures import walled_room
 
 NO_SLIP = {"fusion": {"slip": {"enabled": False}}}
 
 
 def _room(half_size=4.0, resolution=0.1) -> OccupancyGrid:
-    cells = int(round(2 * half_size / resolution)) + 2
-    data = np.full((cells, cells), 100, dtype=np.int8)
-    data[1:-1, 1:-1] = 0
-    return OccupancyGrid.from_ros(data, resolution, (0.0, 0.0))
+    return walled_room(half_size, resolution)
 
 
 def test_through_wall_beams_counts_only_rays_that_cross_a_mapped_wall():
